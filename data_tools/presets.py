@@ -1,0 +1,148 @@
+"""Render configuration and the domain presets of the study (DESIGN.md, Domains)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from .config import ConfigError, from_dict, to_dict
+
+MOTIONS = ("car", "drone", "to_and_fro")
+ILLUMINATIONS = ("day", "dusk")
+MAX_PIXELS = 1024 * 1024
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Everything that determines a rendered dataset; frame i depends only on (seed, i) and this."""
+
+    preset: str = "blurred"
+    n_sequences: int = 12
+    frames_per_sequence: int = 20
+    width: int = 128
+    height: int = 128
+    seed: int = 0
+    frame_rate_hz: float = 10.0  # KITTI's rate
+    fov_deg: float = 80.0  # horizontal field of view
+    camera_height_m: float = 1.65  # KITTI's camera height
+    pitch_deg: float = 2.0  # downward tilt
+    exposure_s: float = 0.012  # 0 means a sharp (instantaneous) shutter
+    exposure_jitter: float = 0.0  # per-sequence exposure varies by +- this fraction
+    max_subframe_px: float = 1.0  # no pixel moves more than this between sub-frames
+    max_subframes: int = 64
+    scene_classes: tuple[str, ...] = ("highway", "rural", "residential", "city", "campus")
+    context_coupling: float = 1.0  # 1: speed from the class's range, 0: from the global range
+    global_speed_mps: tuple[float, float] = (0.5, 30.0)
+    speed_variation: float = 0.3  # amplitude of the smooth speed profile, fraction of the range
+    max_curvature_per_m: float = 0.0015  # gentle yaw: yaw rate = curvature * speed
+    far_m: float = 160.0
+    illumination: str = "day"
+    gain: float = 1.0
+    read_noise: float = 0.003  # std in linear units at gain 1
+    shot_noise: float = 0.004  # variance per unit linear signal at gain 1
+    motion: str = "car"
+    frame_avg: bool = False  # average two successive sharp frames, speed averaged
+    fixed_scene: bool = False  # every sequence in the same scene (constrained context)
+    blur_probe: bool = False  # sharp frames convolved with synthetic PSFs
+    psf_lengths_px: tuple[float, ...] = (5.0, 9.0, 13.0, 17.0, 21.0, 25.0)
+    psf_angles_deg: tuple[float, ...] = (0.0, 30.0, 60.0, 90.0, 120.0, 150.0)
+    gauss_sigmas_px: tuple[float, ...] = (1.0, 2.0, 3.0)
+    blur_probe_mix: tuple[float, float, float] = (0.7, 0.2, 0.1)  # motion, gaussian, none
+    split_fractions: tuple[float, float, float] = (0.7, 0.15, 0.15)  # train, val, test sequences
+
+    def validate(self) -> None:
+        """Reject values no renderer could honour, naming the key."""
+        from .scene import SCENE_CLASSES
+
+        if self.preset not in PRESETS:
+            raise ConfigError(f"preset: unknown preset '{self.preset}' (choose from {', '.join(PRESETS)})")
+        for key in ("n_sequences", "frames_per_sequence", "width", "height", "max_subframes"):
+            if getattr(self, key) < 1:
+                raise ConfigError(f"{key}: must be at least 1, got {getattr(self, key)}")
+        if self.width < 8 or self.height < 8:
+            raise ConfigError(f"size: at least 8x8 pixels, got {self.width}x{self.height}")
+        if self.width * self.height > MAX_PIXELS:
+            raise ConfigError(f"size: {self.width}x{self.height} is larger than {MAX_PIXELS} pixels")
+        if not 0.0 <= self.context_coupling <= 1.0:
+            raise ConfigError(f"context_coupling: must be in [0, 1], got {self.context_coupling}")
+        if self.exposure_s < 0 or self.exposure_s > 0.5:
+            raise ConfigError(f"exposure_s: must be in [0, 0.5] s, got {self.exposure_s}")
+        if not 0 <= self.exposure_jitter < 1:
+            raise ConfigError(f"exposure_jitter: must be in [0, 1), got {self.exposure_jitter}")
+        if not 1.0 <= self.fov_deg <= 150.0:
+            raise ConfigError(f"fov_deg: must be in [1, 150], got {self.fov_deg}")
+        if self.frame_rate_hz <= 0:
+            raise ConfigError(f"frame_rate_hz: must be positive, got {self.frame_rate_hz}")
+        if self.max_subframe_px <= 0:
+            raise ConfigError(f"max_subframe_px: must be positive, got {self.max_subframe_px}")
+        lo, hi = self.global_speed_mps
+        if not 0 <= lo <= hi:
+            raise ConfigError(f"global_speed_mps: need 0 <= min <= max, got {self.global_speed_mps}")
+        if self.motion not in MOTIONS:
+            raise ConfigError(f"motion: must be one of {', '.join(MOTIONS)}, got '{self.motion}'")
+        if self.illumination not in ILLUMINATIONS:
+            raise ConfigError(f"illumination: must be one of {', '.join(ILLUMINATIONS)}, got '{self.illumination}'")
+        if not self.scene_classes:
+            raise ConfigError("scene_classes: must not be empty")
+        for c in self.scene_classes:
+            if c not in SCENE_CLASSES:
+                raise ConfigError(f"scene_classes: unknown class '{c}' (choose from {', '.join(SCENE_CLASSES)})")
+        if any(f < 0 for f in self.split_fractions) or abs(sum(self.split_fractions) - 1) > 1e-6:
+            raise ConfigError(f"split_fractions: must be non-negative and sum to 1, got {self.split_fractions}")
+        if any(f < 0 for f in self.blur_probe_mix) or sum(self.blur_probe_mix) <= 0:
+            raise ConfigError(f"blur_probe_mix: must be non-negative with a positive sum, got {self.blur_probe_mix}")
+        if self.gain <= 0:
+            raise ConfigError(f"gain: must be positive, got {self.gain}")
+        if self.read_noise < 0 or self.shot_noise < 0:
+            raise ConfigError("read_noise, shot_noise: must be non-negative")
+
+    @property
+    def n_frames(self) -> int:
+        """Total number of frames in the dataset."""
+        return self.n_sequences * self.frames_per_sequence
+
+
+# Each preset lists only what differs from RenderConfig's defaults (which are `blurred`).
+PRESETS: dict[str, dict] = {
+    # KITTI: a real camera, exposure on, blur integrated over the shutter.
+    "blurred": {},
+    # virtual KITTI: the same scenes through an instantaneous shutter.
+    "sharp": {"exposure_s": 0.0},
+    # the study's blurred vKITTI: two successive sharp frames averaged, speed averaged.
+    "frame_avg": {"exposure_s": 0.0, "frame_avg": True},
+    # Oxford RobotCar: dusk light, warm white balance, high gain and noise, longer exposure.
+    "dusk": {"illumination": "dusk", "exposure_s": 0.025, "gain": 4.0, "read_noise": 0.004, "shot_noise": 0.006},
+    # the UAV log: an indoor flight arena, 3-D motion with tilt, 0-2 m/s.
+    "drone": {"motion": "drone", "scene_classes": ("arena",), "global_speed_mps": (0.0, 2.0),
+              "exposure_s": 0.02, "pitch_deg": 0.0},
+    # MIT Places: sharp single frames of every scene class, with class labels.
+    "places": {"exposure_s": 0.0, "frames_per_sequence": 1, "n_sequences": 120,
+               "scene_classes": ("highway", "rural", "residential", "city", "campus", "indoor")},
+    # the study's blur probe: sharp frames convolved with linear-motion and Gaussian PSFs.
+    "blur_probe": {"exposure_s": 0.0, "blur_probe": True},
+    # the study's proposed future work: one fixed scene, to-and-fro motion, only speed varies.
+    "constrained": {"motion": "to_and_fro", "fixed_scene": True, "scene_classes": ("residential",),
+                    "global_speed_mps": (0.0, 20.0), "context_coupling": 0.0},
+}
+
+
+def preset_config(name: str, overrides: dict | None = None) -> RenderConfig:
+    """RenderConfig of preset `name` with `overrides` (a flat dict of RenderConfig keys) applied."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset '{name}' (choose from {', '.join(PRESETS)})")
+    data = dict(PRESETS[name])
+    data.update(overrides or {})
+    data["preset"] = name
+    return from_dict(RenderConfig, data)
+
+
+def render_config_dict(cfg: RenderConfig) -> dict:
+    """Plain-dict form of a RenderConfig (for manifests and hashing)."""
+    return to_dict(cfg)
+
+
+def replace(cfg: RenderConfig, **changes) -> RenderConfig:
+    """A validated copy of `cfg` with fields changed."""
+    new = dataclasses.replace(cfg, **changes)
+    new.validate()
+    return new

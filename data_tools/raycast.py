@@ -1,0 +1,230 @@
+"""Vectorised ray casting of a Scene through a pinhole camera, and shading in linear light.
+
+Boxes are tested only against the rays inside their projected screen rectangle,
+so the cost follows the screen area each box covers, not pixels x boxes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .scene import MAT, MATERIALS, Scene
+from .textures import MIP_LEVELS, TEXTURE_SIZE, texture_bank, texture_index
+
+SKY, GROUND, CEILING = -1, -2, -3
+NEAR_M = 0.05
+_FAR_POINT_M = 1.0e4
+
+_MAT_TEX = np.array([texture_index(MATERIALS[m][0]) for m in MATERIALS], dtype=np.int64)
+_MAT_RGB = np.array([MATERIALS[m][1] for m in MATERIALS], dtype=np.float32)
+_MAT_TPM = np.array([MATERIALS[m][2] for m in MATERIALS], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Pinhole camera; focal length in pixels from the horizontal field of view."""
+
+    width: int
+    height: int
+    fov_deg: float
+
+    @property
+    def focal_px(self) -> float:
+        """Focal length in pixels."""
+        return 0.5 * self.width / math.tan(math.radians(self.fov_deg) / 2)
+
+    def ray_dirs(self) -> np.ndarray:
+        """Unit ray directions (H, W, 3) in the camera frame (x right, y down, z forward), pixel centres."""
+        f = self.focal_px
+        u = (np.arange(self.width) + 0.5 - self.width / 2) / f
+        v = (np.arange(self.height) + 0.5 - self.height / 2) / f
+        d = np.stack(np.broadcast_arrays(u[None, :], v[:, None], np.ones((1, 1))), axis=-1)
+        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+    def project(self, X_cam: np.ndarray) -> np.ndarray:
+        """Pixel coordinates (..., 2) of camera-frame points (..., 3)."""
+        f = self.focal_px
+        z = X_cam[..., 2]
+        return np.stack([f * X_cam[..., 0] / z + self.width / 2, f * X_cam[..., 1] / z + self.height / 2], axis=-1)
+
+
+@dataclass
+class Hit:
+    """Per-pixel result of a cast: distance along the ray (m), object id, face axis, world points."""
+
+    t_m: np.ndarray  # (H, W) ray length; far for sky
+    obj: np.ndarray  # (H, W) box index, or SKY / GROUND / CEILING
+    axis: np.ndarray  # (H, W) axis of the face normal (0 x, 1 y, 2 z)
+    dirs_world: np.ndarray  # (H, W, 3)
+    origin: np.ndarray  # (3,)
+
+    def points(self) -> np.ndarray:
+        """World points (H, W, 3) hit by each ray; sky rays get a point far along the ray."""
+        t = np.where(self.obj == SKY, _FAR_POINT_M, self.t_m)
+        return self.origin + t[..., None] * self.dirs_world
+
+
+def cast(scene: Scene, cam: Camera, dirs_cam: np.ndarray, R_cw: np.ndarray, origin: np.ndarray,
+         far_m: float) -> Hit:
+    """Cast one ray per pixel from `origin` with orientation R_cw; nearest hit wins."""
+    H, W = cam.height, cam.width
+    d = dirs_cam @ R_cw.T  # world directions
+    o = np.asarray(origin, dtype=np.float64)
+    t_best = np.full((H, W), far_m)
+    obj = np.full((H, W), SKY, dtype=np.int64)
+    axis = np.full((H, W), 1, dtype=np.int8)
+    dy = d[..., 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tg = np.where(dy < -1e-9, -o[1] / dy, np.inf)
+    m = tg < t_best
+    t_best[m], obj[m] = tg[m], GROUND
+    if scene.ceiling_m is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tc = np.where(dy > 1e-9, (scene.ceiling_m - o[1]) / dy, np.inf)
+        m = tc < t_best
+        t_best[m], obj[m] = tc[m], CEILING
+    nb = len(scene.box_material)
+    if nb:
+        _cast_boxes(scene, cam, d, R_cw, o, far_m, t_best, obj, axis)
+    return Hit(t_best, obj, axis, d, o)
+
+
+def _cast_boxes(scene, cam, d, R_cw, o, far_m, t_best, obj, axis):
+    """Slab tests of every potentially visible box against the rays in its screen rectangle."""
+    H, W = cam.height, cam.width
+    lo, hi = scene.boxes_min, scene.boxes_max
+    corners = np.stack([np.stack([np.where(c & 1, hi[:, 0], lo[:, 0]), np.where(c & 2, hi[:, 1], lo[:, 1]),
+                                  np.where(c & 4, hi[:, 2], lo[:, 2])], axis=-1) for c in range(8)], axis=1)
+    Xc = (corners - o) @ R_cw  # camera frame (B, 8, 3)
+    z = Xc[..., 2]
+    in_front = z > NEAR_M
+    visible = in_front.any(axis=1) & (z.min(axis=1) < far_m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = cam.focal_px
+        u = f * Xc[..., 0] / z + W / 2
+        v = f * Xc[..., 1] / z + H / 2
+    all_front = in_front.all(axis=1)
+    inv = 1.0 / np.where(np.abs(d) < 1e-12, 1e-12, d)
+    for b in np.nonzero(visible)[0]:
+        if all_front[b]:
+            x0, x1 = int(max(0, math.floor(u[b].min()))), int(min(W, math.ceil(u[b].max()) + 1))
+            y0, y1 = int(max(0, math.floor(v[b].min()))), int(min(H, math.ceil(v[b].max()) + 1))
+            if x0 >= x1 or y0 >= y1:
+                continue
+        else:
+            x0, x1, y0, y1 = 0, W, 0, H
+        iv = inv[y0:y1, x0:x1]
+        t1 = (lo[b] - o) * iv
+        t2 = (hi[b] - o) * iv
+        tmin = np.minimum(t1, t2)
+        tnear = tmin.max(axis=-1)
+        tfar = np.maximum(t1, t2).min(axis=-1)
+        tb = t_best[y0:y1, x0:x1]
+        m = (tnear <= tfar) & (tnear > NEAR_M) & (tnear < tb)
+        if not m.any():
+            continue
+        tb[m] = tnear[m]
+        obj[y0:y1, x0:x1][m] = b
+        axis[y0:y1, x0:x1][m] = tmin.argmax(axis=-1)[m]
+
+
+@dataclass(frozen=True)
+class Light:
+    """Illumination: sun direction and colour, ambient, sky colours, haze distance."""
+
+    sun_dir: tuple[float, float, float]
+    sun_rgb: tuple[float, float, float]
+    ambient_rgb: tuple[float, float, float]
+    horizon_rgb: tuple[float, float, float]
+    zenith_rgb: tuple[float, float, float]
+    haze_m: float
+    indoor_rgb: tuple[float, float, float] = (0.55, 0.53, 0.48)
+
+
+LIGHTS = {
+    "day": Light((0.35, 0.8, -0.45), (1.0, 0.97, 0.9), (0.35, 0.38, 0.45), (0.65, 0.72, 0.82), (0.25, 0.4, 0.75), 350.0),
+    "dusk": Light((-0.7, 0.12, 0.7), (0.35, 0.16, 0.06), (0.06, 0.06, 0.10), (0.22, 0.12, 0.08), (0.03, 0.04, 0.10),
+                  120.0, indoor_rgb=(0.20, 0.16, 0.10)),
+}
+
+
+def _ground_material(scene: Scene, X: np.ndarray) -> np.ndarray:
+    """Material id of ground points (N, 3): road, lane markings, sidewalk or verge by |x|."""
+    g = scene.ground
+    ax = np.abs(X[:, 0])
+    mat = np.where(ax < g.road_half_m, g.road, np.where(ax < g.road_half_m + g.sidewalk_m, g.sidewalk, g.verge))
+    for lx, dashed in zip(g.lane_x, g.dashed):
+        on = np.abs(X[:, 0] - lx) < 0.08
+        if dashed:
+            on &= np.mod(X[:, 2], 12.0) < 4.0
+        mat = np.where(on, MAT["marking"], mat)
+    return mat
+
+
+def shade(scene: Scene, hit: Hit, cam: Camera, illumination: str) -> np.ndarray:
+    """Linear-light radiance (H, W, 3) float32 of a cast: textured albedo x (ambient + sun), haze, sky."""
+    light = LIGHTS[illumination]
+    bank = texture_bank()
+    H, W = hit.t_m.shape
+    obj = hit.obj.ravel()
+    t = hit.t_m.ravel()
+    d = hit.dirs_world.reshape(-1, 3)
+    ax = hit.axis.ravel().astype(np.int64)
+    out = np.empty((H * W, 3), dtype=np.float32)
+    sky = obj == SKY
+    e = np.clip(d[sky, 1], 0, 1) ** 0.6
+    hz, zn = np.array(light.horizon_rgb), np.array(light.zenith_rgb)
+    indoor = scene.ceiling_m is not None
+    out[sky] = (hz[None] * (1 - e[:, None]) + zn[None] * e[:, None]) if not indoor else 0.02
+    s = ~sky
+    if not s.any():
+        return out.reshape(H, W, 3)
+    X = hit.origin + t[s, None] * d[s]
+    o_s = obj[s]
+    mat = np.empty(len(o_s), dtype=np.int64)
+    tint = np.ones((len(o_s), 3))
+    is_box = o_s >= 0
+    mat[is_box] = scene.box_material[o_s[is_box]]
+    tint[is_box] = scene.box_tint[o_s[is_box]]
+    g = o_s == GROUND
+    mat[g] = _ground_material(scene, X[g])
+    mat[o_s == CEILING] = MAT["ceiling"]
+    a = ax[s]
+    # Texture coordinates on the face plane; a per-object offset decorrelates repeats.
+    uu = np.where(a == 0, X[:, 2], X[:, 0])
+    vv = np.where(a == 1, X[:, 2], X[:, 1])
+    off = np.where(is_box, o_s * 3.731, 0.0)
+    tpm = _MAT_TPM[mat]
+    cos_inc = np.abs(d[s][np.arange(len(a)), a]) + 1e-3
+    footprint_texels = t[s] / (cam.focal_px * cos_inc) * tpm
+    level = np.clip(np.floor(np.log2(np.maximum(footprint_texels, 1e-6))) + 1, 0, MIP_LEVELS - 1).astype(np.int64)
+    ti = np.mod(((vv + off) * tpm).astype(np.int64), TEXTURE_SIZE)
+    tj = np.mod(((uu + off) * tpm).astype(np.int64), TEXTURE_SIZE)
+    detail = bank[level, _MAT_TEX[mat], ti, tj]
+    albedo = _MAT_RGB[mat] * tint * detail[:, None]
+    # Windows on facades: a grid of dark glass panes on the vertical faces.
+    facade = np.isin(mat, (MAT["brick"], MAT["plaster"], MAT["concrete"])) & (a != 1) & is_box
+    if facade.any():
+        fu = np.mod(np.where(a == 0, X[:, 2], X[:, 0]) + off, 3.0)
+        fv = np.mod(X[:, 1], 3.2)
+        win = facade & (fu > 0.8) & (fu < 2.2) & (fv > 1.0) & (fv < 2.5) & (X[:, 1] > 1.0)
+        albedo[win] = _MAT_RGB[MAT["glass"]] * (1.0 + 0.5 * detail[win, None])
+    normal = np.zeros((len(a), 3))
+    normal[np.arange(len(a)), a] = -np.sign(d[s][np.arange(len(a)), a])
+    normal[g] = (0, 1, 0)
+    if indoor:
+        # Indoors: diffuse ceiling light, stronger on the floor than on the walls.
+        irr = np.array(light.indoor_rgb)[None] * (0.75 + 0.25 * normal[:, 1:2] ** 2)
+    else:
+        sun = np.array(light.sun_dir) / np.linalg.norm(light.sun_dir)
+        lam = np.clip(normal @ sun, 0, None)[:, None]
+        irr = np.array(light.ambient_rgb)[None] * (0.8 + 0.2 * normal[:, 1:2]) + np.array(light.sun_rgb)[None] * lam
+    rad = albedo * irr
+    if not indoor:
+        fog = 1.0 - np.exp(-t[s] / light.haze_m)
+        rad = rad * (1 - fog[:, None]) + hz[None] * fog[:, None]
+    out[s] = rad
+    return out.reshape(H, W, 3)

@@ -1,0 +1,361 @@
+"""Frame and dataset rendering: integrated motion blur, sensor model, labels, atomic dataset folders.
+
+Frame (s, i) depends only on (config, seed, s, i): every random draw comes from a
+generator seeded with those numbers, so the output is identical whatever the
+worker count or order. A dataset is built in `OUT.partial/` (resumable: finished
+frames are kept) and renamed to OUT only when complete.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import multiprocessing as mp
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from .config import ConfigError, atomic_write_bytes, atomic_write_json, atomic_write_text
+from .poses import extrinsic_from_pose
+from .presets import RenderConfig, render_config_dict
+from .psf import convolve_image, gaussian_psf, linear_motion_psf
+from .raycast import SKY, Camera, Hit, cast, shade
+from .scene import INDOOR_CLASSES, SPEED_RANGES_MPS, Scene, build_scene
+from .trajectory import Trajectory, car_trajectory, drone_trajectory, to_and_fro_trajectory
+
+T0_S = 1.0  # time of frame 0; leaves room for sub-frames before it
+WHITE_BALANCE = {"day": (1.0, 1.0, 1.0), "dusk": (1.25, 1.0, 0.75)}
+LABEL_COLUMNS = (
+    ["image", "sequence", "frame", "split", "scene_class", "indoor", "speed_mps", "vx_mps", "vy_mps", "vz_mps",
+     "yaw_rate_dps", "exposure_s", "blur_px_max", "n_subframes", "median_depth_m"]
+    + [f"e{r}{c}" for r in range(3) for c in range(4)]
+    + ["blur_kind", "psf_length_px", "psf_angle_deg", "gauss_sigma_px"]
+)
+
+
+def _version() -> str:
+    """The installed velnet version (or 'dev')."""
+    try:
+        from importlib.metadata import version
+
+        return version("velnet")
+    except Exception:
+        return "dev"
+
+
+@dataclass
+class SequenceContext:
+    """Everything shared by the frames of one sequence: class, speed range, trajectory, scene."""
+
+    index: int
+    scene_class: str
+    speed_range: tuple[float, float]
+    exposure_s: float
+    trajectory: Trajectory
+    scene: Scene
+
+
+def sequence_context(cfg: RenderConfig, seq: int) -> SequenceContext:
+    """Draw sequence `seq`'s class, speed range, exposure, trajectory and scene from (seed, seq)."""
+    rng = np.random.default_rng([cfg.seed, seq, 0])
+    # Draw in a fixed order whatever the preset, so presets share scenes and poses.
+    cls = cfg.scene_classes[int(rng.integers(len(cfg.scene_classes)))]
+    coupled = rng.random() < cfg.context_coupling
+    speed_range = SPEED_RANGES_MPS[cls] if coupled else tuple(cfg.global_speed_mps)
+    jitter = rng.uniform(-1, 1) * cfg.exposure_jitter
+    exposure = cfg.exposure_s * (1 + jitter)
+    duration = T0_S + cfg.frames_per_sequence / cfg.frame_rate_hz + 1.0
+    traj_rng = np.random.default_rng([cfg.seed, seq, 1])
+    scene_seed = [cfg.seed, 0, 2] if cfg.fixed_scene else [cfg.seed, seq, 2]
+    scene_rng = np.random.default_rng(scene_seed)
+    lane_x = build_scene(cls, np.random.default_rng(scene_seed), 0.0, 1.0).lane_x_m
+    pitch = math.radians(cfg.pitch_deg)
+    if cfg.motion == "drone":
+        traj = drone_trajectory(traj_rng, duration, speed_range)
+    elif cfg.motion == "to_and_fro":
+        traj = to_and_fro_trajectory(traj_rng, duration, speed_range, cfg.camera_height_m, pitch, lane_x)
+    else:
+        height = min(cfg.camera_height_m, 1.6) if cls == "indoor" else cfg.camera_height_m
+        traj = car_trajectory(traj_rng, duration, speed_range, cfg.speed_variation, cfg.max_curvature_per_m,
+                              height, pitch, lane_x)
+    z_lo, z_hi = traj.z_extent_m
+    if cfg.fixed_scene:
+        z_lo, z_hi = -60.0, 60.0
+    scene = build_scene(cls, scene_rng, z_lo - 40.0, z_hi + cfg.far_m)
+    return SequenceContext(seq, cls, speed_range, exposure, traj, scene)
+
+
+def _sensor(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator) -> np.ndarray:
+    """Linear radiance (H, W, 3) -> display-referred float in [0, 1]: gain, white balance, noise, gamma."""
+    wb = np.array(WHITE_BALANCE[cfg.illumination])
+    signal = np.clip(radiance.astype(np.float64) * 1.6 * cfg.gain * wb, 0, None)
+    sigma = cfg.gain * np.sqrt(cfg.read_noise ** 2 + cfg.shot_noise * signal / cfg.gain)
+    noisy = np.clip(signal + sigma * rng.standard_normal(signal.shape), 0, 1)
+    return noisy ** (1 / 2.2)
+
+
+def _quantise(display: np.ndarray) -> np.ndarray:
+    """Display-referred [0, 1] float to uint8."""
+    return np.clip(np.round(display * 255.0), 0, 255).astype(np.uint8)
+
+
+def _blur_extent_px(hit: Hit, cam: Camera, traj: Trajectory, t_a: float, t_b: float) -> np.ndarray:
+    """Per-pixel image displacement (H, W) in px of the scene point seen at the centre pose, between t_a and t_b."""
+    X = hit.points().reshape(-1, 3)
+    out = np.zeros(len(X))
+    uv = []
+    ok = np.ones(len(X), dtype=bool)
+    for t in (t_a, t_b):
+        R, p = traj.pose(t)
+        Xc = (X - p) @ R
+        ok &= Xc[:, 2] > 0.05
+        uv.append(cam.project(np.where(ok[:, None], Xc, 1.0)))
+    out[ok] = np.linalg.norm(uv[1][ok] - uv[0][ok], axis=1)
+    return out.reshape(hit.t_m.shape)
+
+
+def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np.ndarray, t_s: float,
+                   exposure_s: float) -> tuple[np.ndarray, dict]:
+    """Render linear radiance at time t_s integrated over the exposure; also blur/depth statistics."""
+    illum = cfg.illumination
+    R, p = ctx.trajectory.pose(t_s)
+    centre = cast(ctx.scene, cam, dirs, R, p, cfg.far_m)
+    zc = centre.t_m * (dirs[..., 2])
+    solid = centre.obj != SKY
+    median_depth = float(np.median(zc[solid])) if solid.any() else float("inf")
+    stats = {"median_depth_m": median_depth, "blur_px_max": 0.0, "n_subframes": 1}
+    if exposure_s <= 0:
+        return shade(ctx.scene, centre, cam, illum), stats
+    disp = _blur_extent_px(centre, cam, ctx.trajectory, t_s - exposure_s / 2, t_s + exposure_s / 2)
+    blur = float(disp.max())
+    n = int(min(cfg.max_subframes, max(1, math.ceil(blur / cfg.max_subframe_px))))
+    stats.update(blur_px_max=blur, n_subframes=n)
+    if n == 1:
+        return shade(ctx.scene, centre, cam, illum), stats
+    acc = np.zeros((cam.height, cam.width, 3), dtype=np.float64)
+    for k in range(n):
+        # Sub-frames at the centres of n equal slices of the (centred) exposure.
+        tk = t_s - exposure_s / 2 + (k + 0.5) / n * exposure_s
+        Rk, pk = ctx.trajectory.pose(tk)
+        acc += shade(ctx.scene, cast(ctx.scene, cam, dirs, Rk, pk, cfg.far_m), cam, illum)
+    return (acc / n).astype(np.float32), stats
+
+
+def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[np.ndarray, dict]:
+    """Render frame `frame` of sequence ctx: uint8 image (H, W, 3) and its label row."""
+    cam = Camera(cfg.width, cfg.height, cfg.fov_deg)
+    dirs = cam.ray_dirs()
+    rng = np.random.default_rng([cfg.seed, ctx.index, frame, 3])
+    t_s = T0_S + frame / cfg.frame_rate_hz
+    traj = ctx.trajectory
+    radiance, stats = _render_linear(ctx, cfg, cam, dirs, t_s, ctx.exposure_s)
+    vel_w = traj.velocity(t_s)
+    probe = {"blur_kind": "", "psf_length_px": "", "psf_angle_deg": "", "gauss_sigma_px": ""}
+    if cfg.frame_avg:
+        # Two successive sharp frames averaged after the camera pipeline, labels averaged (as the study).
+        t2 = t_s + 1.0 / cfg.frame_rate_hz
+        radiance2, _ = _render_linear(ctx, cfg, cam, dirs, t2, 0.0)
+        display = 0.5 * (_sensor(radiance, cfg, rng) + _sensor(radiance2, cfg, rng))
+        vel_w = 0.5 * (vel_w + traj.velocity(t2))
+        speed = 0.5 * (np.linalg.norm(traj.velocity(t_s)) + np.linalg.norm(traj.velocity(t2)))
+    else:
+        if cfg.blur_probe:
+            radiance, probe = _apply_probe_psf(radiance, cfg, rng)
+        display = _sensor(radiance, cfg, rng)
+        speed = float(np.linalg.norm(vel_w))
+    R, p = traj.pose(t_s)
+    E = extrinsic_from_pose(R, p)
+    v_cam = E[:3, :3] @ vel_w
+    row = {
+        "image": f"images/{ctx.index:04d}_{frame:04d}.png", "sequence": ctx.index, "frame": frame,
+        "scene_class": ctx.scene_class, "indoor": int(ctx.scene_class in INDOOR_CLASSES),
+        "speed_mps": float(speed), "vx_mps": float(v_cam[0]), "vy_mps": float(v_cam[1]), "vz_mps": float(v_cam[2]),
+        "yaw_rate_dps": math.degrees(traj.yaw_rate(t_s)), "exposure_s": ctx.exposure_s if not cfg.frame_avg else 0.0,
+        **stats,
+    }
+    for r in range(3):
+        for c in range(4):
+            row[f"e{r}{c}"] = float(E[r, c])
+    row.update(probe)
+    return _quantise(display), row
+
+
+def _apply_probe_psf(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator):
+    """Convolve a sharp frame with a motion or Gaussian PSF (or none) drawn for this frame."""
+    mix = np.array(cfg.blur_probe_mix, dtype=np.float64)
+    kind = ("motion", "gaussian", "none")[int(rng.choice(3, p=mix / mix.sum()))]
+    labels = {"blur_kind": kind, "psf_length_px": "", "psf_angle_deg": "", "gauss_sigma_px": ""}
+    if kind == "motion":
+        length = float(rng.choice(cfg.psf_lengths_px))
+        angle = float(rng.choice(cfg.psf_angles_deg))
+        radiance = convolve_image(radiance, linear_motion_psf(length, angle))
+        labels.update(psf_length_px=length, psf_angle_deg=angle)
+    elif kind == "gaussian":
+        sigma = float(rng.choice(cfg.gauss_sigmas_px))
+        radiance = convolve_image(radiance, gaussian_psf(sigma))
+        labels.update(gauss_sigma_px=sigma)
+    return radiance.astype(np.float32), labels
+
+
+def assign_splits(cfg: RenderConfig) -> dict[int, str]:
+    """Sequence id -> 'train' / 'val' / 'test', drawn from the seed; whole sequences only."""
+    n = cfg.n_sequences
+    order = np.random.default_rng([cfg.seed, 999]).permutation(n)
+    f_train, f_val, _ = cfg.split_fractions
+    n_val = int(round(f_val * n))
+    n_test = int(round((1 - f_train - f_val) * n))
+    if n >= 3:
+        n_val = max(n_val, 1 if f_val > 0 else 0)
+        n_test = max(n_test, 1 if f_train + f_val < 1 else 0)
+    n_train = n - n_val - n_test
+    splits = {}
+    for rank, s in enumerate(order):
+        splits[int(s)] = "train" if rank < n_train else ("val" if rank < n_train + n_val else "test")
+    return splits
+
+
+def _png_bytes(img: np.ndarray) -> bytes:
+    """Deterministic PNG encoding of a uint8 image."""
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG", optimize=False, compress_level=6)
+    return buf.getvalue()
+
+
+# Worker state: one sequence context cached, since tasks arrive grouped by sequence.
+_WORKER: dict = {}
+
+
+def _render_task(args: tuple) -> list[dict]:
+    """Render a run of frames of one sequence into the partial folder; return their label rows."""
+    cfg, partial, seq, frames = args
+    ctx = _WORKER.get("ctx")
+    if ctx is None or _WORKER.get("key") != (cfg, seq):
+        ctx = sequence_context(cfg, seq)
+        _WORKER.update(ctx=ctx, key=(cfg, seq))
+    rows = []
+    for frame in frames:
+        img, row = render_frame(cfg, ctx, frame)
+        name = f"{seq:04d}_{frame:04d}"
+        atomic_write_bytes(Path(partial) / "images" / f"{name}.png", _png_bytes(img))
+        atomic_write_json(Path(partial) / "rows" / f"{name}.json", row)
+        rows.append(row)
+    return rows
+
+
+def _worker_init() -> None:
+    """Keep each worker on one thread: parallelism comes from the processes."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+
+
+def check_output_dir(out: Path) -> None:
+    """Refuse an output folder that exists and is not empty, or whose parent is not writable."""
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ConfigError(f"--out {out} exists and is not an empty folder")
+    parent = out.resolve().parent
+    probe = parent
+    while not probe.exists():
+        probe = probe.parent
+    if not os.access(probe, os.W_OK):
+        raise ConfigError(f"--out {out}: {probe} is not writable")
+
+
+def render_dataset(cfg: RenderConfig, out: str | os.PathLike, workers: int = 1, progress: bool = True) -> dict:
+    """Render a whole dataset to `out` (images/, labels.csv, manifest.json); returns the manifest.
+
+    Work goes to `out.partial/` first; an interrupted render resumes from the frames
+    already there, and `out` appears only when every file is written.
+    """
+    from tqdm import tqdm
+
+    out = Path(out)
+    check_output_dir(out)
+    if workers < 1:
+        raise ConfigError(f"--workers must be at least 1, got {workers}")
+    partial = out.with_name(out.name + ".partial")
+    cfg_dict = render_config_dict(cfg)
+    stamp = partial / "config.json"
+    if partial.exists():
+        try:
+            same = json.loads(stamp.read_text()) == cfg_dict
+        except (OSError, ValueError):
+            same = False
+        if not same:
+            shutil.rmtree(partial)
+    (partial / "images").mkdir(parents=True, exist_ok=True)
+    (partial / "rows").mkdir(exist_ok=True)
+    atomic_write_json(stamp, cfg_dict)
+
+    done = {p.stem for p in (partial / "rows").glob("*.json")}
+    tasks = []
+    chunk = 5
+    for s in range(cfg.n_sequences):
+        todo = [f for f in range(cfg.frames_per_sequence) if f"{s:04d}_{f:04d}" not in done]
+        for k in range(0, len(todo), chunk):
+            tasks.append((cfg, str(partial), s, todo[k:k + chunk]))
+    bar = tqdm(total=cfg.n_frames, initial=len(done), desc=f"render {cfg.preset}", unit="frame",
+               disable=not progress, dynamic_ncols=True)
+    if workers == 1 or len(tasks) <= 1:
+        for t in tasks:
+            bar.update(len(_render_task(t)))
+    else:
+        with mp.get_context("spawn").Pool(workers, initializer=_worker_init) as pool:
+            for rows in pool.imap_unordered(_render_task, tasks):
+                bar.update(len(rows))
+    bar.close()
+    return _finalise(cfg, cfg_dict, partial, out)
+
+
+def _finalise(cfg: RenderConfig, cfg_dict: dict, partial: Path, out: Path) -> dict:
+    """Write labels.csv and manifest.json into the partial folder, then rename it to `out`."""
+    splits = assign_splits(cfg)
+    rows = []
+    for s in range(cfg.n_sequences):
+        for f in range(cfg.frames_per_sequence):
+            row = json.loads((partial / "rows" / f"{s:04d}_{f:04d}.json").read_text())
+            row["split"] = splits[s]
+            rows.append(row)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=LABEL_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    for row in rows:
+        w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+    atomic_write_text(partial / "labels.csv", buf.getvalue())
+    shutil.rmtree(partial / "rows")
+    (partial / "config.json").unlink()
+    files = {}
+    for p in sorted((partial / "images").glob("*.png")) + [partial / "labels.csv"]:
+        files[p.relative_to(partial).as_posix()] = hashlib.sha256(p.read_bytes()).hexdigest()
+    counts = {k: sum(1 for r in rows if r["split"] == k) for k in ("train", "val", "test")}
+    manifest = {
+        "format": "velnet-dataset/1", "velnet_version": _version(), "source": "render", "preset": cfg.preset,
+        "seed": cfg.seed, "config": cfg_dict, "n_frames": len(rows), "n_sequences": cfg.n_sequences,
+        "split_frames": counts, "size": [cfg.width, cfg.height], "files": files,
+    }
+    atomic_write_json(partial / "manifest.json", manifest)
+    if out.exists():
+        out.rmdir()
+    os.replace(partial, out)
+    return manifest
+
+
+def summarise(manifest: dict, labels_csv: str | os.PathLike) -> str:
+    """A few lines describing a dataset: frames, splits, speed and blur ranges."""
+    import pandas as pd
+
+    df = pd.read_csv(labels_csv)
+    lines = [
+        f"{manifest['n_frames']} frames in {manifest['n_sequences']} sequences "
+        f"({', '.join(f'{k} {v}' for k, v in manifest['split_frames'].items())}), "
+        f"{manifest['size'][0]}x{manifest['size'][1]} px, preset {manifest['preset']}",
+        f"speed_mps    min {df.speed_mps.min():.2f}  mean {df.speed_mps.mean():.2f}  max {df.speed_mps.max():.2f}",
+        f"blur_px_max  min {df.blur_px_max.min():.2f}  mean {df.blur_px_max.mean():.2f}  max {df.blur_px_max.max():.2f}",
+        "scene_class  " + ", ".join(f"{k} {v}" for k, v in df.scene_class.value_counts().sort_index().items()),
+    ]
+    return "\n".join(lines)

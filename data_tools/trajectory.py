@@ -1,0 +1,128 @@
+"""Smooth camera trajectories sampled on a fine time grid: car, drone, to-and-fro.
+
+Every trajectory gives, at any time t (s), the camera centre (m), camera-to-world
+rotation, world-frame velocity (m/s) and yaw rate (rad/s). Poses are integrated
+from the velocity profile, so positions and velocity agree by construction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .poses import camera_to_world_rotation
+
+GRID_DT_S = 0.001
+
+
+def _cumtrapz(y: np.ndarray, dt: float) -> np.ndarray:
+    """Cumulative trapezoidal integral along axis 0, starting at 0."""
+    out = np.zeros_like(y)
+    out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * dt, axis=0)
+    return out
+
+
+@dataclass
+class Trajectory:
+    """A trajectory tabulated on a uniform time grid; query with linear interpolation."""
+
+    t_s: np.ndarray  # (n,)
+    position_m: np.ndarray  # (n, 3) world
+    velocity_mps: np.ndarray  # (n, 3) world
+    yaw_rad: np.ndarray
+    pitch_rad: np.ndarray
+    roll_rad: np.ndarray
+    yaw_rate_rps: np.ndarray
+
+    def _interp(self, arr: np.ndarray, t: float) -> np.ndarray:
+        """Linear interpolation of a tabulated quantity at time t."""
+        i = np.clip((t - self.t_s[0]) / GRID_DT_S, 0, len(self.t_s) - 1.000001)
+        i0 = int(np.floor(i))
+        f = i - i0
+        return arr[i0] * (1 - f) + arr[i0 + 1] * f
+
+    def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(camera-to-world rotation (3, 3), camera centre (3,)) at time t."""
+        R = camera_to_world_rotation(float(self._interp(self.yaw_rad, t)), float(self._interp(self.pitch_rad, t)),
+                                     float(self._interp(self.roll_rad, t)))
+        return R, self._interp(self.position_m, t)
+
+    def velocity(self, t: float) -> np.ndarray:
+        """World-frame velocity (3,) in m/s at time t."""
+        return self._interp(self.velocity_mps, t)
+
+    def yaw_rate(self, t: float) -> float:
+        """Yaw rate in rad/s at time t."""
+        return float(self._interp(self.yaw_rate_rps, t))
+
+    @property
+    def z_extent_m(self) -> tuple[float, float]:
+        """Smallest and largest world z visited."""
+        return float(self.position_m[:, 2].min()), float(self.position_m[:, 2].max())
+
+
+def _grid(duration_s: float) -> np.ndarray:
+    """Uniform time grid from 0 to duration_s."""
+    return np.arange(int(np.ceil(duration_s / GRID_DT_S)) + 2) * GRID_DT_S
+
+
+def _speed_profile(rng, t, lo, hi, variation):
+    """Smooth speed in [lo, hi]: a mean plus a sinusoid of relative amplitude `variation`."""
+    amp = min(variation * (hi - lo) * rng.uniform(0.3, 1.0), (hi - lo) / 2)
+    v0 = rng.uniform(lo + amp, hi - amp) if hi - lo > 2 * amp else 0.5 * (lo + hi)
+    omega = 2 * np.pi / rng.uniform(4.0, 12.0)
+    phase = rng.uniform(0, 2 * np.pi)
+    return v0 + amp * np.sin(omega * t + phase)
+
+
+def car_trajectory(rng, duration_s, speed_range, variation, max_curvature, height_m, pitch_rad, lane_x_m):
+    """Planar driving: smooth speed profile, gentle yaw (curvature times speed), no roll."""
+    t = _grid(duration_s)
+    v = _speed_profile(rng, t, *speed_range, variation)
+    kappa = max_curvature * rng.uniform(0, 1) * np.sin(2 * np.pi / rng.uniform(5.0, 15.0) * t + rng.uniform(0, 6.3))
+    yaw_rate = kappa * v
+    yaw = _cumtrapz(yaw_rate, GRID_DT_S)
+    vel = np.stack([v * np.sin(yaw), np.zeros_like(v), v * np.cos(yaw)], axis=1)
+    pos = _cumtrapz(vel, GRID_DT_S) + np.array([lane_x_m, height_m, 0.0])
+    zeros = np.zeros_like(t)
+    return Trajectory(t, pos, vel, yaw, zeros + pitch_rad, zeros, yaw_rate)
+
+
+def drone_trajectory(rng, duration_s, speed_range, height_m=1.5):
+    """3-D flight: a sum of sinusoids per axis scaled to a peak speed; tilt follows acceleration."""
+    t = _grid(duration_s)
+    vel = np.zeros((len(t), 3))
+    for axis, scale in ((0, 1.0), (1, 0.4), (2, 1.0)):
+        for _ in range(3):
+            vel[:, axis] += scale * rng.uniform(0.2, 1.0) * np.sin(2 * np.pi / rng.uniform(2.0, 8.0) * t
+                                                                   + rng.uniform(0, 6.3))
+    peak = rng.uniform(max(speed_range[0], 0.2), max(speed_range[1], 0.2))
+    vel *= peak / np.linalg.norm(vel, axis=1).max()
+    pos = _cumtrapz(vel, GRID_DT_S)
+    pos -= pos.mean(axis=0)
+    pos += np.array([rng.uniform(-2, 2), height_m, rng.uniform(-2, 2)])
+    yaw = rng.uniform(0, 2 * np.pi) + 0.4 * np.sin(2 * np.pi / rng.uniform(6.0, 12.0) * t + rng.uniform(0, 6.3))
+    yaw_rate = np.gradient(yaw, GRID_DT_S)
+    acc = np.gradient(vel, GRID_DT_S, axis=0)
+    # A multirotor tilts into its acceleration: forward acceleration pitches the nose down.
+    fwd = acc[:, 0] * np.sin(yaw) + acc[:, 2] * np.cos(yaw)
+    lat = acc[:, 0] * np.cos(yaw) - acc[:, 2] * np.sin(yaw)
+    pitch = np.clip(np.arctan(fwd / 9.81), -0.35, 0.35)
+    roll = np.clip(np.arctan(lat / 9.81), -0.35, 0.35)
+    return Trajectory(t, pos, vel, yaw, pitch, roll, yaw_rate)
+
+
+def to_and_fro_trajectory(rng, duration_s, speed_range, height_m, pitch_rad, lane_x_m):
+    """Linear motion back and forth along the road: v(t) = A cos(w t + phi); only the speed varies."""
+    t = _grid(duration_s)
+    A = rng.uniform(*speed_range)
+    omega = 2 * np.pi / rng.uniform(4.0, 10.0)
+    phase = rng.uniform(0, 2 * np.pi)
+    v = A * np.cos(omega * t + phase)
+    vel = np.stack([np.zeros_like(v), np.zeros_like(v), v], axis=1)
+    pos = _cumtrapz(vel, GRID_DT_S)
+    pos[:, 2] -= pos[:, 2].mean()
+    pos += np.array([lane_x_m, height_m, 0.0])
+    zeros = np.zeros_like(t)
+    return Trajectory(t, pos, vel, zeros, zeros + pitch_rad, zeros, zeros)

@@ -1,0 +1,34 @@
+"""Tests of the typed config loader: unknown keys, wrong types, overrides."""
+
+import pytest
+
+from data_tools.config import ConfigError, apply_overrides, from_dict, parse_value
+from data_tools.presets import RenderConfig, preset_config
+
+
+def test_defaults_and_partial_dict():
+    cfg = from_dict(RenderConfig, {"width": 64, "global_speed_mps": [1, 2]})
+    assert cfg.width == 64 and cfg.height == 128 and cfg.global_speed_mps == (1.0, 2.0)
+
+
+@pytest.mark.parametrize("data, key", [
+    ({"widht": 64}, "widht"),
+    ({"width": "64"}, "width"),
+    ({"width": 6.5}, "width"),
+    ({"frame_avg": 1}, "frame_avg"),
+    ({"global_speed_mps": [1, 2, 3]}, "global_speed_mps"),
+    ({"scene_classes": ["mars"]}, "scene_classes"),
+    ({"context_coupling": 1.5}, "context_coupling"),
+])
+def test_rejections_name_the_key(data, key):
+    with pytest.raises(ConfigError, match=key):
+        from_dict(RenderConfig, data)
+
+
+def test_overrides():
+    d = apply_overrides({"train": {"lr": 0.1}}, ["train.lr=3e-4", "train.name=abc", "model.width=0.5"])
+    assert d == {"train": {"lr": 3e-4, "name": "abc"}, "model": {"width": 0.5}}
+    assert parse_value("[1, 2]") == [1, 2] and parse_value("true") is True
+    with pytest.raises(ConfigError):
+        apply_overrides({}, ["novalue"])
+    assert preset_config("dusk").illumination == "dusk"

@@ -1,0 +1,216 @@
+"""Tests of the renderer: ground truth consistency, blur physics, determinism, presets, bad input."""
+
+import hashlib
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from PIL import Image
+
+from data_tools.metrics import gradient_blur_metric
+from data_tools.poses import velocities_from_extrinsics
+from data_tools.presets import PRESETS, preset_config
+from data_tools.render import LABEL_COLUMNS, render_dataset, render_frame, sequence_context
+from velnet.cli import main
+
+SMALL = {"width": 64, "height": 64}
+
+
+def _extrinsics(df):
+    """(N, 3, 4) extrinsics from a labels frame."""
+    return df[[f"e{r}{c}" for r in range(3) for c in range(4)]].to_numpy().reshape(-1, 3, 4)
+
+
+def test_speed_from_extrinsics_matches_labels(tmp_path):
+    cfg = preset_config("blurred", {**SMALL, "n_sequences": 3, "frames_per_sequence": 12, "speed_variation": 0.0})
+    render_dataset(cfg, tmp_path / "d", progress=False)
+    df = pd.read_csv(tmp_path / "d" / "labels.csv")
+    for _, seq in df.groupby("sequence"):
+        seq = seq.sort_values("frame")
+        speed = np.linalg.norm(velocities_from_extrinsics(_extrinsics(seq), 1 / cfg.frame_rate_hz), axis=1)
+        np.testing.assert_allclose(speed, seq.speed_mps.to_numpy(), rtol=0.01)
+        # The camera-frame velocity has the labelled speed.
+        v = seq[["vx_mps", "vy_mps", "vz_mps"]].to_numpy()
+        np.testing.assert_allclose(np.linalg.norm(v, axis=1), seq.speed_mps, rtol=1e-6)
+
+
+def _frame(preset, **over):
+    """Render frame 3 of sequence 0 for a preset with overrides; returns (image, labels)."""
+    cfg = preset_config(preset, {**SMALL, "n_sequences": 1, "frames_per_sequence": 4, "seed": 3,
+                                 "scene_classes": ("residential",), **over})
+    return render_frame(cfg, sequence_context(cfg, 0), 3)
+
+
+def test_blur_grows_with_speed_times_exposure():
+    blur = {}
+    for v in (4.0, 8.0, 16.0):
+        for e in (0.005, 0.01):
+            _, row = _frame("blurred", global_speed_mps=(v, v), context_coupling=0.0, speed_variation=0.0,
+                            exposure_s=e)
+            blur[v * e] = row["blur_px_max"]
+    keys = sorted(blur)
+    values = [blur[k] for k in keys]
+    assert all(a <= b + 1e-9 for a, b in zip(values, values[1:])), blur
+    # Blur is proportional to the distance travelled during the exposure.
+    assert blur[0.16] / blur[0.04] == pytest.approx(4.0, rel=0.15)
+
+
+def test_sharp_has_higher_gradient_metric_than_blurred():
+    # The metric reads the strongest edges, which at low resolution are distant ones near the focus
+    # of expansion where forward-motion blur is small; so the margin is a few percent, not the
+    # study's 13 % at 1242 px. Same scenes and poses, sharp vs 30 ms exposure.
+    ratios = []
+    for cls, v in (("rural", 20.0), ("residential", 12.0)):
+        over = dict(width=96, height=96, n_sequences=4, frames_per_sequence=4, scene_classes=(cls,),
+                    global_speed_mps=(v, v), context_coupling=0.0, exposure_s=0.03)
+        cs, cb = preset_config("sharp", {**over, "exposure_s": 0.0}), preset_config("blurred", over)
+        for s in range(4):
+            a, _ = render_frame(cs, sequence_context(cs, s), 2)
+            b, row = render_frame(cb, sequence_context(cb, s), 2)
+            assert row["blur_px_max"] > 5
+            ratios.append(gradient_blur_metric(a) / gradient_blur_metric(b))
+    assert min(ratios) > 0.999 and np.mean(ratios) > 1.01, ratios
+
+
+def test_blur_is_radial_and_depth_dependent():
+    over = dict(global_speed_mps=(15.0, 15.0), context_coupling=0.0, exposure_s=0.03, width=96, height=96,
+                speed_variation=0.0, max_curvature_per_m=0.0, pitch_deg=0.0)
+    sharp, _ = _frame("sharp", **{**over, "exposure_s": 0.0})
+    blurred, _ = _frame("blurred", **over)
+    diff = np.abs(sharp.astype(float) - blurred.astype(float)).mean(axis=2)
+    centre = diff[36:60, 36:60].mean()
+    border = np.concatenate([diff[:, :12].ravel(), diff[:, -12:].ravel(), diff[-12:, :].ravel()]).mean()
+    # Under forward motion the focus of expansion (centre, far away) stays sharp; the near periphery smears.
+    assert border > 2 * centre
+
+
+def test_zero_speed_identical_to_sharp():
+    over = dict(global_speed_mps=(0.0, 0.0), context_coupling=0.0)
+    sharp, _ = _frame("sharp", **over)
+    blurred, row = _frame("blurred", **over)
+    assert row["speed_mps"] == 0.0 and row["n_subframes"] == 1
+    assert np.abs(sharp.astype(int) - blurred.astype(int)).max() <= 2
+
+
+def test_determinism_across_workers_and_manifest(tmp_path):
+    cfg = preset_config("blurred", {"width": 32, "height": 32, "n_sequences": 3, "frames_per_sequence": 6})
+    render_dataset(cfg, tmp_path / "a", workers=1, progress=False)
+    render_dataset(cfg, tmp_path / "b", workers=2, progress=False)
+    ma = json.loads((tmp_path / "a" / "manifest.json").read_text())
+    mb = json.loads((tmp_path / "b" / "manifest.json").read_text())
+    assert ma["files"] == mb["files"] and len(ma["files"]) == 19
+    for name, sha in ma["files"].items():
+        assert hashlib.sha256((tmp_path / "b" / name).read_bytes()).hexdigest() == sha
+
+
+def test_labels_columns_and_sequence_splits(tiny_dataset):
+    df = pd.read_csv(tiny_dataset / "labels.csv")
+    assert list(df.columns) == LABEL_COLUMNS
+    assert len(df) == 48 and df.image.map(lambda p: (tiny_dataset / p).is_file()).all()
+    assert (df.groupby("sequence").split.nunique() == 1).all()
+    assert set(df.split) == {"train", "val", "test"}
+    assert np.isfinite(df[["speed_mps", "blur_px_max", "median_depth_m"]].to_numpy()).all()
+    img = Image.open(tiny_dataset / df.image[0])
+    assert img.size == (48, 48) and img.mode == "RGB"
+
+
+@pytest.mark.parametrize("preset", list(PRESETS))
+def test_every_preset_renders(preset):
+    img, row = _frame(preset, scene_classes=preset_config(preset).scene_classes)
+    assert img.shape == (64, 64, 3) and img.dtype == np.uint8 and img.std() > 5
+    assert set(row) | {"split"} == set(LABEL_COLUMNS)
+    if preset == "blur_probe":
+        assert row["blur_kind"] in ("motion", "gaussian", "none")
+    if preset == "drone":
+        assert row["speed_mps"] <= 2.0 + 1e-9
+
+
+def test_context_coupling():
+    def speeds(coupling):
+        cfg = preset_config("blurred", {**SMALL, "n_sequences": 40, "context_coupling": coupling,
+                                        "scene_classes": ("highway", "campus")})
+        out = {"highway": [], "campus": []}
+        for s in range(40):
+            ctx = sequence_context(cfg, s)
+            out[ctx.scene_class].append(np.linalg.norm(ctx.trajectory.velocity(1.0)))
+        return {k: np.mean(v) for k, v in out.items()}
+    coupled, uncoupled = speeds(1.0), speeds(0.0)
+    assert coupled["highway"] > 15 > 6 > coupled["campus"]
+    assert abs(uncoupled["highway"] - uncoupled["campus"]) < 8
+
+
+def test_resume_of_partial_render(tmp_path):
+    cfg = preset_config("sharp", {"width": 32, "height": 32, "n_sequences": 2, "frames_per_sequence": 5})
+    render_dataset(cfg, tmp_path / "full", progress=False)
+    # Simulate an interrupted render: a partial folder holding some finished frames.
+    import shutil
+    partial = tmp_path / "cut.partial"
+    render_dataset(cfg, tmp_path / "cut", progress=False)
+    shutil.move(tmp_path / "cut", partial)
+    (partial / "rows").mkdir()
+    (partial / "config.json").write_text(json.dumps(__import__("data_tools.presets", fromlist=["x"])
+                                                    .render_config_dict(cfg)))
+    for p in list((partial / "images").glob("0001_*.png")):
+        p.unlink()
+    (partial / "labels.csv").unlink()
+    (partial / "manifest.json").unlink()
+    df = pd.read_csv(tmp_path / "full" / "labels.csv")
+    for _, r in df[df.sequence == 0].iterrows():
+        row = {k: (None if pd.isna(v) else v) for k, v in r.items() if k != "split"}
+        row = {k: ("" if v is None else (v.item() if hasattr(v, "item") else v)) for k, v in row.items()}
+        (partial / "rows" / f"0000_{int(r.frame):04d}.json").write_text(json.dumps(row))
+    render_dataset(cfg, tmp_path / "cut", progress=False)
+    assert not partial.exists()
+    a = json.loads((tmp_path / "full" / "manifest.json").read_text())["files"]
+    b = json.loads((tmp_path / "cut" / "manifest.json").read_text())["files"]
+    assert {k: v for k, v in a.items() if k != "labels.csv"} == {k: v for k, v in b.items() if k != "labels.csv"}
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["render", "nope"], "unknown preset"),
+    (["render", "blurred", "--size", "0x0"], "width"),
+    (["render", "blurred", "--size", "20000x20000"], "larger than"),
+    (["render", "blurred", "--size", "abc"], "WxH"),
+    (["render", "blurred", "--n-sequences", "-2"], "n_sequences"),
+    (["render", "blurred", "--frames-per-sequence", "0"], "frames_per_sequence"),
+    (["render", "blurred", "--set", "bogus_key=1"], "bogus_key"),
+    (["render", "blurred", "--set", "exposure_s=fast"], "exposure_s"),
+    (["render", "blurred", "--workers", "0"], "workers"),
+])
+def test_bad_render_input(tmp_path, capsys, argv, needle):
+    out = tmp_path / "out"
+    rc = main(argv + ["--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and needle in err and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert not out.exists() and not (tmp_path / "out.partial").exists()
+
+
+def test_non_empty_or_unwritable_out(tmp_path, capsys):
+    out = tmp_path / "full"
+    out.mkdir()
+    (out / "keep.txt").write_text("user data")
+    assert main(["render", "sharp", "--out", str(out), "--quiet"]) == 2
+    assert "not an empty folder" in capsys.readouterr().err
+    assert (out / "keep.txt").read_text() == "user data" and len(list(out.iterdir())) == 1
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        import os
+        if os.access(locked, os.W_OK):  # root ignores permission bits
+            pytest.skip("running as a user who can write anywhere")
+        assert main(["render", "sharp", "--out", str(locked / "d"), "--quiet"]) == 2
+    finally:
+        locked.chmod(0o700)
+
+
+def test_render_cli_writes_dataset(tmp_path, capsys):
+    out = tmp_path / "ok"
+    rc = main(["render", "sharp", "--out", str(out), "--n-sequences", "3", "--frames-per-sequence", "2",
+               "--size", "40x32", "--seed", "5", "--quiet"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert str(out) in text and "6 frames in 3 sequences" in text
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["seed"] == 5 and m["size"] == [40, 32] and m["config"]["exposure_s"] == 0.0
