@@ -48,6 +48,63 @@ def _cmd_render(args) -> int:
     return 0
 
 
+def _train_overrides(args) -> list[str]:
+    """--set items plus the quick flags, as section.key=value strings (flags win)."""
+    sets = list(args.set or [])
+    flag_keys = {"data": "data.path", "out": None, "epochs": "train.epochs", "batch_size": "train.batch_size",
+                 "width": "model.width", "precision": "train.precision", "seed": "train.seed"}
+    for attr, key in flag_keys.items():
+        v = getattr(args, attr, None)
+        if v is None or key is None:
+            continue
+        sets.append(f"{key}={json.dumps(v)}")
+    if getattr(args, "image_size", None):
+        w, h = args.image_size
+        sets += [f"data.image_width={w}", f"data.image_height={h}"]
+    if getattr(args, "out", None):
+        from pathlib import Path
+
+        p = Path(args.out)
+        sets += [f"train.out_dir={json.dumps(str(p.parent))}", f"train.name={json.dumps(p.name)}"]
+    return sets
+
+
+def _cmd_train(args) -> int:
+    """velnet train [CONFIG] [--set ...] [--resume]"""
+    from .config import load_config
+    from .train import summary_json, train
+
+    cfg = load_config(args.config, _train_overrides(args))
+    summary = train(cfg, resume=args.resume, progress=not args.quiet)
+    if summary:
+        print(summary_json(summary))
+    return 0
+
+
+def _cmd_evaluate(args) -> int:
+    """velnet evaluate --checkpoint CKPT --data DIR [--split test]"""
+    from .train import evaluate_checkpoint, summary_json
+
+    print(summary_json(evaluate_checkpoint(args.checkpoint, args.data, args.split, args.out)))
+    return 0
+
+
+def _cmd_predict(args) -> int:
+    """velnet predict IMAGE ... --checkpoint CKPT [--json]; exit 2 if any image failed."""
+    from .predict import predict_images
+
+    results = predict_images(args.images, args.checkpoint)
+    if args.json:
+        print(json.dumps([{"path": r.path, "speed_mps": r.speed_mps, **({"error": r.error} if r.error else {})}
+                          for r in results], indent=2))
+    for r in results:
+        if r.error:
+            print(f"velnet: error: {r.error}", file=sys.stderr)
+        elif not args.json:
+            print(f"{r.path}  {r.speed_mps:.3f}")
+    return EXIT_USAGE if any(r.error for r in results) else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser with one subcommand per library entry point."""
     p = _Parser(prog="velnet", description="Ego-velocity from single images: render, train, probe, report.")
@@ -64,6 +121,34 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override any render config key")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_render)
+
+    t = sub.add_parser("train", help="train the VGG16 velocity regressor on a dataset folder")
+    t.add_argument("config", nargs="?", help="experiment TOML with [data], [model], [train] sections")
+    t.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
+    t.add_argument("--resume", action="store_true", help="continue from RUN_DIR/last.pt")
+    t.add_argument("--data", help="dataset folder (data.path)")
+    t.add_argument("--out", help="run folder (train.out_dir/train.name)")
+    t.add_argument("--epochs", type=int)
+    t.add_argument("--batch-size", type=int, dest="batch_size")
+    t.add_argument("--width", type=float, help="VGG width multiplier (1.0 = the study's VGG16)")
+    t.add_argument("--image-size", type=_size, dest="image_size", help="network input WxH")
+    t.add_argument("--precision", choices=["fp32", "bf16"])
+    t.add_argument("--seed", type=int)
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=_cmd_train)
+
+    e = sub.add_parser("evaluate", help="metrics of a checkpoint on a dataset split")
+    e.add_argument("--checkpoint", required=True)
+    e.add_argument("--data", required=True)
+    e.add_argument("--split", default="test")
+    e.add_argument("--out", help="where to write the metrics JSON (default: beside the checkpoint)")
+    e.set_defaults(func=_cmd_evaluate)
+
+    pr = sub.add_parser("predict", help="predict the speed (m/s) of images")
+    pr.add_argument("images", nargs="+")
+    pr.add_argument("--checkpoint", required=True)
+    pr.add_argument("--json", action="store_true")
+    pr.set_defaults(func=_cmd_predict)
     return p
 
 

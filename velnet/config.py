@@ -1,0 +1,116 @@
+"""velnet's training configuration: [data], [model] and [train] sections as frozen dataclasses.
+
+A TOML file lists only what it changes; `--set train.lr=3e-4` overrides any key.
+The resolved config is written beside every output as config.json.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from data_tools.config import ConfigError, apply_overrides, from_dict, load_toml, to_dict
+
+OPTIMIZERS = ("sgd", "adamw")
+SCHEDULES = ("cosine", "step", "constant")
+PRECISIONS = ("fp32", "bf16")
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Which dataset folder to train on, the network input size, and blur-safe augmentation."""
+
+    path: str = "data/blurred"
+    image_width: int = 64
+    image_height: int = 64
+    target: str = "speed_mps"
+    hflip: bool = True  # safe: a mirrored scene has the same speed and mirrored, still physical, blur
+    brightness: float = 0.1  # safe: photometric jitter leaves blur geometry alone
+    contrast: float = 0.1
+
+    def validate(self) -> None:
+        """Check sizes and jitter amounts."""
+        if self.image_width < 8 or self.image_height < 8:
+            raise ConfigError(f"data.image_width/height: at least 8 px, got {self.image_width}x{self.image_height}")
+        if not 0 <= self.brightness < 1 or not 0 <= self.contrast < 1:
+            raise ConfigError("data.brightness, data.contrast: must be in [0, 1)")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """VGG16 regressor: width multiplier, batch norm, dropout, optional local ImageNet weights."""
+
+    width: float = 0.25  # 1.0 is torchvision's VGG16 exactly
+    batch_norm: bool = True  # vgg16_bn; training from scratch without it is fragile
+    dropout: float = 0.5
+    pretrained: str = ""  # path to a torchvision-format ImageNet VGG16 state_dict; never downloaded
+
+    def validate(self) -> None:
+        """Check the width multiplier and dropout."""
+        if not 0 < self.width <= 1.0:
+            raise ConfigError(f"model.width: must be in (0, 1], got {self.width}")
+        if not 0 <= self.dropout < 1:
+            raise ConfigError(f"model.dropout: must be in [0, 1), got {self.dropout}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation, precision, determinism and where the run is written."""
+
+    name: str = "velocity"
+    out_dir: str = "runs"
+    epochs: int = 8
+    batch_size: int = 32
+    optimizer: str = "adamw"
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    momentum: float = 0.9  # SGD only
+    schedule: str = "cosine"
+    warmup_epochs: int = 0
+    precision: str = "bf16"
+    channels_last: bool = True
+    seed: int = 0
+    deterministic: bool = True
+    normalize_targets: bool = True
+    threads: int = 0  # 0: torch's default
+    max_steps_per_epoch: int = 0  # 0: the whole training split every epoch
+
+    def validate(self) -> None:
+        """Check choices and ranges, naming the key."""
+        if self.optimizer not in OPTIMIZERS:
+            raise ConfigError(f"train.optimizer: one of {', '.join(OPTIMIZERS)}, got '{self.optimizer}'")
+        if self.schedule not in SCHEDULES:
+            raise ConfigError(f"train.schedule: one of {', '.join(SCHEDULES)}, got '{self.schedule}'")
+        if self.precision not in PRECISIONS:
+            raise ConfigError(f"train.precision: one of {', '.join(PRECISIONS)}, got '{self.precision}'")
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ConfigError("train.epochs, train.batch_size: must be at least 1")
+        if self.lr <= 0:
+            raise ConfigError(f"train.lr: must be positive, got {self.lr}")
+        if not self.name or "/" in self.name:
+            raise ConfigError(f"train.name: a plain folder name, got '{self.name}'")
+
+
+@dataclass(frozen=True)
+class Config:
+    """A training run: data, model and train sections."""
+
+    data: DataConfig = field(default_factory=DataConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+def load_config(path: str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Config from an optional TOML file plus `section.key=value` overrides."""
+    data = load_toml(path) if path else {}
+    data = apply_overrides(data, overrides)
+    return from_dict(Config, data)
+
+
+def config_from_dict(data: dict) -> Config:
+    """Config from a nested dict (e.g. a checkpoint's)."""
+    return from_dict(Config, data)
+
+
+def config_to_dict(cfg) -> dict:
+    """Plain nested dict of any config dataclass."""
+    return to_dict(cfg)

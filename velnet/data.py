@@ -1,0 +1,136 @@
+"""Dataset folders (images/, labels.csv, manifest.json) loaded into memory as uint8 tensors.
+
+Splits are by sequence, as written by the renderer or the importers. Images are
+resized to the network input only when they differ from it; every image of a run
+goes through the same resize, so blur in pixels keeps one scale per run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+import torch.nn.functional as F
+from PIL import Image
+
+from .errors import VelnetError
+
+MIN_SIDE_PX = 8
+MAX_PIXELS = 40_000_000
+
+
+@dataclass
+class Split:
+    """One split in memory: images (N, 3, H, W) uint8, targets (N,) float32, label rows."""
+
+    images: torch.Tensor
+    targets: torch.Tensor
+    labels: pd.DataFrame
+
+    def __len__(self) -> int:
+        """Number of frames."""
+        return len(self.targets)
+
+
+def read_labels(root: str | os.PathLike) -> pd.DataFrame:
+    """labels.csv of a dataset folder, with a clear error for a missing or non-dataset folder."""
+    root = Path(root)
+    if not (root / "labels.csv").is_file():
+        raise VelnetError(f"{root} is not a velnet dataset folder (no labels.csv); make one with 'velnet render'")
+    df = pd.read_csv(root / "labels.csv")
+    for col in ("image", "sequence", "split"):
+        if col not in df.columns:
+            raise VelnetError(f"{root}/labels.csv has no '{col}' column")
+    return df
+
+
+def read_manifest(root: str | os.PathLike) -> dict:
+    """manifest.json of a dataset folder ({} when absent)."""
+    p = Path(root) / "manifest.json"
+    return json.loads(p.read_text()) if p.is_file() else {}
+
+
+def to_rgb_float(img: Image.Image) -> np.ndarray:
+    """Any PIL image (RGB, RGBA, L, LA, P, I;16, I, F) -> float32 RGB (H, W, 3) in [0, 1]."""
+    if img.mode in ("I;16", "I;16B", "I;16L", "I"):
+        a = np.asarray(img, dtype=np.float64)
+        scale = 65535.0 if img.mode != "I" or a.max() > 255 else 255.0
+        a = np.clip(a / scale, 0, 1)
+        return np.repeat(a[..., None], 3, axis=2).astype(np.float32)
+    if img.mode == "F":
+        a = np.asarray(img, dtype=np.float64)
+        a = np.clip(a / (255.0 if a.max() > 1 else 1.0), 0, 1)
+        return np.repeat(a[..., None], 3, axis=2).astype(np.float32)
+    if img.mode != "RGB":
+        img = img.convert("RGBA").convert("RGB") if img.mode in ("P", "LA", "PA") else img.convert("RGB")
+    return np.asarray(img, dtype=np.float32) / 255.0
+
+
+def load_image(path: str | os.PathLike) -> np.ndarray:
+    """Read an image file as float32 RGB (H, W, 3) in [0, 1]; VelnetError names what is wrong."""
+    import warnings
+
+    p = Path(path)
+    if not p.exists():
+        raise VelnetError(f"{p}: file not found")
+    if not p.is_file():
+        raise VelnetError(f"{p}: not a file")
+    if p.stat().st_size == 0:
+        raise VelnetError(f"{p}: empty file")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            with Image.open(p) as im:
+                w, h = im.size
+                if w * h > MAX_PIXELS:
+                    raise VelnetError(f"{p}: {w}x{h} is too large (over {MAX_PIXELS} pixels)")
+                im.load()
+                arr = to_rgb_float(im)
+    except VelnetError:
+        raise
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning):
+        raise VelnetError(f"{p}: image too large (decompression bomb guard)") from None
+    except Exception as exc:
+        raise VelnetError(f"{p}: not a readable image ({type(exc).__name__})") from None
+    if arr.shape[0] < MIN_SIDE_PX or arr.shape[1] < MIN_SIDE_PX:
+        raise VelnetError(f"{p}: {arr.shape[1]}x{arr.shape[0]} is too small (at least {MIN_SIDE_PX}x{MIN_SIDE_PX})")
+    return arr
+
+
+def resize_batch(x: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:
+    """Resize float (N, 3, H, W) to size_hw with antialiased bilinear interpolation (no-op when equal)."""
+    if tuple(x.shape[-2:]) == tuple(size_hw):
+        return x
+    return F.interpolate(x, size=size_hw, mode="bilinear", antialias=True, align_corners=False)
+
+
+def image_to_input(arr: np.ndarray, size_hw: tuple[int, int]) -> torch.Tensor:
+    """float RGB (H, W, 3) in [0, 1] -> network input (1, 3, h, w) at the run's input size."""
+    x = torch.from_numpy(np.ascontiguousarray(arr)).permute(2, 0, 1)[None].float()
+    return resize_batch(x, size_hw).clamp(0, 1)
+
+
+def load_split(root: str | os.PathLike, split: str | None, size_hw: tuple[int, int],
+               target: str = "speed_mps", progress: bool = False) -> Split:
+    """Load one split ('train', 'val', 'test', or None for all) into memory at the input size."""
+    from tqdm import tqdm
+
+    root = Path(root)
+    df = read_labels(root)
+    if target not in df.columns:
+        raise VelnetError(f"{root}/labels.csv has no target column '{target}'")
+    if split is not None:
+        df = df[df.split == split].reset_index(drop=True)
+    imgs = []
+    for rel in tqdm(df.image, desc=f"load {root.name}/{split or 'all'}", disable=not progress, leave=False):
+        arr = load_image(root / rel)
+        x = image_to_input(arr, size_hw)
+        imgs.append((x[0] * 255.0).round().to(torch.uint8))
+    images = torch.stack(imgs) if imgs else torch.zeros((0, 3, *size_hw), dtype=torch.uint8)
+    targets = torch.tensor(df[target].to_numpy(dtype=np.float32))
+    return Split(images, targets, df)

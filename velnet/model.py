@@ -1,0 +1,128 @@
+"""The study's model: torchvision VGG16 (13 conv + 3 FC), last layer replaced by one output.
+
+width = 1.0 is `torchvision.models.vgg16` (or `vgg16_bn`) with classifier[6] = Linear(4096, 1).
+width < 1 scales every conv channel count and the FC size, built with torchvision's own
+`make_layers` and `VGG`, so the topology is the same. Inputs are RGB in [0, 1], (N, 3, H, W);
+ImageNet normalisation happens inside the model. The output is the (normalised) target.
+"""
+
+from __future__ import annotations
+
+import os
+
+import torch
+from torch import nn
+from torchvision.models import vgg as tv_vgg
+
+from .config import ModelConfig
+from .errors import VelnetError
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+VGG16_CFG = tv_vgg.cfgs["D"]  # 13 conv layers in 5 blocks
+
+
+def _scaled_cfg(width: float) -> list:
+    """VGG16's layer list with conv channels scaled by `width` (at least 8)."""
+    return [v if v == "M" else max(8, int(round(v * width))) for v in VGG16_CFG]
+
+
+class VelocityVGG(nn.Module):
+    """VGG16 regressor; forward(x (N, 3, H, W) in [0, 1]) -> (N,) normalised target."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        if cfg.width == 1.0:
+            ctor = tv_vgg.vgg16_bn if cfg.batch_norm else tv_vgg.vgg16
+            self.vgg = ctor(weights=None, dropout=cfg.dropout)
+            self.vgg.classifier[6] = nn.Linear(4096, 1)
+        else:
+            layers = _scaled_cfg(cfg.width)
+            fc = max(64, int(round(4096 * cfg.width)))
+            self.vgg = tv_vgg.VGG(tv_vgg.make_layers(layers, batch_norm=cfg.batch_norm), num_classes=1,
+                                  init_weights=True, dropout=cfg.dropout)
+            c = [v for v in layers if v != "M"][-1]
+            self.vgg.classifier = nn.Sequential(
+                nn.Linear(c * 7 * 7, fc), nn.ReLU(True), nn.Dropout(cfg.dropout),
+                nn.Linear(fc, fc), nn.ReLU(True), nn.Dropout(cfg.dropout), nn.Linear(fc, 1))
+            for m in self.vgg.classifier:
+                if isinstance(m, nn.Linear):
+                    nn.init.normal_(m.weight, 0, 0.01)
+                    nn.init.zeros_(m.bias)
+        # torchvision's in-place ReLUs would overwrite fc6/fc7 outputs; keep them so probes can read them.
+        for i in (1, 4):
+            self.vgg.classifier[i].inplace = False
+        self.register_buffer("pixel_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("pixel_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("target_mean", torch.zeros(()))
+        self.register_buffer("target_std", torch.ones(()))
+
+    @property
+    def fc7_dim(self) -> int:
+        """Size of the penultimate (fc7) layer: 4096 at width 1."""
+        return self.vgg.classifier[3].out_features
+
+    def _trunk(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalise, convolutional blocks, adaptive pool, flatten: (N, C*7*7)."""
+        x = (x - self.pixel_mean) / self.pixel_std
+        x = self.vgg.avgpool(self.vgg.features(x))
+        return torch.flatten(x, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(N, 3, H, W) in [0, 1] -> (N,) normalised prediction."""
+        return self.vgg.classifier(self._trunk(x)).squeeze(1)
+
+    def fc7(self, x: torch.Tensor, pre_relu: bool = False) -> torch.Tensor:
+        """fc7 features (N, fc7_dim): post-ReLU by default (what the probes use), or pre-ReLU."""
+        h = self._trunk(x)
+        c = self.vgg.classifier
+        h = c[3](c[2](c[1](c[0](h))))
+        return h if pre_relu else c[4](h)
+
+    def to_mps(self, y: torch.Tensor) -> torch.Tensor:
+        """Undo target normalisation: normalised prediction -> m/s."""
+        return y * self.target_std + self.target_mean
+
+
+def build_model(cfg: ModelConfig) -> VelocityVGG:
+    """Build the regressor; loads local ImageNet weights when `cfg.pretrained` names a file."""
+    model = VelocityVGG(cfg)
+    if cfg.pretrained:
+        load_imagenet_weights(model, cfg.pretrained)
+    return model
+
+
+def load_imagenet_weights(model: VelocityVGG, path: str | os.PathLike) -> list[str]:
+    """Load a torchvision-format VGG16 state_dict (all layers but the replaced last one); returns keys loaded."""
+    if model.cfg.width != 1.0:
+        raise VelnetError(f"model.pretrained needs model.width = 1.0 (ImageNet VGG16), got {model.cfg.width}")
+    if not os.path.isfile(path):
+        raise VelnetError(f"pretrained weights not found: {path}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # corrupt or not a torch file
+        raise VelnetError(f"pretrained weights {path}: not a readable state_dict ({type(exc).__name__})") from None
+    if isinstance(state, dict) and "state_dict" in state and isinstance(state["state_dict"], dict):
+        state = state["state_dict"]
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise VelnetError(f"pretrained weights {path}: not a state_dict of tensors")
+    target = model.vgg.state_dict()
+    wanted = {k for k in target if not k.startswith("classifier.6.")}
+    missing = sorted(wanted - set(state))
+    if missing:
+        kind = "vgg16_bn" if model.cfg.batch_norm else "vgg16"
+        raise VelnetError(f"pretrained weights {path}: not a torchvision {kind} state_dict "
+                          f"(missing {len(missing)} keys, e.g. '{missing[0]}')")
+    for k in wanted:
+        if state[k].shape != target[k].shape:
+            raise VelnetError(f"pretrained weights {path}: '{k}' has shape {tuple(state[k].shape)}, "
+                              f"expected {tuple(target[k].shape)}")
+    model.vgg.load_state_dict({k: state[k] for k in wanted}, strict=False)
+    return sorted(wanted)
+
+
+def euclidean_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The study's eq. 3: L = 1/(2N) sum ||y_hat - y||^2, over (N,) or (N, D)."""
+    diff = (pred - target).reshape(pred.shape[0], -1)
+    return 0.5 * diff.pow(2).sum(dim=1).mean()

@@ -1,0 +1,349 @@
+"""Training and evaluation of the velocity regressor (train_one_epoch / evaluate / train).
+
+Runs on one process or under `torchrun --nproc_per_node=N` (DDP: gloo on CPU, nccl on GPU).
+Resumable: last.pt after every epoch holds everything needed to continue; with
+`deterministic = true` a killed and resumed run ends with the same weights and metrics.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import os
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+import torch.distributed as dist
+
+from data_tools.config import atomic_write_json, atomic_write_text
+
+from .checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
+from .config import Config, config_to_dict
+from .data import Split, load_split, read_labels
+from .errors import VelnetError
+from .model import build_model, euclidean_loss
+
+
+# ---------------------------------------------------------------- distribution
+
+def dist_info() -> tuple[int, int]:
+    """(rank, world size) from torchrun's environment; (0, 1) when not distributed."""
+    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
+
+
+def setup_distributed() -> tuple[int, int, torch.device]:
+    """Initialise the process group under torchrun (gloo on CPU, nccl on GPU)."""
+    rank, world = dist_info()
+    if torch.cuda.is_available():
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+        torch.cuda.set_device(device)
+    else:
+        device = torch.device("cpu")
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    return rank, world, device
+
+
+def shard_indices(n: int, epoch: int, seed: int, rank: int, world: int) -> torch.Tensor:
+    """This rank's training indices for an epoch: a (seed, epoch) permutation, dealt round-robin, equal lengths."""
+    g = torch.Generator().manual_seed(seed * 100_003 + epoch)
+    perm = torch.randperm(n, generator=g)
+    per_rank = n // world
+    return perm[rank::world][:per_rank]
+
+
+# ---------------------------------------------------------------- pieces
+
+def autocast(precision: str, device: torch.device):
+    """bf16 autocast context for precision 'bf16', a no-op for 'fp32'."""
+    if precision == "bf16":
+        return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+    return contextlib.nullcontext()
+
+
+def augment(x_u8: torch.Tensor, gen: torch.Generator, data_cfg) -> torch.Tensor:
+    """uint8 (N, 3, H, W) -> float [0, 1] with blur-safe augmentation: mirror and photometric jitter only.
+
+    Never resizes, crops with rescale, rotates or blurs: each would change blur length or
+    direction without changing the label.
+    """
+    x = x_u8.float() / 255.0
+    n = x.shape[0]
+    if data_cfg.hflip:
+        flip = torch.rand(n, generator=gen) < 0.5
+        x = torch.where(flip.view(n, 1, 1, 1), x.flip(-1), x)
+    if data_cfg.brightness > 0 or data_cfg.contrast > 0:
+        b = 1 + (torch.rand(n, 1, 1, 1, generator=gen) * 2 - 1) * data_cfg.brightness
+        c = 1 + (torch.rand(n, 1, 1, 1, generator=gen) * 2 - 1) * data_cfg.contrast
+        mean = x.mean(dim=(1, 2, 3), keepdim=True)
+        x = ((x - mean) * c + mean) * b
+    return x.clamp(0, 1)
+
+
+def make_optimizer(model: torch.nn.Module, tcfg) -> torch.optim.Optimizer:
+    """SGD with momentum or AdamW; no weight decay on biases and norm parameters."""
+    decay, no_decay = [], []
+    for p in model.parameters():
+        (decay if p.ndim > 1 else no_decay).append(p)
+    groups = [{"params": decay, "weight_decay": tcfg.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+    if tcfg.optimizer == "sgd":
+        return torch.optim.SGD(groups, lr=tcfg.lr, momentum=tcfg.momentum)
+    return torch.optim.AdamW(groups, lr=tcfg.lr)
+
+
+def make_scheduler(opt, tcfg, steps_per_epoch: int):
+    """Per-step LR schedule: linear warmup, then cosine, step (x0.1 at 2/3) or constant."""
+    total = max(1, tcfg.epochs * steps_per_epoch)
+    warm = tcfg.warmup_epochs * steps_per_epoch
+
+    def factor(step: int) -> float:
+        if step < warm:
+            return (step + 1) / warm
+        p = (step - warm) / max(1, total - warm)
+        if tcfg.schedule == "cosine":
+            return 0.5 * (1 + math.cos(math.pi * min(p, 1.0)))
+        if tcfg.schedule == "step":
+            return 0.1 if p >= 2 / 3 else 1.0
+        return 1.0
+
+    return torch.optim.lr_scheduler.LambdaLR(opt, factor)
+
+
+def regression_metrics(y: np.ndarray, pred: np.ndarray) -> dict:
+    """MAE, RMSE (m/s), R^2 and n of predictions against ground truth."""
+    y = np.asarray(y, dtype=np.float64)
+    pred = np.asarray(pred, dtype=np.float64)
+    err = pred - y
+    ss_tot = float(((y - y.mean()) ** 2).sum()) if len(y) else 0.0
+    r2 = 1 - float((err ** 2).sum()) / ss_tot if ss_tot > 0 else float("nan")
+    return {"mae_mps": float(np.abs(err).mean()) if len(y) else float("nan"),
+            "rmse_mps": float(np.sqrt((err ** 2).mean())) if len(y) else float("nan"), "r2": r2, "n": int(len(y))}
+
+
+@torch.no_grad()
+def predict_batches(model, images_u8: torch.Tensor, batch_size: int = 64, precision: str = "fp32",
+                    channels_last: bool = False, device: torch.device = torch.device("cpu")) -> np.ndarray:
+    """Predictions in m/s (N,) for uint8 images (N, 3, H, W)."""
+    model.eval()
+    out = []
+    for i in range(0, len(images_u8), batch_size):
+        x = images_u8[i:i + batch_size].to(device).float() / 255.0
+        if channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        with autocast(precision, device):
+            y = model(x)
+        out.append(model.to_mps(y.float()).cpu())
+    return torch.cat(out).numpy() if out else np.zeros(0)
+
+
+def train_one_epoch(model, opt, sched, split: Split, cfg: Config, epoch: int, rank: int, world: int,
+                    device: torch.device, progress: bool = True) -> float:
+    """One pass over this rank's shard; returns the mean Euclidean loss (normalised targets)."""
+    from tqdm import tqdm
+
+    tcfg, dcfg = cfg.train, cfg.data
+    model.train()
+    idx = shard_indices(len(split), epoch, tcfg.seed, rank, world)
+    per_rank_batch = max(1, tcfg.batch_size // world)
+    steps = len(idx) // per_rank_batch
+    if tcfg.max_steps_per_epoch:
+        steps = min(steps, tcfg.max_steps_per_epoch)
+    if steps == 0:
+        raise VelnetError(f"training split has {len(split)} frames: fewer than one batch of {tcfg.batch_size}")
+    gen = torch.Generator().manual_seed(tcfg.seed * 7919 + epoch * 31 + rank)
+    torch.manual_seed(tcfg.seed * 104_729 + epoch * 131 + rank)  # dropout masks
+    raw = model.module if hasattr(model, "module") else model
+    mean, std = raw.target_mean.item(), raw.target_std.item()
+    total, count = 0.0, 0
+    bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{tcfg.epochs}", disable=not progress or rank != 0,
+               leave=False, dynamic_ncols=True)
+    for s in bar:
+        b = idx[s * per_rank_batch:(s + 1) * per_rank_batch]
+        x = augment(split.images[b], gen, dcfg).to(device)
+        y = ((split.targets[b] - mean) / std).to(device)
+        if tcfg.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        with autocast(tcfg.precision, device):
+            pred = model(x)
+        loss = euclidean_loss(pred.float(), y)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        total += loss.item() * len(b)
+        count += len(b)
+        bar.set_postfix(loss=f"{total / count:.4f}")
+    return total / max(1, count)
+
+
+def evaluate(model, split: Split, cfg: Config, device: torch.device) -> tuple[dict, np.ndarray]:
+    """Metrics dict and predictions (m/s) of `model` on a loaded split."""
+    raw = model.module if hasattr(model, "module") else model
+    pred = predict_batches(raw, split.images, batch_size=max(cfg.train.batch_size, 32),
+                           precision=cfg.train.precision, channels_last=cfg.train.channels_last, device=device)
+    return regression_metrics(split.targets.numpy(), pred), pred
+
+
+# ---------------------------------------------------------------- the run
+
+def run_dir(cfg: Config) -> Path:
+    """runs/<name>/ for a config."""
+    return Path(cfg.train.out_dir) / cfg.train.name
+
+
+def _write_metrics_csv(path: Path, history: list[dict]) -> None:
+    """metrics.csv from the per-epoch history, atomically."""
+    buf = io.StringIO()
+    pd.DataFrame(history).to_csv(buf, index=False, float_format="%.6g")
+    atomic_write_text(path, buf.getvalue())
+
+
+def _configure_torch(tcfg) -> None:
+    """Threads and determinism switches."""
+    if tcfg.threads:
+        torch.set_num_threads(tcfg.threads)
+    if tcfg.deterministic:
+        torch.use_deterministic_algorithms(True, warn_only=True)
+        torch.backends.cudnn.benchmark = False
+
+
+def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
+    """Train on cfg.data.path, write runs/<name>/ (config, metrics, last/best checkpoints, predictions, summary)."""
+    rank, world, device = setup_distributed()
+    tcfg, dcfg = cfg.train, cfg.data
+    _configure_torch(tcfg)
+    out = run_dir(cfg)
+    size_hw = (dcfg.image_height, dcfg.image_width)
+    labels = read_labels(dcfg.path)
+    for s in ("train", "val", "test"):
+        if not (labels.split == s).any():
+            raise VelnetError(f"{dcfg.path}: no '{s}' sequences; render more sequences (at least 3)")
+    if rank == 0:
+        if out.exists() and (out / "last.pt").exists() and not resume:
+            raise VelnetError(f"{out} already holds a run; use --resume to continue it or pick another train.name")
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "config.json", config_to_dict(cfg))
+    train_split = load_split(dcfg.path, "train", size_hw, dcfg.target, progress=progress and rank == 0)
+    val_split = load_split(dcfg.path, "val", size_hw, dcfg.target)
+
+    torch.manual_seed(tcfg.seed)
+    model = build_model(cfg.model)
+    if tcfg.normalize_targets:
+        model.target_mean.fill_(float(train_split.targets.mean()))
+        model.target_std.fill_(float(train_split.targets.std().clamp_min(1e-3)))
+    model.to(device)
+    if tcfg.channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    opt = make_optimizer(model, tcfg)
+    per_rank_batch = max(1, tcfg.batch_size // world)
+    steps_per_epoch = (len(train_split) // world) // per_rank_batch
+    if tcfg.max_steps_per_epoch:
+        steps_per_epoch = min(steps_per_epoch, tcfg.max_steps_per_epoch)
+    sched = make_scheduler(opt, tcfg, max(1, steps_per_epoch))
+    start_epoch, best, history, step = 0, float("inf"), [], 0
+    if resume and (out / "last.pt").exists():
+        ckpt = load_checkpoint(out / "last.pt")
+        if ckpt["config"] != config_to_dict(cfg):
+            raise VelnetError(f"{out}/last.pt was written with another config; resume with the same settings")
+        model.load_state_dict(ckpt["model"])
+        opt.load_state_dict(ckpt["optimizer"])
+        sched.load_state_dict(ckpt["scheduler"])
+        start_epoch, best, step = ckpt["epoch"], ckpt["best_val_mae_mps"], ckpt["step"]
+        history = list(ckpt["history"])
+        torch.set_rng_state(ckpt["rng_torch"])
+    ddp = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    raw = model
+
+    for epoch in range(start_epoch, tcfg.epochs):
+        t0 = time.time()
+        loss = train_one_epoch(ddp, opt, sched, train_split, cfg, epoch, rank, world, device, progress)
+        step += steps_per_epoch
+        if rank == 0:
+            metrics, _ = evaluate(raw, val_split, cfg, device)
+            row = {"epoch": epoch + 1, "train_loss": loss, "val_mae_mps": metrics["mae_mps"],
+                   "val_rmse_mps": metrics["rmse_mps"], "lr": opt.param_groups[0]["lr"],
+                   "epoch_time_s": time.time() - t0}
+            history.append(row)
+            payload = {"model": raw.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+                       "epoch": epoch + 1, "step": step, "config": config_to_dict(cfg),
+                       "model_config": config_to_dict(cfg.model), "history": history,
+                       "rng_torch": torch.get_rng_state(), "best_val_mae_mps": best}
+            if metrics["mae_mps"] < best:
+                best = metrics["mae_mps"]
+                payload["best_val_mae_mps"] = best
+                save_checkpoint(out / "best.pt", payload)
+            save_checkpoint(out / "last.pt", payload)
+            _write_metrics_csv(out / "metrics.csv", history)
+            if progress:
+                print(f"epoch {epoch + 1}/{tcfg.epochs}  train_loss {loss:.4f}  val_mae {metrics['mae_mps']:.3f} m/s"
+                      f"  ({row['epoch_time_s']:.0f} s)", flush=True)
+        if world > 1:
+            dist.barrier()
+    if world > 1:
+        _write_shard_record(out, raw, rank, world, len(train_split), tcfg.seed)
+        dist.barrier()
+    summary = {}
+    if rank == 0:
+        summary = _final_test(cfg, out, train_split, device)
+    if world > 1:
+        dist.barrier()
+        dist.destroy_process_group()
+    return summary
+
+
+def _write_shard_record(out: Path, model, rank: int, world: int, n: int, seed: int) -> None:
+    """Under DDP, each rank records its first-epoch shard and a checksum of its final weights."""
+    params = torch.cat([p.detach().float().flatten() for p in model.parameters()])
+    atomic_write_json(out / f"ddp_rank{rank}.json", {
+        "rank": rank, "world": world, "epoch0_indices": shard_indices(n, 0, seed, rank, world).tolist(),
+        "param_sum": float(params.double().sum()), "param_sq_sum": float(params.double().pow(2).sum())})
+
+
+def _final_test(cfg: Config, out: Path, train_split: Split, device) -> dict:
+    """Test the best checkpoint: predictions.csv and summary.json (with the training-mean baseline)."""
+    size_hw = (cfg.data.image_height, cfg.data.image_width)
+    test_split = load_split(cfg.data.path, "test", size_hw, cfg.data.target)
+    model, _ = model_from_checkpoint(out / "best.pt")
+    model.to(device)
+    metrics, pred = evaluate(model, test_split, cfg, device)
+    mean = float(train_split.targets.mean())
+    baseline = regression_metrics(test_split.targets.numpy(), np.full(len(test_split), mean))
+    df = test_split.labels
+    preds = pd.DataFrame({"image": df.image, "sequence": df.sequence, "frame": df.frame,
+                          "speed_mps": test_split.targets.numpy(), "pred_mps": pred})
+    buf = io.StringIO()
+    preds.to_csv(buf, index=False, float_format="%.6g")
+    atomic_write_text(out / "predictions.csv", buf.getvalue())
+    summary = {**metrics, "split": "test", "data": str(cfg.data.path), "baseline_mean": baseline,
+               "train_mean_mps": mean, "best_val_mae_mps": load_checkpoint(out / "best.pt")["best_val_mae_mps"]}
+    atomic_write_json(out / "summary.json", summary)
+    return summary
+
+
+def evaluate_checkpoint(checkpoint: str, data: str, split: str = "test", out: str | None = None) -> dict:
+    """Metrics JSON of a checkpoint on a dataset split; written to `out` (default beside the checkpoint)."""
+    model, cfg = model_from_checkpoint(checkpoint)
+    if split not in ("train", "val", "test", "all"):
+        raise VelnetError(f"--split must be train, val, test or all, got '{split}'")
+    size_hw = (cfg.data.image_height, cfg.data.image_width)
+    s = load_split(data, None if split == "all" else split, size_hw, cfg.data.target)
+    if len(s) == 0:
+        raise VelnetError(f"{data}: split '{split}' is empty")
+    metrics, _ = evaluate(model, s, replace(cfg, train=replace(cfg.train, channels_last=False)),
+                          torch.device("cpu"))
+    result = {**metrics, "split": split, "data": str(data), "checkpoint": str(checkpoint)}
+    path = Path(out) if out else Path(checkpoint).with_name(f"eval_{Path(data).name}_{split}.json")
+    atomic_write_json(path, result)
+    result["written_to"] = str(path)
+    return result
+
+
+def summary_json(summary: dict) -> str:
+    """Pretty JSON for printing."""
+    return json.dumps(summary, indent=2, sort_keys=True)
