@@ -16,3 +16,20 @@ def tiny_dataset(tmp_path_factory):
                                     "seed": 7})
     render_dataset(cfg, out, workers=1, progress=False)
     return out
+
+
+TINY_TRAIN = ["train.epochs=2", "train.batch_size=8", "model.width=0.125", "data.image_width=48",
+              "data.image_height=48", "train.precision=fp32", "train.channels_last=false", "train.threads=1"]
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tiny_dataset, tmp_path_factory):
+    """A 2-epoch width-0.125 run on the tiny dataset; returns its run folder."""
+    from velnet.config import load_config
+    from velnet.train import train
+
+    out = tmp_path_factory.mktemp("runs")
+    cfg = load_config(None, TINY_TRAIN + [f"data.path={str(tiny_dataset)!r}".replace("'", '"'),
+                                          f'train.out_dir="{out}"', 'train.name="tiny"'])
+    train(cfg, progress=False)
+    return out / "tiny"

@@ -1,0 +1,89 @@
+"""Model tests over every variant: shapes, finite outputs, gradients, ImageNet weights, fc7, loss."""
+
+import pytest
+import torch
+import torchvision
+
+from velnet.config import ModelConfig
+from velnet.errors import VelnetError
+from velnet.model import build_model, euclidean_loss
+
+VARIANTS = [(w, bn) for w in (0.0625, 0.125, 0.25) for bn in (True, False)]
+
+
+@pytest.mark.parametrize("width, bn", VARIANTS)
+def test_small_variants_forward_backward(width, bn):
+    torch.manual_seed(0)
+    model = build_model(ModelConfig(width=width, batch_norm=bn))
+    x = torch.rand(4, 3, 48, 48)
+    y = model(x)
+    assert y.shape == (4,) and torch.isfinite(y).all()
+    euclidean_loss(y, torch.randn(4)).backward()
+    for name, p in model.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+        assert p.grad.abs().sum() > 0, f"{name} got a zero gradient"
+    convs = [m for m in model.modules() if isinstance(m, torch.nn.Conv2d)]
+    fcs = [m for m in model.modules() if isinstance(m, torch.nn.Linear)]
+    assert len(convs) == 13 and len(fcs) == 3 and fcs[-1].out_features == 1
+
+
+@pytest.mark.parametrize("bn", [False, True])
+def test_width_one_is_torchvision_vgg16(bn):
+    model = build_model(ModelConfig(width=1.0, batch_norm=bn))
+    ref = (torchvision.models.vgg16_bn if bn else torchvision.models.vgg16)(weights=None)
+    ours = {k: v.shape for k, v in model.vgg.state_dict().items()}
+    theirs = {k: v.shape for k, v in ref.state_dict().items()}
+    assert set(ours) == set(theirs)
+    for k in ours:
+        expected = (1, 4096) if k == "classifier.6.weight" else (1,) if k == "classifier.6.bias" else theirs[k]
+        assert tuple(ours[k]) == tuple(expected), k
+    if not bn:
+        model.eval()
+        with torch.no_grad():
+            y = model(torch.rand(1, 3, 224, 224))
+            f = model.fc7(torch.rand(1, 3, 224, 224))
+        assert y.shape == (1,) and torch.isfinite(y).all() and f.shape == (1, 4096)
+
+
+def test_pretrained_weights_load_from_local_file(tmp_path):
+    ref = torchvision.models.vgg16(weights=None)
+    path = tmp_path / "vgg16_imagenet.pth"
+    torch.save(ref.state_dict(), path)
+    model = build_model(ModelConfig(width=1.0, batch_norm=False, pretrained=str(path)))
+    sd = model.vgg.state_dict()
+    for k, v in ref.state_dict().items():
+        if not k.startswith("classifier.6."):
+            assert torch.equal(sd[k], v), k
+    assert sd["classifier.6.weight"].shape == (1, 4096)
+    with pytest.raises(VelnetError, match="vgg16_bn"):
+        build_model(ModelConfig(width=1.0, batch_norm=True, pretrained=str(path)))
+    bad = tmp_path / "bad.pth"
+    bad.write_bytes(b"not a torch file")
+    with pytest.raises(VelnetError, match="not a readable"):
+        build_model(ModelConfig(width=1.0, batch_norm=False, pretrained=str(bad)))
+    with pytest.raises(VelnetError, match="width"):
+        build_model(ModelConfig(width=0.5, pretrained=str(path)))
+    with pytest.raises(VelnetError, match="not found"):
+        build_model(ModelConfig(width=1.0, batch_norm=False, pretrained=str(tmp_path / "none.pth")))
+
+
+def test_fc7_post_relu_is_relu_of_pre():
+    torch.manual_seed(1)
+    model = build_model(ModelConfig(width=0.125)).eval()
+    x = torch.rand(3, 3, 48, 48)
+    with torch.no_grad():
+        pre = model.fc7(x, pre_relu=True)
+        post = model.fc7(x)
+    assert pre.shape == post.shape == (3, model.fc7_dim)
+    assert (pre < 0).any(), "pre-ReLU fc7 should have negative values"
+    assert torch.equal(post, torch.relu(pre))
+    # The final layer reads exactly the post-ReLU fc7 (dropout is off in eval).
+    with torch.no_grad():
+        assert torch.allclose(model.vgg.classifier[6](post).squeeze(1), model(x), atol=1e-6)
+
+
+def test_euclidean_loss_formula():
+    pred, y = torch.randn(7), torch.randn(7)
+    assert euclidean_loss(pred, y).item() == pytest.approx(((pred - y) ** 2).sum().item() / (2 * 7), rel=1e-6)
+    p2, y2 = torch.randn(5, 3), torch.randn(5, 3)
+    assert euclidean_loss(p2, y2).item() == pytest.approx(((p2 - y2) ** 2).sum().item() / 10, rel=1e-6)

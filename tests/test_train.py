@@ -1,0 +1,116 @@
+"""Training tests: loss goes down, outputs on disk, kill-and-resume equivalence, DDP, evaluate."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+import torch
+
+from conftest import TINY_TRAIN
+from velnet.checkpoint import load_checkpoint
+from velnet.cli import main
+from velnet.train import shard_indices
+
+
+def _args(data, out, name, extra=()):
+    """CLI argv for a tiny training run."""
+    argv = ["train", "--data", str(data), "--out", str(out / name), "--quiet"]
+    for s in TINY_TRAIN + list(extra):
+        argv += ["--set", s]
+    return argv
+
+
+def test_run_outputs(tiny_run):
+    for f in ("config.json", "metrics.csv", "last.pt", "best.pt", "predictions.csv", "summary.json"):
+        assert (tiny_run / f).is_file(), f
+    m = pd.read_csv(tiny_run / "metrics.csv")
+    assert list(m.columns) == ["epoch", "train_loss", "val_mae_mps", "val_rmse_mps", "lr", "epoch_time_s"]
+    assert len(m) == 2
+    p = pd.read_csv(tiny_run / "predictions.csv")
+    assert list(p.columns) == ["image", "sequence", "frame", "speed_mps", "pred_mps"]
+    s = json.loads((tiny_run / "summary.json").read_text())
+    assert s["n"] == len(p) and {"mae_mps", "rmse_mps", "r2"} <= set(s) and "mae_mps" in s["baseline_mean"]
+    ckpt = torch.load(tiny_run / "last.pt", weights_only=True)
+    assert ckpt["epoch"] == 2 and ckpt["model_config"]["width"] == 0.125 and "torch" in ckpt["versions"]
+
+
+def test_training_lowers_loss(tiny_dataset, tmp_path):
+    rc = main(_args(tiny_dataset, tmp_path, "longer", ["train.epochs=8", "train.lr=1e-3", "model.dropout=0.0",
+                                                               "data.brightness=0.0", "data.contrast=0.0"]))
+    assert rc == 0
+    m = pd.read_csv(tmp_path / "longer" / "metrics.csv")
+    assert m.train_loss.iloc[-1] < 0.7 * m.train_loss.iloc[0]
+
+
+def test_existing_run_needs_resume(tiny_run, tiny_dataset, capsys):
+    rc = main(["train", "--data", str(tiny_dataset), "--out", str(tiny_run), "--quiet"] +
+              sum([["--set", s] for s in TINY_TRAIN], []))
+    assert rc == 2 and "--resume" in capsys.readouterr().err
+
+
+def test_sigkill_then_resume_matches_uninterrupted(tiny_dataset, tmp_path):
+    extra = ["train.epochs=4", "train.deterministic=true"]
+    assert main(_args(tiny_dataset, tmp_path, "straight", extra)) == 0
+    cmd = [sys.executable, "-m", "velnet.cli"] + _args(tiny_dataset, tmp_path, "killed", extra)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    last = tmp_path / "killed" / "last.pt"
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if last.exists():
+            try:
+                if torch.load(last, weights_only=True)["epoch"] >= 2:
+                    break
+            except Exception:
+                pass
+        time.sleep(0.05)
+    assert proc.poll() is None, "training finished before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (tmp_path / "killed" / "summary.json").exists()
+    assert main(_args(tiny_dataset, tmp_path, "killed", extra) + ["--resume"]) == 0
+    a = json.loads((tmp_path / "straight" / "summary.json").read_text())
+    b = json.loads((tmp_path / "killed" / "summary.json").read_text())
+    assert a["mae_mps"] == b["mae_mps"] and a["rmse_mps"] == b["rmse_mps"]
+    wa = load_checkpoint(tmp_path / "straight" / "last.pt")["model"]
+    wb = load_checkpoint(tmp_path / "killed" / "last.pt")["model"]
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_shards_are_disjoint_and_cover():
+    parts = [set(shard_indices(101, 3, 0, r, 2).tolist()) for r in range(2)]
+    assert not parts[0] & parts[1] and len(parts[0]) == len(parts[1]) == 50
+    assert shard_indices(101, 3, 0, 0, 2).tolist() != shard_indices(101, 4, 0, 0, 2).tolist()
+
+
+def test_ddp_two_processes(tiny_dataset, tmp_path):
+    out = tmp_path / "ddp"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29531",
+           "-m", "velnet.cli"] + _args(tiny_dataset, tmp_path, "ddp", ["train.epochs=1"])
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    r0 = json.loads((out / "ddp_rank0.json").read_text())
+    r1 = json.loads((out / "ddp_rank1.json").read_text())
+    assert r0["world"] == r1["world"] == 2
+    assert not set(r0["epoch0_indices"]) & set(r1["epoch0_indices"])
+    assert r0["param_sum"] == r1["param_sum"] and r0["param_sq_sum"] == r1["param_sq_sum"]
+    assert (out / "summary.json").is_file()
+
+
+def test_evaluate_cli(tiny_run, tiny_dataset, capsys, tmp_path):
+    out = tmp_path / "eval.json"
+    rc = main(["evaluate", "--checkpoint", str(tiny_run / "best.pt"), "--data", str(tiny_dataset),
+               "--out", str(out)])
+    assert rc == 0
+    printed = json.loads(capsys.readouterr().out)
+    written = json.loads(out.read_text())
+    summary = json.loads((tiny_run / "summary.json").read_text())
+    assert written["mae_mps"] == pytest.approx(summary["mae_mps"], rel=1e-5) and printed["n"] == summary["n"]
+    assert main(["evaluate", "--checkpoint", str(tmp_path / "nope.pt"), "--data", str(tiny_dataset)]) == 2
+    assert main(["evaluate", "--checkpoint", str(tiny_run / "best.pt"), "--data", str(tmp_path)]) == 2
