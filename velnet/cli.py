@@ -105,6 +105,28 @@ def _cmd_predict(args) -> int:
     return EXIT_USAGE if any(r.error for r in results) else 0
 
 
+def _cmd_run(args) -> int:
+    """velnet run EXPERIMENT.toml [--set ...]"""
+    from .config import load_experiment
+    from .study import run_study
+
+    cfg = load_experiment(args.config, args.set or [])
+    actions = run_study(cfg, progress=not args.quiet)
+    print(f"study {cfg.study.name}: results in {cfg.study.runs_dir}/{cfg.study.name}/results, "
+          f"reports in {cfg.study.reports_dir}/")
+    print("built this time: " + ", ".join(f"{k} {len(v)}" for k, v in actions.items()))
+    return 0
+
+
+def _cmd_report(args) -> int:
+    """velnet report [NAME ...]"""
+    from .report import report
+
+    for p in report(args.names or ["quickstart"], runs_dir=args.runs_dir, reports_dir=args.reports_dir):
+        print(p)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser with one subcommand per library entry point."""
     p = _Parser(prog="velnet", description="Ego-velocity from single images: render, train, probe, report.")
@@ -149,6 +171,18 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--checkpoint", required=True)
     pr.add_argument("--json", action="store_true")
     pr.set_defaults(func=_cmd_predict)
+
+    ru = sub.add_parser("run", help="run an experiment config end to end (render, train, probe, report)")
+    ru.add_argument("config", help="experiments/NAME.toml")
+    ru.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
+    ru.add_argument("--quiet", action="store_true")
+    ru.set_defaults(func=_cmd_run)
+
+    rp = sub.add_parser("report", help="regenerate reports from finished runs (no training)")
+    rp.add_argument("names", nargs="*", help="study names under runs/ (default: quickstart)")
+    rp.add_argument("--runs-dir", default="runs")
+    rp.add_argument("--reports-dir", help="default: the study's own reports_dir")
+    rp.set_defaults(func=_cmd_report)
     return p
 
 

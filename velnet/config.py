@@ -114,3 +114,51 @@ def config_from_dict(data: dict) -> Config:
 def config_to_dict(cfg) -> dict:
     """Plain nested dict of any config dataclass."""
     return to_dict(cfg)
+
+
+EXPERIMENTS = ("exp1", "exp2", "exp3", "exp4", "exp5")
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """Scale and places of a study run: which experiments, dataset sizes, where data/runs/reports go."""
+
+    name: str = "quickstart"
+    experiments: tuple[str, ...] = EXPERIMENTS
+    width: int = 64  # render size = network input size (no resize, so blur keeps its pixel scale)
+    height: int = 64
+    n_sequences: int = 60
+    frames_per_sequence: int = 25
+    probe_frames: int = 600  # frames of the blur_probe and places datasets
+    seed: int = 0
+    workers: int = 2
+    data_dir: str = "data/cache"
+    runs_dir: str = "runs"
+    reports_dir: str = "reports"
+    saliency_images: int = 3
+
+    def validate(self) -> None:
+        """Check the experiment names and sizes."""
+        for e in self.experiments:
+            if e not in EXPERIMENTS:
+                raise ConfigError(f"study.experiments: unknown experiment '{e}' (choose from {', '.join(EXPERIMENTS)})")
+        if self.n_sequences < 3 or self.frames_per_sequence < 1 or self.probe_frames < 6:
+            raise ConfigError("study.n_sequences >= 3, study.frames_per_sequence >= 1, study.probe_frames >= 6")
+        if not self.name or "/" in self.name:
+            raise ConfigError(f"study.name: a plain folder name, got '{self.name}'")
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """An experiment file: [study] scale plus the [data], [model] and [train] settings of every model."""
+
+    study: StudyConfig = field(default_factory=StudyConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+def load_experiment(path: str | None, overrides: list[str] | tuple[str, ...] = ()) -> ExperimentConfig:
+    """ExperimentConfig from a TOML file plus overrides."""
+    data = load_toml(path) if path else {}
+    return from_dict(ExperimentConfig, apply_overrides(data, overrides))
