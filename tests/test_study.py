@@ -1,0 +1,71 @@
+"""A tiny end-to-end `velnet run` of every experiment: CSVs, caching, byte-identical reports."""
+
+import hashlib
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from velnet.cli import main
+
+COLUMNS = {
+    "exp1/metrics.csv": ["model", "test_domain", "mae_mps", "rmse_mps", "r2", "n"],
+    "exp2/blur_probe.csv": ["features", "target", "regressor", "mae", "r2", "n"],
+    "exp3/context.csv": ["model", "scene_class", "mean_pred_mps", "std_pred_mps", "true_mean_mps", "n"],
+    "exp4/cross_domain.csv": ["train_domain", "test_domain", "mae_mps", "mae_frac_range", "study_mae_mps"],
+    "exp4/gradient_metric.csv": ["domain", "gradient_metric"],
+    "exp5/constrained.csv": ["model", "train_domain", "test_domain", "mae_mps", "rmse_mps", "r2",
+                             "baseline_mae_mps", "n"],
+}
+
+
+def _argv(root):
+    """`velnet run` on the quickstart config shrunk to seconds."""
+    sets = ["study.name=tiny", "study.width=32", "study.height=32", "study.n_sequences=4",
+            "study.frames_per_sequence=6", "study.probe_frames=30", "study.workers=1", "train.epochs=1",
+            "model.width=0.0625", "train.batch_size=8", f'study.data_dir="{root}/data"',
+            f'study.runs_dir="{root}/runs"', f'study.reports_dir="{root}/reports"']
+    return ["run", "experiments/quickstart.toml", "--quiet"] + sum([["--set", s] for s in sets], [])
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """Run the tiny study once; returns its root."""
+    root = tmp_path_factory.mktemp("study")
+    assert main(_argv(root)) == 0
+    return root
+
+
+def test_every_csv_has_columns_and_finite_values(study):
+    for rel, cols in COLUMNS.items():
+        df = pd.read_csv(study / "reports" / rel)
+        assert list(df.columns) == cols, rel
+        assert len(df) > 0
+        num = df[[c for c in cols if c not in ("study_mae_mps",)]].select_dtypes("number")
+        assert np.isfinite(num.to_numpy(dtype=float)).all(), rel
+    for exp in ("exp1", "exp2", "exp3", "exp4", "exp5"):
+        text = (study / "reports" / exp / "README.md").read_text()
+        assert "git revision" in text and "| " in text
+    assert "[exp4](exp4/README.md)" in (study / "reports" / "README.md").read_text()
+    assert (study / "reports" / "exp1" / "predictions.png").stat().st_size > 1000
+
+
+def test_second_run_builds_nothing(study, capsys):
+    assert main(_argv(study)) == 0
+    assert "built this time: rendered 0, trained 0, features 0" in capsys.readouterr().out
+
+
+def test_reports_regenerate_byte_identically(study):
+    def digest():
+        return {p.relative_to(study / "reports").as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+                for p in sorted((study / "reports").rglob("*")) if p.is_file()}
+    before = digest()
+    import shutil
+    shutil.rmtree(study / "reports")
+    assert main(["report", "tiny", "--runs-dir", str(study / "runs"), "--reports-dir", str(study / "reports")]) == 0
+    assert digest() == before
+
+
+def test_report_of_unknown_study(tmp_path, capsys):
+    assert main(["report", "nothing", "--runs-dir", str(tmp_path)]) == 2
+    assert "no results" in capsys.readouterr().err
