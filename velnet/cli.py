@@ -127,6 +127,31 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _cmd_import(args) -> int:
+    """velnet import {kitti,vkitti,places,folder} SRC --out DIR"""
+    from data_tools.importers.folder import import_folder
+    from data_tools.importers.kitti import import_kitti
+    from data_tools.importers.places import import_places
+    from data_tools.importers.vkitti import import_vkitti
+
+    progress = not args.quiet
+    if args.kind == "kitti":
+        m = import_kitti(args.source, args.out, categories=args.categories, camera=args.camera, progress=progress)
+    elif args.kind == "vkitti":
+        m = import_vkitti(args.source, args.out, variation=args.variation, progress=progress)
+    elif args.kind == "places":
+        m = import_places(args.source, args.out, indoor=args.indoor, progress=progress)
+    else:
+        if not args.labels:
+            raise VelnetError("import folder needs --labels FILE.csv")
+        m = import_folder(args.source, args.labels, args.out, progress=progress)
+    print(f"dataset written to {args.out}: {m['n_frames']} frames in {m['n_sequences']} sequences "
+          f"({', '.join(f'{k} {v}' for k, v in m['split_frames'].items())})")
+    for w in m.get("warnings", []):
+        print(f"warning: {w}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser with one subcommand per library entry point."""
     p = _Parser(prog="velnet", description="Ego-velocity from single images: render, train, probe, report.")
@@ -171,6 +196,18 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--checkpoint", required=True)
     pr.add_argument("--json", action="store_true")
     pr.set_defaults(func=_cmd_predict)
+
+    im = sub.add_parser("import", help="convert a real dataset on disk to a velnet dataset folder")
+    im.add_argument("kind", choices=["kitti", "vkitti", "places", "folder"])
+    im.add_argument("source", help="the dataset's root folder")
+    im.add_argument("--out", required=True)
+    im.add_argument("--categories", help="kitti: CSV drive,category (Road, Residential, City, Campus, Person)")
+    im.add_argument("--camera", default="image_02", help="kitti: camera folder")
+    im.add_argument("--variation", default="clone", help="vkitti: clone, fog, rain, morning, ...")
+    im.add_argument("--indoor", help="places: CSV scene_class,indoor (0/1)")
+    im.add_argument("--labels", help="folder: CSV with image, speed_mps[, sequence, frame, scene_class]")
+    im.add_argument("--quiet", action="store_true")
+    im.set_defaults(func=_cmd_import)
 
     ru = sub.add_parser("run", help="run an experiment config end to end (render, train, probe, report)")
     ru.add_argument("config", help="experiments/NAME.toml")

@@ -136,6 +136,8 @@ class StudyConfig:
     runs_dir: str = "runs"
     reports_dir: str = "reports"
     saliency_images: int = 3
+    # Real data in place of a render: "domain=PATH" items, e.g. "blurred=data/kitti" (from `velnet import`).
+    datasets: tuple[str, ...] = ()
 
     def validate(self) -> None:
         """Check the experiment names and sizes."""
@@ -146,6 +148,13 @@ class StudyConfig:
             raise ConfigError("study.n_sequences >= 3, study.frames_per_sequence >= 1, study.probe_frames >= 6")
         if not self.name or "/" in self.name:
             raise ConfigError(f"study.name: a plain folder name, got '{self.name}'")
+        for item in self.datasets:
+            if "=" not in item:
+                raise ConfigError(f"study.datasets: items are 'domain=PATH', got '{item}'")
+
+    def dataset_paths(self) -> dict[str, str]:
+        """domain -> folder of the datasets given in place of renders."""
+        return dict(item.split("=", 1) for item in self.datasets)
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ from data_tools.scene import INDOOR_CLASSES
 from .checkpoint import model_from_checkpoint
 from .config import Config, ExperimentConfig, ModelConfig
 from .data import Split, load_split
+from .errors import VelnetError
 from .features import cached_fc7, input_saliency, periphery_fraction
 from .model import build_model
 from .probes import (REGRESSORS, angle_error_deg, angle_to_target, fit_predict, linear_class_probe, r2_score,
@@ -105,7 +106,13 @@ class Study:
         return preset_config(preset, {**base, **over})
 
     def dataset(self, domain: str) -> Path:
-        """Path of a domain's dataset, rendering it when no cached copy exists."""
+        """Path of a domain's dataset: a given folder, or a cached render (rendered when missing)."""
+        given = self.s.dataset_paths()
+        if domain in given:
+            path = Path(given[domain])
+            if not (path / "labels.csv").is_file():
+                raise VelnetError(f"study.datasets: {path} (for '{domain}') is not a velnet dataset folder")
+            return path
         rc = self.render_config(domain)
         key = hashlib.sha256(json.dumps(render_config_dict(rc), sort_keys=True).encode()).hexdigest()[:12]
         path = Path(self.s.data_dir) / f"{rc.preset}-{key}"
