@@ -152,6 +152,33 @@ def _cmd_import(args) -> int:
     return 0
 
 
+def _cmd_estimate_blur(args) -> int:
+    """velnet estimate-blur IMAGE [--json]"""
+    from .baselines.blur import estimate_linear_blur
+    from .data import load_image
+
+    est = estimate_linear_blur(load_image(args.image) * 255.0)
+    out = {"path": args.image, "angle_deg": est.angle_deg, "length_px": est.length_px, "confidence": est.confidence}
+    print(json.dumps(out) if args.json else f"{args.image}  angle_deg {est.angle_deg:.1f}  "
+          f"length_px {est.length_px:.2f}  confidence {est.confidence:.2f}")
+    return 0
+
+
+def _cmd_flow_speed(args) -> int:
+    """velnet flow-speed FRAME1 FRAME2 [--dt 0.1] [--camera-height-m 1.65] [--fov-deg 80] [--json]"""
+    from .baselines.flow import flow_speed_mps
+    from .data import load_image
+
+    a, b = load_image(args.frame1) * 255.0, load_image(args.frame2) * 255.0
+    if a.shape != b.shape:
+        raise VelnetError(f"frames differ in size: {a.shape[1]}x{a.shape[0]} vs {b.shape[1]}x{b.shape[0]}")
+    if args.dt <= 0 or args.camera_height_m <= 0 or not 1 <= args.fov_deg <= 170:
+        raise VelnetError("--dt and --camera-height-m must be positive and --fov-deg in [1, 170]")
+    out = flow_speed_mps(a, b, args.dt, args.camera_height_m, args.fov_deg, args.pitch_deg)
+    print(json.dumps(out) if args.json else f"speed_mps {out['speed_mps']:.3f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser with one subcommand per library entry point."""
     p = _Parser(prog="velnet", description="Ego-velocity from single images: render, train, probe, report.")
@@ -208,6 +235,21 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--labels", help="folder: CSV with image, speed_mps[, sequence, frame, scene_class]")
     im.add_argument("--quiet", action="store_true")
     im.set_defaults(func=_cmd_import)
+
+    eb = sub.add_parser("estimate-blur", help="classical linear-motion blur angle and length of one image")
+    eb.add_argument("image")
+    eb.add_argument("--json", action="store_true")
+    eb.set_defaults(func=_cmd_estimate_blur)
+
+    fs = sub.add_parser("flow-speed", help="metric speed from two consecutive frames (optical flow)")
+    fs.add_argument("frame1")
+    fs.add_argument("frame2")
+    fs.add_argument("--dt", type=float, default=0.1, help="seconds between the frames (velnet renders: 0.1)")
+    fs.add_argument("--camera-height-m", type=float, default=1.65, dest="camera_height_m")
+    fs.add_argument("--fov-deg", type=float, default=80.0, dest="fov_deg", help="horizontal field of view")
+    fs.add_argument("--pitch-deg", type=float, default=2.0, dest="pitch_deg", help="downward camera pitch")
+    fs.add_argument("--json", action="store_true")
+    fs.set_defaults(func=_cmd_flow_speed)
 
     ru = sub.add_parser("run", help="run an experiment config end to end (render, train, probe, report)")
     ru.add_argument("config", help="experiments/NAME.toml")

@@ -109,7 +109,32 @@ def report_exp1(res: dict, out: Path) -> list[str]:
     text = [f"The VGG16 trained on `blurred` reaches {vel.mae_mps:.2f} m/s test MAE (R² {vel.r2:.2f}) against "
             f"{base.mae_mps:.2f} m/s for predicting the training mean and {other.mae_mps:.2f} m/s for fc7 features "
             f"of a network trained on another task (median depth) fed to an MLP. The study reports 3.15 m/s on KITTI."]
-    return ["## Test metrics", "", md_table(df), "", *text, "", "![predictions](predictions.png)"]
+    lines = ["## Test metrics", "", md_table(df), "", *text, "", "![predictions](predictions.png)"]
+    if "needles" in res:
+        nd = res["needles"]
+        img = np.asarray(nd["frame_png"], dtype=np.uint8)
+        fig, axes = plt.subplots(1, 2, figsize=(9, 4.5))
+        for ax, key, title in ((axes[0], "flow", "two-frame flow (DIS)"),
+                               (axes[1], "residual", "flow minus fitted ego-motion")):
+            f = np.asarray(nd[key])
+            st = nd["step"]
+            ys, xs = np.mgrid[st // 2: st // 2 + st * f.shape[0]: st, st // 2: st // 2 + st * f.shape[1]: st]
+            ax.imshow(img)
+            ax.quiver(xs, ys, f[..., 0], f[..., 1], color="yellow", angles="xy", scale_units="xy", scale=1, width=0.004)
+            ax.set_title(f"{title} [px per frame]", fontsize=9)
+            ax.set_xlabel("x [px]")
+            ax.set_ylabel("y [px]")
+        _savefig(fig, out / "flow_needles.png")
+        e = nd["ego"]
+        lines += ["", f"Needle plot of `{nd['image']}` ({nd['speed_mps']:.1f} m/s): fitted ego-motion "
+                  f"tx {e['tx_px']:.2f} px, ty {e['ty_px']:.2f} px, rotation {e['rotation_rad']:.4f} rad, "
+                  f"scale {e['scale']:.4f} per frame.", "", "![flow needles](flow_needles.png)"]
+        rows = {r["model"]: r for r in res["metrics"]}
+        fl = rows.get("two_frame_optical_flow")
+        if fl:
+            lines += ["", f"Two frames (optical flow, ground-plane metric speed, no learning): {fl['mae_mps']:.2f} m/s "
+                      f"MAE against {vel.mae_mps:.2f} m/s from one image with the CNN."]
+    return lines
 
 
 def report_exp2(res: dict, out: Path) -> list[str]:

@@ -195,7 +195,43 @@ class Study:
                 seq["othertask_depth_fc7+mlp"] = {"sequence": te.labels.sequence.tolist(),
                                                   "frame": te.labels.frame.tolist(),
                                                   "speed_mps": te.targets.tolist(), "pred_mps": pred.tolist()}
-        return {"metrics": rows, "sequences": seq}
+        rows += self._baseline_rows("blurred", "model", "test_domain")
+        return {"metrics": rows, "sequences": seq, "needles": self._needles("blurred")}
+
+    def _needles(self, domain: str, step: int = 4) -> dict:
+        """Flow between the first two test frames, and the flow left after removing the fitted ego-motion."""
+        from .baselines.flow import dense_flow, ego_flow, fit_ego_motion
+
+        te = self.split(domain, "test")
+        a = te.images[0].permute(1, 2, 0).numpy()
+        b = te.images[1].permute(1, 2, 0).numpy()
+        flow = dense_flow(a, b)
+        em = fit_ego_motion(flow)
+        resid = flow - ego_flow(em, flow.shape[:2])
+        sl = (slice(step // 2, None, step), slice(step // 2, None, step))
+        return {"image": te.labels.image[0], "frame_png": a.tolist(), "step": step,
+                "flow": flow[sl].round(3).tolist(), "residual": resid[sl].round(3).tolist(),
+                "ego": {"tx_px": em.tx, "ty_px": em.ty, "rotation_rad": em.rotation, "scale": em.scale},
+                "speed_mps": float(te.targets[0])}
+
+    def _baseline_rows(self, domain: str, name_key: str, domain_key: str) -> list[dict]:
+        """Rows for the classical blur-physics and two-frame optical-flow speed estimates on a domain."""
+        from .baselines.apply import blur_physics_predictions, flow_predictions
+
+        rc = self.render_config(domain)
+        te = self.split(domain, "test")
+        y = te.targets.numpy()
+        rows = []
+        flow = flow_predictions(te, 1.0 / rc.frame_rate_hz, rc.camera_height_m, rc.fov_deg, rc.pitch_deg)
+        ok = np.isfinite(flow)
+        rows.append({name_key: "two_frame_optical_flow", domain_key: domain,
+                     **regression_metrics(y[ok], flow[ok])})
+        if rc.exposure_s > 0:
+            blur, depth = blur_physics_predictions(self.split(domain, "train"), te, rc.fov_deg)
+            ok = np.isfinite(blur)
+            rows.append({name_key: f"classical_blur_physics(depth {depth:.1f} m)", domain_key: domain,
+                         **regression_metrics(y[ok], blur[ok])})
+        return rows
 
     def exp2(self) -> dict:
         """Blur probe: PSF length, angle and Gaussian sigma regressed from frozen fc7 features."""
@@ -263,6 +299,14 @@ class Study:
                          "mae_frac_range": m["mae_mps"] / rng if rng > 0 else float("nan"),
                          "study_mae_mps": STUDY_MAE.get((train_d, test_d)), "rmse_mps": m["rmse_mps"], "r2": m["r2"],
                          "baseline_mae_mps": base["mae_mps"], "n": m["n"]})
+        for d in ("blurred", "sharp", "dusk"):
+            for r in self._baseline_rows(d, "train_domain", "test_domain"):
+                y = self.split(d, "test").targets.numpy()
+                rng = float(y.max() - y.min())
+                mean = float(self.split(d, "train").targets.mean())
+                rows.append({**r, "mae_frac_range": r["mae_mps"] / rng if rng > 0 else float("nan"),
+                             "study_mae_mps": None,
+                             "baseline_mae_mps": regression_metrics(y, np.full(len(y), mean))["mae_mps"]})
         grad = []
         for d in ("blurred", "sharp", "frame_avg", "dusk", "drone"):
             s = self.split(d, "test")

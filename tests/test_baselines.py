@@ -1,0 +1,103 @@
+"""Classical blur estimation and two-frame optical flow: accuracy on real photographs and CLIs."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from PIL import Image
+from skimage import data
+
+from data_tools.presets import preset_config
+from data_tools.psf import convolve_image, linear_motion_psf
+from data_tools.render import render_frame, sequence_context
+from velnet.baselines.blur import estimate_linear_blur, fit_depth_constant, physics_speed_mps
+from velnet.baselines.flow import dense_flow, ego_flow, fit_ego_motion, EgoMotion
+from velnet.cli import main
+from velnet.probes import angle_error_deg
+
+
+def test_blur_estimate_on_real_photos():
+    rng = np.random.default_rng(0)
+    a_err, l_rel = [], []
+    for name in ("camera", "astronaut"):
+        img = getattr(data, name)().astype(np.float64)
+        for L in (9, 17, 31, 45, 55):
+            for ang in (0, 25, 70, 90, 135, 160):
+                b = np.clip(convolve_image(img, linear_motion_psf(L, ang)) + rng.normal(0, 1, img.shape), 0, 255)
+                e = estimate_linear_blur(b)
+                a_err.append(angle_error_deg(e.angle_deg, ang))
+                l_rel.append(abs(e.length_px - L) / L)
+    # Targets of published classical estimators on real photos: ~4.7 deg angle MAE, ~5 % length error.
+    assert np.mean(a_err) < 4.7, np.mean(a_err)
+    # Length: the typical error is within target; rare gross failures (a trough at a wrong radius) are counted.
+    l_rel = np.array(l_rel)
+    assert np.median(l_rel) < 0.05 and (l_rel < 0.10).mean() >= 0.9, (np.median(l_rel), (l_rel < 0.10).mean())
+
+
+def test_physics_speed_round_trip():
+    f, e, depth = 38.0, 0.02, 6.0
+    speeds = np.array([3.0, 7.0, 12.0])
+    lengths = speeds * e * f / depth
+    assert fit_depth_constant(lengths, speeds, f, np.full(3, e)) == pytest.approx(depth)
+    assert physics_speed_mps(lengths[1], depth, f, e) == pytest.approx(7.0)
+    assert np.isnan(physics_speed_mps(3.0, depth, f, 0.0))
+
+
+def test_ego_motion_fit_on_constructed_flow():
+    truth = EgoMotion(tx=1.5, ty=-0.7, rotation=0.01, scale=0.03, residual_px=np.zeros((1, 1)))
+    flow = ego_flow(truth, (96, 128))
+    flow[10:22, 10:22] += (6.0, 0.0)  # an independently moving object
+    em = fit_ego_motion(flow, grid=8)
+    assert em.tx == pytest.approx(1.5, abs=0.15) and em.ty == pytest.approx(-0.7, abs=0.15)
+    assert em.rotation == pytest.approx(0.01, abs=2e-3) and em.scale == pytest.approx(0.03, abs=2e-3)
+    i, j = np.unravel_index(np.argmax(em.residual_px), em.residual_px.shape)
+    assert (i, j) == (1, 1) or (i, j) == (0, 0) or (i, j) == (1, 0) or (i, j) == (0, 1)
+
+
+@pytest.mark.parametrize("shift, angle_deg, scale", [((3.0, -2.0), 0.0, 1.0), ((0.0, 0.0), 2.0, 1.0),
+                                                     ((0.0, 0.0), 0.0, 1.03), ((1.5, 1.0), 1.0, 1.02)])
+def test_ego_motion_from_opencv_flow_on_a_photo(shift, angle_deg, scale):
+    img = cv2.resize(data.astronaut(), (256, 256), interpolation=cv2.INTER_AREA)
+    h, w = img.shape[:2]
+    # Similarity about the image centre (cv2 angles are counter-clockwise in a y-down image).
+    M = cv2.getRotationMatrix2D((w / 2, h / 2), angle_deg, scale)
+    M[:, 2] += shift
+    moved = cv2.warpAffine(img, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    em = fit_ego_motion(dense_flow(img, moved), grid=8)
+    assert em.tx == pytest.approx(shift[0], abs=0.35) and em.ty == pytest.approx(shift[1], abs=0.35)
+    # Image y points down, so a counter-clockwise turn on screen is a negative rotation in the fit's frame.
+    assert em.rotation == pytest.approx(-np.radians(angle_deg) * scale, abs=0.004)
+    assert em.scale == pytest.approx(scale * np.cos(np.radians(angle_deg)) - 1, abs=0.004)
+
+
+def test_estimate_blur_cli(tmp_path, capsys):
+    img = data.camera().astype(np.float64)
+    Image.fromarray(np.clip(convolve_image(img, linear_motion_psf(21, 40)), 0, 255).astype(np.uint8)).save(
+        p := tmp_path / "blurred.png")
+    assert main(["estimate-blur", str(p), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert angle_error_deg(out["angle_deg"], 40) < 3 and abs(out["length_px"] - 21) < 2 and out["confidence"] > 0
+    (tmp_path / "bad.png").write_bytes(b"nope")
+    assert main(["estimate-blur", str(tmp_path / "bad.png")]) == 2
+    assert main(["estimate-blur", str(tmp_path / "missing.png")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(e.startswith("velnet: error:") for e in err)
+
+
+def test_flow_speed_cli_on_rendered_frames(tmp_path, capsys):
+    cfg = preset_config("sharp", {"width": 128, "height": 128, "n_sequences": 1, "frames_per_sequence": 2,
+                                  "scene_classes": ("campus",), "seed": 0})
+    ctx = sequence_context(cfg, 0)
+    (a, row), (b, _) = render_frame(cfg, ctx, 0), render_frame(cfg, ctx, 1)
+    Image.fromarray(a).save(p1 := tmp_path / "f0.png")
+    Image.fromarray(b).save(p2 := tmp_path / "f1.png")
+    assert main(["flow-speed", str(p1), str(p2), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["speed_mps"] == pytest.approx(row["speed_mps"], rel=0.3)
+    Image.fromarray(a[:64]).save(p3 := tmp_path / "half.png")
+    assert main(["flow-speed", str(p1), str(p3)]) == 2
+    assert main(["flow-speed", str(p1), str(tmp_path / "none.png")]) == 2
+    assert main(["flow-speed", str(p1), str(p2), "--dt", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and "differ in size" in err[0]

@@ -1,0 +1,63 @@
+"""The non-CNN baselines run over dataset splits, for the Experiment 1 and 4 tables."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..data import Split
+from .blur import estimate_linear_blur, fit_depth_constant
+from .flow import flow_speed_mps
+
+
+def _focal_px(width: int, fov_deg: float) -> float:
+    """Focal length in px of a pinhole with this horizontal field of view."""
+    return 0.5 * width / math.tan(math.radians(fov_deg) / 2)
+
+
+def blur_lengths_px(split: Split) -> np.ndarray:
+    """Blur length per frame: mean of the estimates on the left and right image halves.
+
+    Forward motion blurs radially; the side halves are where that blur is closest to one
+    direction (near horizontal), so the uniform-blur estimator has its best chance there.
+    """
+    out = np.full(len(split), np.nan)
+    for k in range(len(split)):
+        img = split.images[k].permute(1, 2, 0).numpy()
+        w = img.shape[1]
+        try:
+            ests = [estimate_linear_blur(img[:, :w // 2], min_length_px=1.5),
+                    estimate_linear_blur(img[:, w - w // 2:], min_length_px=1.5)]
+        except ValueError:
+            continue
+        out[k] = float(np.mean([e.length_px for e in ests]))
+    return out
+
+
+def blur_physics_predictions(train: Split, test: Split, fov_deg: float = 80.0) -> tuple[np.ndarray, float]:
+    """Physics speed from blur length, speed = L * depth / (f * exposure), depth fitted on the training frames."""
+    f = _focal_px(train.images.shape[-1], fov_deg)
+    tr_len = blur_lengths_px(train)
+    depth = fit_depth_constant(tr_len, train.targets.numpy(), f, train.labels.exposure_s.to_numpy(float))
+    te_len = blur_lengths_px(test)
+    exp = test.labels.exposure_s.to_numpy(float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pred = np.where(exp > 0, te_len * depth / (f * exp), np.nan)
+    return pred, depth
+
+
+def flow_predictions(test: Split, dt_s: float = 0.1, camera_height_m: float = 1.65, fov_deg: float = 80.0,
+                     pitch_deg: float = 2.0) -> np.ndarray:
+    """Two-frame flow speed for every frame whose successor is in the split (NaN for the last of a sequence)."""
+    lab = test.labels.reset_index(drop=True)
+    index = {(s, f): i for i, (s, f) in enumerate(zip(lab.sequence, lab.frame))}
+    out = np.full(len(lab), np.nan)
+    for i, (s, f) in enumerate(zip(lab.sequence, lab.frame)):
+        j = index.get((s, f + 1))
+        if j is None:
+            continue
+        a = test.images[i].permute(1, 2, 0).numpy()
+        b = test.images[j].permute(1, 2, 0).numpy()
+        out[i] = flow_speed_mps(a, b, dt_s, camera_height_m, fov_deg, pitch_deg)["speed_mps"]
+    return out
