@@ -69,3 +69,15 @@ def test_reports_regenerate_byte_identically(study):
 def test_report_of_unknown_study(tmp_path, capsys):
     assert main(["report", "nothing", "--runs-dir", str(tmp_path)]) == 2
     assert "no results" in capsys.readouterr().err
+
+
+def test_dataset_path_in_place_of_a_render(tmp_path, tiny_dataset):
+    import json
+
+    argv = _argv(tmp_path)
+    argv += ["--set", f'study.datasets=["blurred={tiny_dataset}"]', "--set", 'study.experiments=["exp1"]',
+             "--set", "study.name=real"]
+    assert main(argv) == 0
+    res = json.loads((tmp_path / "runs" / "real" / "results" / "exp1.json").read_text())
+    assert res["meta"]["datasets"]["blurred"] == str(tiny_dataset)
+    assert main(argv[:-2] + ["--set", 'study.datasets=["mars=/x"]', "--set", "study.name=bad"]) == 2

@@ -136,6 +136,9 @@ class StudyConfig:
     runs_dir: str = "runs"
     reports_dir: str = "reports"
     saliency_images: int = 3
+    # Multiplies every domain's exposure (zero stays zero). Blur in px scales with focal length x exposure,
+    # so at low resolution a longer exposure keeps blur comparable to a full-resolution camera.
+    exposure_scale: float = 1.0
     # Real data in place of a render: "domain=PATH" items, e.g. "blurred=data/kitti" (from `velnet import`).
     datasets: tuple[str, ...] = ()
 
@@ -148,6 +151,8 @@ class StudyConfig:
             raise ConfigError("study.n_sequences >= 3, study.frames_per_sequence >= 1, study.probe_frames >= 6")
         if not self.name or "/" in self.name:
             raise ConfigError(f"study.name: a plain folder name, got '{self.name}'")
+        if self.exposure_scale <= 0:
+            raise ConfigError(f"study.exposure_scale: must be positive, got {self.exposure_scale}")
         for item in self.datasets:
             if "=" not in item:
                 raise ConfigError(f"study.datasets: items are 'domain=PATH', got '{item}'")

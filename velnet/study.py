@@ -85,6 +85,9 @@ class Study:
     """One study run: knows where everything lives and builds what is missing."""
 
     def __init__(self, cfg: ExperimentConfig, progress: bool = True):
+        unknown = sorted(set(cfg.study.dataset_paths()) - set(DOMAINS))
+        if unknown:
+            raise VelnetError(f"study.datasets: unknown domain '{unknown[0]}' (choose from {', '.join(DOMAINS)})")
         self.cfg = cfg
         self.s = cfg.study
         self.progress = progress
@@ -103,7 +106,10 @@ class Study:
             base.update(n_sequences=self.s.probe_frames, frames_per_sequence=1)
         if preset == "blur_probe":
             base.update(n_sequences=max(3, self.s.probe_frames // 10), frames_per_sequence=10)
-        return preset_config(preset, {**base, **over})
+        rc = preset_config(preset, {**base, **over})
+        if self.s.exposure_scale != 1.0 and rc.exposure_s > 0:
+            rc = preset_config(preset, {**base, **over, "exposure_s": rc.exposure_s * self.s.exposure_scale})
+        return rc
 
     def dataset(self, domain: str) -> Path:
         """Path of a domain's dataset: a given folder, or a cached render (rendered when missing)."""
