@@ -204,21 +204,23 @@ def _apply_probe_psf(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Gen
     return radiance.astype(np.float32), labels
 
 
-def assign_splits(cfg: RenderConfig) -> dict[int, str]:
-    """Sequence id -> 'train' / 'val' / 'test', drawn from the seed; whole sequences only."""
-    n = cfg.n_sequences
-    order = np.random.default_rng([cfg.seed, 999]).permutation(n)
-    f_train, f_val, _ = cfg.split_fractions
-    n_val = int(round(f_val * n))
-    n_test = int(round((1 - f_train - f_val) * n))
+def split_sequences(sequences, fractions=(0.7, 0.15, 0.15), seed: int = 0) -> dict:
+    """Sequence id -> 'train' / 'val' / 'test' by a seeded shuffle of whole sequences (never frames)."""
+    ids = sorted(set(sequences))
+    order = [ids[i] for i in np.random.default_rng([seed, 999]).permutation(len(ids))]
+    n = len(ids)
+    n_val = int(round(fractions[1] * n))
+    n_test = int(round(fractions[2] * n))
     if n >= 3:
-        n_val = max(n_val, 1 if f_val > 0 else 0)
-        n_test = max(n_test, 1 if f_train + f_val < 1 else 0)
+        n_val = max(n_val, 1 if fractions[1] > 0 else 0)
+        n_test = max(n_test, 1 if fractions[2] > 0 else 0)
     n_train = n - n_val - n_test
-    splits = {}
-    for rank, s in enumerate(order):
-        splits[int(s)] = "train" if rank < n_train else ("val" if rank < n_train + n_val else "test")
-    return splits
+    return {s: ("train" if k < n_train else "val" if k < n_train + n_val else "test") for k, s in enumerate(order)}
+
+
+def assign_splits(cfg: RenderConfig) -> dict[int, str]:
+    """Sequence id -> split for a rendered dataset, drawn from its seed."""
+    return split_sequences(range(cfg.n_sequences), cfg.split_fractions, cfg.seed)
 
 
 def _png_bytes(img: np.ndarray) -> bytes:

@@ -9,24 +9,22 @@ written to runs/<study>/results/<exp>.json, from which `velnet report` builds th
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import subprocess
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import torch
 
-from data_tools.config import atomic_write_json, atomic_write_text, to_dict
+from data_tools.config import atomic_write_json, to_dict
 from data_tools.metrics import gradient_blur_metric
 from data_tools.presets import preset_config, render_config_dict
 from data_tools.render import render_dataset
 from data_tools.scene import INDOOR_CLASSES
 
 from .checkpoint import model_from_checkpoint
-from .config import Config, ExperimentConfig, ModelConfig
+from .config import Config, ExperimentConfig
 from .data import Split, load_split
 from .errors import VelnetError
 from .features import cached_fc7, input_saliency, periphery_fraction

@@ -9,30 +9,16 @@ import os
 import shutil
 from pathlib import Path
 
-import numpy as np
 from PIL import Image
 
 from ..config import ConfigError, atomic_write_json, atomic_write_text
-from ..render import LABEL_COLUMNS, check_output_dir
+from ..render import LABEL_COLUMNS, check_output_dir, split_sequences
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
 class DatasetError(ConfigError):
     """A source dataset is malformed; the message names the file (and line)."""
-
-
-def split_sequences(sequences, fractions=(0.7, 0.15, 0.15), seed: int = 0) -> dict:
-    """Sequence id -> 'train'/'val'/'test' by a seeded shuffle of whole sequences."""
-    ids = sorted(set(sequences))
-    order = [ids[i] for i in np.random.default_rng([seed, 999]).permutation(len(ids))]
-    n = len(ids)
-    n_val = int(round(fractions[1] * n))
-    n_test = int(round(fractions[2] * n))
-    if n >= 3:
-        n_val, n_test = max(n_val, 1), max(n_test, 1)
-    n_train = n - n_val - n_test
-    return {s: ("train" if k < n_train else "val" if k < n_train + n_val else "test") for k, s in enumerate(order)}
 
 
 def write_imported(out: str | os.PathLike, rows: list[dict], sources: list[Path], source: str, meta: dict,

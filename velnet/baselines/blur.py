@@ -10,7 +10,6 @@ deepest trough: its direction is the blur angle, its radius the length.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
