@@ -61,7 +61,7 @@ class TrainConfig:
     epochs: int = 8
     batch_size: int = 32
     optimizer: str = "adamw"
-    lr: float = 1e-3
+    lr: float = 3e-4  # 1e-3 collapsed small from-scratch VGG16-BN runs to the mean; 3e-4 learned
     weight_decay: float = 1e-4
     momentum: float = 0.9  # SGD only
     schedule: str = "cosine"

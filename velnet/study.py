@@ -139,11 +139,13 @@ class Study:
         """The training Config of a model tag at this study's scale."""
         domain, target = MODELS[tag]
         c = self.cfg
-        return Config(
-            data=replace(c.data, path=str(self.dataset(domain)), image_width=self.s.width,
-                         image_height=self.s.height, target=target),
-            model=c.model,
-            train=replace(c.train, name=tag, out_dir=str(self.root / "models")))
+        data = replace(c.data, path=str(self.dataset(domain)), image_width=self.s.width, image_height=self.s.height,
+                       target=target)
+        # The run folder is keyed by everything that shapes the model, so a changed config retrains.
+        key = hashlib.sha256(json.dumps([to_dict(data), to_dict(c.model), to_dict(replace(c.train, name="", out_dir=""))],
+                                        sort_keys=True).encode()).hexdigest()[:8]
+        return Config(data=data, model=c.model,
+                      train=replace(c.train, name=f"{tag}-{key}", out_dir=str(self.root / "models")))
 
     def model(self, tag: str):
         """A trained model (eval mode), training or resuming it when its run is incomplete."""
@@ -154,7 +156,7 @@ class Study:
             m = build_model(replace(self.cfg.model, pretrained=self.cfg.model.pretrained)).eval()
         else:
             cfg = self.train_config(tag)
-            run = Path(cfg.train.out_dir) / tag
+            run = Path(cfg.train.out_dir) / cfg.train.name
             if not (run / "summary.json").is_file():
                 train(cfg, resume=(run / "last.pt").is_file(), progress=self.progress)
                 self.actions["trained"].append(tag)
@@ -346,8 +348,8 @@ class Study:
         results_dir = self.root / "results"
         for exp in self.s.experiments:
             path = results_dir / f"{exp}.json"
-            if path.is_file():
-                continue
+            if path.is_file() and json.loads(path.read_text()).get("meta", {}).get("config") == to_dict(self.cfg):
+                continue  # done with this very config
             if self.progress:
                 print(f"[{self.s.name}] {exp}", flush=True)
             result = getattr(self, exp)()
