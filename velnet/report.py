@@ -199,8 +199,8 @@ def report_exp3(res: dict, out: Path) -> list[str]:
         corr = float(np.corrcoef(g.mean_pred_mps, g.true_mean_mps)[0, 1]) if len(g) > 2 else float("nan")
         p = probe[probe.model == m].iloc[0]
         text.append(f"- {m}: per-class mean prediction vs the class's true mean speed, correlation {corr:.2f}; "
-                    f"linear probe of scene class from fc7: accuracy {p.accuracy:.2f} (chance {p.chance:.2f}, "
-                    f"{p.n_classes} classes).")
+                    f"linear probe of scene class from fc7: accuracy {p.accuracy:.2f} (majority-class rate {p.chance:.2f}, "
+                    f"uniform chance {1 / p.n_classes:.2f} over {p.n_classes} classes).")
     return ["## Predicted speed per scene class on `places`", "", md_table(df.drop(columns=["true_min_mps", "true_max_mps"])),
             "", "## Linear probe of scene class", "", md_table(probe), "", *text, "", "![context](context.png)"]
 
