@@ -34,7 +34,8 @@ class RenderConfig:
     context_coupling: float = 1.0  # 1: speed from the class's range, 0: from the global range
     global_speed_mps: tuple[float, float] = (0.5, 30.0)
     speed_variation: float = 0.3  # amplitude of the smooth speed profile, fraction of the range
-    max_curvature_per_m: float = 0.0015  # gentle yaw: yaw rate = curvature * speed
+    lateral_sway_m: float = 0.6  # lane keeping: lateral offset amplitude along the road
+    sway_wavelength_m: tuple[float, float] = (60.0, 200.0)  # sway varies with distance, not time
     far_m: float = 160.0
     illumination: str = "day"
     gain: float = 1.0
@@ -91,6 +92,8 @@ class RenderConfig:
             raise ConfigError(f"split_fractions: must be non-negative and sum to 1, got {self.split_fractions}")
         if any(f < 0 for f in self.blur_probe_mix) or sum(self.blur_probe_mix) <= 0:
             raise ConfigError(f"blur_probe_mix: must be non-negative with a positive sum, got {self.blur_probe_mix}")
+        if self.lateral_sway_m < 0 or not 0 < self.sway_wavelength_m[0] <= self.sway_wavelength_m[1]:
+            raise ConfigError("lateral_sway_m >= 0 and 0 < sway_wavelength_m[0] <= sway_wavelength_m[1]")
         if self.gain <= 0:
             raise ConfigError(f"gain: must be positive, got {self.gain}")
         if self.read_noise < 0 or self.shot_noise < 0:

@@ -31,6 +31,8 @@ from .scene import INDOOR_CLASSES, SPEED_RANGES_MPS, Scene, build_scene
 from .trajectory import Trajectory, car_trajectory, drone_trajectory, to_and_fro_trajectory
 
 T0_S = 1.0  # time of frame 0; leaves room for sub-frames before it
+# Bumped whenever the same config would render different pixels or labels; part of dataset cache keys.
+RENDERER_VERSION = 2
 WHITE_BALANCE = {"day": (1.0, 1.0, 1.0), "dusk": (1.25, 1.0, 0.75)}
 LABEL_COLUMNS = (
     ["image", "sequence", "frame", "split", "scene_class", "indoor", "speed_mps", "vx_mps", "vy_mps", "vz_mps",
@@ -83,11 +85,11 @@ def sequence_context(cfg: RenderConfig, seq: int) -> SequenceContext:
         traj = to_and_fro_trajectory(traj_rng, duration, speed_range, cfg.camera_height_m, pitch, lane_x)
     else:
         height = min(cfg.camera_height_m, 1.6) if cls == "indoor" else cfg.camera_height_m
-        traj = car_trajectory(traj_rng, duration, speed_range, cfg.speed_variation, cfg.max_curvature_per_m,
-                              height, pitch, lane_x)
+        traj = car_trajectory(traj_rng, duration, speed_range, cfg.speed_variation, cfg.lateral_sway_m,
+                              cfg.sway_wavelength_m, height, pitch, lane_x)
     z_lo, z_hi = traj.z_extent_m
     if cfg.fixed_scene:
-        z_lo, z_hi = -60.0, 60.0
+        z_lo, z_hi = -80.0, 80.0
     scene = build_scene(cls, scene_rng, z_lo - 40.0, z_hi + cfg.far_m)
     return SequenceContext(seq, cls, speed_range, exposure, traj, scene)
 
@@ -336,7 +338,8 @@ def _finalise(cfg: RenderConfig, cfg_dict: dict, partial: Path, out: Path) -> di
         files[p.relative_to(partial).as_posix()] = hashlib.sha256(p.read_bytes()).hexdigest()
     counts = {k: sum(1 for r in rows if r["split"] == k) for k in ("train", "val", "test")}
     manifest = {
-        "format": "velnet-dataset/1", "velnet_version": _version(), "source": "render", "preset": cfg.preset,
+        "format": "velnet-dataset/1", "velnet_version": _version(), "renderer_version": RENDERER_VERSION,
+        "source": "render", "preset": cfg.preset,
         "seed": cfg.seed, "config": cfg_dict, "n_frames": len(rows), "n_sequences": cfg.n_sequences,
         "split_frames": counts, "size": [cfg.width, cfg.height], "files": files,
     }

@@ -76,15 +76,28 @@ def _speed_profile(rng, t, lo, hi, variation):
     return v0 + amp * np.sin(omega * t + phase)
 
 
-def car_trajectory(rng, duration_s, speed_range, variation, max_curvature, height_m, pitch_rad, lane_x_m):
-    """Planar driving: smooth speed profile, gentle yaw (curvature times speed), no roll."""
+def car_trajectory(rng, duration_s, speed_range, variation, sway_m, sway_wavelength_m, height_m, pitch_rad,
+                   lane_x_m):
+    """Planar driving: a smooth speed profile along a gently swaying lane, no roll.
+
+    The lateral offset is a function of distance travelled, x(s) = A sin(2 pi s / lambda + phi), so the
+    pose seen in any one frame has the same distribution whatever the speed: no static cue to speed.
+    Heading follows the path (tan psi = dx/ds) and the yaw rate is dpsi/ds times the speed.
+    """
     t = _grid(duration_s)
     v = _speed_profile(rng, t, *speed_range, variation)
-    kappa = max_curvature * rng.uniform(0, 1) * np.sin(2 * np.pi / rng.uniform(5.0, 15.0) * t + rng.uniform(0, 6.3))
-    yaw_rate = kappa * v
-    yaw = _cumtrapz(yaw_rate, GRID_DT_S)
+    amp = sway_m * rng.uniform(0, 1)
+    k = 2 * np.pi / rng.uniform(*sway_wavelength_m)
+    phase = rng.uniform(0, 2 * np.pi)
+    s = _cumtrapz(v, GRID_DT_S) + rng.uniform(0, 1000.0)  # distance along the road (m), random origin
+    slope = amp * k * np.cos(k * s + phase)  # dx/ds
+    yaw = np.arctan(slope)
+    dyaw_ds = -amp * k * k * np.sin(k * s + phase) / (1 + slope ** 2)
+    yaw_rate = dyaw_ds * v
     vel = np.stack([v * np.sin(yaw), np.zeros_like(v), v * np.cos(yaw)], axis=1)
-    pos = _cumtrapz(vel, GRID_DT_S) + np.array([lane_x_m, height_m, 0.0])
+    # Start at a random point of the road, so the phase of periodic markings says nothing about the speed.
+    pos = _cumtrapz(vel, GRID_DT_S) + np.array([lane_x_m + amp * np.sin(k * s[0] + phase), height_m,
+                                                rng.uniform(0.0, 500.0)])
     zeros = np.zeros_like(t)
     return Trajectory(t, pos, vel, yaw, zeros + pitch_rad, zeros, yaw_rate)
 
@@ -122,7 +135,8 @@ def to_and_fro_trajectory(rng, duration_s, speed_range, height_m, pitch_rad, lan
     v = A * np.cos(omega * t + phase)
     vel = np.stack([np.zeros_like(v), np.zeros_like(v), v], axis=1)
     pos = _cumtrapz(vel, GRID_DT_S)
-    pos[:, 2] -= pos[:, 2].mean()
+    # Centre the swing at a random point, so where the camera is says little about how fast it swings.
+    pos[:, 2] -= pos[:, 2].mean() - rng.uniform(-15.0, 15.0)
     pos += np.array([lane_x_m, height_m, 0.0])
     zeros = np.zeros_like(t)
     return Trajectory(t, pos, vel, zeros, zeros + pitch_rad, zeros, zeros)

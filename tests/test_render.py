@@ -75,7 +75,7 @@ def test_sharp_has_higher_gradient_metric_than_blurred():
 
 def test_blur_is_radial_and_depth_dependent():
     over = dict(global_speed_mps=(15.0, 15.0), context_coupling=0.0, exposure_s=0.03, width=96, height=96,
-                speed_variation=0.0, max_curvature_per_m=0.0, pitch_deg=0.0)
+                speed_variation=0.0, lateral_sway_m=0.0, pitch_deg=0.0)
     sharp, _ = _frame("sharp", **{**over, "exposure_s": 0.0})
     blurred, _ = _frame("blurred", **over)
     diff = np.abs(sharp.astype(float) - blurred.astype(float)).mean(axis=2)
@@ -214,3 +214,19 @@ def test_render_cli_writes_dataset(tmp_path, capsys):
     assert str(out) in text and "6 frames in 3 sequences" in text
     m = json.loads((out / "manifest.json").read_text())
     assert m["seed"] == 5 and m["size"] == [40, 32] and m["config"]["exposure_s"] == 0.0
+
+
+def test_no_static_cue_to_speed_without_coupling():
+    # The validity control (sharp, coupling 0) needs poses whose distribution does not depend on speed:
+    # lateral offset and heading in a frame must not correlate with the speed.
+    cfg = preset_config("sharp", {**SMALL, "n_sequences": 150, "frames_per_sequence": 5, "context_coupling": 0.0,
+                                  "scene_classes": ("residential",)})
+    speed, offset, heading = [], [], []
+    for s in range(cfg.n_sequences):
+        ctx = sequence_context(cfg, s)
+        t = 1.0 + 0.2
+        speed.append(np.linalg.norm(ctx.trajectory.velocity(t)))
+        offset.append(abs(ctx.trajectory.pose(t)[1][0] - ctx.scene.lane_x_m))
+        heading.append(abs(ctx.trajectory._interp(ctx.trajectory.yaw_rad, t)))
+    for cue in (offset, heading):
+        assert abs(np.corrcoef(speed, cue)[0, 1]) < 0.2

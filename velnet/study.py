@@ -20,7 +20,7 @@ import torch
 from data_tools.config import atomic_write_json, to_dict
 from data_tools.metrics import gradient_blur_metric
 from data_tools.presets import preset_config, render_config_dict
-from data_tools.render import render_dataset
+from data_tools.render import RENDERER_VERSION, render_dataset
 from data_tools.scene import INDOOR_CLASSES
 
 from .checkpoint import model_from_checkpoint
@@ -118,7 +118,8 @@ class Study:
                 raise VelnetError(f"study.datasets: {path} (for '{domain}') is not a velnet dataset folder")
             return path
         rc = self.render_config(domain)
-        key = hashlib.sha256(json.dumps(render_config_dict(rc), sort_keys=True).encode()).hexdigest()[:12]
+        key = hashlib.sha256(json.dumps([RENDERER_VERSION, render_config_dict(rc)], sort_keys=True).encode()
+                             ).hexdigest()[:12]
         path = Path(self.s.data_dir) / f"{rc.preset}-{key}"
         if not (path / "manifest.json").is_file():
             if path.exists() and not any(path.iterdir()):
@@ -301,7 +302,9 @@ class Study:
             y = s.targets.numpy()
             rng = float(y.max() - y.min()) if len(y) else float("nan")
             base = regression_metrics(y, np.full(len(y), float(self.split(test_d, "train").targets.mean())))
-            rows.append({"train_domain": train_d, "test_domain": test_d, "mae_mps": m["mae_mps"],
+            corr = float(np.corrcoef(y, pred)[0, 1]) if len(y) > 2 and np.std(pred) > 0 and np.std(y) > 0 else 0.0
+            rows.append({"train_domain": train_d, "test_domain": test_d, "mae_mps": m["mae_mps"], "corr": corr,
+                         "pred_std_mps": float(np.std(pred)), "true_std_mps": float(np.std(y)),
                          "mae_frac_range": m["mae_mps"] / rng if rng > 0 else float("nan"),
                          "study_mae_mps": STUDY_MAE.get((train_d, test_d)), "rmse_mps": m["rmse_mps"], "r2": m["r2"],
                          "baseline_mae_mps": base["mae_mps"], "n": m["n"]})
