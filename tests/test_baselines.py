@@ -86,15 +86,19 @@ def test_estimate_blur_cli(tmp_path, capsys):
 
 
 def test_flow_speed_cli_on_rendered_frames(tmp_path, capsys):
-    cfg = preset_config("sharp", {"width": 128, "height": 128, "n_sequences": 1, "frames_per_sequence": 2,
+    # Two consecutive 128 px frames of slow campus sequences: metric speed with no other input.
+    cfg = preset_config("sharp", {"width": 128, "height": 128, "n_sequences": 4, "frames_per_sequence": 2,
                                   "scene_classes": ("campus",), "seed": 0})
-    ctx = sequence_context(cfg, 0)
-    (a, row), (b, _) = render_frame(cfg, ctx, 0), render_frame(cfg, ctx, 1)
-    Image.fromarray(a).save(p1 := tmp_path / "f0.png")
-    Image.fromarray(b).save(p2 := tmp_path / "f1.png")
-    assert main(["flow-speed", str(p1), str(p2), "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
-    assert out["speed_mps"] == pytest.approx(row["speed_mps"], rel=0.3)
+    rel = []
+    for s in range(4):
+        ctx = sequence_context(cfg, s)
+        (a, row), (b, _) = render_frame(cfg, ctx, 0), render_frame(cfg, ctx, 1)
+        Image.fromarray(a).save(p1 := tmp_path / f"s{s}_f0.png")
+        Image.fromarray(b).save(p2 := tmp_path / f"s{s}_f1.png")
+        assert main(["flow-speed", str(p1), str(p2), "--json"]) == 0
+        out = json.loads(capsys.readouterr().out)
+        rel.append(abs(out["speed_mps"] - row["speed_mps"]) / row["speed_mps"])
+    assert np.mean(rel) < 0.2, rel
     Image.fromarray(a[:64]).save(p3 := tmp_path / "half.png")
     assert main(["flow-speed", str(p1), str(p3)]) == 2
     assert main(["flow-speed", str(p1), str(tmp_path / "none.png")]) == 2
