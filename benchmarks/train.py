@@ -19,7 +19,9 @@ SETTINGS = {"paper": dict(width=1.0, size=224, train_batch=8, infer_batch=16, st
             "quick": dict(width=0.25, size=64, train_batch=32, infer_batch=64, steps=10)}
 VARIANTS = {"fp32": dict(bf16=False, cl=False, compile=False),
             "bf16+cl": dict(bf16=True, cl=True, compile=False),
-            "bf16+cl+compile": dict(bf16=True, cl=True, compile=True)}
+            "bf16+cl+compile": dict(bf16=True, cl=True, compile=True),
+            # inference only: weights and inputs stored in bf16 (no autocast casts per layer)
+            "bf16w+cl": dict(bf16=False, cl=True, compile=False, bf16_weights=True)}
 
 
 def _worker(setting: str, variant: str, mode: str) -> dict:
@@ -36,6 +38,9 @@ def _worker(setting: str, variant: str, mode: str) -> dict:
     model = model.to(memory_format=fmt)
     batch = s["train_batch"] if mode == "train" else s["infer_batch"]
     x = torch.rand(batch, 3, s["size"], s["size"]).contiguous(memory_format=fmt)
+    if v.get("bf16_weights"):
+        model = model.to(torch.bfloat16)
+        x = x.to(torch.bfloat16)
     y = torch.randn(batch)
     fwd = torch.compile(model) if v["compile"] else model
     ctx = (lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if v["bf16"] else (lambda: torch.autocast("cpu", enabled=False))
@@ -81,6 +86,8 @@ def main(argv=None) -> int:
         for setting in settings:
             for mode in ("train", "infer"):
                 for variant in variants:
+                    if mode == "train" and VARIANTS[variant].get("bf16_weights"):
+                        continue
                     out = subprocess.run([sys.executable, "-m", "benchmarks.train", "--worker", setting, variant, mode],
                                          capture_output=True, text=True)
                     if out.returncode != 0:

@@ -277,6 +277,9 @@ def main(argv: list[str] | None = None) -> int:
     except USER_ERRORS as exc:
         print(f"velnet: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except OSError as exc:  # disk full, permissions, vanished files: say so in one line
+        print(f"velnet: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print("velnet: interrupted", file=sys.stderr)
         return 130
