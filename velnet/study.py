@@ -172,7 +172,13 @@ class Study:
 
     def fc7(self, tag: str, domain: str, split: str | None) -> np.ndarray:
         """Cached post-ReLU fc7 features of a model on a domain split."""
-        path = self.root / "features" / f"{tag}__{domain}__{split or 'all'}.npy"
+        # Keyed by the exact model run and dataset, so a retrained model or re-rendered data never reuses features.
+        if tag == "untrained":
+            model_key = "untrained-" + hashlib.sha256(json.dumps([to_dict(self.cfg.model), self.cfg.train.seed],
+                                                                  sort_keys=True).encode()).hexdigest()[:8]
+        else:
+            model_key = self.train_config(tag).train.name
+        path = self.root / "features" / f"{model_key}__{self.dataset(domain).name}__{split or 'all'}.npy"
         existed = path.is_file()
         feats = cached_fc7(path, self.model(tag), self.split(domain, split))
         if not existed:
