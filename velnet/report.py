@@ -233,6 +233,10 @@ def report_exp4(res: dict, out: Path) -> list[str]:
 
     def corr(a, b):
         return g.loc[(a, b)]["corr"] if (a, b) in g.index else float("nan")
+
+    # Frames of one sequence are near-duplicates: judge a correlation against the test sequence count.
+    n_seq = int(g.loc[("sharp_c0", "sharp_c0")]["n_sequences"]) if ("sharp_c0", "sharp_c0") in g.index else 0
+    r_crit = 2 / np.sqrt(n_seq) if n_seq else float("nan")
     text = [
         f"- Blur plus context (blurred, coupling 1): {mae('blurred', 'blurred'):.2f} m/s; context alone (sharp, "
         f"coupling 1): {mae('sharp', 'sharp'):.2f} m/s; cross: blurred→sharp {mae('blurred', 'sharp'):.2f}, "
@@ -241,10 +245,11 @@ def report_exp4(res: dict, out: Path) -> list[str]:
         f"{base('blurred_c0', 'blurred_c0'):.2f}.",
         f"- Validity control (sharp, coupling 0, no cue to speed): {mae('sharp_c0', 'sharp_c0'):.2f} m/s vs mean "
         f"baseline {base('sharp_c0', 'sharp_c0'):.2f}, correlation of prediction with truth "
-        f"{corr('sharp_c0', 'sharp_c0'):.2f} (blur alone: {corr('blurred_c0', 'blurred_c0'):.2f})"
-        + (": the sharp model has no usable cue, as it must be (an MAE off the mean baseline alone comes from a "
-           "constant prediction nearer the test mean)." if abs(corr("sharp_c0", "sharp_c0")) < 0.3
-           else ": the sharp model tracks speed, so something carries speed into sharp frames; investigate."),
+        f"{corr('sharp_c0', 'sharp_c0'):.2f} (blur alone: {corr('blurred_c0', 'blurred_c0'):.2f}; with {n_seq} "
+        f"test sequences a correlation under {r_crit:.2f} is within chance)"
+        + (": no significant cue reaches the sharp model, as it must be." if abs(corr("sharp_c0", "sharp_c0")) < r_crit
+           else ": the sharp model tracks speed beyond chance, so something carries speed into sharp frames; "
+                "investigate."),
         "- Input-gradient saliency, share in the outer quarter ring of the image (which covers 75 % of its area): "
         + ", ".join(f"{t} {sal[t]['periphery_fraction_mean']:.2f}" for t in tags) + ".",
     ]

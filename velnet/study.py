@@ -311,6 +311,7 @@ class Study:
             corr = float(np.corrcoef(y, pred)[0, 1]) if len(y) > 2 and np.std(pred) > 0 and np.std(y) > 0 else 0.0
             rows.append({"train_domain": train_d, "test_domain": test_d, "mae_mps": m["mae_mps"], "corr": corr,
                          "pred_std_mps": float(np.std(pred)), "true_std_mps": float(np.std(y)),
+                         "n_sequences": int(s.labels.sequence.nunique()),
                          "mae_frac_range": m["mae_mps"] / rng if rng > 0 else float("nan"),
                          "study_mae_mps": STUDY_MAE.get((train_d, test_d)), "rmse_mps": m["rmse_mps"], "r2": m["r2"],
                          "baseline_mae_mps": base["mae_mps"], "n": m["n"]})
