@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pandas as pd
 import pytest
 import torch
@@ -114,3 +115,11 @@ def test_evaluate_cli(tiny_run, tiny_dataset, capsys, tmp_path):
     assert written["mae_mps"] == pytest.approx(summary["mae_mps"], rel=1e-5) and printed["n"] == summary["n"]
     assert main(["evaluate", "--checkpoint", str(tmp_path / "nope.pt"), "--data", str(tiny_dataset)]) == 2
     assert main(["evaluate", "--checkpoint", str(tiny_run / "best.pt"), "--data", str(tmp_path)]) == 2
+
+
+def test_compiled_training_runs(tiny_dataset, tmp_path):
+    assert main(_args(tiny_dataset, tmp_path, "compiled", ["train.epochs=1", "train.compile=true"])) == 0
+    s = json.loads((tmp_path / "compiled" / "summary.json").read_text())
+    assert s["n"] > 0 and np.isfinite(s["mae_mps"])
+    ckpt = torch.load(tmp_path / "compiled" / "best.pt", weights_only=True)
+    assert not any(k.startswith("_orig_mod") for k in ckpt["model"])  # plain state_dict keys

@@ -68,6 +68,7 @@ class TrainConfig:
     warmup_epochs: int = 0
     precision: str = "bf16"
     channels_last: bool = True
+    compile: bool = False  # torch.compile the training step's model (benchmarks.train measures the gain)
     seed: int = 0
     deterministic: bool = True
     normalize_targets: bool = True

@@ -258,6 +258,8 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
         history = list(ckpt["history"])
         torch.set_rng_state(ckpt["rng_torch"])
     ddp = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    if tcfg.compile:
+        ddp = torch.compile(ddp)
     raw = model
 
     for epoch in range(start_epoch, tcfg.epochs):
