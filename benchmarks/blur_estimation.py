@@ -37,8 +37,37 @@ def evaluate_grid(photos=PHOTOS, lengths=LENGTHS, angles=ANGLES, noise=1.0, seed
     return rows
 
 
+def evaluate_blur_probe(n_frames: int = 120, size: int = 128, seed: int = 0):
+    """Rows (length, angle, est_angle, est_length) on `blur_probe` renders that got a motion PSF."""
+    from data_tools.presets import preset_config
+    from data_tools.render import render_frame, sequence_context
+
+    cfg = preset_config("blur_probe", {"width": size, "height": size, "n_sequences": max(1, n_frames // 10),
+                                       "frames_per_sequence": 10, "seed": seed})
+    rows = []
+    for s in range(cfg.n_sequences):
+        ctx = sequence_context(cfg, s)
+        for f in range(cfg.frames_per_sequence):
+            img, lab = render_frame(cfg, ctx, f)
+            if lab["blur_kind"] != "motion":
+                continue
+            e = estimate_linear_blur(img)
+            rows.append((lab["psf_length_px"], lab["psf_angle_deg"], e.angle_deg, e.length_px))
+    return rows
+
+
 def main(argv=None) -> int:
-    """Print the accuracy table."""
+    """Print the accuracy tables: real photographs, then blur_probe renders."""
+    probe = evaluate_blur_probe()
+    L = np.array([r[0] for r in probe], float)
+    aerr = angle_error_deg(np.array([r[2] for r in probe]), np.array([r[1] for r in probe], float))
+    lerr = np.abs(np.array([r[3] for r in probe]) - L)
+    print(f"blur_probe renders (128x128, motion PSFs {sorted(set(L.astype(int).tolist()))} px): {len(probe)} frames")
+    print(f"all:        angle MAE {aerr.mean():6.2f} deg   length MAE {lerr.mean():6.2f} px   "
+          f"median relative length error {np.median(lerr / L) * 100:5.1f} %")
+    for length in sorted(set(L.tolist())):
+        m = L == length
+        print(f"L = {length:4.1f} px: angle MAE {aerr[m].mean():6.2f} deg   length MAE {lerr[m].mean():6.2f} px  (n {m.sum()})")
     rows = evaluate_grid()
     L = np.array([r[1] for r in rows], float)
     A = np.array([r[2] for r in rows], float)
