@@ -109,7 +109,9 @@ def report_exp1(res: dict, out: Path) -> list[str]:
     text = [f"The VGG16 trained on `blurred` reaches {vel.mae_mps:.2f} m/s test MAE (R² {vel.r2:.2f}) against "
             f"{base.mae_mps:.2f} m/s for predicting the training mean and {other.mae_mps:.2f} m/s for fc7 features "
             f"of a network trained on another task (median depth) fed to an MLP. The study reports 3.15 m/s on KITTI."]
-    lines = ["## Test metrics", "", md_table(df), "", *text, "", "![predictions](predictions.png)"]
+    shown = df.assign(study_mae_mps=[3.15 if m == "velocity_blurred" else None for m in df.model])
+    lines = ["## Test metrics", "", "The study's number (KITTI, seed 001) beside ours where one exists.", "",
+             md_table(shown), "", *text, "", "![predictions](predictions.png)"]
     if "needles" in res:
         nd = res["needles"]
         img = np.asarray(nd["frame_png"], dtype=np.uint8)
