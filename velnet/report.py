@@ -237,7 +237,7 @@ def report_exp4(res: dict, out: Path) -> list[str]:
         return g.loc[(a, b)]["corr"] if (a, b) in g.index else float("nan")
 
     # Frames of one sequence are near-duplicates: judge a correlation against the test sequence count.
-    n_seq = int(g.loc[("sharp_c0", "sharp_c0")]["n_sequences"]) if ("sharp_c0", "sharp_c0") in g.index else 0
+    n_seq = int(g.loc[("sharp_c0", "sharp_c0")].get("n_sequences", 0) or 0) if ("sharp_c0", "sharp_c0") in g.index else 0
     r_crit = 2 / np.sqrt(n_seq) if n_seq else float("nan")
     text = [
         f"- Blur plus context (blurred, coupling 1): {mae('blurred', 'blurred'):.2f} m/s; context alone (sharp, "
@@ -345,6 +345,10 @@ def report(names: list[str], runs_dir: str = "runs", reports_dir: str | None = N
         root = Path(runs_dir) / name
         if not (root / "results").is_dir():
             raise VelnetError(f"no results for study '{name}' under {runs_dir}/ (run 'velnet run' first)")
-        cfg = json.loads((root / "config.json").read_text())
-        out += write_reports(root, Path(reports_dir or cfg["study"]["reports_dir"]))
+        try:
+            cfg = json.loads((root / "config.json").read_text())
+            out += write_reports(root, Path(reports_dir or cfg["study"]["reports_dir"]))
+        except (KeyError, ValueError, TypeError) as exc:
+            raise VelnetError(f"results of study '{name}' are incomplete or from an older velnet ({exc!r}); "
+                              "rerun 'velnet run' for it") from None
     return out
