@@ -296,8 +296,11 @@ def _headline(results: dict) -> list[dict]:
                          "velnet": r["accuracy"], "study": None})
     if "exp4" in results:
         for r in results["exp4"]["cross_domain"]:
-            rows.append({"experiment": "[exp4](exp4/README.md)",
-                         "result": f"train {r['train_domain']} → test {r['test_domain']}, MAE m/s",
+            trained = r["train_domain"] in {k for k in ("blurred", "sharp", "frame_avg", "dusk", "drone", "blurred_c0",
+                                                              "sharp_c0")}
+            what = (f"train {r['train_domain']} → test {r['test_domain']}" if trained
+                    else f"{r['train_domain']} (no training) on {r['test_domain']}")
+            rows.append({"experiment": "[exp4](exp4/README.md)", "result": f"{what}, MAE m/s",
                          "velnet": r["mae_mps"], "study": r["study_mae_mps"]})
     if "exp5" in results:
         for r in results["exp5"]["constrained"]:
