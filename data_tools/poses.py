@@ -36,11 +36,6 @@ def velocities_from_extrinsics(extrinsics: np.ndarray, dt_s: float) -> np.ndarra
     return np.concatenate([v, v[-1:]], axis=0)
 
 
-def speeds_from_extrinsics(extrinsics: np.ndarray, dt_s: float) -> np.ndarray:
-    """Speed (N,) in m/s from successive camera positions."""
-    return np.linalg.norm(velocities_from_extrinsics(extrinsics, dt_s), axis=1)
-
-
 def rotation_x(a: float) -> np.ndarray:
     """Rotation matrix about the x-axis by `a` radians."""
     c, s = np.cos(a), np.sin(a)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 from .config import ConfigError, from_dict, to_dict
@@ -143,9 +142,3 @@ def render_config_dict(cfg: RenderConfig) -> dict:
     """Plain-dict form of a RenderConfig (for manifests and hashing)."""
     return to_dict(cfg)
 
-
-def replace(cfg: RenderConfig, **changes) -> RenderConfig:
-    """A validated copy of `cfg` with fields changed."""
-    new = dataclasses.replace(cfg, **changes)
-    new.validate()
-    return new

@@ -7,7 +7,6 @@ goes through the same resize, so blur in pixels keeps one scale per run.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,12 +46,6 @@ def read_labels(root: str | os.PathLike) -> pd.DataFrame:
         if col not in df.columns:
             raise VelnetError(f"{root}/labels.csv has no '{col}' column")
     return df
-
-
-def read_manifest(root: str | os.PathLike) -> dict:
-    """manifest.json of a dataset folder ({} when absent)."""
-    p = Path(root) / "manifest.json"
-    return json.loads(p.read_text()) if p.is_file() else {}
 
 
 def to_rgb_float(img: Image.Image) -> np.ndarray:
