@@ -93,6 +93,7 @@ class Study:
         self.actions = {"rendered": [], "trained": [], "features": []}
         self._splits: dict = {}
         self._models: dict = {}
+        self._baselines: dict = {}
 
     # ------------------------------------------------------------ datasets
     def render_config(self, domain: str):
@@ -228,7 +229,13 @@ class Study:
                 "speed_mps": float(te.targets[0])}
 
     def _baseline_rows(self, domain: str, name_key: str, domain_key: str) -> list[dict]:
-        """Rows for the classical blur-physics and two-frame optical-flow speed estimates on a domain."""
+        """Rows for the classical blur-physics and two-frame optical-flow speed estimates on a domain (memoised)."""
+        if domain not in self._baselines:
+            self._baselines[domain] = self._baseline_metrics(domain)
+        return [{name_key: name, domain_key: domain, **m} for name, m in self._baselines[domain]]
+
+    def _baseline_metrics(self, domain: str) -> list[tuple[str, dict]]:
+        """(name, metrics) of the non-CNN speed estimates on a domain's test split."""
         from .baselines.apply import blur_physics_predictions, flow_predictions
 
         rc = self.render_config(domain)
@@ -237,13 +244,11 @@ class Study:
         rows = []
         flow = flow_predictions(te, 1.0 / rc.frame_rate_hz, rc.camera_height_m, rc.fov_deg, rc.pitch_deg)
         ok = np.isfinite(flow)
-        rows.append({name_key: "two_frame_optical_flow", domain_key: domain,
-                     **regression_metrics(y[ok], flow[ok])})
+        rows.append(("two_frame_optical_flow", regression_metrics(y[ok], flow[ok])))
         if rc.exposure_s > 0:
             blur, depth = blur_physics_predictions(self.split(domain, "train"), te, rc.fov_deg)
             ok = np.isfinite(blur)
-            rows.append({name_key: f"classical_blur_physics(depth {depth:.1f} m)", domain_key: domain,
-                         **regression_metrics(y[ok], blur[ok])})
+            rows.append((f"classical_blur_physics(depth {depth:.1f} m)", regression_metrics(y[ok], blur[ok])))
         return rows
 
     def exp2(self) -> dict:
@@ -333,11 +338,12 @@ class Study:
             s = self.split(d, "test")
             idx = np.linspace(0, len(s) - 1, min(len(s), 32)).astype(int)
             maps = input_saliency(self.model(tag), s.images[idx])
-            show = idx[np.linspace(0, len(idx) - 1, self.s.saliency_images).astype(int)]
+            pick = np.linspace(0, len(idx) - 1, self.s.saliency_images).astype(int)
+            show = idx[pick]
             sal[tag] = {"periphery_fraction_mean": float(periphery_fraction(maps).mean()),
                         "periphery_area_fraction": 1 - 0.25, "n": int(len(idx)),
                         "images": [s.labels.image[i] for i in show], "domain": d,
-                        "maps": input_saliency(self.model(tag), s.images[show]).round(6).tolist()}
+                        "maps": maps[pick].round(6).tolist()}
         return {"cross_domain": rows, "gradient_metric": grad, "saliency": sal}
 
     def exp5(self) -> dict:
