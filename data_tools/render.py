@@ -325,24 +325,30 @@ def _finalise(cfg: RenderConfig, cfg_dict: dict, partial: Path, out: Path) -> di
             row = json.loads((partial / "rows" / f"{s:04d}_{f:04d}.json").read_text())
             row["split"] = splits[s]
             rows.append(row)
+    shutil.rmtree(partial / "rows")
+    (partial / "config.json").unlink()
+    return finish_dataset(partial, out, rows, LABEL_COLUMNS, {
+        "velnet_version": _version(), "renderer_version": RENDERER_VERSION, "source": "render",
+        "preset": cfg.preset, "seed": cfg.seed, "config": cfg_dict, "n_sequences": cfg.n_sequences,
+        "size": [cfg.width, cfg.height]})
+
+
+def finish_dataset(partial: Path, out: Path, rows: list[dict], columns: list[str], fields: dict) -> dict:
+    """Write labels.csv and manifest.json (with sha256 of every file) into `partial`, then rename it to `out`.
+
+    Shared by the renderer and the importers: the rename is the moment a dataset exists.
+    """
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=LABEL_COLUMNS, lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
     w.writeheader()
     for row in rows:
         w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
     atomic_write_text(partial / "labels.csv", buf.getvalue())
-    shutil.rmtree(partial / "rows")
-    (partial / "config.json").unlink()
-    files = {}
-    for p in sorted((partial / "images").glob("*.png")) + [partial / "labels.csv"]:
-        files[p.relative_to(partial).as_posix()] = hashlib.sha256(p.read_bytes()).hexdigest()
-    counts = {k: sum(1 for r in rows if r["split"] == k) for k in ("train", "val", "test")}
-    manifest = {
-        "format": "velnet-dataset/1", "velnet_version": _version(), "renderer_version": RENDERER_VERSION,
-        "source": "render", "preset": cfg.preset,
-        "seed": cfg.seed, "config": cfg_dict, "n_frames": len(rows), "n_sequences": cfg.n_sequences,
-        "split_frames": counts, "size": [cfg.width, cfg.height], "files": files,
-    }
+    files = {p.relative_to(partial).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+             for p in sorted((partial / "images").glob("*.png")) + [partial / "labels.csv"]}
+    manifest = {"format": "velnet-dataset/1", "n_frames": len(rows), "files": files,
+                "split_frames": {k: sum(1 for r in rows if r["split"] == k) for k in ("train", "val", "test")},
+                **fields}
     atomic_write_json(partial / "manifest.json", manifest)
     if out.exists():
         out.rmdir()

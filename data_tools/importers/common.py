@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import csv
-import hashlib
-import io
 import os
 import shutil
 from pathlib import Path
 
 from PIL import Image
 
-from ..config import ConfigError, atomic_write_json, atomic_write_text
-from ..render import LABEL_COLUMNS, check_output_dir, split_sequences
+from ..config import ConfigError
+from ..render import LABEL_COLUMNS, check_output_dir, finish_dataset, split_sequences
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -55,30 +53,16 @@ def write_imported(out: str | os.PathLike, rows: list[dict], sources: list[Path]
                 raise DatasetError(f"{src}: not a readable image ({type(exc).__name__})") from None
             row["image"] = name
             row["split"] = splits[row["sequence"]]
-        buf = io.StringIO()
-        cols = LABEL_COLUMNS + [c for c in rows[0] if c not in LABEL_COLUMNS]
-        w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n", extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
-        atomic_write_text(partial / "labels.csv", buf.getvalue())
-        files = {p.relative_to(partial).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-                 for p in sorted((partial / "images").glob("*.png")) + [partial / "labels.csv"]}
         warnings = list(meta.get("warnings", []))
         if len(sizes) > 1:
             warnings.append(f"mixed image sizes {sorted(sizes)[:4]}: training resizes all to one input size")
-        manifest = {"format": "velnet-dataset/1", "source": source, "n_frames": len(rows),
-                    "n_sequences": len(splits), "split_frames": {k: sum(1 for r in rows if r["split"] == k)
-                                                                  for k in ("train", "val", "test")},
-                    "size": list(sorted(sizes)[0]), "files": files, **meta, "warnings": warnings}
-        atomic_write_json(partial / "manifest.json", manifest)
+        cols = LABEL_COLUMNS + [c for c in rows[0] if c not in LABEL_COLUMNS]
+        return finish_dataset(partial, out, rows, cols, {"source": source, "n_sequences": len(splits),
+                                                         "size": list(sorted(sizes)[0]), **meta,
+                                                         "warnings": warnings})
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
-    if out.exists():
-        out.rmdir()
-    os.replace(partial, out)
-    return manifest
 
 
 def empty_row(sequence: int, frame: int, scene_class: str = "") -> dict:
@@ -86,6 +70,20 @@ def empty_row(sequence: int, frame: int, scene_class: str = "") -> dict:
     row = {c: "" for c in LABEL_COLUMNS}
     row.update(sequence=int(sequence), frame=int(frame), scene_class=scene_class, indoor=0)
     return row
+
+
+def read_mapping_csv(path: str | os.PathLike, key: str, value: str, allowed: dict) -> dict:
+    """key -> allowed[value] from a two-column CSV; values match case-insensitively, errors name file:line."""
+    path = Path(path)
+    out = {}
+    for n, r in enumerate(read_csv_rows(path), 2):
+        if key not in r or value not in r:
+            raise DatasetError(f"{path}: needs columns '{key}' and '{value}'")
+        v = (r[value] or "").strip().lower()
+        if v not in allowed:
+            raise DatasetError(f"{path}:{n}: unknown {value} '{r[value]}' (one of {', '.join(allowed)})")
+        out[(r[key] or "").strip()] = allowed[v]
+    return out
 
 
 def read_csv_rows(path: Path) -> list[dict]:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import DatasetError, empty_row, read_csv_rows, write_imported
+from .common import DatasetError, empty_row, read_mapping_csv, write_imported
 
 # The 30 fields of an oxts line, as documented in KITTI's raw-data devkit.
 OXTS_FIELDS = ("lat", "lon", "alt", "roll", "pitch", "yaw", "vn", "ve", "vf", "vl", "vu", "ax", "ay", "az", "af",
@@ -68,15 +68,7 @@ def import_kitti(raw_dir: str, out: str, categories: str | None = None, camera: 
     drives = _drives(raw)
     if not drives:
         raise DatasetError(f"{raw}: no KITTI raw drives (<date>/<date>_drive_XXXX_sync) found")
-    cat_map = {}
-    if categories:
-        for n, r in enumerate(read_csv_rows(Path(categories)), 2):
-            if "drive" not in r or "category" not in r:
-                raise DatasetError(f"{categories}: needs columns 'drive' and 'category'")
-            c = r["category"].strip().lower()
-            if c not in CATEGORIES:
-                raise DatasetError(f"{categories}:{n}: unknown category '{r['category']}' (one of {CATEGORIES})")
-            cat_map[r["drive"].strip()] = c
+    cat_map = read_mapping_csv(categories, "drive", "category", {c: c for c in CATEGORIES}) if categories else {}
     rows, sources = [], []
     counts = {"interpolated": 0, "unlabelled_images": 0, "labels_without_images": 0, "person_drives": 0}
     for seq, drive in enumerate(drives):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import IMAGE_EXTS, DatasetError, empty_row, read_csv_rows, write_imported
+from .common import IMAGE_EXTS, DatasetError, empty_row, read_mapping_csv, write_imported
 
 
 def import_places(root_dir: str, out: str, indoor: str | None = None, seed: int = 0, progress: bool = True) -> dict:
@@ -12,14 +12,7 @@ def import_places(root_dir: str, out: str, indoor: str | None = None, seed: int 
     root = Path(root_dir)
     if not root.is_dir():
         raise DatasetError(f"{root}: not a folder")
-    indoor_map = {}
-    if indoor:
-        for n, r in enumerate(read_csv_rows(Path(indoor)), 2):
-            if "scene_class" not in r or "indoor" not in r:
-                raise DatasetError(f"{indoor}: needs columns 'scene_class' and 'indoor'")
-            if r["indoor"].strip() not in ("0", "1"):
-                raise DatasetError(f"{indoor}:{n}: indoor must be 0 or 1, got '{r['indoor']}'")
-            indoor_map[r["scene_class"].strip()] = int(r["indoor"])
+    indoor_map = read_mapping_csv(indoor, "scene_class", "indoor", {"0": 0, "1": 1}) if indoor else {}
     files = sorted(p for p in root.rglob("*") if p.suffix.lower() in IMAGE_EXTS and p.is_file()
                    and p.parent != root)
     if not files:
