@@ -1,4 +1,4 @@
-"""A contact sheet of every preset: `python -m data_tools.contact_sheet OUT.png`."""
+"""A contact sheet of every preset, and paired sharp/blurred frames: `python -m data_tools.contact_sheet OUT.png`."""
 
 from __future__ import annotations
 
@@ -11,8 +11,34 @@ from .presets import PRESETS, preset_config
 from .render import render_frame, sequence_context
 
 
-def contact_sheet(size: int = 96, per_row: int = 6, seed: int = 1) -> Image.Image:
-    """One row per preset, `per_row` frames from different sequences, labelled with preset and class."""
+def _label(img: np.ndarray, text: str, size: int) -> np.ndarray:
+    """A tile with a one-line caption on a black band."""
+    tile = Image.fromarray(img)
+    d = ImageDraw.Draw(tile)
+    d.rectangle([0, 0, size, 10], fill=(0, 0, 0))
+    d.text((2, 0), text[: size // 5], fill=(255, 255, 255))
+    return np.asarray(tile)
+
+
+def blur_pairs_row(size: int = 96, seed: int = 1, speeds_mps=(3.0, 12.0, 25.0)) -> np.ndarray:
+    """Sharp / blurred (36 ms) / 4x absolute difference of the same scene and pose at low, middle, high speed."""
+    tiles = []
+    for k, v in enumerate(speeds_mps):
+        common = {"width": size, "height": size, "seed": seed + k, "n_sequences": 1, "frames_per_sequence": 2,
+                  "context_coupling": 0.0, "global_speed_mps": (v, v), "speed_variation": 0.0,
+                  "scene_classes": ("residential",)}
+        cs = preset_config("sharp", common)
+        cb = preset_config("blurred", {**common, "exposure_s": 0.036})
+        a, _ = render_frame(cs, sequence_context(cs, 0), 1)
+        b, row = render_frame(cb, sequence_context(cb, 0), 1)
+        diff = np.clip(4 * np.abs(a.astype(int) - b.astype(int)), 0, 255).astype(np.uint8)
+        tiles += [_label(a, f"sharp {v:.0f}m/s", size), _label(b, f"36ms {row['blur_px_max']:.0f}px", size),
+                  _label(diff, "4x |diff|", size)]
+    return np.concatenate(tiles, axis=1)
+
+
+def contact_sheet(size: int = 96, per_row: int = 9, seed: int = 1) -> Image.Image:
+    """One row per preset, `per_row` frames from different sequences, then a row of sharp/blurred/difference pairs."""
     rows = []
     for preset in PRESETS:
         over = {"width": size, "height": size, "seed": seed, "n_sequences": per_row, "frames_per_sequence": 3}
@@ -22,13 +48,10 @@ def contact_sheet(size: int = 96, per_row: int = 6, seed: int = 1) -> Image.Imag
         tiles = []
         for s in range(per_row):
             img, row = render_frame(cfg, sequence_context(cfg, s), min(1, cfg.frames_per_sequence - 1))
-            tile = Image.fromarray(img)
-            d = ImageDraw.Draw(tile)
-            label = f"{preset} {row['scene_class']} {row['speed_mps']:.1f}m/s"
-            d.rectangle([0, 0, size, 10], fill=(0, 0, 0))
-            d.text((2, 0), label[: size // 5], fill=(255, 255, 255))
-            tiles.append(np.asarray(tile))
+            tiles.append(_label(img, f"{preset} {row['scene_class']} {row['speed_mps']:.1f}m/s", size))
         rows.append(np.concatenate(tiles, axis=1))
+    if per_row == 9:
+        rows.append(blur_pairs_row(size, seed))
     return Image.fromarray(np.concatenate(rows, axis=0))
 
 

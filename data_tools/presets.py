@@ -29,6 +29,8 @@ class RenderConfig:
     exposure_jitter: float = 0.0  # per-sequence exposure varies by +- this fraction
     max_subframe_px: float = 1.0  # no pixel moves more than this between sub-frames
     max_subframes: int = 64
+    aa_samples: int = 4  # rays per pixel at least (stratified), so sharp frames keep pixel-scale detail
+    texture_lod_bias: float = 0.0  # mip levels added to the footprint's level (1 = textures twice as blurred)
     scene_classes: tuple[str, ...] = ("highway", "rural", "residential", "city", "campus")
     context_coupling: float = 1.0  # 1: speed from the class's range, 0: from the global range
     global_speed_mps: tuple[float, float] = (0.5, 30.0)
@@ -56,7 +58,7 @@ class RenderConfig:
 
         if self.preset not in PRESETS:
             raise ConfigError(f"preset: unknown preset '{self.preset}' (choose from {', '.join(PRESETS)})")
-        for key in ("n_sequences", "frames_per_sequence", "width", "height", "max_subframes"):
+        for key in ("n_sequences", "frames_per_sequence", "width", "height", "max_subframes", "aa_samples"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"{key}: must be at least 1, got {getattr(self, key)}")
         if self.width < 8 or self.height < 8:
@@ -73,6 +75,8 @@ class RenderConfig:
             raise ConfigError(f"fov_deg: must be in [1, 150], got {self.fov_deg}")
         if self.frame_rate_hz <= 0:
             raise ConfigError(f"frame_rate_hz: must be positive, got {self.frame_rate_hz}")
+        if not -2.0 <= self.texture_lod_bias <= 6.0:
+            raise ConfigError(f"texture_lod_bias: must be in [-2, 6], got {self.texture_lod_bias}")
         if self.max_subframe_px <= 0:
             raise ConfigError(f"max_subframe_px: must be positive, got {self.max_subframe_px}")
         lo, hi = self.global_speed_mps

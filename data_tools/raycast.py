@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import MAT, MATERIALS, Scene
+from .scene import MAT, MATERIAL_PATTERNS, MATERIALS, Scene
 from .textures import MIP_LEVELS, TEXTURE_SIZE, texture_bank, texture_index
 
 SKY, GROUND, CEILING = -1, -2, -3
@@ -21,6 +21,9 @@ _FAR_POINT_M = 1.0e4
 _MAT_TEX = np.array([texture_index(MATERIALS[m][0]) for m in MATERIALS], dtype=np.int64)
 _MAT_RGB = np.array([MATERIALS[m][1] for m in MATERIALS], dtype=np.float32)
 _MAT_TPM = np.array([MATERIALS[m][2] for m in MATERIALS], dtype=np.float32)
+PATTERN_NAMES = ("kerb", "slabs", "tiles", "mats", "pickets", "rail_posts")
+_MAT_PATTERN = np.array([PATTERN_NAMES.index(MATERIAL_PATTERNS[m]) if m in MATERIAL_PATTERNS else -1
+                         for m in MATERIALS], dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -36,11 +39,14 @@ class Camera:
         """Focal length in pixels."""
         return 0.5 * self.width / math.tan(math.radians(self.fov_deg) / 2)
 
-    def ray_dirs(self) -> np.ndarray:
-        """Unit ray directions (H, W, 3) in the camera frame (x right, y down, z forward), pixel centres."""
+    def ray_dirs(self, offset_px: tuple[float, float] = (0.5, 0.5)) -> np.ndarray:
+        """Unit ray directions (H, W, 3) in the camera frame (x right, y down, z forward).
+
+        `offset_px` is where in each pixel the ray passes, (0.5, 0.5) being the pixel centre.
+        """
         f = self.focal_px
-        u = (np.arange(self.width) + 0.5 - self.width / 2) / f
-        v = (np.arange(self.height) + 0.5 - self.height / 2) / f
+        u = (np.arange(self.width) + offset_px[0] - self.width / 2) / f
+        v = (np.arange(self.height) + offset_px[1] - self.height / 2) / f
         d = np.stack(np.broadcast_arrays(u[None, :], v[:, None], np.ones((1, 1))), axis=-1)
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
@@ -108,14 +114,15 @@ def _cast_boxes(scene, cam, d, R_cw, o, far_m, t_best, obj, axis):
         v = f * Xc[..., 1] / z + H / 2
     all_front = in_front.all(axis=1)
     inv = 1.0 / np.where(np.abs(d) < 1e-12, 1e-12, d)
-    for b in np.nonzero(visible)[0]:
-        if all_front[b]:
-            x0, x1 = int(max(0, math.floor(u[b].min()))), int(min(W, math.ceil(u[b].max()) + 1))
-            y0, y1 = int(max(0, math.floor(v[b].min()))), int(min(H, math.ceil(v[b].max()) + 1))
-            if x0 >= x1 or y0 >= y1:
-                continue
-        else:
-            x0, x1, y0, y1 = 0, W, 0, H
+    # Screen rectangles of all boxes at once (boxes crossing the image plane get the whole screen).
+    with np.errstate(invalid="ignore"):
+        x0s = np.where(all_front, np.clip(np.floor(u.min(axis=1)), 0, W), 0).astype(np.int64)
+        x1s = np.where(all_front, np.clip(np.ceil(u.max(axis=1)) + 1, 0, W), W).astype(np.int64)
+        y0s = np.where(all_front, np.clip(np.floor(v.min(axis=1)), 0, H), 0).astype(np.int64)
+        y1s = np.where(all_front, np.clip(np.ceil(v.max(axis=1)) + 1, 0, H), H).astype(np.int64)
+    todo = np.nonzero(visible & (x0s < x1s) & (y0s < y1s))[0]
+    for b in todo:
+        x0, x1, y0, y1 = x0s[b], x1s[b], y0s[b], y1s[b]
         iv = inv[y0:y1, x0:x1]
         t1 = (lo[b] - o) * iv
         t2 = (hi[b] - o) * iv
@@ -164,8 +171,57 @@ def _ground_material(scene: Scene, X: np.ndarray) -> np.ndarray:
     return mat
 
 
-def shade(scene: Scene, hit: Hit, cam: Camera, illumination: str) -> np.ndarray:
-    """Linear-light radiance (H, W, 3) float32 of a cast: textured albedo x (ambient + sun), haze, sky."""
+def _pulse_cover(x: np.ndarray, period: float, width: float, filter_m: np.ndarray) -> np.ndarray:
+    """Fraction of [x - f/2, x + f/2] covered by pulses [k P, k P + w): a square wave box-filtered exactly.
+
+    Procedural joints and bars are filtered at each sample's footprint, so they stay sharp near
+    the camera and fade to their mean far away instead of aliasing.
+    """
+    def integral(y):
+        return np.floor(y / period) * width + np.minimum(np.mod(y, period), width)
+
+    f = np.maximum(filter_m, 1e-6)
+    return (integral(x + f / 2) - integral(x - f / 2)) / f
+
+
+def _cell_hash(i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Deterministic pseudo-random value in [0, 1) per integer cell (i, j)."""
+    return np.mod(np.sin(i * 12.9898 + j * 78.233) * 43758.5453, 1.0)
+
+
+def _pattern(kind: str, along: np.ndarray, across: np.ndarray, filt: np.ndarray) -> np.ndarray:
+    """Multiplicative albedo factor (N,) of a procedural pattern on face coordinates (m), filtered at `filt` (m)."""
+    spec = PATTERNS[kind]
+    period, joint, dark, vary = spec["period_m"], spec["joint_m"], spec["joint_albedo"], spec["vary"]
+    # Joint lines (or bars) along the face, and across it for two-axis grids.
+    cover = _pulse_cover(along, period, joint, filt)
+    if spec["grid"]:
+        cover = np.maximum(cover, _pulse_cover(across, spec.get("period2_m", period), joint, filt))
+    # Per-cell brightness (stones, slabs, tiles), faded to 1 where a cell is under two samples wide.
+    ci = np.floor(along / period)
+    cj = np.floor(across / spec.get("period2_m", period)) if spec["grid"] else 0.0 * ci
+    fade = np.clip(2.0 - 4.0 * filt / period, 0.0, 1.0)
+    cell = 1.0 + vary * (2.0 * _cell_hash(ci, cj) - 1.0) * fade
+    return cell * (1 - cover) + dark * cover
+
+
+# Procedural patterns of near-field structure: joints of kerbs, paving slabs, tiles; fence pickets; rail posts.
+PATTERNS = {
+    "kerb": {"period_m": 1.0, "joint_m": 0.03, "joint_albedo": 0.35, "vary": 0.3, "grid": False},
+    "slabs": {"period_m": 0.6, "joint_m": 0.025, "joint_albedo": 0.4, "vary": 0.2, "grid": True},
+    "tiles": {"period_m": 0.5, "joint_m": 0.015, "joint_albedo": 0.45, "vary": 0.15, "grid": True},
+    "mats": {"period_m": 1.0, "joint_m": 0.03, "joint_albedo": 0.3, "vary": 0.35, "grid": True},
+    "pickets": {"period_m": 0.16, "joint_m": 0.08, "joint_albedo": 0.15, "vary": 0.0, "grid": False},
+    "rail_posts": {"period_m": 2.0, "joint_m": 0.18, "joint_albedo": 0.35, "vary": 0.0, "grid": False},
+}
+
+
+def shade(scene: Scene, hit: Hit, cam: Camera, illumination: str, samples_per_px: int = 1,
+          lod_bias: float = 0.0) -> np.ndarray:
+    """Linear-light radiance (H, W, 3) float32 of a cast: textured albedo x (ambient + sun), haze, sky.
+
+    Textures are filtered at each sample's footprint (a pixel's footprint over sqrt(samples_per_px)).
+    """
     light = LIGHTS[illumination]
     bank = texture_bank()
     H, W = hit.t_m.shape
@@ -199,12 +255,23 @@ def shade(scene: Scene, hit: Hit, cam: Camera, illumination: str) -> np.ndarray:
     off = np.where(is_box, o_s * 3.731, 0.0)
     tpm = _MAT_TPM[mat]
     cos_inc = np.abs(d[s][np.arange(len(a)), a]) + 1e-3
-    footprint_texels = t[s] / (cam.focal_px * cos_inc) * tpm
-    level = np.clip(np.floor(np.log2(np.maximum(footprint_texels, 1e-6))) + 1, 0, MIP_LEVELS - 1).astype(np.int64)
+    # Surface length (m) one sample spans: the pixel's footprint shared among the samples in it.
+    footprint_m = t[s] / (cam.focal_px * cos_inc) / np.sqrt(max(samples_per_px, 1))
+    # Mip level l is blurred by 0.5 * 2**l texels: the finest level that still filters one sample's footprint.
+    level = np.clip(np.floor(np.log2(np.maximum(footprint_m * tpm, 1e-6)) + lod_bias), 0,
+                    MIP_LEVELS - 1).astype(np.int64)
     ti = np.mod(((vv + off) * tpm).astype(np.int64), TEXTURE_SIZE)
     tj = np.mod(((uu + off) * tpm).astype(np.int64), TEXTURE_SIZE)
     detail = bank[level, _MAT_TEX[mat], ti, tj]
     albedo = _MAT_RGB[mat] * tint * detail[:, None]
+    pat = _MAT_PATTERN[mat]
+    if (pat >= 0).any():
+        along = np.where(a == 1, vv, uu) + off
+        across = np.where(a == 1, uu, vv) + off
+        for k, kind in enumerate(PATTERN_NAMES):
+            m = pat == k
+            if m.any():
+                albedo[m] *= _pattern(kind, along[m], across[m], footprint_m[m])[:, None]
     # Windows on facades: a grid of dark glass panes on the vertical faces.
     facade = np.isin(mat, (MAT["brick"], MAT["plaster"], MAT["concrete"])) & (a != 1) & is_box
     if facade.any():

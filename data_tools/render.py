@@ -32,7 +32,7 @@ from .trajectory import Trajectory, car_trajectory, drone_trajectory, to_and_fro
 
 T0_S = 1.0  # time of frame 0; leaves room for sub-frames before it
 # Bumped whenever the same config would render different pixels or labels; part of dataset cache keys.
-RENDERER_VERSION = 2
+RENDERER_VERSION = 3
 WHITE_BALANCE = {"day": (1.0, 1.0, 1.0), "dusk": (1.25, 1.0, 0.75)}
 LABEL_COLUMNS = (
     ["image", "sequence", "frame", "split", "scene_class", "indoor", "speed_mps", "vx_mps", "vy_mps", "vz_mps",
@@ -123,9 +123,24 @@ def _blur_extent_px(hit: Hit, cam: Camera, traj: Trajectory, t_a: float, t_b: fl
     return out.reshape(hit.t_m.shape)
 
 
+def sample_offsets_px(n: int) -> list[tuple[float, float]]:
+    """n stratified positions inside a pixel ((0.5, 0.5) is the centre): the R2 low-discrepancy sequence."""
+    if n == 1:
+        return [(0.5, 0.5)]
+    g = 1.32471795724474602596  # plastic number: R2 has the best-known 2-D discrepancy of additive sequences
+    return [((0.5 + k / g) % 1.0, (0.5 + k / g ** 2) % 1.0) for k in range(n)]
+
+
 def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np.ndarray, t_s: float,
                    exposure_s: float) -> tuple[np.ndarray, dict]:
-    """Render linear radiance at time t_s integrated over the exposure; also blur/depth statistics."""
+    """Render linear radiance at time t_s integrated over the exposure and the pixel area; blur/depth statistics.
+
+    Distribution ray tracing: sample k of n is cast at the centre of the k-th of n equal slices of
+    the exposure, through the k-th stratified position inside the pixel. n is at least
+    `aa_samples` (anti-aliasing, so sharp frames are not pre-blurred by coarse texture filtering)
+    and at least the sub-frame count that keeps every pixel's motion under `max_subframe_px`
+    between samples. A frame at zero speed therefore equals its sharp twin exactly.
+    """
     illum = cfg.illumination
     R, p = ctx.trajectory.pose(t_s)
     centre = cast(ctx.scene, cam, dirs, R, p, cfg.far_m)
@@ -133,20 +148,21 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
     solid = centre.obj != SKY
     median_depth = float(np.median(zc[solid])) if solid.any() else float("inf")
     stats = {"median_depth_m": median_depth, "blur_px_max": 0.0, "n_subframes": 1}
-    if exposure_s <= 0:
-        return shade(ctx.scene, centre, cam, illum), stats
-    disp = _blur_extent_px(centre, cam, ctx.trajectory, t_s - exposure_s / 2, t_s + exposure_s / 2)
-    blur = float(disp.max())
-    n = int(min(cfg.max_subframes, max(1, math.ceil(blur / cfg.max_subframe_px))))
-    stats.update(blur_px_max=blur, n_subframes=n)
+    n_time = 1
+    if exposure_s > 0:
+        disp = _blur_extent_px(centre, cam, ctx.trajectory, t_s - exposure_s / 2, t_s + exposure_s / 2)
+        blur = float(disp.max())
+        n_time = int(min(cfg.max_subframes, max(1, math.ceil(blur / cfg.max_subframe_px))))
+        stats.update(blur_px_max=blur, n_subframes=n_time)
+    n = max(n_time, cfg.aa_samples)
     if n == 1:
-        return shade(ctx.scene, centre, cam, illum), stats
+        return shade(ctx.scene, centre, cam, illum, 1, cfg.texture_lod_bias), stats
     acc = np.zeros((cam.height, cam.width, 3), dtype=np.float64)
-    for k in range(n):
-        # Sub-frames at the centres of n equal slices of the (centred) exposure.
-        tk = t_s - exposure_s / 2 + (k + 0.5) / n * exposure_s
+    for k, offset in enumerate(sample_offsets_px(n)):
+        tk = t_s - exposure_s / 2 + (k + 0.5) / n * exposure_s if n_time > 1 else t_s
         Rk, pk = ctx.trajectory.pose(tk)
-        acc += shade(ctx.scene, cast(ctx.scene, cam, dirs, Rk, pk, cfg.far_m), cam, illum)
+        dk = cam.ray_dirs(offset)
+        acc += shade(ctx.scene, cast(ctx.scene, cam, dk, Rk, pk, cfg.far_m), cam, illum, n, cfg.texture_lod_bias)
     return (acc / n).astype(np.float32), stats
 
 

@@ -13,7 +13,7 @@ import numpy as np
 
 # name: (texture, linear RGB albedo, texels per metre)
 MATERIALS: dict[str, tuple[str, tuple[float, float, float], float]] = {
-    "asphalt": ("gravel", (0.07, 0.07, 0.075), 80.0),
+    "asphalt": ("asphalt", (0.08, 0.08, 0.085), 80.0),
     "marking": ("noise", (0.75, 0.75, 0.70), 40.0),
     "grass": ("grass", (0.10, 0.20, 0.05), 50.0),
     "sidewalk": ("gravel", (0.30, 0.28, 0.26), 60.0),
@@ -30,7 +30,13 @@ MATERIALS: dict[str, tuple[str, tuple[float, float, float], float]] = {
     "mat": ("gravel", (0.08, 0.15, 0.35), 40.0),
     "glass": ("noise", (0.04, 0.05, 0.07), 10.0),
     "door": ("noise_fine", (0.25, 0.14, 0.07), 30.0),
+    "kerb": ("gravel", (0.38, 0.37, 0.35), 80.0),
+    "fence": ("noise_fine", (0.60, 0.57, 0.50), 40.0),
+    "guardrail": ("noise", (0.40, 0.42, 0.45), 40.0),
 }
+# Materials that carry a procedural pattern of joints or bars (raycast.PATTERNS): near-field edges.
+MATERIAL_PATTERNS = {"kerb": "kerb", "sidewalk": "slabs", "floor": "tiles", "mat": "mats", "fence": "pickets",
+                     "guardrail": "rail_posts"}
 MATERIAL_NAMES = tuple(MATERIALS)
 MAT = {name: i for i, name in enumerate(MATERIAL_NAMES)}
 FACADES = (MAT["brick"], MAT["plaster"], MAT["concrete"])
@@ -151,6 +157,23 @@ def _cars(b: _Builder, rng, z0, z1, x, gap_lo, gap_hi, p=0.7):
             b.box(xc - 0.8, xc + 0.8, 1.0, 1.45, z + 1.0, z + 3.2, MAT["glass"], tint=paint * 0 + 1)
 
 
+def _kerbs(b: _Builder, z0, z1, x, height=0.12, width=0.3):
+    """Kerb stones along both road edges at |x| = x (their joints are near-field edges)."""
+    for side in (-1, 1):
+        b.box(side * x - width / 2, side * x + width / 2, 0, height, z0, z1, MAT["kerb"], tint=(1, 1, 1), seg_m=30.0)
+
+
+def _fences(b: _Builder, rng, z0, z1, x, height, gap_lo=2.0, gap_hi=12.0, both=True):
+    """Picket fences or railings in runs of 8-40 m with gaps (gates, driveways), at |x| = x."""
+    for side in ((-1, 1) if both else (1,)):
+        z = z0 + rng.uniform(0, gap_hi)
+        while z < z1:
+            run = rng.uniform(8.0, 40.0)
+            xc = side * (x + rng.uniform(-0.2, 0.2))
+            b.box(xc - 0.04, xc + 0.04, 0, height * rng.uniform(0.85, 1.15), z, z + run, MAT["fence"], seg_m=30.0)
+            z += run + rng.uniform(gap_lo, gap_hi)
+
+
 def _buildings(b: _Builder, rng, z0, z1, x_lo, x_hi, w_lo, w_hi, h_lo, h_hi, gap_hi, depth=12.0):
     """Building blocks whose facades face the road."""
     for side in (-1, 1):
@@ -172,7 +195,7 @@ def build_scene(scene_class: str, rng: np.random.Generator, z0: float, z1: float
         g = Ground(road_half_m=7.5, sidewalk_m=0.0, lane_x=(-7.3, -3.75, 0.0, 3.75, 7.3),
                    dashed=(False, True, False, True, False))
         for side in (-1, 1):
-            b.box(side * 9.0 - 0.1, side * 9.0 + 0.1, 0.4, 0.8, z0, z1, MAT["metal"], seg_m=10.0)
+            b.box(side * 9.0 - 0.1, side * 9.0 + 0.1, 0.0, 0.8, z0, z1, MAT["guardrail"], seg_m=10.0)
         _poles(b, rng, z0, z1, 10.0, 35.0, 60.0, height=(8.0, 11.0))
         _trees(b, rng, z0, z1, 14.0, 35.0, 8.0, 40.0)
         return b.finish(scene_class, g, lane_x_m=1.9)
@@ -180,16 +203,22 @@ def build_scene(scene_class: str, rng: np.random.Generator, z0: float, z1: float
         g = Ground(road_half_m=3.5, lane_x=(-3.3, 0.0, 3.3), dashed=(False, True, False))
         _trees(b, rng, z0, z1, 5.0, 20.0, 3.0, 14.0)
         _poles(b, rng, z0, z1, 5.0, 25.0, 45.0, height=(6.0, 8.0), both=False)
+        _poles(b, rng, z0, z1, 4.0, 15.0, 30.0, height=(0.9, 1.1))  # delineator posts
+        _fences(b, rng, z0, z1, 4.8, 1.2, gap_lo=3.0, gap_hi=25.0)
         return b.finish(scene_class, g, lane_x_m=1.75)
     if scene_class == "residential":
         g = Ground(road_half_m=5.0, sidewalk_m=2.0, lane_x=(0.0,), dashed=(True,))
         _buildings(b, rng, z0, z1, 10.0, 14.0, 8.0, 14.0, 5.0, 9.0, 8.0, depth=10.0)
+        _kerbs(b, z0, z1, 5.0)
+        _fences(b, rng, z0, z1, 7.1, 1.0, gap_lo=2.5, gap_hi=6.0)
         _trees(b, rng, z0, z1, 7.5, 8.5, 6.0, 15.0)
         _cars(b, rng, z0, z1, 4.0, 6.0, 14.0, p=0.6)
         return b.finish(scene_class, g, lane_x_m=1.5)
     if scene_class == "city":
         g = Ground(road_half_m=6.0, sidewalk_m=3.0, lane_x=(-3.0, 0.0, 3.0), dashed=(True, False, True))
         _buildings(b, rng, z0, z1, 9.0, 9.5, 10.0, 25.0, 12.0, 35.0, 1.0, depth=15.0)
+        _kerbs(b, z0, z1, 6.0)
+        _fences(b, rng, z0, z1, 6.45, 1.0, gap_lo=4.0, gap_hi=20.0)  # pedestrian railings
         _cars(b, rng, z0, z1, 5.0, 5.0, 7.0, p=0.8)
         _poles(b, rng, z0, z1, 6.5, 15.0, 25.0)
         return b.finish(scene_class, g, lane_x_m=1.5)
@@ -198,6 +227,7 @@ def build_scene(scene_class: str, rng: np.random.Generator, z0: float, z1: float
         _buildings(b, rng, z0, z1, 8.0, 16.0, 15.0, 40.0, 6.0, 15.0, 15.0, depth=20.0)
         _trees(b, rng, z0, z1, 3.0, 7.0, 5.0, 12.0)
         _poles(b, rng, z0, z1, 2.5, 12.0, 20.0, height=(3.5, 4.5))
+        _kerbs(b, z0, z1, 2.0, height=0.06, width=0.15)
         return b.finish(scene_class, g, lane_x_m=0.0)
     if scene_class == "indoor":
         half = rng.uniform(1.5, 2.5)

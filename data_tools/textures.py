@@ -9,7 +9,7 @@ from scipy import ndimage
 
 TEXTURE_SIZE = 256
 MIP_LEVELS = 6
-TEXTURE_NAMES = ("brick", "grass", "gravel", "noise", "noise_fine")
+TEXTURE_NAMES = ("brick", "grass", "gravel", "noise", "noise_fine", "asphalt")
 
 
 def _value_noise(rng: np.random.Generator, size: int, octaves: int, base: int) -> np.ndarray:
@@ -48,6 +48,9 @@ def texture_bank() -> np.ndarray:
         "gravel": 0.35 * _photo("gravel"),
         "noise": 0.15 * _value_noise(rng, TEXTURE_SIZE, 6, 4),
         "noise_fine": 0.30 * _value_noise(rng, TEXTURE_SIZE, 5, 16),
+        # Asphalt: aggregate (the gravel photograph) at full contrast over fine and patchy wear.
+        "asphalt": 0.55 * _photo("gravel") + 0.25 * _value_noise(rng, TEXTURE_SIZE, 4, 32)
+        + 0.15 * _value_noise(rng, TEXTURE_SIZE, 3, 4),
     }
     base = np.stack([1.0 + np.clip(detail[n], -2.2, 2.2) * 1.0 for n in TEXTURE_NAMES])
     base = np.clip(base, 0.05, None)

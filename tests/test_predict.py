@@ -1,8 +1,11 @@
 """predict CLI: every accepted image format, and one-line errors for every bad input."""
 
 import json
+import re
 import struct
 import zlib
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -46,10 +49,12 @@ def test_predict_every_format(tiny_run, images, capsys):
     # RGBA (opaque) and RGB are the same pixels; grey 8- and 16-bit agree.
     assert by[str(images["rgb"])] == pytest.approx(by[str(images["rgba"])], abs=1e-5)
     assert by[str(images["grey"])] == pytest.approx(by[str(images["grey16"])], abs=1e-3)
-    rc = main(["predict", str(images["rgb"]), "--checkpoint", ckpt])
+    rc = main(["predict", str(images["rgb"]), "--checkpoint", ckpt, "--coverage", "0.8"])
     line = capsys.readouterr().out.strip()
-    assert rc == 0 and line.startswith(str(images["rgb"])) and float(line.split()[-1]) == pytest.approx(
-        by[str(images["rgb"])], abs=1e-3)
+    m = re.fullmatch(re.escape(str(images["rgb"])) + r"  speed (\S+) m/s  \[(\S+), (\S+)\] 80%.*", line)
+    assert rc == 0 and m, line
+    assert float(m.group(1)) == pytest.approx(by[str(images["rgb"])], abs=0.05)
+    assert float(m.group(2)) <= float(m.group(1)) <= float(m.group(3))
 
 
 def _bad_files(tmp_path):
@@ -85,7 +90,8 @@ def test_good_images_still_predicted_beside_bad(tiny_run, images, tmp_path, caps
                "--checkpoint", str(tiny_run / "best.pt")])
     cap = capsys.readouterr()
     assert rc == 2
-    assert len(cap.out.strip().splitlines()) == 2 and len(cap.err.strip().splitlines()) == 1
+    errors = [line for line in cap.err.splitlines() if line.startswith("velnet: error:")]
+    assert len(cap.out.strip().splitlines()) == 2 and len(errors) == 1
 
 
 @pytest.mark.parametrize("kind", ["missing", "corrupt", "foreign", "empty"])
@@ -100,3 +106,118 @@ def test_bad_checkpoints(images, tmp_path, capsys, kind):
     rc = main(["predict", str(images["rgb"]), "--checkpoint", str(ckpt)])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "checkpoint" in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_json_record_fields_and_interval(tiny_run, images, capsys):
+    rc = main(["predict", str(images["rgb"]), "--checkpoint", str(tiny_run / "best.pt"), "--json", "--coverage", "0.8"])
+    (r,) = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert {"path", "speed_mps", "lo_mps", "hi_mps", "coverage", "ood_score", "warnings", "error"} <= set(r)
+    assert r["lo_mps"] <= r["speed_mps"] <= r["hi_mps"] and r["coverage"] == 0.8 and r["error"] is None
+    assert np.isfinite(r["ood_score"]) and isinstance(r["warnings"], list)
+
+
+def test_checkpoint_calibration_matches_validation_residuals(tiny_run, tiny_dataset):
+    from velnet.data import load_split
+    from velnet.predict import load_predictor
+    from velnet.train import predict_batches
+
+    model, cfg, cal = load_predictor(tiny_run / "best.pt")
+    val = load_split(tiny_dataset, "val", (cfg.data.image_height, cfg.data.image_width))
+    res = np.sort(np.abs(predict_batches(model, val.images) - val.targets.numpy()))
+    np.testing.assert_allclose(cal["abs_residuals_mps"].numpy(), res, rtol=1e-4, atol=1e-4)
+    assert cal["camera"]["width_px"] == 48 and cal["camera"]["focal_px"] == pytest.approx(24 / np.tan(np.radians(40)))
+    # The test-split coverage and width of both interval kinds are in summary.json.
+    s = json.loads((tiny_run / "summary.json").read_text())["intervals"]
+    for method in ("absolute", "mc_dropout"):
+        assert 0 <= s[method]["coverage"] <= 1 and s[method]["mean_width_mps"] > 0
+    # best.pt is lean: resuming state lives in last.pt only.
+    best = torch.load(tiny_run / "best.pt", weights_only=True)
+    assert "optimizer" not in best and "optimizer" in torch.load(tiny_run / "last.pt", weights_only=True)
+
+
+def _jpeg_with_exif(path, src, exposure_s, focal_35mm):
+    """Write a JPEG carrying EXIF ExposureTime and FocalLengthIn35mmFilm."""
+    exif = Image.Exif()
+    sub = exif.get_ifd(0x8769)
+    sub[0x829A] = exposure_s
+    sub[0xA405] = focal_35mm
+    Image.fromarray(src).save(path, quality=95, exif=exif)
+    return path
+
+
+def test_exif_camera_is_read_and_compared(tiny_run, tiny_dataset, tmp_path, capsys):
+    from velnet.predict import read_exif_camera
+
+    src = np.asarray(Image.open(sorted((tiny_dataset / "images").glob("*.png"))[0]))
+    # 1 ms and a 24 mm lens (84 deg wide): the exposure is far from the training 12 ms.
+    p = _jpeg_with_exif(tmp_path / "exif.jpg", src, 0.001, 24)
+    cam = read_exif_camera(p, 48)
+    assert cam["exposure_s"] == pytest.approx(0.001) and cam["focal_px"] == pytest.approx(24 / 36 * 48)
+    assert main(["predict", str(p), "--checkpoint", str(tiny_run / "best.pt"), "--json"]) == 0
+    (r,) = json.loads(capsys.readouterr().out)
+    assert any("exposure 1.0 ms is outside" in w for w in r["warnings"]), r["warnings"]
+    assert not any("focal length" in w for w in r["warnings"]), r["warnings"]
+    # The user's word wins over EXIF; a long lens is flagged; text mode warns on stderr.
+    assert main(["predict", str(p), "--checkpoint", str(tiny_run / "best.pt"), "--exposure-s", "0.012",
+                 "--focal-px", "200"]) == 0
+    cap = capsys.readouterr()
+    assert "exposure" not in cap.err and "focal length" in cap.err and cap.err.startswith("velnet: warning:")
+
+
+def test_aspect_ratio_is_centre_cropped_not_squashed(tiny_run, tiny_dataset, tmp_path, capsys):
+    src = np.asarray(Image.open(sorted((tiny_dataset / "images").glob("*.png"))[0]))
+    wide = np.concatenate([np.zeros((48, 24, 3), np.uint8), src, np.full((48, 24, 3), 255, np.uint8)], axis=1)
+    Image.fromarray(wide).save(tmp_path / "wide.png")
+    Image.fromarray(src).save(tmp_path / "centre.png")
+    assert main(["predict", str(tmp_path / "wide.png"), str(tmp_path / "centre.png"),
+                 "--checkpoint", str(tiny_run / "best.pt"), "--json"]) == 0
+    a, b = json.loads(capsys.readouterr().out)
+    assert a["preprocess"] == "centre crop 48x48 of 96x48, resize to 48x48"
+    assert a["speed_mps"] == pytest.approx(b["speed_mps"], abs=1e-4)
+
+
+def test_out_of_distribution_flag(tiny_run, tmp_path, capsys):
+    from sklearn.datasets import load_sample_image
+
+    from data_tools.presets import preset_config
+    from data_tools.render import render_frame, sequence_context
+
+    # A fresh render of the training domain (another seed, never seen) against photographs and a blank frame.
+    cfg = preset_config("blurred", {"n_sequences": 1, "frames_per_sequence": 3, "width": 48, "height": 48,
+                                    "seed": 99})
+    Image.fromarray(render_frame(cfg, sequence_context(cfg, 0), 1)[0]).save(tmp_path / "render.png")
+    for name in ("china.jpg", "flower.jpg"):
+        Image.fromarray(load_sample_image(name)).save(tmp_path / name)
+    Image.new("RGB", (48, 48), (128, 128, 128)).save(tmp_path / "grey.png")
+    names = ["render.png", "china.jpg", "flower.jpg", "grey.png"]
+    assert main(["predict", *[str(tmp_path / n) for n in names], "--checkpoint", str(tiny_run / "best.pt"),
+                 "--json"]) == 0
+    flagged = {Path(r["path"]).name: any(w.startswith("out of distribution") for w in r["warnings"])
+               for r in json.loads(capsys.readouterr().out)}
+    assert flagged == {"render.png": False, "china.jpg": True, "flower.jpg": True, "grey.png": True}
+
+
+def test_explain_writes_saliency_overlay(tiny_run, images, tmp_path):
+    out = tmp_path / "why.png"
+    assert main(["predict", str(images["rgb"]), "--checkpoint", str(tiny_run / "best.pt"), "--explain", str(out)]) == 0
+    img = np.asarray(Image.open(out))
+    assert img.shape == (48 * 4, 96 * 4, 3) and img[:, 192:].std() > 0
+
+
+def test_nan_pixels_are_refused(tiny_run, tmp_path, capsys):
+    a = np.full((48, 48), 0.5, np.float32)
+    a[3, 4] = np.nan
+    Image.fromarray(a, mode="F").save(tmp_path / "nan.tiff")
+    rc = main(["predict", str(tmp_path / "nan.tiff"), "--checkpoint", str(tiny_run / "best.pt"), "--json"])
+    cap = capsys.readouterr()
+    assert rc == 2 and "NaN" in cap.err and len(cap.err.strip().splitlines()) == 1
+    json.loads(cap.out)  # still valid JSON
+
+
+@pytest.mark.parametrize("flag", [["--coverage", "1.5"], ["--coverage", "nan"], ["--exposure-s", "-1"],
+                                  ["--fov-deg", "0"], ["--focal-px", "inf"]])
+def test_bad_predict_options(tiny_run, images, capsys, flag):
+    rc = main(["predict", str(images["rgb"]), "--checkpoint", str(tiny_run / "best.pt"), *flag])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and err.startswith("velnet: error:")

@@ -57,9 +57,9 @@ def test_blur_grows_with_speed_times_exposure():
 
 
 def test_sharp_has_higher_gradient_metric_than_blurred():
-    # The metric reads the strongest edges, which at low resolution are distant ones near the focus
-    # of expansion where forward-motion blur is small; so the margin is a few percent, not the
-    # study's 13 % at 1242 px. Same scenes and poses, sharp vs 30 ms exposure.
+    # The metric reads the strongest edges, which at low resolution are mostly near lane-marking edges
+    # that run along the flow, so the margin is a few percent, not the study's 13 % at 1242 px.
+    # Same scenes and poses, sharp vs 30 ms exposure.
     ratios = []
     for cls, v in (("rural", 20.0), ("residential", 12.0)):
         over = dict(width=96, height=96, n_sequences=4, frames_per_sequence=4, scene_classes=(cls,),
@@ -90,7 +90,38 @@ def test_zero_speed_identical_to_sharp():
     sharp, _ = _frame("sharp", **over)
     blurred, row = _frame("blurred", **over)
     assert row["speed_mps"] == 0.0 and row["n_subframes"] == 1
-    assert np.abs(sharp.astype(int) - blurred.astype(int)).max() <= 2
+    np.testing.assert_array_equal(sharp, blurred)
+
+
+def _pair_difference(v_mps, exposure_s, **over):
+    """Mean absolute grey difference between a sharp frame and its blurred twin (same scene, pose, noise)."""
+    over = dict(global_speed_mps=(v_mps, v_mps), context_coupling=0.0, speed_variation=0.0, **over)
+    sharp, _ = _frame("sharp", **over)
+    blurred, row = _frame("blurred", exposure_s=exposure_s, **over)
+    return float(np.abs(sharp.astype(float) - blurred.astype(float)).mean()), row
+
+
+def test_paired_difference_grows_with_speed_times_exposure():
+    travel = [(2.0, 0.01), (8.0, 0.01), (16.0, 0.02), (25.0, 0.036)]  # 0.02 .. 0.9 m during the exposure
+    diffs = [_pair_difference(v, e)[0] for v, e in travel]
+    assert all(a < b for a, b in zip(diffs, diffs[1:])), diffs
+    # At highway speed and the quickstart's exposure the blur is plainly visible, not sub-grey-level.
+    assert diffs[-1] > 3.0, diffs
+
+
+def _near_ground_hf_energy(**over):
+    """Std of the Laplacian of the bottom eight rows (the nearest road) of a noise-free sharp frame."""
+    img, _ = _frame("sharp", read_noise=0.0, shot_noise=0.0, pitch_deg=10.0, width=96, height=96, **over)
+    grey = img.astype(float).mean(axis=2)[-8:, 24:72]
+    lap = grey[1:-1, 1:-1] * 4 - grey[:-2, 1:-1] - grey[2:, 1:-1] - grey[1:-1, :-2] - grey[1:-1, 2:]
+    return float(lap.std())
+
+
+def test_near_ground_texture_detail_survives_in_sharp_frames():
+    at_footprint = _near_ground_hf_energy()
+    prefiltered = _near_ground_hf_energy(texture_lod_bias=1.0)  # textures filtered at twice the footprint
+    assert at_footprint > 1.5 * prefiltered, (at_footprint, prefiltered)
+    assert at_footprint > 8.0, at_footprint
 
 
 def test_determinism_across_workers_and_manifest(tmp_path):

@@ -10,19 +10,21 @@ from velnet.cli import main
 
 COLUMNS = {
     "exp1/metrics.csv": ["model", "test_domain", "mae_mps", "rmse_mps", "r2", "n"],
-    "exp2/blur_probe.csv": ["features", "target", "regressor", "mae", "r2", "n"],
+    "exp2/blur_probe.csv": ["features", "target", "regressor", "mae", "mae_lo", "mae_hi", "r2", "n"],
     "exp3/context.csv": ["model", "scene_class", "mean_pred_mps", "std_pred_mps", "true_mean_mps", "n"],
     "exp4/cross_domain.csv": ["train_domain", "test_domain", "mae_mps", "mae_frac_range", "study_mae_mps"],
     "exp4/gradient_metric.csv": ["domain", "gradient_metric"],
     "exp5/constrained.csv": ["model", "train_domain", "test_domain", "mae_mps", "rmse_mps", "r2",
                              "baseline_mae_mps", "n"],
+    "exp6/blur_strength.csv": ["domain", "exposure_ms", "median_blur_px_max", "mae_mps", "baseline_mae_mps",
+                               "mae_over_baseline", "ratio_lo", "ratio_hi", "n", "n_sequences"],
 }
 
 
 def _argv(root):
     """`velnet run` on the quickstart config shrunk to seconds."""
     sets = ["study.name=tiny", "study.width=32", "study.height=32", "study.n_sequences=4",
-            "study.frames_per_sequence=6", "study.probe_frames=30", "study.workers=1", "train.epochs=1",
+            "study.frames_per_sequence=6", "study.probe_frames=30", "study.blur_probe_frames=60", "study.workers=1", "train.epochs=1",
             "model.width=0.0625", "train.batch_size=8", f'study.data_dir="{root}/data"',
             f'study.runs_dir="{root}/runs"', f'study.reports_dir="{root}/reports"']
     return ["run", "experiments/quickstart.toml", "--quiet"] + sum([["--set", s] for s in sets], [])
@@ -41,12 +43,16 @@ def test_every_csv_has_columns_and_finite_values(study):
         df = pd.read_csv(study / "reports" / rel)
         assert list(df.columns) == cols, rel
         assert len(df) > 0
-        num = df[[c for c in cols if c not in ("study_mae_mps",)]].select_dtypes("number")
+        # Intervals need two test sequences; the tiny study has one in some domains (tests/test_stats.py covers them).
+        num = df[[c for c in cols if c != "study_mae_mps" and not c.endswith(("_lo", "_hi"))]].select_dtypes("number")
         assert np.isfinite(num.to_numpy(dtype=float)).all(), rel
-    for exp in ("exp1", "exp2", "exp3", "exp4", "exp5"):
+    for exp in ("exp1", "exp2", "exp3", "exp4", "exp5", "exp6"):
         text = (study / "reports" / exp / "README.md").read_text()
         assert "git revision" in text and "| " in text
-    assert "[exp4](exp4/README.md)" in (study / "reports" / "README.md").read_text()
+    top = (study / "reports" / "README.md").read_text()
+    assert "[exp4](exp4/README.md)" in top and "[exp6](exp6/README.md)" in top
+    # The controls table names every control with its target and whether it was met.
+    assert "## Controls" in top and "positive: constrained" in top and "negative: sharp_c0" in top
     assert (study / "reports" / "exp1" / "predictions.png").stat().st_size > 1000
 
 

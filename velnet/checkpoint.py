@@ -40,8 +40,12 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         raise VelnetError(f"checkpoint not found: {p}")
     if p.stat().st_size == 0:
         raise VelnetError(f"checkpoint {p}: empty file")
+    import warnings
+
     try:
-        ckpt = torch.load(p, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # e.g. torch's note on old pickle protocols: the error below says it
+            ckpt = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:
         raise VelnetError(f"checkpoint {p}: corrupt or not a torch checkpoint ({type(exc).__name__})") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
@@ -52,24 +56,34 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     return ckpt
 
 
-def checkpoint_config(ckpt: dict) -> Config:
-    """The resolved run config stored in a checkpoint."""
-    return config_from_dict(ckpt["config"])
+def checkpoint_config(ckpt: dict, path: str | os.PathLike = "checkpoint") -> Config:
+    """The resolved run config stored in a checkpoint; VelnetError when it is not a valid config."""
+    from data_tools.config import ConfigError
+
+    if not isinstance(ckpt.get("config"), dict):
+        raise VelnetError(f"checkpoint {path}: 'config' is a {type(ckpt.get('config')).__name__}, not a table")
+    try:
+        return config_from_dict(ckpt["config"])
+    except ConfigError as exc:
+        raise VelnetError(f"checkpoint {path}: invalid config ({exc})") from None
 
 
-def model_from_checkpoint(path: str | os.PathLike):
-    """(model in eval mode, Config) rebuilt from a checkpoint alone."""
+def model_from_checkpoint(path: str | os.PathLike, return_checkpoint: bool = False):
+    """(model in eval mode, Config[, the checkpoint dict]) rebuilt from a checkpoint alone."""
+    from dataclasses import replace
+
     from .model import VelocityVGG
 
     ckpt = load_checkpoint(path)
-    cfg = checkpoint_config(ckpt)
+    cfg = checkpoint_config(ckpt, path)
+    if not isinstance(ckpt["model"], dict) or not all(isinstance(v, torch.Tensor) for v in ckpt["model"].values()):
+        raise VelnetError(f"checkpoint {path}: 'model' is not a state_dict of tensors")
     # Rebuild without re-reading any pretrained file: the checkpoint holds every weight.
-    from dataclasses import replace
-
     model = VelocityVGG(replace(cfg.model, pretrained=""))
     try:
         model.load_state_dict(ckpt["model"])
     except RuntimeError as exc:
-        raise VelnetError(f"checkpoint {path}: weights do not match its model config ({str(exc)[:120]})") from None
+        first = " ".join(str(exc).split())[:160]
+        raise VelnetError(f"checkpoint {path}: weights do not match its model config ({first})") from None
     model.eval()
-    return model, cfg
+    return (model, cfg, ckpt) if return_checkpoint else (model, cfg)

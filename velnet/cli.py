@@ -91,17 +91,20 @@ def _cmd_evaluate(args) -> int:
 
 def _cmd_predict(args) -> int:
     """velnet predict IMAGE ... --checkpoint CKPT [--json]; exit 2 if any image failed."""
-    from .predict import predict_images
+    from .predict import CameraOverride, predict_images
 
-    results = predict_images(args.images, args.checkpoint)
+    camera = CameraOverride(exposure_s=args.exposure_s, focal_px=args.focal_px, fov_deg=args.fov_deg)
+    results = predict_images(args.images, args.checkpoint, coverage=args.coverage, method=args.interval,
+                             camera=camera, explain=args.explain)
     if args.json:
-        print(json.dumps([{"path": r.path, "speed_mps": r.speed_mps, **({"error": r.error} if r.error else {})}
-                          for r in results], indent=2))
+        print(json.dumps([r.as_json() for r in results], indent=2, allow_nan=False))
     for r in results:
         if r.error:
             print(f"velnet: error: {r.error}", file=sys.stderr)
         elif not args.json:
-            print(f"{r.path}  {r.speed_mps:.3f}")
+            print(r.as_text())
+            for w in r.warnings:
+                print(f"velnet: warning: {r.path}: {w}", file=sys.stderr)
     return EXIT_USAGE if any(r.error for r in results) else 0
 
 
@@ -222,6 +225,13 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("images", nargs="+")
     pr.add_argument("--checkpoint", required=True)
     pr.add_argument("--json", action="store_true")
+    pr.add_argument("--coverage", type=float, default=0.9, help="coverage of the conformal interval (default 0.9)")
+    pr.add_argument("--interval", default="absolute", choices=["absolute", "mc_dropout"],
+                    help="interval width: one calibrated half-width, or scaled by the image's MC-dropout spread")
+    pr.add_argument("--exposure-s", type=float, help="exposure of the images (default: EXIF ExposureTime)")
+    pr.add_argument("--focal-px", type=float, help="focal length in px of the full image (default: EXIF)")
+    pr.add_argument("--fov-deg", type=float, help="horizontal field of view, in place of --focal-px")
+    pr.add_argument("--explain", metavar="OUT.png", help="write input-gradient saliency over the input image")
     pr.set_defaults(func=_cmd_predict)
 
     im = sub.add_parser("import", help="convert a real dataset on disk to a velnet dataset folder")

@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 
 from data_tools.config import ConfigError, apply_overrides, from_dict, load_toml, to_dict
 
+from .experiments import EXPERIMENT_NAMES as EXPERIMENTS  # names only; the modules load on use
+
 OPTIMIZERS = ("sgd", "adamw")
 SCHEDULES = ("cosine", "step", "constant")
 PRECISIONS = ("fp32", "bf16")
@@ -117,7 +119,6 @@ def config_to_dict(cfg) -> dict:
     return to_dict(cfg)
 
 
-EXPERIMENTS = ("exp1", "exp2", "exp3", "exp4", "exp5")
 
 
 @dataclass(frozen=True)
@@ -130,7 +131,8 @@ class StudyConfig:
     height: int = 64
     n_sequences: int = 60
     frames_per_sequence: int = 25
-    probe_frames: int = 600  # frames of the blur_probe and places datasets
+    probe_frames: int = 600  # frames of the places dataset
+    blur_probe_frames: int = 1500  # frames of the blur_probe dataset (30 % of its sequences are the test split)
     seed: int = 0
     workers: int = 2
     data_dir: str = "data/cache"
@@ -148,8 +150,9 @@ class StudyConfig:
         for e in self.experiments:
             if e not in EXPERIMENTS:
                 raise ConfigError(f"study.experiments: unknown experiment '{e}' (choose from {', '.join(EXPERIMENTS)})")
-        if self.n_sequences < 3 or self.frames_per_sequence < 1 or self.probe_frames < 6:
-            raise ConfigError("study.n_sequences >= 3, study.frames_per_sequence >= 1, study.probe_frames >= 6")
+        if self.n_sequences < 3 or self.frames_per_sequence < 1 or self.probe_frames < 6 or self.blur_probe_frames < 30:
+            raise ConfigError("study.n_sequences >= 3, study.frames_per_sequence >= 1, study.probe_frames >= 6, "
+                              "study.blur_probe_frames >= 30")
         if not self.name or "/" in self.name:
             raise ConfigError(f"study.name: a plain folder name, got '{self.name}'")
         if self.exposure_scale <= 0:

@@ -90,6 +90,8 @@ def load_image(path: str | os.PathLike) -> np.ndarray:
         raise VelnetError(f"{p}: image too large (decompression bomb guard)") from None
     except Exception as exc:
         raise VelnetError(f"{p}: not a readable image ({type(exc).__name__})") from None
+    if not np.isfinite(arr).all():
+        raise VelnetError(f"{p}: has NaN or infinite pixel values")
     if arr.shape[0] < MIN_SIDE_PX or arr.shape[1] < MIN_SIDE_PX:
         raise VelnetError(f"{p}: {arr.shape[1]}x{arr.shape[0]} is too small (at least {MIN_SIDE_PX}x{MIN_SIDE_PX})")
     return arr

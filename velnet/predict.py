@@ -1,36 +1,222 @@
-"""Speed of single images from a checkpoint alone: the `velnet predict` library function."""
+"""Speed of single images from a checkpoint alone: the `velnet predict` library function.
+
+Each answer carries a conformal interval, an out-of-distribution score and warnings when the
+image's camera (focal length x exposure, which set blur in pixels) differs from the training
+camera by more than the training data covers. Images are centre-cropped to the training aspect
+ratio and then resized, so the scene is never squashed.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
 
+import numpy as np
 import torch
 
-from .checkpoint import model_from_checkpoint
-from .data import image_to_input, load_image
 from .errors import VelnetError
+
+# Beyond the exposure range of the training data, blur scales this much further before we warn.
+CAMERA_TOLERANCE = 1.5
 
 
 @dataclass
 class Prediction:
-    """One image's result: a speed in m/s, or the error that stopped it."""
+    """One image's result: a speed and interval in m/s, an OOD score and warnings, or the error that stopped it."""
 
     path: str
     speed_mps: float | None = None
+    lo_mps: float | None = None
+    hi_mps: float | None = None
+    coverage: float | None = None
+    ood_score: float | None = None
+    warnings: list[str] = field(default_factory=list)
     error: str | None = None
+    preprocess: str | None = None
+
+    def as_json(self) -> dict:
+        """The --json record (finite numbers or null only)."""
+        def num(v):
+            return None if v is None or not math.isfinite(v) else float(v)
+
+        return {"path": self.path, "speed_mps": num(self.speed_mps), "lo_mps": num(self.lo_mps),
+                "hi_mps": num(self.hi_mps), "coverage": self.coverage, "ood_score": num(self.ood_score),
+                "warnings": list(self.warnings), "error": self.error, "preprocess": self.preprocess}
+
+    def as_text(self) -> str:
+        """One line: path, speed, interval, warnings."""
+        line = f"{self.path}  speed {self.speed_mps:.1f} m/s"
+        if self.lo_mps is not None:
+            line += f"  [{self.lo_mps:.1f}, {self.hi_mps:.1f}] {self.coverage * 100:.0f}%"
+        if self.warnings:
+            line += "  (" + "; ".join(self.warnings) + ")"
+        return line
 
 
-@torch.no_grad()
-def predict_images(paths: list[str], checkpoint: str) -> list[Prediction]:
-    """Predict each image's speed; a bad image gets an error entry, the others are still predicted."""
-    model, cfg = model_from_checkpoint(checkpoint)
-    size_hw = (cfg.data.image_height, cfg.data.image_width)
+@dataclass(frozen=True)
+class CameraOverride:
+    """What the user says about the camera of the images; None means read EXIF or assume the training camera."""
+
+    exposure_s: float | None = None
+    focal_px: float | None = None
+    fov_deg: float | None = None
+
+
+def read_exif_camera(path: str | Path, width_px: int) -> dict:
+    """Exposure (s) and focal length (px, of the full image width) from EXIF where present."""
+    from PIL import Image
+
+    out = {"exposure_s": None, "focal_px": None}
+    try:
+        with Image.open(path) as im:
+            exif = im.getexif()
+            sub = exif.get_ifd(0x8769) if exif else {}
+    except Exception:
+        return out
+    tags = {**dict(exif or {}), **dict(sub or {})}
+
+    def number(v):
+        try:
+            f = float(v[0]) / float(v[1]) if isinstance(v, tuple) else float(v)
+        except (TypeError, ValueError, ZeroDivisionError):
+            return None
+        return f if math.isfinite(f) and f > 0 else None
+
+    exposure = number(tags.get(0x829A))  # ExposureTime
+    if exposure is not None and exposure < 60:
+        out["exposure_s"] = exposure
+    f35 = number(tags.get(0xA405))  # FocalLengthIn35mmFilm: a 36 mm wide frame
+    if f35 is not None:
+        out["focal_px"] = f35 / 36.0 * width_px
+    else:
+        f_mm, res, unit = number(tags.get(0x920A)), number(tags.get(0xA20E)), tags.get(0xA210, 2)
+        if f_mm is not None and res is not None:  # FocalLength x FocalPlaneXResolution (per inch or cm)
+            per_mm = res / (25.4 if unit == 2 else 10.0 if unit == 3 else float("nan"))
+            if math.isfinite(per_mm):
+                out["focal_px"] = f_mm * per_mm
+    return out
+
+
+def centre_crop_to_aspect(arr: np.ndarray, width: int, height: int) -> tuple[np.ndarray, str]:
+    """Centre crop (H, W, 3) to the aspect ratio width:height; returns the crop and what was done."""
+    h, w = arr.shape[:2]
+    target = width / height
+    if abs(w / h - target) < 1e-3:
+        return arr, f"resize {w}x{h} to {width}x{height}"
+    if w / h > target:
+        cw = max(1, int(round(h * target)))
+        x0 = (w - cw) // 2
+        crop = arr[:, x0:x0 + cw]
+    else:
+        ch = max(1, int(round(w / target)))
+        y0 = (h - ch) // 2
+        crop = arr[y0:y0 + ch]
+    return crop, f"centre crop {crop.shape[1]}x{crop.shape[0]} of {w}x{h}, resize to {width}x{height}"
+
+
+def camera_warnings(cal_camera: dict, image_focal_px: float | None, image_exposure_s: float | None,
+                    crop_w: int, input_w: int) -> list[str]:
+    """Warnings where focal length x exposure (blur px per m/s) leaves what the training data covers."""
+    out = []
+    f_train, t_train = cal_camera.get("focal_px"), cal_camera.get("exposure_s")
+    if image_focal_px is not None and f_train:
+        f_in = image_focal_px * input_w / crop_w  # focal length at the network input
+        ratio = f_in / f_train
+        if not 1 / CAMERA_TOLERANCE <= ratio <= CAMERA_TOLERANCE:
+            out.append(f"focal length {f_in:.0f} px at the input is {ratio:.2f}x the training camera's "
+                       f"{f_train:.0f} px: blur in px scales with it")
+    if image_exposure_s is not None and t_train is not None:
+        lo = (cal_camera.get("exposure_min_s") or t_train) / CAMERA_TOLERANCE
+        hi = (cal_camera.get("exposure_max_s") or t_train) * CAMERA_TOLERANCE
+        if not lo <= image_exposure_s <= hi:
+            out.append(f"exposure {image_exposure_s * 1000:.1f} ms is outside the training range "
+                       f"{lo * 1000:.1f}-{hi * 1000:.1f} ms: blur scales with it")
+    return out
+
+
+def load_predictor(checkpoint: str | Path):
+    """(model, Config, calibration dict or None) from a checkpoint alone."""
+    from .checkpoint import model_from_checkpoint
+
+    model, cfg, ckpt = model_from_checkpoint(checkpoint, return_checkpoint=True)
+    cal = ckpt.get("calibration")
+    return model, cfg, cal if isinstance(cal, dict) else None
+
+
+def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, method: str = "absolute",
+                   camera: CameraOverride = CameraOverride(), explain: str | None = None) -> list[Prediction]:
+    """Predict each image's speed with an interval; a bad image gets an error entry, the others are still predicted."""
+    from .calibration import METHODS, intervals, mc_dropout, ood_features, ood_scores
+    from .data import image_to_input, load_image
+
+    if not 0 < coverage < 1 or not math.isfinite(coverage):
+        raise VelnetError(f"--coverage must be in (0, 1), got {coverage}")
+    if method not in METHODS:
+        raise VelnetError(f"--interval must be one of {', '.join(METHODS)}, got '{method}'")
+    for name, v in (("--exposure-s", camera.exposure_s), ("--focal-px", camera.focal_px)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise VelnetError(f"{name} must be a positive number, got {v}")
+    if camera.fov_deg is not None and not (math.isfinite(camera.fov_deg) and 1 <= camera.fov_deg <= 179):
+        raise VelnetError(f"--fov-deg must be in [1, 179], got {camera.fov_deg}")
+    model, cfg, cal = load_predictor(checkpoint)
+    W, H = cfg.data.image_width, cfg.data.image_height
     out = []
     for p in paths:
         try:
-            x = image_to_input(load_image(p), size_hw)
+            arr = load_image(p)
         except VelnetError as exc:
             out.append(Prediction(str(p), error=str(exc)))
             continue
-        out.append(Prediction(str(p), speed_mps=float(model.to_mps(model(x))[0])))
+        crop, how = centre_crop_to_aspect(arr, W, H)
+        x_u8 = (image_to_input(crop, (H, W))[0] * 255.0).round().to(torch.uint8)[None]
+        with torch.no_grad():
+            speed = float(model.to_mps(model(x_u8.float() / 255.0))[0])
+        pr = Prediction(str(p), speed_mps=speed, preprocess=how)
+        if cal is None:
+            pr.warnings.append("checkpoint has no calibration (trained by an older velnet): no interval, no OOD score")
+        else:
+            sigma = mc_dropout(model, x_u8)[1] if method == "mc_dropout" else None
+            lo, hi = intervals(cal, np.array([speed]), sigma, coverage, method)
+            pr.lo_mps, pr.hi_mps, pr.coverage = float(lo[0]), float(hi[0]), coverage
+            pr.ood_score = float(ood_scores(cal["ood"], ood_features(model, x_u8))[0])
+            if pr.ood_score > cal["ood"]["threshold"]:
+                pr.warnings.append(f"out of distribution: feature distance {pr.ood_score:.2f} > "
+                                   f"{cal['ood']['threshold']:.2f} (99th percentile of held-out training-domain "
+                                   "images); the speed is a guess")
+            if not math.isfinite(pr.hi_mps):
+                pr.lo_mps = pr.hi_mps = None
+                pr.warnings.append(f"too few validation frames ({cal['n_val']}) for a {coverage:.0%} interval")
+            exif = read_exif_camera(p, arr.shape[1])
+            focal = camera.focal_px or (0.5 * arr.shape[1] / math.tan(math.radians(camera.fov_deg) / 2)
+                                        if camera.fov_deg else exif["focal_px"])
+            pr.warnings += camera_warnings(cal["camera"], focal, camera.exposure_s or exif["exposure_s"],
+                                           crop.shape[1], W)
+        if explain:
+            target = Path(explain) if len(paths) == 1 else Path(explain).with_name(
+                f"{Path(explain).stem}_{len(out)}{Path(explain).suffix or '.png'}")
+            write_explanation(model, x_u8, target)
+        out.append(pr)
     return out
+
+
+def write_explanation(model, x_u8: torch.Tensor, path: Path) -> None:
+    """Input-gradient saliency of one input (1, 3, H, W) overlaid on it, written as a PNG atomically."""
+    import io
+
+    from PIL import Image
+
+    from data_tools.config import atomic_write_bytes
+
+    from .features import input_saliency
+
+    sal = input_saliency(model, x_u8)[0]
+    sal = sal / max(float(sal.max()), 1e-12)
+    img = x_u8[0].permute(1, 2, 0).numpy().astype(np.float64)
+    heat = np.stack([sal, sal ** 2, np.zeros_like(sal)], axis=-1) * 255.0
+    overlay = np.clip(0.5 * img + 0.8 * heat, 0, 255).astype(np.uint8)
+    both = np.concatenate([x_u8[0].permute(1, 2, 0).numpy(), overlay], axis=1)
+    pil = Image.fromarray(both).resize((both.shape[1] * 4, both.shape[0] * 4), Image.NEAREST)
+    buf = io.BytesIO()
+    pil.save(buf, format="PNG")
+    atomic_write_bytes(path, buf.getvalue())

@@ -14,9 +14,6 @@ import pandas as pd
 
 from data_tools.config import atomic_write_bytes, atomic_write_text
 
-EXP_TITLES = {"exp1": "Experiment 1: velocity regression", "exp2": "Experiment 2: motion-blur probe",
-              "exp3": "Experiment 3: scene-context probe", "exp4": "Experiment 4: cross-domain",
-              "exp5": "Experiment 5: constrained context"}
 
 
 def _fmt(v) -> str:
@@ -74,246 +71,29 @@ def _meta_lines(res: dict) -> list[str]:
             f"VGG width {m.get('config', {}).get('model', {}).get('width')})."]
 
 
-def report_exp1(res: dict, out: Path) -> list[str]:
-    """Exp 1 tables and figures; returns README lines."""
-    plt = _plt()
-    df = pd.DataFrame(res["metrics"])[["model", "test_domain", "mae_mps", "rmse_mps", "r2", "n"]]
-    _csv(out / "metrics.csv", df)
-    seq = res["sequences"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    v = pd.DataFrame(seq["velocity_blurred"])
-    for i, (sid, g) in enumerate(v.groupby("sequence")):
-        if i >= 4:
-            break
-        g = g.sort_values("frame")
-        axes[0].plot(g.frame / 10.0 + i * 0.0, g.speed_mps, "-", color=f"C{i}", label=f"seq {sid} truth")
-        axes[0].plot(g.frame / 10.0, g.pred_mps, "--", color=f"C{i}", label=f"seq {sid} predicted")
-    axes[0].set_xlabel("time in sequence [s]")
-    axes[0].set_ylabel("speed [m/s]")
-    axes[0].set_title("blurred test sequences: truth (solid) vs VGG16 (dashed)")
-    axes[0].legend(fontsize=7, ncol=2)
-    for tag, mk in (("velocity_blurred", "o"), ("othertask_depth_fc7+mlp", "x")):
-        d = pd.DataFrame(seq[tag])
-        axes[1].scatter(d.speed_mps, d.pred_mps, s=10, marker=mk, alpha=0.6, label=tag)
-    lim = [0, max(1.0, float(v.speed_mps.max()) * 1.1)]
-    axes[1].plot(lim, lim, "k-", lw=1, label="identity")
-    axes[1].set_xlabel("true speed [m/s]")
-    axes[1].set_ylabel("predicted speed [m/s]")
-    axes[1].set_title("test set scatter")
-    axes[1].legend(fontsize=8)
-    _savefig(fig, out / "predictions.png")
-    best = df.set_index("model")
-    vel = best.loc["velocity_blurred"]
-    base = best.loc["mean_baseline(blurred)"]
-    other = best.loc["othertask_depth_fc7+mlp"]
-    text = [f"The VGG16 trained on `blurred` reaches {vel.mae_mps:.2f} m/s test MAE (R² {vel.r2:.2f}) against "
-            f"{base.mae_mps:.2f} m/s for predicting the training mean and {other.mae_mps:.2f} m/s for fc7 features "
-            f"of a network trained on another task (median depth) fed to an MLP. The study reports 3.15 m/s on KITTI."]
-    shown = df.assign(study_mae_mps=[3.15 if m == "velocity_blurred" else None for m in df.model])
-    lines = ["## Test metrics", "", "The study's number (KITTI, seed 001) beside ours where one exists.", "",
-             md_table(shown), "", *text, "", "![predictions](predictions.png)"]
-    if "needles" in res:
-        nd = res["needles"]
-        img = np.asarray(nd["frame_png"], dtype=np.uint8)
-        fig, axes = plt.subplots(1, 2, figsize=(9, 4.5))
-        for ax, key, title in ((axes[0], "flow", "two-frame flow (DIS)"),
-                               (axes[1], "residual", "flow minus fitted ego-motion")):
-            f = np.asarray(nd[key])
-            st = nd["step"]
-            ys, xs = np.mgrid[st // 2: st // 2 + st * f.shape[0]: st, st // 2: st // 2 + st * f.shape[1]: st]
-            ax.imshow(img)
-            ax.quiver(xs, ys, f[..., 0], f[..., 1], color="yellow", angles="xy", scale_units="xy", scale=1, width=0.004)
-            ax.set_title(f"{title} [px per frame]", fontsize=9)
-            ax.set_xlabel("x [px]")
-            ax.set_ylabel("y [px]")
-        _savefig(fig, out / "flow_needles.png")
-        e = nd["ego"]
-        lines += ["", f"Needle plot of `{nd['image']}` ({nd['speed_mps']:.1f} m/s): fitted ego-motion "
-                  f"tx {e['tx_px']:.2f} px, ty {e['ty_px']:.2f} px, rotation {e['rotation_rad']:.4f} rad, "
-                  f"scale {e['scale']:.4f} per frame.", "", "![flow needles](flow_needles.png)"]
-        rows = {r["model"]: r for r in res["metrics"]}
-        fl = rows.get("two_frame_optical_flow")
-        if fl:
-            lines += ["", f"Two frames (optical flow, ground-plane metric speed, no learning): {fl['mae_mps']:.2f} m/s "
-                      f"MAE against {vel.mae_mps:.2f} m/s from one image with the CNN."]
-    return lines
+def _controls(results: dict) -> list[str]:
+    """The controls table of reports/README.md: every positive and negative control with its target."""
+    from .experiments import experiment
 
-
-def report_exp2(res: dict, out: Path) -> list[str]:
-    """Exp 2 tables and the per-kernel figure."""
-    plt = _plt()
-    df = pd.DataFrame(res["metrics"])[["features", "target", "regressor", "mae", "r2", "n"]]
-    _csv(out / "blur_probe.csv", df)
-    pk = pd.DataFrame(res["per_kernel"])
-    _csv(out / "per_kernel.csv", pk)
-    targets = [t for t in ("psf_length_px", "psf_angle_deg", "gauss_sigma_px") if t in set(pk.target)]
-    fig, axes = plt.subplots(1, len(targets), figsize=(4.5 * len(targets), 4), squeeze=False)
-    for ax, t in zip(axes[0], targets):
-        for i, feats in enumerate(("velocity_blurred", "untrained", "othertask_depth")):
-            g = pk[(pk.target == t) & (pk.features == feats) & (pk.regressor == "ridge")].sort_values("true")
-            ax.errorbar(g.true + (i - 1) * 0.3, g.mean_pred, yerr=g.std_pred, fmt="o-", ms=3, capsize=2,
-                        label=f"{feats} fc7")
-        g = pk[pk.target == t]
-        lim = [float(g.true.min()), float(g.true.max())]
-        ax.plot(lim, lim, "k--", lw=1, label="ground truth")
-        unit = "deg" if "angle" in t else "px"
-        ax.set_xlabel(f"true {t} [{unit}]")
-        ax.set_ylabel(f"predicted [{unit}] (mean ± std per kernel)")
-        ax.set_title(t)
-        ax.legend(fontsize=7)
-    _savefig(fig, out / "per_kernel.png")
-    ridge = df[df.regressor == "ridge"].pivot(index="target", columns="features", values="mae")
-    text = []
-    for t in ridge.index:
-        r = ridge.loc[t]
-        text.append(f"- {t}: ridge MAE {r.get('velocity_blurred', float('nan')):.2f} from the velocity network's fc7, "
-                    f"{r.get('untrained', float('nan')):.2f} from an untrained network, "
-                    f"{r.get('othertask_depth', float('nan')):.2f} from the other-task network.")
-    return ["## Probe results (test split)", "", md_table(df), "", *text, "", "![per kernel](per_kernel.png)"]
-
-
-def report_exp3(res: dict, out: Path) -> list[str]:
-    """Exp 3 tables and the per-class figure."""
-    plt = _plt()
-    df = pd.DataFrame(res["context"])[["model", "scene_class", "indoor", "mean_pred_mps", "std_pred_mps",
-                                       "true_mean_mps", "true_min_mps", "true_max_mps", "n"]]
-    _csv(out / "context.csv", df[["model", "scene_class", "mean_pred_mps", "std_pred_mps", "true_mean_mps", "n"]])
-    probe = pd.DataFrame(res["class_probe"])[["model", "accuracy", "chance", "n_classes", "n"]]
-    _csv(out / "class_probe.csv", probe)
-    models = list(dict.fromkeys(df.model))
-    fig, axes = plt.subplots(1, len(models), figsize=(5.5 * len(models), 4), squeeze=False)
-    for ax, m in zip(axes[0], models):
-        g = df[df.model == m].reset_index(drop=True)
-        x = np.arange(len(g))
-        colors = ["m" if ind else "k" for ind in g.indoor]
-        ax.bar(x, g.mean_pred_mps, yerr=g.std_pred_mps, color=colors, alpha=0.6, capsize=3,
-               label="predicted (mean ± std); magenta = indoor")
-        ax.errorbar(x + 0.25, g.true_mean_mps, yerr=[g.true_mean_mps - g.true_min_mps, g.true_max_mps - g.true_mean_mps],
-                    fmt="s", color="C1", capsize=3, label="true speed (mean, range)")
-        ax.set_xticks(x, g.scene_class, rotation=30)
-        ax.set_ylabel("speed [m/s]")
-        ax.set_title(m)
-        ax.legend(fontsize=7)
-    _savefig(fig, out / "context.png")
-    text = []
-    for m in models:
-        g = df[df.model == m]
-        corr = float(np.corrcoef(g.mean_pred_mps, g.true_mean_mps)[0, 1]) if len(g) > 2 else float("nan")
-        p = probe[probe.model == m].iloc[0]
-        text.append(f"- {m}: per-class mean prediction vs the class's true mean speed, correlation {corr:.2f}; "
-                    f"linear probe of scene class from fc7: accuracy {p.accuracy:.2f} (majority-class rate {p.chance:.2f}, "
-                    f"uniform chance {1 / p.n_classes:.2f} over {p.n_classes} classes).")
-    return ["## Predicted speed per scene class on `places`", "", md_table(df.drop(columns=["true_min_mps", "true_max_mps"])),
-            "", "## Linear probe of scene class", "", md_table(probe), "", *text, "", "![context](context.png)"]
-
-
-def report_exp4(res: dict, out: Path) -> list[str]:
-    """Exp 4 tables, the gradient metric and saliency figure."""
-    plt = _plt()
-    df = pd.DataFrame(res["cross_domain"])
-    _csv(out / "cross_domain.csv", df[["train_domain", "test_domain", "mae_mps", "mae_frac_range", "study_mae_mps"]])
-    _csv(out / "cross_domain_full.csv", df)
-    gm = pd.DataFrame(res["gradient_metric"])
-    _csv(out / "gradient_metric.csv", gm[["domain", "gradient_metric"]])
-    sal = res["saliency"]
-    tags = list(sal)
-    k = len(sal[tags[0]]["images"])
-    fig, axes = plt.subplots(len(tags), k, figsize=(2.6 * k, 2.6 * len(tags)), squeeze=False)
-    for r, tag in enumerate(tags):
-        for c in range(k):
-            ax = axes[r][c]
-            ax.imshow(np.asarray(sal[tag]["maps"][c]), cmap="inferno")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            ax.set_title(f"{tag}\n{Path(sal[tag]['images'][c]).name}", fontsize=7)
-    _savefig(fig, out / "saliency.png")
-    g = df.set_index(["train_domain", "test_domain"])
-    def mae(a, b):
-        return g.loc[(a, b)].mae_mps if (a, b) in g.index else float("nan")
-    def base(a, b):
-        return g.loc[(a, b)].baseline_mae_mps if (a, b) in g.index else float("nan")
-
-    def corr(a, b):
-        return g.loc[(a, b)]["corr"] if (a, b) in g.index else float("nan")
-
-    # Frames of one sequence are near-duplicates: judge a correlation against the test sequence count.
-    n_seq = int(g.loc[("sharp_c0", "sharp_c0")].get("n_sequences", 0) or 0) if ("sharp_c0", "sharp_c0") in g.index else 0
-    r_crit = 2 / np.sqrt(n_seq) if n_seq else float("nan")
-    text = [
-        f"- Blur plus context (blurred, coupling 1): {mae('blurred', 'blurred'):.2f} m/s; context alone (sharp, "
-        f"coupling 1): {mae('sharp', 'sharp'):.2f} m/s; cross: blurred→sharp {mae('blurred', 'sharp'):.2f}, "
-        f"sharp→blurred {mae('sharp', 'blurred'):.2f} m/s.",
-        f"- Blur alone (blurred, coupling 0): {mae('blurred_c0', 'blurred_c0'):.2f} m/s vs mean baseline "
-        f"{base('blurred_c0', 'blurred_c0'):.2f}.",
-        f"- Validity control (sharp, coupling 0, no cue to speed): {mae('sharp_c0', 'sharp_c0'):.2f} m/s vs mean "
-        f"baseline {base('sharp_c0', 'sharp_c0'):.2f}, correlation of prediction with truth "
-        f"{corr('sharp_c0', 'sharp_c0'):.2f} (blur alone: {corr('blurred_c0', 'blurred_c0'):.2f}; with {n_seq} "
-        f"test sequences a correlation under {r_crit:.2f} is within chance)"
-        + (": no significant cue reaches the sharp model, as it must be." if abs(corr("sharp_c0", "sharp_c0")) < r_crit
-           else ": the sharp model tracks speed beyond chance, so something carries speed into sharp frames; "
-                "investigate."),
-        "- Input-gradient saliency, share in the outer quarter ring of the image (which covers 75 % of its area): "
-        + ", ".join(f"{t} {sal[t]['periphery_fraction_mean']:.2f}" for t in tags) + ".",
-    ]
-    cols = ["train_domain", "test_domain", "mae_mps", "study_mae_mps", "mae_frac_range", "baseline_mae_mps", "rmse_mps",
-            "r2", "corr", "n"]
-    df = df.reindex(columns=list(dict.fromkeys(cols + list(df.columns))))
-    return ["## Train × test domains (test splits)", "", md_table(df[cols]), "", "## Gradient blur metric (Table 1)", "",
-            md_table(gm), "", *text, "", "![saliency](saliency.png)"]
-
-
-def report_exp5(res: dict, out: Path) -> list[str]:
-    """Exp 5 table."""
-    df = pd.DataFrame(res["constrained"])[["model", "train_domain", "test_domain", "mae_mps", "rmse_mps", "r2",
-                                           "baseline_mae_mps", "n"]]
-    _csv(out / "constrained.csv", df)
-    g = df.set_index("model")
-    text = [f"- {m}: {r.mae_mps:.2f} m/s test MAE vs {r.baseline_mae_mps:.2f} m/s for the training mean (R² {r.r2:.2f})."
-            for m, r in g.iterrows()]
-    return ["## One scene, only speed varies", "", md_table(df), "", *text]
-
-
-REPORTERS = {"exp1": report_exp1, "exp2": report_exp2, "exp3": report_exp3, "exp4": report_exp4,
-             "exp5": report_exp5}
-
-
-def _headline(results: dict) -> list[dict]:
-    """Headline rows of every experiment for reports/README.md."""
     rows = []
-    if "exp1" in results:
-        for r in results["exp1"]["metrics"]:
-            if r["model"] in ("velocity_blurred", "mean_baseline(blurred)", "othertask_depth_fc7+mlp"):
-                rows.append({"experiment": "[exp1](exp1/README.md)", "result": f"{r['model']} on blurred, MAE m/s",
-                             "velnet": r["mae_mps"], "study": 3.15 if r["model"] == "velocity_blurred" else None})
-    if "exp2" in results:
-        for r in results["exp2"]["metrics"]:
-            if r["regressor"] == "ridge" and r["features"] == "velocity_blurred":
-                rows.append({"experiment": "[exp2](exp2/README.md)", "result": f"{r['target']} MAE (velocity fc7, ridge)",
-                             "velnet": r["mae"], "study": None})
-    if "exp3" in results:
-        for r in results["exp3"]["class_probe"]:
-            rows.append({"experiment": "[exp3](exp3/README.md)", "result": f"scene-class probe accuracy ({r['model']})",
-                         "velnet": r["accuracy"], "study": None})
-    if "exp4" in results:
-        for r in results["exp4"]["cross_domain"]:
-            trained = r["train_domain"] in {k for k in ("blurred", "sharp", "frame_avg", "dusk", "drone", "blurred_c0",
-                                                              "sharp_c0")}
-            what = (f"train {r['train_domain']} → test {r['test_domain']}" if trained
-                    else f"{r['train_domain']} (no training) on {r['test_domain']}")
-            rows.append({"experiment": "[exp4](exp4/README.md)", "result": f"{what}, MAE m/s",
-                         "velnet": r["mae_mps"], "study": r["study_mae_mps"]})
-    if "exp5" in results:
-        for r in results["exp5"]["constrained"]:
-            rows.append({"experiment": "[exp5](exp5/README.md)", "result": f"{r['model']}, MAE m/s (baseline "
-                         f"{r['baseline_mae_mps']:.2f})", "velnet": r["mae_mps"], "study": None})
-    return rows
+    for exp, res in results.items():
+        fn = getattr(experiment(exp), "controls", None)
+        if fn:
+            rows += [{"experiment": f"[{exp}]({exp}/README.md)", **r} for r in fn(res)]
+    if not rows:
+        return []
+    df = pd.DataFrame(rows).assign(met=lambda d: d.met.map({True: "yes", False: "**no**"}))
+    return ["## Controls", "", "A result counts only beside its controls: where the effect must appear (positive) "
+            "and where it must not (negative).", "", md_table(df), ""]
 
 
 def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
     """Write reports_dir/<exp>/ and reports_dir/README.md from run_root/results/*.json; returns files written."""
     run_root, reports_dir = Path(run_root), Path(reports_dir)
+    from .experiments import EXPERIMENT_NAMES, experiment
+
     results = {}
-    for exp in REPORTERS:
+    for exp in EXPERIMENT_NAMES:
         p = run_root / "results" / f"{exp}.json"
         if p.is_file():
             results[exp] = json.loads(p.read_text())
@@ -321,19 +101,20 @@ def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
     for exp, res in results.items():
         out = reports_dir / exp
         out.mkdir(parents=True, exist_ok=True)
-        body = REPORTERS[exp](res, out)
-        text = "\n".join([f"# {EXP_TITLES[exp]}", "", *_meta_lines(res), "", *body, ""])
+        mod = experiment(exp)
+        body = mod.report(res, out)
+        text = "\n".join([f"# {mod.TITLE}", "", *_meta_lines(res), "", *body, ""])
         atomic_write_text(out / "README.md", text)
         written.append(out / "README.md")
     if results:
         any_meta = next(iter(results.values()))["meta"]
-        head = pd.DataFrame(_headline(results))
+        head = pd.DataFrame([row for exp, res in results.items() for row in experiment(exp).headline(res)])
         cfg_name = any_meta["study"]["name"]
         lines = ["# velnet reports", "", f"Headline numbers of study `{cfg_name}`, generated from "
                  f"`runs/{cfg_name}/results/` by `velnet report` (git revision `{any_meta['git_revision']}`); "
                  "the study's own numbers (seed 001) beside ours where one exists. Resolved config: "
                  f"`runs/{cfg_name}/config.json`; each experiment's README names its scale.", "",
-                 md_table(head), ""]
+                 md_table(head), "", *_controls(results)]
         atomic_write_text(reports_dir / "README.md", "\n".join(lines))
         written.append(reports_dir / "README.md")
     return written

@@ -30,6 +30,10 @@ from .errors import VelnetError
 from .model import build_model, euclidean_loss
 
 
+# Checkpoint keys only resuming needs; best.pt leaves them out.
+RESUME_ONLY = ("optimizer", "scheduler", "rng_torch")
+
+
 # ---------------------------------------------------------------- distribution
 
 def dist_info() -> tuple[int, int]:
@@ -279,7 +283,8 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
             if metrics["mae_mps"] < best:
                 best = metrics["mae_mps"]
                 payload["best_val_mae_mps"] = best
-                save_checkpoint(out / "best.pt", payload)
+                # best.pt is for use, not for resuming: no optimizer, scheduler or RNG state (last.pt has them).
+                save_checkpoint(out / "best.pt", {k: v for k, v in payload.items() if k not in RESUME_ONLY})
             save_checkpoint(out / "last.pt", payload)
             _write_metrics_csv(out / "metrics.csv", history)
             if progress:
@@ -292,7 +297,7 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
         dist.barrier()
     summary = {}
     if rank == 0:
-        summary = _final_test(cfg, out, train_split, device)
+        summary = _final_test(cfg, out, train_split, val_split, device)
     if world > 1:
         dist.barrier()
         dist.destroy_process_group()
@@ -307,11 +312,26 @@ def _write_shard_record(out: Path, model, rank: int, world: int, n: int, seed: i
         "param_sum": float(params.double().sum()), "param_sq_sum": float(params.double().pow(2).sum())})
 
 
-def _final_test(cfg: Config, out: Path, train_split: Split, device) -> dict:
-    """Test the best checkpoint: predictions.csv and summary.json (with the training-mean baseline)."""
+def calibrate_checkpoint(path: Path, model, train_split: Split, val_split: Split, cfg: Config) -> dict:
+    """Fit the conformal intervals, OOD score and camera on the validation split; store them in the checkpoint."""
+    from .calibration import fit_calibration
+
+    cal = fit_calibration(model, val_split, train_split, cfg.data.path, seed=cfg.train.seed)
+    ckpt = load_checkpoint(path)
+    ckpt.pop("format", None)
+    ckpt.pop("versions", None)
+    save_checkpoint(path, {**ckpt, "calibration": cal})
+    return cal
+
+
+def _final_test(cfg: Config, out: Path, train_split: Split, val_split: Split, device) -> dict:
+    """Calibrate and test the best checkpoint: predictions.csv and summary.json (baseline, interval coverage)."""
+    from .calibration import interval_report
+
     size_hw = (cfg.data.image_height, cfg.data.image_width)
     test_split = load_split(cfg.data.path, "test", size_hw, cfg.data.target)
     model, _ = model_from_checkpoint(out / "best.pt")
+    cal = calibrate_checkpoint(out / "best.pt", model, train_split, val_split, cfg)
     model.to(device)
     metrics, pred = evaluate(model, test_split, cfg, device)
     mean = float(train_split.targets.mean())
@@ -323,7 +343,9 @@ def _final_test(cfg: Config, out: Path, train_split: Split, device) -> dict:
     preds.to_csv(buf, index=False, float_format="%.6g")
     atomic_write_text(out / "predictions.csv", buf.getvalue())
     summary = {**metrics, "split": "test", "data": str(cfg.data.path), "baseline_mean": baseline,
-               "train_mean_mps": mean, "best_val_mae_mps": load_checkpoint(out / "best.pt")["best_val_mae_mps"]}
+               "train_mean_mps": mean, "best_val_mae_mps": load_checkpoint(out / "best.pt")["best_val_mae_mps"],
+               "intervals": interval_report(cal, model.cpu(), test_split, 0.9, seed=cfg.train.seed),
+               "ood_threshold": cal["ood"]["threshold"]}
     atomic_write_json(out / "summary.json", summary)
     return summary
 

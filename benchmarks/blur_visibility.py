@@ -1,0 +1,100 @@
+"""Blur-visibility benchmark: how much the motion blur of a `blurred` render changes its pixels.
+
+    python -m benchmarks.blur_visibility [--sequences N] [--frames F] [--seed S]
+
+Renders paired `sharp` / `blurred` frames (same seed, so the same scene, pose and sensor
+noise; context_coupling 0 so speeds cover 0.5-30 m/s in every class) at the quickstart's
+scale (64x64, exposure x3) and at 128x128 (the default 12 ms), and prints, overall and by
+speed: the study's gradient metric ratio sharp/blurred (Table 1 measured 1.127 on
+vKITTI/KITTI), the mean absolute paired difference in grey levels, and the fraction of
+pixels that change by more than 3 grey levels. Targets: ratio >= 1.08 over the domain, and
+at least a quarter of the pixels visibly changed at 15-30 m/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from data_tools.metrics import gradient_blur_metric, to_gray_255
+from data_tools.presets import preset_config
+from data_tools.render import render_frame, sequence_context
+
+SPEED_BINS_MPS = ((0.0, 5.0), (5.0, 10.0), (10.0, 15.0), (15.0, 30.0))
+RATIO_TARGET = 1.08
+CHANGED_TARGET = 0.25
+CHANGED_GREY = 3.0
+
+
+def paired_frames(size: int, exposure_s: float, n_sequences: int, frames: int, seed: int):
+    """Yield (speed_mps, sharp uint8 (H, W, 3), blurred uint8 (H, W, 3)) pairs of the same scene and pose."""
+    common = {"width": size, "height": size, "seed": seed, "n_sequences": n_sequences,
+              "frames_per_sequence": frames, "context_coupling": 0.0}
+    cfg_b = preset_config("blurred", {**common, "exposure_s": exposure_s})
+    cfg_s = preset_config("sharp", common)
+    for s in range(n_sequences):
+        ctx_b, ctx_s = sequence_context(cfg_b, s), sequence_context(cfg_s, s)
+        for f in range(frames):
+            img_b, row = render_frame(cfg_b, ctx_b, f)
+            img_s, _ = render_frame(cfg_s, ctx_s, f)
+            yield row["speed_mps"], img_s, img_b
+
+
+def measure(size: int, exposure_s: float, n_sequences: int, frames: int, seed: int) -> dict:
+    """Per-pair gradient metrics, mean absolute difference and changed-pixel fraction."""
+    out = {"speed": [], "g_sharp": [], "g_blur": [], "mad": [], "changed": []}
+    for speed, a, b in paired_frames(size, exposure_s, n_sequences, frames, seed):
+        diff = np.abs(to_gray_255(a) - to_gray_255(b))
+        out["speed"].append(speed)
+        out["g_sharp"].append(gradient_blur_metric(a))
+        out["g_blur"].append(gradient_blur_metric(b))
+        out["mad"].append(float(diff.mean()))
+        out["changed"].append(float((diff > CHANGED_GREY).mean()))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def summarise(m: dict, lo: float, hi: float) -> dict:
+    """Ratio of mean gradient metrics sharp/blurred, mean difference and changed fraction for lo <= speed < hi."""
+    sel = (m["speed"] >= lo) & (m["speed"] < hi)
+    if not sel.any():
+        return {"n": 0, "ratio": float("nan"), "mad": float("nan"), "changed": float("nan")}
+    return {"n": int(sel.sum()), "ratio": float(m["g_sharp"][sel].mean() / m["g_blur"][sel].mean()),
+            "mad": float(m["mad"][sel].mean()), "changed": float(m["changed"][sel].mean())}
+
+
+def main(argv=None) -> int:
+    """Print the blur-visibility table at the quickstart's scale and at 128x128, with the targets."""
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sequences", type=int, default=40)
+    ap.add_argument("--frames", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--settings", default="64:0.036,128:0.012",
+                    help="comma list of size:exposure_s (default: the quickstart's scale, and 128 px at 12 ms)")
+    a = ap.parse_args(argv)
+    ok = True
+    print(f"blur visibility: paired sharp/blurred renders, context_coupling 0, seed {a.seed}, "
+          f"{a.sequences} sequences x {a.frames} frames")
+    for item in a.settings.split(","):
+        size, exposure = int(item.split(":")[0]), float(item.split(":")[1])
+        m = measure(size, exposure, a.sequences, a.frames, a.seed)
+        print(f"\n{size}x{size}, exposure {exposure * 1000:.0f} ms")
+        print(f"  {'speed m/s':>10} {'n':>4} {'grad sharp/blurred':>19} {'mean |diff| grey':>17} "
+              f"{'pixels > 3 grey':>16}")
+        for lo, hi in ((0.0, 99.0),) + SPEED_BINS_MPS:
+            r = summarise(m, lo, hi)
+            name = "all" if hi == 99.0 else f"{lo:.0f}-{hi:.0f}"
+            print(f"  {name:>10} {r['n']:4d} {r['ratio']:19.3f} {r['mad']:17.2f} {r['changed']:16.1%}")
+        overall, fast = summarise(m, 0.0, 99.0), summarise(m, 15.0, 30.0)
+        met_r, met_c = overall["ratio"] >= RATIO_TARGET, fast["changed"] >= CHANGED_TARGET
+        ok &= met_r and met_c
+        print(f"  target gradient ratio >= {RATIO_TARGET}: {overall['ratio']:.3f} {'met' if met_r else 'MISSED'}; "
+              f"target >= {CHANGED_TARGET:.0%} pixels changed at 15-30 m/s: {fast['changed']:.1%} "
+              f"{'met' if met_c else 'MISSED'}")
+    print("\nall targets met" if ok else "\nsome targets missed")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,214 @@
+"""What a checkpoint knows about its own trustworthiness: conformal intervals, an OOD score, its camera.
+
+Fitted once at the end of training on the validation split (never the test split) and stored in
+best.pt as tensors and primitives:
+
+- split-conformal intervals: the sorted absolute validation residuals give, for any coverage
+  1 - a, the half-width q = the ceil((n + 1)(1 - a))-th smallest residual; pred +- q covers
+  a new exchangeable frame with probability >= 1 - a. A second, locally adaptive variant scales
+  the residual by the image's MC-dropout spread (the classifier's dropout left on);
+- an out-of-distribution score: the channel means and standard deviations of every conv block
+  (feature statistics, from colour up to scene layout), standardised, then the Mahalanobis
+  distance in the top principal components of the training images plus the norm of what those
+  components miss, with a threshold at the 99th percentile of held-out images. fc7 alone was
+  tried first and measured too weak: at quickstart scale it scored scikit-learn's china.jpg
+  1.93 against a threshold of 2.59, while these statistics score it 2.85 against 2.58;
+- the training camera: image size, focal length in px and exposure, from the dataset manifest.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+MC_PASSES = 8
+OOD_COMPONENTS = 32
+OOD_PERCENTILE = 99.0
+METHODS = ("absolute", "mc_dropout")
+
+
+def conformal_halfwidth(sorted_scores: np.ndarray, coverage: float) -> float:
+    """The split-conformal quantile of calibration scores for `coverage` (inf when too few scores)."""
+    n = len(sorted_scores)
+    k = math.ceil((n + 1) * coverage)
+    return float(sorted_scores[k - 1]) if 1 <= k <= n else float("inf")
+
+
+@torch.no_grad()
+def mc_dropout(model, images_u8: torch.Tensor, passes: int = MC_PASSES, seed: int = 0,
+               batch_size: int = 128) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, std) in m/s (N,) over `passes` forward passes with only the dropout layers in training mode."""
+    model.eval()
+    drops = [m for m in model.modules() if isinstance(m, torch.nn.Dropout)]
+    gen_state = torch.get_rng_state()
+    torch.manual_seed(seed)
+    try:
+        for m in drops:
+            m.train()
+        runs = []
+        for _ in range(passes):
+            out = []
+            for i in range(0, len(images_u8), batch_size):
+                x = images_u8[i:i + batch_size].float() / 255.0
+                out.append(model.to_mps(model(x).float()))
+            runs.append(torch.cat(out).numpy() if out else np.zeros(0))
+    finally:
+        for m in drops:
+            m.eval()
+        torch.set_rng_state(gen_state)
+    r = np.stack(runs)
+    return r.mean(axis=0), r.std(axis=0)
+
+
+@torch.no_grad()
+def ood_features(model, images_u8: torch.Tensor, batch_size: int = 128) -> np.ndarray:
+    """Channel mean and std after each conv block's max-pool, (N, 2 * sum of block widths), float64."""
+    model.eval()
+    out = []
+    for i in range(0, len(images_u8), batch_size):
+        x = (images_u8[i:i + batch_size].float() / 255.0 - model.pixel_mean) / model.pixel_std
+        parts = []
+        for layer in model.vgg.features:
+            x = layer(x)
+            if isinstance(layer, torch.nn.MaxPool2d):
+                parts += [x.mean(dim=(2, 3)), x.std(dim=(2, 3), correction=0)]
+        out.append(torch.cat(parts, dim=1).double().numpy())
+    return np.concatenate(out) if out else np.zeros((0, 0))
+
+
+def _pca(X: np.ndarray, k: int) -> dict:
+    """Mean, top-k principal axes and their (floored) variances of rows X."""
+    mean = X.mean(axis=0)
+    _, sing, vt = np.linalg.svd(X - mean, full_matrices=False)
+    k = int(max(1, min(k, (len(X) - 1) // 4, vt.shape[0])))
+    var = sing[:k] ** 2 / max(len(X) - 1, 1)
+    return {"mean": mean, "components": vt[:k], "variance": np.maximum(var, 1e-3 * var[0] + 1e-12), "k": k}
+
+
+def _raw_scores(pca: dict, feats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(RMS whitened PCA coordinate, residual norm) of feature rows under a PCA."""
+    X = np.asarray(feats, np.float64) - pca["mean"]
+    z = X @ pca["components"].T
+    return np.sqrt(((z ** 2) / pca["variance"]).mean(axis=1)), np.linalg.norm(X - z @ pca["components"], axis=1)
+
+
+def fit_ood(train_feats: np.ndarray, val_feats: np.ndarray, train_sequences=None, k: int = OOD_COMPONENTS,
+            folds: int = 5) -> dict:
+    """PCA of training fc7 features, and the score threshold from images the PCA did not see.
+
+    k stays well under the number of training images so the whitened coordinates are estimated,
+    not interpolated. Held-out scores come from the validation images and from training
+    sequences left out of the PCA in turn (a handful of validation sequences alone cannot show
+    how much scenes vary); the threshold is their 99th percentile.
+    """
+    X = np.asarray(train_feats, np.float64)
+    mu, sd = X.mean(axis=0), X.std(axis=0) + 1e-6
+    X = (X - mu) / sd
+    val_feats = (np.asarray(val_feats, np.float64) - mu) / sd
+    pca = _pca(X, k)
+    seqs = np.asarray(train_sequences) if train_sequences is not None else np.arange(len(X))
+    ids = np.unique(seqs)
+    held_maha, held_res = [], []
+    V_maha, V_res = _raw_scores(pca, val_feats)
+    held_maha.append(V_maha)
+    held_res.append(V_res)
+    if len(ids) >= 2:
+        for f in range(min(folds, len(ids))):
+            out = np.isin(seqs, ids[f::min(folds, len(ids))])
+            if out.all() or (~out).sum() < 2:
+                continue
+            m, r = _raw_scores(_pca(X[~out], pca["k"]), X[out])
+            held_maha.append(m)
+            held_res.append(r)
+    res_all = np.concatenate(held_res)
+    scale = float(max(np.median(res_all), 1e-9)) if len(res_all) else 1.0
+    scores = np.concatenate(held_maha) + res_all / scale
+    return {"feature_mean": torch.tensor(mu), "feature_std": torch.tensor(sd),
+            "mean": torch.tensor(pca["mean"], dtype=torch.float32),
+            "components": torch.tensor(pca["components"], dtype=torch.float32),
+            "variance": torch.tensor(pca["variance"], dtype=torch.float32), "k": pca["k"], "residual_scale": scale,
+            "threshold": float(np.percentile(scores, OOD_PERCENTILE)) if len(scores) else float("inf"),
+            "n_held_out": int(len(scores))}
+
+
+def ood_scores(ood: dict, feats: np.ndarray) -> np.ndarray:
+    """Distance (N,) of OOD features from the training data: RMS whitened PCA coordinate + relative residual norm."""
+    feats = (np.asarray(feats, np.float64) - ood["feature_mean"].numpy()) / ood["feature_std"].numpy()
+    pca = {"mean": ood["mean"].double().numpy(), "components": ood["components"].double().numpy(),
+           "variance": ood["variance"].double().numpy()}
+    maha, resid = _raw_scores(pca, feats)
+    return maha + resid / ood["residual_scale"]
+
+
+def training_camera(data_path: str | Path, labels) -> dict:
+    """The training camera from a dataset's manifest and labels: size, focal length (px), exposure range (s)."""
+    cam = {"width_px": None, "height_px": None, "focal_px": None, "exposure_s": None,
+           "exposure_min_s": None, "exposure_max_s": None}
+    try:
+        man = json.loads((Path(data_path) / "manifest.json").read_text())
+    except (OSError, ValueError):
+        man = {}
+    size = man.get("size")
+    cfg = man.get("config", {}) if isinstance(man.get("config"), dict) else {}
+    if isinstance(size, list) and len(size) == 2:
+        cam["width_px"], cam["height_px"] = int(size[0]), int(size[1])
+        fov = cfg.get("fov_deg")
+        if isinstance(fov, (int, float)) and 0 < fov < 180:
+            cam["focal_px"] = 0.5 * size[0] / math.tan(math.radians(fov) / 2)
+    if "exposure_s" in labels.columns:
+        e = labels.exposure_s.to_numpy(float)
+        e = e[np.isfinite(e)]
+        if len(e):
+            cam.update(exposure_s=float(np.median(e)), exposure_min_s=float(e.min()), exposure_max_s=float(e.max()))
+    return cam
+
+
+def fit_calibration(model, val_split, train_split, data_path: str | Path, seed: int = 0) -> dict:
+    """Everything `predict` needs to qualify an answer, fitted on the validation split."""
+    y = val_split.targets.numpy().astype(np.float64)
+    from .train import predict_batches
+
+    pred = predict_batches(model, val_split.images, batch_size=128)
+    _, sigma = mc_dropout(model, val_split.images, seed=seed)
+    abs_res = np.abs(pred - y)
+    sigma_floor = float(max(np.median(sigma), 1e-6)) * 0.1
+    norm = abs_res / np.maximum(sigma, sigma_floor)
+    return {
+        "abs_residuals_mps": torch.tensor(np.sort(abs_res), dtype=torch.float64),
+        "normalised_residuals": torch.tensor(np.sort(norm), dtype=torch.float64),
+        "sigma_floor_mps": sigma_floor, "mc_passes": MC_PASSES, "n_val": int(len(y)),
+        "ood": fit_ood(ood_features(model, train_split.images), ood_features(model, val_split.images),
+                       train_split.labels.sequence.to_numpy()),
+        "camera": training_camera(data_path, train_split.labels),
+    }
+
+
+def intervals(cal: dict, pred: np.ndarray, sigma: np.ndarray | None, coverage: float,
+              method: str = "absolute") -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) in m/s of conformal intervals at `coverage`; speeds are never negative."""
+    pred = np.asarray(pred, np.float64)
+    if method == "mc_dropout":
+        q = conformal_halfwidth(cal["normalised_residuals"].numpy(), coverage)
+        half = q * np.maximum(np.asarray(sigma, np.float64), cal["sigma_floor_mps"])
+    else:
+        half = np.full_like(pred, conformal_halfwidth(cal["abs_residuals_mps"].numpy(), coverage))
+    return np.maximum(pred - half, 0.0), pred + half
+
+
+def interval_report(cal: dict, model, split, coverage: float = 0.9, seed: int = 0) -> dict:
+    """Empirical coverage and mean width of both interval methods on a labelled split (the test split)."""
+    from .train import predict_batches
+
+    y = split.targets.numpy().astype(np.float64)
+    pred = predict_batches(model, split.images, batch_size=128)
+    _, sigma = mc_dropout(model, split.images, seed=seed)
+    out = {"coverage_target": coverage, "n": int(len(y))}
+    for method in METHODS:
+        lo, hi = intervals(cal, pred, sigma, coverage, method)
+        out[method] = {"coverage": float(((y >= lo) & (y <= hi)).mean()) if len(y) else float("nan"),
+                       "mean_width_mps": float((hi - lo).mean()) if len(y) else float("nan")}
+    return out

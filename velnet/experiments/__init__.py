@@ -1,0 +1,26 @@
+"""The study's experiments, one module each: what it computes (`run(study)`) and how it reports (`report`).
+
+A module holds NAME, TITLE, `run(study) -> dict` (the results JSON), `report(res, out) -> list[str]`
+(tables, figures, README lines), `headline(res) -> list[dict]` (rows of reports/README.md), and
+optionally `controls(res)` (rows of the controls table) and DOMAINS / MODELS it adds to the
+study's shared ones. A new experiment is a new module and one line here.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+MODULES = {
+    "exp1": "exp1_velocity",
+    "exp2": "exp2_blur_probe",
+    "exp3": "exp3_context",
+    "exp4": "exp4_cross_domain",
+    "exp5": "exp5_constrained",
+    "exp6": "exp6_blur_strength",
+}
+EXPERIMENT_NAMES = tuple(MODULES)
+
+
+def experiment(name: str):
+    """The module of experiment `name` (imported on first use)."""
+    return importlib.import_module(f"{__name__}.{MODULES[name]}")

@@ -1,0 +1,131 @@
+"""Experiment 1: velocity regression on `blurred` against the mean, other-task fc7 and non-CNN baselines."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..probes import REGRESSORS, fit_predict
+from ..report import _csv, _plt, _savefig, md_table
+from ..train import regression_metrics
+
+NAME = "exp1"
+TITLE = "Experiment 1: velocity regression"
+
+
+def run(study) -> dict:
+    """Velocity regression on blurred, against the mean and other-task fc7 baselines."""
+    rows, seq = [], {}
+    for tag in ("velocity_blurred", "velocity_blurred_c0"):
+        domain = study.models[tag][0]
+        s, pred = study.predict(tag, domain)
+        rows.append({"model": tag, "test_domain": domain, **regression_metrics(s.targets.numpy(), pred)})
+        train_mean = float(study.split(domain, "train").targets.mean())
+        rows.append({"model": f"mean_baseline({domain})", "test_domain": domain,
+                     **regression_metrics(s.targets.numpy(), np.full(len(s), train_mean))})
+        seq[tag] = {"sequence": s.labels.sequence.tolist(), "frame": s.labels.frame.tolist(),
+                    "speed_mps": s.targets.tolist(), "pred_mps": pred.tolist()}
+    tr, te = study.split("blurred", "train"), study.split("blurred", "test")
+    Xtr, Xte = study.fc7("othertask_depth", "blurred", "train"), study.fc7("othertask_depth", "blurred", "test")
+    for reg in REGRESSORS:
+        pred = fit_predict(reg, Xtr, tr.targets.numpy(), Xte, seed=study.s.seed)
+        rows.append({"model": f"othertask_depth_fc7+{reg}", "test_domain": "blurred",
+                     **regression_metrics(te.targets.numpy(), pred)})
+        if reg == "mlp":
+            seq["othertask_depth_fc7+mlp"] = {"sequence": te.labels.sequence.tolist(),
+                                              "frame": te.labels.frame.tolist(),
+                                              "speed_mps": te.targets.tolist(), "pred_mps": pred.tolist()}
+    rows += study.baseline_rows("blurred", "model", "test_domain")
+    return {"metrics": rows, "sequences": seq, "needles": _needles(study, "blurred")}
+
+
+def _needles(study, domain: str, step: int = 4) -> dict:
+    """Flow between the first two test frames, and the flow left after removing the fitted ego-motion."""
+    from ..baselines.flow import dense_flow, ego_flow, fit_ego_motion
+
+    te = study.split(domain, "test")
+    a = te.images[0].permute(1, 2, 0).numpy()
+    b = te.images[1].permute(1, 2, 0).numpy()
+    flow = dense_flow(a, b)
+    em = fit_ego_motion(flow)
+    resid = flow - ego_flow(em, flow.shape[:2])
+    sl = (slice(step // 2, None, step), slice(step // 2, None, step))
+    return {"image": te.labels.image[0], "frame_png": a.tolist(), "step": step,
+            "flow": flow[sl].round(3).tolist(), "residual": resid[sl].round(3).tolist(),
+            "ego": {"tx_px": em.tx, "ty_px": em.ty, "rotation_rad": em.rotation, "scale": em.scale},
+            "speed_mps": float(te.targets[0])}
+
+
+def report(res: dict, out: Path) -> list[str]:
+    """Exp 1 tables and figures; returns README lines."""
+    plt = _plt()
+    df = pd.DataFrame(res["metrics"])[["model", "test_domain", "mae_mps", "rmse_mps", "r2", "n"]]
+    _csv(out / "metrics.csv", df)
+    seq = res["sequences"]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    v = pd.DataFrame(seq["velocity_blurred"])
+    for i, (sid, g) in enumerate(v.groupby("sequence")):
+        if i >= 4:
+            break
+        g = g.sort_values("frame")
+        axes[0].plot(g.frame / 10.0 + i * 0.0, g.speed_mps, "-", color=f"C{i}", label=f"seq {sid} truth")
+        axes[0].plot(g.frame / 10.0, g.pred_mps, "--", color=f"C{i}", label=f"seq {sid} predicted")
+    axes[0].set_xlabel("time in sequence [s]")
+    axes[0].set_ylabel("speed [m/s]")
+    axes[0].set_title("blurred test sequences: truth (solid) vs VGG16 (dashed)")
+    axes[0].legend(fontsize=7, ncol=2)
+    for tag, mk in (("velocity_blurred", "o"), ("othertask_depth_fc7+mlp", "x")):
+        d = pd.DataFrame(seq[tag])
+        axes[1].scatter(d.speed_mps, d.pred_mps, s=10, marker=mk, alpha=0.6, label=tag)
+    lim = [0, max(1.0, float(v.speed_mps.max()) * 1.1)]
+    axes[1].plot(lim, lim, "k-", lw=1, label="identity")
+    axes[1].set_xlabel("true speed [m/s]")
+    axes[1].set_ylabel("predicted speed [m/s]")
+    axes[1].set_title("test set scatter")
+    axes[1].legend(fontsize=8)
+    _savefig(fig, out / "predictions.png")
+    best = df.set_index("model")
+    vel = best.loc["velocity_blurred"]
+    base = best.loc["mean_baseline(blurred)"]
+    other = best.loc["othertask_depth_fc7+mlp"]
+    text = [f"The VGG16 trained on `blurred` reaches {vel.mae_mps:.2f} m/s test MAE (R² {vel.r2:.2f}) against "
+            f"{base.mae_mps:.2f} m/s for predicting the training mean and {other.mae_mps:.2f} m/s for fc7 features "
+            f"of a network trained on another task (median depth) fed to an MLP. The study reports 3.15 m/s on KITTI."]
+    shown = df.assign(study_mae_mps=[3.15 if m == "velocity_blurred" else None for m in df.model])
+    lines = ["## Test metrics", "", "The study's number (KITTI, seed 001) beside ours where one exists.", "",
+             md_table(shown), "", *text, "", "![predictions](predictions.png)"]
+    if "needles" in res:
+        nd = res["needles"]
+        img = np.asarray(nd["frame_png"], dtype=np.uint8)
+        fig, axes = plt.subplots(1, 2, figsize=(9, 4.5))
+        for ax, key, title in ((axes[0], "flow", "two-frame flow (DIS)"),
+                               (axes[1], "residual", "flow minus fitted ego-motion")):
+            f = np.asarray(nd[key])
+            st = nd["step"]
+            ys, xs = np.mgrid[st // 2: st // 2 + st * f.shape[0]: st, st // 2: st // 2 + st * f.shape[1]: st]
+            ax.imshow(img)
+            ax.quiver(xs, ys, f[..., 0], f[..., 1], color="yellow", angles="xy", scale_units="xy", scale=1, width=0.004)
+            ax.set_title(f"{title} [px per frame]", fontsize=9)
+            ax.set_xlabel("x [px]")
+            ax.set_ylabel("y [px]")
+        _savefig(fig, out / "flow_needles.png")
+        e = nd["ego"]
+        lines += ["", f"Needle plot of `{nd['image']}` ({nd['speed_mps']:.1f} m/s): fitted ego-motion "
+                  f"tx {e['tx_px']:.2f} px, ty {e['ty_px']:.2f} px, rotation {e['rotation_rad']:.4f} rad, "
+                  f"scale {e['scale']:.4f} per frame.", "", "![flow needles](flow_needles.png)"]
+        rows = {r["model"]: r for r in res["metrics"]}
+        fl = rows.get("two_frame_optical_flow")
+        if fl:
+            lines += ["", f"Two frames (optical flow, ground-plane metric speed, no learning): {fl['mae_mps']:.2f} m/s "
+                      f"MAE against {vel.mae_mps:.2f} m/s from one image with the CNN."]
+    return lines
+
+
+def headline(res: dict) -> list[dict]:
+    """Headline rows for reports/README.md."""
+    return [{"experiment": "[exp1](exp1/README.md)", "result": f"{r['model']} on blurred, MAE m/s",
+             "velnet": r["mae_mps"], "study": 3.15 if r["model"] == "velocity_blurred" else None}
+            for r in res["metrics"]
+            if r["model"] in ("velocity_blurred", "mean_baseline(blurred)", "othertask_depth_fc7+mlp")]

@@ -1,0 +1,67 @@
+"""Experiment 5: constrained context: one scene, only speed varies; the blurred model against its sharp control."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..report import _csv, md_table
+from ..stats import mae_ratio_ci, r2_ci
+from ..train import regression_metrics
+
+NAME = "exp5"
+TITLE = "Experiment 5: constrained context"
+
+
+def run(study) -> dict:
+    """Constrained context: one scene, speed varies; blurred model vs the sharp control."""
+    rows = []
+    for tag, d in (("velocity_constrained", "constrained"), ("velocity_constrained_sharp", "constrained_sharp")):
+        s, pred = study.predict(tag, d)
+        y, seqs = s.targets.numpy(), s.labels.sequence.to_numpy()
+        mean_pred = np.full(len(s), float(study.split(d, "train").targets.mean()))
+        base = regression_metrics(y, mean_pred)
+        _, r2_lo, r2_hi = r2_ci(y, pred, seqs, seed=study.s.seed)
+        ratio, ratio_lo, ratio_hi = mae_ratio_ci(y, pred, mean_pred, seqs, seed=study.s.seed)
+        rows.append({"model": tag, "train_domain": d, "test_domain": d, **regression_metrics(y, pred),
+                     "baseline_mae_mps": base["mae_mps"], "r2_lo": r2_lo, "r2_hi": r2_hi, "mae_over_baseline": ratio,
+                     "ratio_lo": ratio_lo, "ratio_hi": ratio_hi, "n_sequences": int(len(np.unique(seqs)))})
+    return {"constrained": rows}
+
+
+def report(res: dict, out: Path) -> list[str]:
+    """Exp 5 table."""
+    df = pd.DataFrame(res["constrained"])[["model", "train_domain", "test_domain", "mae_mps", "rmse_mps", "r2",
+                                           "baseline_mae_mps", "n"]]
+    _csv(out / "constrained.csv", df)
+    g = df.set_index("model")
+    full = pd.DataFrame(res["constrained"]).set_index("model")
+    text = [f"- {m}: {r.mae_mps:.2f} m/s test MAE vs {r.baseline_mae_mps:.2f} m/s for the training mean (R² {r.r2:.2f}"
+            + (f", 95 % CI {full.loc[m, 'r2_lo']:.2f}-{full.loc[m, 'r2_hi']:.2f} over resampled test sequences"
+               if "r2_lo" in full.columns else "") + ")." for m, r in g.iterrows()]
+    return ["## One scene, only speed varies", "", md_table(df), "", *text]
+
+
+def headline(res: dict) -> list[dict]:
+    """Headline rows for reports/README.md."""
+    return [{"experiment": "[exp5](exp5/README.md)", "result": f"{r['model']}, MAE m/s (baseline "
+             f"{r['baseline_mae_mps']:.2f})", "velnet": r["mae_mps"], "study": None} for r in res["constrained"]]
+
+
+def controls(res: dict) -> list[dict]:
+    """Rows of the controls table: constrained blur must read speed (R² >= 0.9); its sharp twin must not."""
+    out = []
+    for r in res["constrained"]:
+        if r["train_domain"] == "constrained":
+            out.append({"control": "positive: constrained (one scene, only speed varies, blur on)",
+                        "measure": "test R² (95 % CI)", "value": f"{r['r2']:.2f} ({r['r2_lo']:.2f}-{r['r2_hi']:.2f})",
+                        "target": ">= 0.9", "met": bool(r["r2"] >= 0.9)})
+        elif r["train_domain"] == "constrained_sharp":
+            out.append({"control": "negative: constrained_sharp (same, no blur)",
+                        "measure": "MAE / mean baseline (95 % CI)",
+                        "value": f"{r['mae_over_baseline']:.2f} ({r['ratio_lo']:.2f}-{r['ratio_hi']:.2f})",
+                        "target": "CI includes 1 or above (no better than the mean)",
+                        "met": bool(r["ratio_hi"] >= 1.0)})
+    return out
