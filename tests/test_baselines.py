@@ -98,10 +98,95 @@ def test_flow_speed_cli_on_rendered_frames(tmp_path, capsys):
         assert main(["flow-speed", str(p1), str(p2), "--json"]) == 0
         out = json.loads(capsys.readouterr().out)
         rel.append(abs(out["speed_mps"] - row["speed_mps"]) / row["speed_mps"])
-    assert np.mean(rel) < 0.2, rel
+    assert np.median(rel) < 0.1, rel
     Image.fromarray(a[:64]).save(p3 := tmp_path / "half.png")
     assert main(["flow-speed", str(p1), str(p3)]) == 2
     assert main(["flow-speed", str(p1), str(tmp_path / "none.png")]) == 2
     assert main(["flow-speed", str(p1), str(p2), "--dt", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 3 and "differ in size" in err[0]
+
+
+def _ground_view(texture, width, height, focal_px, height_m, pitch_deg, z_m, px_per_m=50.0, ss=3):
+    """A camera's view of a textured ground plane (sky grey above) at forward position z_m, ss x ss supersampled.
+
+    The texture tiles every 512 / px_per_m = 10 m, beyond the largest travel the tests use.
+    """
+    if ss > 1:
+        big = _ground_view(texture, width * ss, height * ss, focal_px * ss, height_m, pitch_deg, z_m, px_per_m, 1)
+        return big.reshape(height, ss, width, ss).mean(axis=(1, 3))
+    from velnet.baselines.ground_vo import ground_normal
+
+    n = ground_normal(pitch_deg)
+    p = np.radians(pitch_deg)
+    ys, xs = np.mgrid[0:height, 0:width] + 0.5
+    rays = np.stack([(xs - width / 2) / focal_px, (ys - height / 2) / focal_px, np.ones_like(xs)], axis=-1)
+    down = rays @ n
+    t = np.where(down > 1e-6, height_m / np.where(down > 1e-6, down, 1), np.nan)
+    X = rays * t[..., None]  # camera frame
+    fwd = X[..., 1] * -np.sin(p) + X[..., 2] * np.cos(p)  # metres ahead along the ground
+    u = np.nan_to_num((X[..., 0] * px_per_m) % texture.shape[1])
+    v = np.nan_to_num(((fwd + z_m) * px_per_m) % texture.shape[0])
+    from scipy import ndimage
+
+    img = ndimage.map_coordinates(texture, [v, u], order=1, mode="wrap")
+    return np.where(np.isfinite(t), img, 180.0).astype(np.float64)
+
+
+@pytest.mark.parametrize("speed", [5.0, 15.0, 28.0])
+def test_ground_plane_speed_on_constructed_motion(speed):
+    from skimage import data
+
+    from velnet.baselines.ground_vo import ground_plane_motion
+
+    tex = data.gravel().astype(np.float64)
+    f, h, pitch = 0.5 * 128 / np.tan(np.radians(40)), 1.65, 2.0
+    a = _ground_view(tex, 128, 96, f, h, pitch, 10.0)
+    b = _ground_view(tex, 128, 96, f, h, pitch, 10.0 + speed * 0.1)
+    gm = ground_plane_motion(a, b, 0.1, h, f, pitch)
+    assert gm.speed_mps == pytest.approx(speed, rel=0.1) and gm.reason is None
+
+
+def test_ground_homography_moves_ground_points():
+    from velnet.baselines.ground_vo import camera_matrix, ground_homography, ground_normal
+
+    K, pitch, h = camera_matrix(128, 96, 76.3), 3.0, 1.65
+    n = ground_normal(pitch)
+    p = np.radians(pitch)
+    fwd = np.array([0, -np.sin(p), np.cos(p)])
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        # A ground point in camera 1 (n.X = h), the camera moved 2.3 m forward and 0.4 m right, no turn.
+        X1 = np.array([rng.uniform(-3, 3), 0.0, rng.uniform(4, 30)])
+        X1[1] = (h - n[2] * X1[2]) / n[1]
+        X2 = X1 - (2.3 * fwd + np.array([0.4, 0, 0]))
+        H = ground_homography(K, n, h, 2.3, 0.4, 0.0, pitch)
+        q = H @ (K @ X1 / X1[2])
+        np.testing.assert_allclose(q[:2] / q[2], (K @ X2 / X2[2])[:2], atol=1e-9)
+
+
+@pytest.mark.parametrize("case", ["blank", "no_ground"])
+def test_unmeasurable_pairs_are_said_so(tmp_path, capsys, case):
+    if case == "blank":
+        a = b = np.full((96, 128, 3), 120, np.uint8)
+    else:  # looking at the sky: the ground is out of view
+        rng = np.random.default_rng(0)
+        a = rng.integers(0, 255, (96, 128, 3), dtype=np.uint8)
+        b = np.roll(a, 2, axis=1)
+    Image.fromarray(a).save(tmp_path / "a.png")
+    Image.fromarray(b).save(tmp_path / "b.png")
+    pitch = ["--pitch-deg", "-50"] if case == "no_ground" else []
+    assert main(["flow-speed", str(tmp_path / "a.png"), str(tmp_path / "b.png"), *pitch]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot be measured" in err[0]
+    assert main(["flow-speed", str(tmp_path / "a.png"), str(tmp_path / "b.png"), "--json", *pitch]) == 2
+    out = json.loads(capsys.readouterr().out)
+    assert out["speed_mps"] is None and out["reason"]
+
+
+@pytest.mark.parametrize("flag", [["--dt", "nan"], ["--focal-px", "-3"], ["--pitch-deg", "inf"]])
+def test_flow_speed_bad_numbers(tmp_path, capsys, flag):
+    Image.fromarray(np.zeros((32, 32, 3), np.uint8)).save(tmp_path / "a.png")
+    assert main(["flow-speed", str(tmp_path / "a.png"), str(tmp_path / "a.png"), *flag]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("velnet: error:")

@@ -114,10 +114,11 @@ def _cmd_run(args) -> int:
     from .study import run_study
 
     cfg = load_experiment(args.config, args.set or [])
-    actions = run_study(cfg, progress=not args.quiet)
+    actions, timings = run_study(cfg, progress=not args.quiet)
     print(f"study {cfg.study.name}: results in {cfg.study.runs_dir}/{cfg.study.name}/results, "
           f"reports in {cfg.study.reports_dir}/")
     print("built this time: " + ", ".join(f"{k} {len(v)}" for k, v in actions.items()))
+    print("\n".join(timings))
     return 0
 
 
@@ -168,18 +169,31 @@ def _cmd_estimate_blur(args) -> int:
 
 
 def _cmd_flow_speed(args) -> int:
-    """velnet flow-speed FRAME1 FRAME2 [--dt 0.1] [--camera-height-m 1.65] [--fov-deg 80] [--json]"""
+    """velnet flow-speed FRAME1 FRAME2 [--dt 0.1] [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--json]"""
+    import math
+
     from .baselines.flow import flow_speed_mps
     from .data import load_image
 
+    for name in ("dt", "camera_height_m", "pitch_deg", "fov_deg", "focal_px"):
+        v = getattr(args, name)
+        if v is not None and not math.isfinite(v):
+            raise VelnetError(f"--{name.replace('_', '-')} must be a finite number, got {v}")
+    if args.dt <= 0 or args.camera_height_m <= 0 or not 1 <= args.fov_deg <= 170 or not -60 <= args.pitch_deg <= 60:
+        raise VelnetError("--dt and --camera-height-m must be positive, --fov-deg in [1, 170], --pitch-deg in [-60, 60]")
+    if args.focal_px is not None and args.focal_px <= 0:
+        raise VelnetError(f"--focal-px must be positive, got {args.focal_px}")
     a, b = load_image(args.frame1) * 255.0, load_image(args.frame2) * 255.0
     if a.shape != b.shape:
         raise VelnetError(f"frames differ in size: {a.shape[1]}x{a.shape[0]} vs {b.shape[1]}x{b.shape[0]}")
-    if args.dt <= 0 or args.camera_height_m <= 0 or not 1 <= args.fov_deg <= 170:
-        raise VelnetError("--dt and --camera-height-m must be positive and --fov-deg in [1, 170]")
-    out = flow_speed_mps(a, b, args.dt, args.camera_height_m, args.fov_deg, args.pitch_deg)
-    print(json.dumps(out) if args.json else f"speed_mps {out['speed_mps']:.3f}")
-    return 0
+    out = flow_speed_mps(a, b, args.dt, args.camera_height_m, args.fov_deg, args.pitch_deg, args.focal_px)
+    if args.json:
+        print(json.dumps(out, allow_nan=False))
+    elif out["speed_mps"] is None:
+        raise VelnetError(f"{args.frame1} -> {args.frame2}: speed cannot be measured: {out['reason']}")
+    else:
+        print(f"speed_mps {out['speed_mps']:.3f}  confidence {out['confidence']:.2f}")
+    return 0 if out["speed_mps"] is not None else EXIT_USAGE
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -251,12 +265,14 @@ def build_parser() -> argparse.ArgumentParser:
     eb.add_argument("--json", action="store_true")
     eb.set_defaults(func=_cmd_estimate_blur)
 
-    fs = sub.add_parser("flow-speed", help="metric speed from two consecutive frames (optical flow)")
+    fs = sub.add_parser("flow-speed", help="metric speed from two consecutive frames (ground-plane alignment)")
     fs.add_argument("frame1")
     fs.add_argument("frame2")
     fs.add_argument("--dt", type=float, default=0.1, help="seconds between the frames (velnet renders: 0.1)")
     fs.add_argument("--camera-height-m", type=float, default=1.65, dest="camera_height_m")
     fs.add_argument("--fov-deg", type=float, default=80.0, dest="fov_deg", help="horizontal field of view")
+    fs.add_argument("--focal-px", type=float, dest="focal_px",
+                    help="focal length in px, in place of --fov-deg (KITTI: 721.5 with --camera-height-m 1.65)")
     fs.add_argument("--pitch-deg", type=float, default=2.0, dest="pitch_deg", help="downward camera pitch")
     fs.add_argument("--json", action="store_true")
     fs.set_defaults(func=_cmd_flow_speed)

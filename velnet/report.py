@@ -87,6 +87,21 @@ def _controls(results: dict) -> list[str]:
             "and where it must not (negative).", "", md_table(df), ""]
 
 
+def _calibration(run_root: Path) -> list[str]:
+    """The calibration table of reports/README.md: test coverage and width of every model's 90 % interval."""
+    p = run_root / "results" / "calibration.json"
+    rows = json.loads(p.read_text()).get("intervals", []) if p.is_file() else []
+    if not rows:
+        return []
+    df = pd.DataFrame(rows)
+    ok = df.absolute_coverage.between(0.85, 0.95)
+    return ["## Prediction intervals (test split)", "",
+            "Split-conformal 90 % intervals calibrated on each model's validation split (`velnet predict` "
+            "reports them): `absolute` is one half-width for every image, `mc_dropout` scales it by the image's "
+            f"MC-dropout spread. {int(ok.sum())} of {len(df)} models land within 0.85-0.95 test coverage with "
+            "`absolute`.", "", md_table(df), ""]
+
+
 def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
     """Write reports_dir/<exp>/ and reports_dir/README.md from run_root/results/*.json; returns files written."""
     run_root, reports_dir = Path(run_root), Path(reports_dir)
@@ -114,7 +129,7 @@ def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
                  f"`runs/{cfg_name}/results/` by `velnet report` (git revision `{any_meta['git_revision']}`); "
                  "the study's own numbers (seed 001) beside ours where one exists. Resolved config: "
                  f"`runs/{cfg_name}/config.json`; each experiment's README names its scale.", "",
-                 md_table(head), "", *_controls(results)]
+                 md_table(head), "", *_controls(results), *_calibration(run_root)]
         atomic_write_text(reports_dir / "README.md", "\n".join(lines))
         written.append(reports_dir / "README.md")
     return written

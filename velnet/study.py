@@ -10,9 +10,11 @@ this module holds what they share: domains, models, caches and the non-CNN basel
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import subprocess
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -93,9 +95,25 @@ class Study:
         self.progress = progress
         self.root = Path(self.s.runs_dir) / self.s.name
         self.actions = {"rendered": [], "trained": [], "features": []}
+        self.timings: dict[str, float] = {}  # stage -> seconds, exclusive of the stages nested inside it
+        self._stack: list[list] = []
         self._splits: dict = {}
         self._models: dict = {}
         self._baselines: dict = {}
+
+    @contextlib.contextmanager
+    def timed(self, stage: str):
+        """Add the wall time spent inside, minus nested timed stages, to self.timings[stage]."""
+        frame = [stage, time.perf_counter(), 0.0]
+        self._stack.append(frame)
+        try:
+            yield
+        finally:
+            self._stack.pop()
+            spent = time.perf_counter() - frame[1]
+            self.timings[stage] = self.timings.get(stage, 0.0) + spent - frame[2]
+            if self._stack:
+                self._stack[-1][2] += spent
 
     # ------------------------------------------------------------ datasets
     def render_config(self, domain: str):
@@ -129,7 +147,8 @@ class Study:
         if not (path / "manifest.json").is_file():
             if path.exists() and not any(path.iterdir()):
                 path.rmdir()
-            render_dataset(rc, path, workers=self.s.workers, progress=self.progress)
+            with self.timed(f"render {domain}"):
+                render_dataset(rc, path, workers=self.s.workers, progress=self.progress)
             self.actions["rendered"].append(domain)
         return path
 
@@ -137,7 +156,9 @@ class Study:
         """A loaded split of a domain's dataset (memoised)."""
         key = (domain, split, target)
         if key not in self._splits:
-            self._splits[key] = load_split(self.dataset(domain), split, (self.s.height, self.s.width), target)
+            root = self.dataset(domain)
+            with self.timed("load images"):
+                self._splits[key] = load_split(root, split, (self.s.height, self.s.width), target)
         return self._splits[key]
 
     # ------------------------------------------------------------ models
@@ -164,11 +185,34 @@ class Study:
             cfg = self.train_config(tag)
             run = Path(cfg.train.out_dir) / cfg.train.name
             if not (run / "summary.json").is_file():
-                train(cfg, resume=(run / "last.pt").is_file(), progress=self.progress)
+                with self.timed(f"train {tag}"):
+                    train(cfg, resume=(run / "last.pt").is_file(), progress=self.progress)
                 self.actions["trained"].append(tag)
             m, _ = model_from_checkpoint(run / "best.pt")
         self._models[tag] = m
         return m
+
+    def run_summary(self, tag: str) -> dict:
+        """summary.json of a model's finished run (training it first when needed)."""
+        self.model(tag)
+        cfg = self.train_config(tag)
+        return json.loads((Path(cfg.train.out_dir) / cfg.train.name / "summary.json").read_text())
+
+    def calibration_rows(self) -> list[dict]:
+        """Test coverage and mean width of the 90 % intervals of every finished velocity model of this study."""
+        rows = []
+        for tag in self.models:
+            cfg = self.train_config(tag) if self.models[tag][1] == "speed_mps" else None
+            path = Path(cfg.train.out_dir) / cfg.train.name / "summary.json" if cfg else None
+            if path is None or not path.is_file():
+                continue
+            iv = json.loads(path.read_text()).get("intervals")
+            if not iv:
+                continue
+            rows.append({"model": tag, "coverage_target": iv["coverage_target"], "n": iv["n"],
+                         **{f"{m}_{k}": iv[m][k] for m in ("absolute", "mc_dropout")
+                            for k in ("coverage", "mean_width_mps")}})
+        return rows
 
     def predict(self, tag: str, domain: str, split: str | None = "test") -> tuple[Split, np.ndarray]:
         """(split, predictions in the model's target units) of a model on a domain."""
@@ -185,7 +229,9 @@ class Study:
             model_key = self.train_config(tag).train.name
         path = self.root / "features" / f"{model_key}__{self.dataset(domain).name}__{split or 'all'}.npy"
         existed = path.is_file()
-        feats = cached_fc7(path, self.model(tag), self.split(domain, split))
+        model, data = self.model(tag), self.split(domain, split)
+        with self.timed("features"):
+            feats = cached_fc7(path, model, data)
         if not existed:
             self.actions["features"].append(path.name)
         return feats
@@ -194,7 +240,10 @@ class Study:
     def baseline_rows(self, domain: str, name_key: str, domain_key: str) -> list[dict]:
         """Rows for the classical blur-physics and two-frame optical-flow speed estimates on a domain (memoised)."""
         if domain not in self._baselines:
-            self._baselines[domain] = self._baseline_metrics(domain)
+            self.split(domain, "test")
+            self.split(domain, "train")
+            with self.timed("baselines (flow, blur physics)"):
+                self._baselines[domain] = self._baseline_metrics(domain)
         return [{name_key: name, domain_key: domain, **m} for name, m in self._baselines[domain]]
 
     def _baseline_metrics(self, domain: str) -> list[tuple[str, dict]]:
@@ -226,20 +275,38 @@ class Study:
                 continue  # done with this very config
             if self.progress:
                 print(f"[{self.s.name}] {exp}", flush=True)
-            result = experiment(exp).run(self)
+            with self.timed(f"{exp} (probes, metrics)"):
+                result = experiment(exp).run(self)
             result["meta"] = {"experiment": exp, "study": to_dict(self.s), "config": to_dict(self.cfg),
                               "git_revision": git_revision(),
                               "datasets": {d: str(self.dataset(d)) for d in self._used_domains()}}
             atomic_write_json(path, result)
+        atomic_write_json(results_dir / "calibration.json", {"intervals": self.calibration_rows()})
         atomic_write_json(self.root / "config.json", to_dict(self.cfg))
-        write_reports(self.root, Path(self.s.reports_dir))
+        with self.timed("reports"):
+            write_reports(self.root, Path(self.s.reports_dir))
+        atomic_write_json(self.root / "timings.json", {"stages_s": self.timings, "total_s": sum(self.timings.values())})
         return self.actions
+
+    def timing_lines(self) -> list[str]:
+        """The stage breakdown of this run, longest first, with render and train stages summed too."""
+        total = sum(self.timings.values())
+        lines = [f"stage timings ({total:.0f} s in all):"]
+        for group in ("render", "train"):
+            t = sum(v for k, v in self.timings.items() if k.startswith(group + " "))
+            if t:
+                lines.append(f"  {group + ' (all)':<40} {t:8.1f} s  {t / max(total, 1e-9):6.1%}")
+        for k, v in sorted(self.timings.items(), key=lambda kv: -kv[1]):
+            lines.append(f"  {k:<40} {v:8.1f} s  {v / max(total, 1e-9):6.1%}")
+        return lines
 
     def _used_domains(self) -> list[str]:
         """Domains whose splits this process loaded."""
         return sorted({k[0] for k in self._splits})
 
 
-def run_study(cfg: ExperimentConfig, progress: bool = True) -> dict:
-    """Run a study config (the `velnet run` library function); returns what it had to build."""
-    return Study(cfg, progress).run()
+def run_study(cfg: ExperimentConfig, progress: bool = True) -> tuple[dict, list[str]]:
+    """Run a study config (the `velnet run` library function); returns what it built and the stage timings."""
+    study = Study(cfg, progress)
+    actions = study.run()
+    return actions, study.timing_lines()

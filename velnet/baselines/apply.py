@@ -49,7 +49,10 @@ def blur_physics_predictions(train: Split, test: Split, fov_deg: float = 80.0) -
 
 def flow_predictions(test: Split, dt_s: float = 0.1, camera_height_m: float = 1.65, fov_deg: float = 80.0,
                      pitch_deg: float = 2.0) -> np.ndarray:
-    """Two-frame flow speed for every frame whose successor is in the split (NaN for the last of a sequence)."""
+    """Two-frame ground-plane speed for every frame whose successor is in the split.
+
+    NaN for the last frame of a sequence and for pairs the method reports as unmeasurable.
+    """
     lab = test.labels.reset_index(drop=True)
     index = {(s, f): i for i, (s, f) in enumerate(zip(lab.sequence, lab.frame))}
     out = np.full(len(lab), np.nan)
@@ -59,5 +62,6 @@ def flow_predictions(test: Split, dt_s: float = 0.1, camera_height_m: float = 1.
             continue
         a = test.images[i].permute(1, 2, 0).numpy()
         b = test.images[j].permute(1, 2, 0).numpy()
-        out[i] = flow_speed_mps(a, b, dt_s, camera_height_m, fov_deg, pitch_deg)["speed_mps"]
+        v = flow_speed_mps(a, b, dt_s, camera_height_m, fov_deg, pitch_deg)["speed_mps"]
+        out[i] = np.nan if v is None else v
     return out

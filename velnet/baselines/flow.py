@@ -3,10 +3,10 @@
 The fit models the flow of each region as translation (tx, ty), rotation about the optical
 axis (r) and scaling (s) about the image centre:  u = tx + s x - r y,  v = ty + s y + r x,
 by least squares; regions far from the fit (large residual) flag independently moving content.
-Metric forward speed comes from the ground plane: with the camera at height h and the ground
-row y below the horizon, depth is Z = f h / y, so the vertical flow dy of ground points gives
-the distance travelled  V dt = f h (1/y - 1/(y + dy)).  That needs no training, only the
-camera's height, focal length and pitch, which velnet's renders (and KITTI) know.
+`ground_plane_speed_mps` turns the vertical DIS flow of ground rows into metres (depth Z = f h / y
+for a ground row y px below the horizon); it is kept as the weaker reference that the
+benchmark measures. Metric speed itself comes from `ground_vo`: direct alignment of the whole
+ground plane between the frames, which holds where DIS loses the fast near ground.
 """
 
 from __future__ import annotations
@@ -108,10 +108,19 @@ def ground_plane_speed_mps(flow: np.ndarray, dt_s: float, camera_height_m: float
 
 
 def flow_speed_mps(frame1: np.ndarray, frame2: np.ndarray, dt_s: float = 0.1, camera_height_m: float = 1.65,
-                   fov_deg: float = 80.0, pitch_deg: float = 2.0) -> dict:
-    """Speed (m/s) between two frames plus the ego-motion fit; defaults are velnet's render camera."""
-    flow = dense_flow(frame1, frame2)
-    em = fit_ego_motion(flow)
-    speed = ground_plane_speed_mps(flow, dt_s, camera_height_m, fov_deg, pitch_deg)
-    return {"speed_mps": speed, "tx_px": em.tx, "ty_px": em.ty, "rotation_rad": em.rotation, "scale": em.scale,
-            "max_region_residual_px": float(em.residual_px.max())}
+                   fov_deg: float = 80.0, pitch_deg: float = 2.0, focal_px: float | None = None) -> dict:
+    """Metric speed (m/s) between two frames by direct ground-plane alignment, plus the DIS ego-motion fit.
+
+    `speed_mps` is None with a `reason` when the pair cannot be measured (no ground texture, no
+    ground in view, no clear alignment); defaults are velnet's render camera.
+    """
+    from .ground_vo import ground_plane_motion
+
+    w = np.shape(frame1)[1]
+    f = focal_px if focal_px is not None else 0.5 * w / math.tan(math.radians(fov_deg) / 2)
+    gm = ground_plane_motion(frame1, frame2, dt_s, camera_height_m, f, pitch_deg)
+    em = fit_ego_motion(dense_flow(frame1, frame2))
+    return {"speed_mps": gm.speed_mps, "confidence": gm.confidence, "reason": gm.reason,
+            "forward_m": gm.forward_m, "lateral_m": gm.lateral_m, "yaw_rad": gm.yaw_rad,
+            "method": "ground_plane_direct", "tx_px": em.tx, "ty_px": em.ty, "rotation_rad": em.rotation,
+            "scale": em.scale, "max_region_residual_px": float(em.residual_px.max())}

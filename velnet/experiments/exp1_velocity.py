@@ -38,7 +38,9 @@ def run(study) -> dict:
                                               "frame": te.labels.frame.tolist(),
                                               "speed_mps": te.targets.tolist(), "pred_mps": pred.tolist()}
     rows += study.baseline_rows("blurred", "model", "test_domain")
-    return {"metrics": rows, "sequences": seq, "needles": _needles(study, "blurred")}
+    intervals = [{"model": tag, **study.run_summary(tag)["intervals"]} for tag in ("velocity_blurred",
+                                                                                    "velocity_blurred_c0")]
+    return {"metrics": rows, "sequences": seq, "needles": _needles(study, "blurred"), "intervals": intervals}
 
 
 def _needles(study, domain: str, step: int = 4) -> dict:
@@ -96,6 +98,16 @@ def report(res: dict, out: Path) -> list[str]:
     shown = df.assign(study_mae_mps=[3.15 if m == "velocity_blurred" else None for m in df.model])
     lines = ["## Test metrics", "", "The study's number (KITTI, seed 001) beside ours where one exists.", "",
              md_table(shown), "", *text, "", "![predictions](predictions.png)"]
+    if res.get("intervals"):
+        iv = pd.DataFrame([{"model": r["model"], "coverage_target": r["coverage_target"],
+                            "coverage (absolute)": r["absolute"]["coverage"],
+                            "mean width m/s (absolute)": r["absolute"]["mean_width_mps"],
+                            "coverage (mc_dropout)": r["mc_dropout"]["coverage"],
+                            "mean width m/s (mc_dropout)": r["mc_dropout"]["mean_width_mps"], "n": r["n"]}
+                           for r in res["intervals"]])
+        lines += ["", "## Prediction intervals", "", "Split-conformal intervals fitted on the validation split, "
+                  "measured on the test split: one half-width for every image (absolute), or scaled by the image's "
+                  "MC-dropout spread.", "", md_table(iv)]
     if "needles" in res:
         nd = res["needles"]
         img = np.asarray(nd["frame_png"], dtype=np.uint8)
