@@ -8,8 +8,11 @@ unknown keys and wrong types are rejected with the dotted key's name.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
+import math
 import os
+import re
 import tempfile
 import tomllib
 import types
@@ -69,6 +72,8 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{key}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: must be a finite number, got {value!r}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
@@ -147,6 +152,36 @@ def load_toml(path: str | os.PathLike) -> dict:
             return tomllib.load(f)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 text (byte {exc.start})") from None
+
+
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")
+
+
+def check_name(key: str, name: str) -> None:
+    """A name that becomes one folder: letters, digits, '.', '_', '-', not starting with a dot; else ConfigError."""
+    if not SAFE_NAME.fullmatch(name or ""):
+        raise ConfigError(f"{key}: a plain folder name (letters, digits, '.', '_', '-'; not starting with '.'), "
+                          f"got {name!r}")
+
+
+def check_range(key: str, value: float, lo: float | None = None, hi: float | None = None,
+                lo_open: bool = False) -> None:
+    """ConfigError naming `key` when value is outside [lo, hi] (or (lo, hi] with lo_open)."""
+    bad = (lo is not None and (value <= lo if lo_open else value < lo)) or (hi is not None and value > hi)
+    if bad:
+        left = "(" if lo_open else "["
+        raise ConfigError(f"{key}: must be in {left}{lo if lo is not None else '-inf'}, "
+                          f"{hi if hi is not None else 'inf'}], got {value}")
+
+
+@functools.lru_cache(maxsize=1)
+def _umask() -> int:
+    """The process umask (read once; setting it back at once leaves it unchanged)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
@@ -159,6 +194,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; files should follow the umask like open() does
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import ConfigError, from_dict, to_dict
+from .config import ConfigError, check_range, from_dict, to_dict
 
 MOTIONS = ("car", "drone", "to_and_fro")
 ILLUMINATIONS = ("day", "dusk")
 MAX_PIXELS = 1024 * 1024
+MAX_FRAMES = 2_000_000  # a dataset larger than this is refused before any work starts
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,26 @@ class RenderConfig:
             raise ConfigError(f"size: at least 8x8 pixels, got {self.width}x{self.height}")
         if self.width * self.height > MAX_PIXELS:
             raise ConfigError(f"size: {self.width}x{self.height} is larger than {MAX_PIXELS} pixels")
+        if self.n_frames > MAX_FRAMES:
+            raise ConfigError(f"n_sequences x frames_per_sequence: {self.n_frames} frames is more than the "
+                              f"{MAX_FRAMES} one dataset may hold")
+        check_range("seed", self.seed, 0, 2 ** 32 - 1)
+        check_range("frame_rate_hz", self.frame_rate_hz, 0.5, 1000.0)
+        check_range("camera_height_m", self.camera_height_m, 0.05, 100.0)
+        check_range("pitch_deg", self.pitch_deg, -45.0, 45.0)
+        check_range("far_m", self.far_m, 5.0, 10000.0)
+        check_range("gain", self.gain, 0.0, 64.0, lo_open=True)
+        check_range("read_noise", self.read_noise, 0.0, 1.0)
+        check_range("shot_noise", self.shot_noise, 0.0, 1.0)
+        check_range("speed_variation", self.speed_variation, 0.0, 1.0)
+        check_range("lateral_sway_m", self.lateral_sway_m, 0.0, 10.0)
+        check_range("max_subframes", self.max_subframes, 1, 4096)
+        check_range("aa_samples", self.aa_samples, 1, 256)
+        check_range("global_speed_mps[1]", self.global_speed_mps[1], 0.0, 200.0)
+        for v in self.psf_lengths_px:
+            check_range("psf_lengths_px", v, 0.0, 512.0, lo_open=True)
+        for v in self.gauss_sigmas_px:
+            check_range("gauss_sigmas_px", v, 0.0, 128.0, lo_open=True)
         if not 0.0 <= self.context_coupling <= 1.0:
             raise ConfigError(f"context_coupling: must be in [0, 1], got {self.context_coupling}")
         if self.exposure_s < 0 or self.exposure_s > 0.5:

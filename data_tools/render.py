@@ -8,6 +8,7 @@ frames are kept) and renamed to OUT only when complete.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -16,6 +17,7 @@ import math
 import multiprocessing as mp
 import os
 import shutil
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -274,6 +276,55 @@ def _worker_init() -> None:
     os.environ["OMP_NUM_THREADS"] = "1"
 
 
+PARTIAL_MARKER = ".velnet-partial"
+
+
+def open_partial(partial: Path, keep_if) -> None:
+    """Make (or take over) a dataset's `.partial` folder; only a folder velnet's marker identifies is reused.
+
+    `keep_if(partial)` says whether an existing velnet partial folder can be resumed; otherwise it
+    is removed and made afresh. A `.partial` folder without the marker is someone else's: refused.
+    """
+    if partial.exists():
+        if not (partial / PARTIAL_MARKER).is_file():
+            raise ConfigError(f"{partial} exists and was not made by velnet (no {PARTIAL_MARKER} marker); "
+                              "move it away or choose another --out")
+        if keep_if(partial):
+            return
+        shutil.rmtree(partial)
+    partial.mkdir(parents=True)
+    atomic_write_json(partial / PARTIAL_MARKER, {"pid": os.getpid(), "by": "velnet"})
+
+
+@contextlib.contextmanager
+def output_lock(out: Path, wait: bool = True, progress: bool = True):
+    """Hold an exclusive OS lock (flock) on `out` while it is written; the kernel drops it if we die.
+
+    The lock file `.OUT.lock` sits beside the output and is never deleted (deleting it would let a
+    waiting and a new writer both think they hold it). A second writer waits, saying once who holds it.
+    """
+    import fcntl
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    lock = out.with_name(f".{out.name}.lock")
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
+            if not wait:
+                raise ConfigError(f"{out} is being written by {holder}; try again when it has finished") from None
+            if progress:
+                print(f"velnet: waiting for {holder}, which is writing {out}", file=sys.stderr, flush=True)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"velnet pid {os.getpid()}".encode(), 0)
+        yield
+    finally:
+        os.close(fd)
+
+
 def check_output_dir(out: Path) -> None:
     """Refuse an output folder that exists and is not empty, or whose parent is not writable."""
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
@@ -286,28 +337,40 @@ def check_output_dir(out: Path) -> None:
         raise ConfigError(f"--out {out}: {probe} is not writable")
 
 
-def render_dataset(cfg: RenderConfig, out: str | os.PathLike, workers: int = 1, progress: bool = True) -> dict:
+def render_dataset(cfg: RenderConfig, out: str | os.PathLike, workers: int = 1, progress: bool = True,
+                   reuse_complete: bool = False) -> dict:
     """Render a whole dataset to `out` (images/, labels.csv, manifest.json); returns the manifest.
 
     Work goes to `out.partial/` first; an interrupted render resumes from the frames
-    already there, and `out` appears only when every file is written.
+    already there, and `out` appears only when every file is written. Writers of the same
+    `out` take turns (an OS lock); with `reuse_complete`, one that finds the dataset finished
+    by another returns its manifest instead of refusing the folder.
     """
-    from tqdm import tqdm
-
     out = Path(out)
-    check_output_dir(out)
     if workers < 1:
         raise ConfigError(f"--workers must be at least 1, got {workers}")
+    with output_lock(out, progress=progress):
+        if reuse_complete and (out / "manifest.json").is_file():
+            return json.loads((out / "manifest.json").read_text())
+        check_output_dir(out)
+        return _render_locked(cfg, out, workers, progress)
+
+
+def _render_locked(cfg: RenderConfig, out: Path, workers: int, progress: bool) -> dict:
+    """render_dataset's work, with the output lock held."""
+    from tqdm import tqdm
+
     partial = out.with_name(out.name + ".partial")
     cfg_dict = render_config_dict(cfg)
     stamp = partial / "config.json"
-    if partial.exists():
+
+    def same_config(p: Path) -> bool:
         try:
-            same = json.loads(stamp.read_text()) == cfg_dict
+            return json.loads((p / "config.json").read_text()) == cfg_dict
         except (OSError, ValueError):
-            same = False
-        if not same:
-            shutil.rmtree(partial)
+            return False
+
+    open_partial(partial, same_config)
     (partial / "images").mkdir(parents=True, exist_ok=True)
     (partial / "rows").mkdir(exist_ok=True)
     atomic_write_json(stamp, cfg_dict)
@@ -343,6 +406,7 @@ def _finalise(cfg: RenderConfig, cfg_dict: dict, partial: Path, out: Path) -> di
             rows.append(row)
     shutil.rmtree(partial / "rows")
     (partial / "config.json").unlink()
+    (partial / PARTIAL_MARKER).unlink()
     return finish_dataset(partial, out, rows, LABEL_COLUMNS, {
         "velnet_version": _version(), "renderer_version": RENDERER_VERSION, "source": "render",
         "preset": cfg.preset, "seed": cfg.seed, "config": cfg_dict, "n_sequences": cfg.n_sequences,

@@ -261,3 +261,37 @@ def test_no_static_cue_to_speed_without_coupling():
         heading.append(abs(ctx.trajectory._interp(ctx.trajectory.yaw_rad, t)))
     for cue in (offset, heading):
         assert abs(np.corrcoef(speed, cue)[0, 1]) < 0.2
+
+
+def test_output_lock_waits_and_survives_a_killed_holder(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from data_tools.config import ConfigError
+    from data_tools.render import output_lock
+
+    out = tmp_path / "d"
+    holder = ("import sys, time; from pathlib import Path; from data_tools.render import output_lock\n"
+              "with output_lock(Path(sys.argv[1]), progress=False):\n    print('held', flush=True); time.sleep(60)\n")
+    p = subprocess.Popen([sys.executable, "-c", holder, str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "held"
+        with pytest.raises(ConfigError, match=r"being written by velnet pid \d+"):
+            with output_lock(out, wait=False):
+                pass
+        # A holder killed outright leaves no stale lock: the kernel releases it with the process.
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=10)
+        t0 = time.time()
+        with output_lock(out, wait=True, progress=False):
+            assert time.time() - t0 < 5
+    finally:
+        p.kill()
+
+
+def test_a_finished_dataset_is_reused_by_a_waiting_study_writer(tmp_path):
+    cfg = preset_config("blurred", {"width": 32, "height": 32, "n_sequences": 3, "frames_per_sequence": 1})
+    m1 = render_dataset(cfg, tmp_path / "d", progress=False)
+    assert render_dataset(cfg, tmp_path / "d", progress=False, reuse_complete=True) == m1

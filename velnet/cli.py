@@ -156,12 +156,26 @@ def _cmd_import(args) -> int:
     return 0
 
 
+MIN_BASELINE_PX = 16  # the blur and flow baselines need a few windows of texture
+
+
 def _cmd_estimate_blur(args) -> int:
     """velnet estimate-blur IMAGE [--json]"""
     from .baselines.blur import estimate_linear_blur
     from .data import load_image
 
-    est = estimate_linear_blur(load_image(args.image) * 255.0)
+    img = load_image(args.image) * 255.0
+    if min(img.shape[:2]) < MIN_BASELINE_PX:
+        raise VelnetError(f"{args.image}: {img.shape[1]}x{img.shape[0]} is too small for blur estimation "
+                          f"(at least {MIN_BASELINE_PX}x{MIN_BASELINE_PX})")
+    import math
+
+    try:
+        est = estimate_linear_blur(img)
+    except ValueError as exc:
+        raise VelnetError(f"{args.image}: {exc}") from None
+    if not all(math.isfinite(v) for v in (est.angle_deg, est.length_px, est.confidence)):
+        raise VelnetError(f"{args.image}: no blur could be estimated (non-finite result)")
     out = {"path": args.image, "angle_deg": est.angle_deg, "length_px": est.length_px, "confidence": est.confidence}
     print(json.dumps(out) if args.json else f"{args.image}  angle_deg {est.angle_deg:.1f}  "
           f"length_px {est.length_px:.2f}  confidence {est.confidence:.2f}")
@@ -186,6 +200,9 @@ def _cmd_flow_speed(args) -> int:
     a, b = load_image(args.frame1) * 255.0, load_image(args.frame2) * 255.0
     if a.shape != b.shape:
         raise VelnetError(f"frames differ in size: {a.shape[1]}x{a.shape[0]} vs {b.shape[1]}x{b.shape[0]}")
+    if min(a.shape[:2]) < MIN_BASELINE_PX:
+        raise VelnetError(f"{args.frame1}: {a.shape[1]}x{a.shape[0]} is too small for two-frame speed "
+                          f"(at least {MIN_BASELINE_PX}x{MIN_BASELINE_PX})")
     out = flow_speed_mps(a, b, args.dt, args.camera_height_m, args.fov_deg, args.pitch_deg, args.focal_px)
     if args.json:
         print(json.dumps(out, allow_nan=False))

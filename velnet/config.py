@@ -8,13 +8,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from data_tools.config import ConfigError, apply_overrides, from_dict, load_toml, to_dict
+from data_tools.config import ConfigError, apply_overrides, check_name, check_range, from_dict, load_toml, to_dict
 
 from .experiments import EXPERIMENT_NAMES as EXPERIMENTS  # names only; the modules load on use
 
 OPTIMIZERS = ("sgd", "adamw")
 SCHEDULES = ("cosine", "step", "constant")
 PRECISIONS = ("fp32", "bf16")
+
+
+MIN_INPUT_PX = 32  # 2**5: VGG16's five max-poolings
+MAX_INPUT_PIXELS = 2048 * 2048
 
 
 @dataclass(frozen=True)
@@ -31,8 +35,12 @@ class DataConfig:
 
     def validate(self) -> None:
         """Check sizes and jitter amounts."""
-        if self.image_width < 8 or self.image_height < 8:
-            raise ConfigError(f"data.image_width/height: at least 8 px, got {self.image_width}x{self.image_height}")
+        if self.image_width < MIN_INPUT_PX or self.image_height < MIN_INPUT_PX:
+            raise ConfigError(f"data.image_width/height: VGG16's five poolings need at least {MIN_INPUT_PX}x"
+                              f"{MIN_INPUT_PX} px, got {self.image_width}x{self.image_height}")
+        if self.image_width * self.image_height > MAX_INPUT_PIXELS:
+            raise ConfigError(f"data.image_width/height: {self.image_width}x{self.image_height} is more than "
+                              f"{MAX_INPUT_PIXELS} pixels")
         if not 0 <= self.brightness < 1 or not 0 <= self.contrast < 1:
             raise ConfigError("data.brightness, data.contrast: must be in [0, 1)")
 
@@ -87,10 +95,15 @@ class TrainConfig:
             raise ConfigError(f"train.precision: one of {', '.join(PRECISIONS)}, got '{self.precision}'")
         if self.epochs < 1 or self.batch_size < 1:
             raise ConfigError("train.epochs, train.batch_size: must be at least 1")
-        if self.lr <= 0:
-            raise ConfigError(f"train.lr: must be positive, got {self.lr}")
-        if not self.name or "/" in self.name:
-            raise ConfigError(f"train.name: a plain folder name, got '{self.name}'")
+        check_range("train.lr", self.lr, 0.0, 10.0, lo_open=True)
+        check_range("train.weight_decay", self.weight_decay, 0.0, 10.0)
+        check_range("train.momentum", self.momentum, 0.0, 1.0)
+        check_range("train.threads", self.threads, 0, 1024)
+        check_range("train.epochs", self.epochs, 1, 100_000)
+        check_range("train.batch_size", self.batch_size, 1, 65_536)
+        check_range("train.warmup_epochs", self.warmup_epochs, 0, self.epochs)
+        check_range("train.max_steps_per_epoch", self.max_steps_per_epoch, 0, 10 ** 9)
+        check_name("train.name", self.name)
 
 
 @dataclass(frozen=True)
@@ -153,8 +166,8 @@ class StudyConfig:
         if self.n_sequences < 3 or self.frames_per_sequence < 1 or self.probe_frames < 6 or self.blur_probe_frames < 30:
             raise ConfigError("study.n_sequences >= 3, study.frames_per_sequence >= 1, study.probe_frames >= 6, "
                               "study.blur_probe_frames >= 30")
-        if not self.name or "/" in self.name:
-            raise ConfigError(f"study.name: a plain folder name, got '{self.name}'")
+        check_name("study.name", self.name)
+        check_range("study.workers", self.workers, 1, 256)
         if self.exposure_scale <= 0:
             raise ConfigError(f"study.exposure_scale: must be positive, got {self.exposure_scale}")
         for item in self.datasets:

@@ -148,7 +148,7 @@ class Study:
             if path.exists() and not any(path.iterdir()):
                 path.rmdir()
             with self.timed(f"render {domain}"):
-                render_dataset(rc, path, workers=self.s.workers, progress=self.progress)
+                render_dataset(rc, path, workers=self.s.workers, progress=self.progress, reuse_complete=True)
             self.actions["rendered"].append(domain)
         return path
 

@@ -225,6 +225,10 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
     out = run_dir(cfg)
     size_hw = (dcfg.image_height, dcfg.image_width)
     labels = read_labels(dcfg.path)
+    if dcfg.target not in labels.columns:
+        raise VelnetError(f"data.target: {dcfg.path}/labels.csv has no column '{dcfg.target}'")
+    if not pd.api.types.is_numeric_dtype(labels[dcfg.target]) or not np.isfinite(labels[dcfg.target]).all():
+        raise VelnetError(f"data.target: column '{dcfg.target}' of {dcfg.path}/labels.csv is not all finite numbers")
     for s in ("train", "val", "test"):
         if not (labels.split == s).any():
             raise VelnetError(f"{dcfg.path}: no '{s}' sequences; render more sequences (at least 3)")

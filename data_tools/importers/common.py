@@ -5,12 +5,13 @@ from __future__ import annotations
 import csv
 import os
 import shutil
+import sys
 from pathlib import Path
 
 from PIL import Image
 
 from ..config import ConfigError
-from ..render import LABEL_COLUMNS, check_output_dir, finish_dataset, split_sequences
+from ..render import LABEL_COLUMNS, PARTIAL_MARKER, check_output_dir, finish_dataset, open_partial, output_lock, split_sequences
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -25,14 +26,28 @@ def write_imported(out: str | os.PathLike, rows: list[dict], sources: list[Path]
     from tqdm import tqdm
 
     out = Path(out)
-    check_output_dir(out)
     if not rows:
         raise DatasetError(f"{source}: no labelled images found")
+    with output_lock(out, progress=progress):
+        check_output_dir(out)
+        return _write_locked(out, rows, sources, source, meta, seed, progress)
+
+
+def _write_locked(out: Path, rows: list[dict], sources: list[Path], source: str, meta: dict, seed: int,
+                  progress: bool) -> dict:
+    """write_imported's work, with the output lock held."""
+    from tqdm import tqdm
+
     partial = out.with_name(out.name + ".partial")
-    if partial.exists():
-        shutil.rmtree(partial)
-    (partial / "images").mkdir(parents=True)
+    open_partial(partial, lambda p: False)  # an import always starts afresh
+    (partial / "images").mkdir()
     splits = split_sequences([r["sequence"] for r in rows], seed=seed)
+    n_seq = len(set(splits))
+    warnings = list(meta.get("warnings", []))
+    if n_seq < 3:
+        warnings.append(f"only {n_seq} sequence(s): training needs at least 3 (train, val and test are split by "
+                        "sequence), so this dataset can be evaluated but not trained on")
+        print(f"velnet: warning: {warnings[-1]}", file=sys.stderr)
     sizes = set()
     try:
         for k, (row, src) in enumerate(tqdm(list(zip(rows, sources)), desc=f"import {source}", disable=not progress)):
@@ -41,22 +56,23 @@ def write_imported(out: str | os.PathLike, rows: list[dict], sources: list[Path]
             if dst.exists():
                 raise DatasetError(f"{src}: duplicate frame {row['frame']} in sequence {row['sequence']}")
             try:
-                with Image.open(src) as im:
-                    sizes.add(im.size)
-                    if src.suffix.lower() == ".png" and im.mode in ("RGB", "L", "I;16", "RGBA"):
-                        shutil.copyfile(src, dst)
-                    else:
-                        im.convert("RGB").save(dst)
-            except DatasetError:
-                raise
+                im = Image.open(src)
+                im.load()
             except Exception as exc:
                 raise DatasetError(f"{src}: not a readable image ({type(exc).__name__})") from None
+            # Writing is outside the read guard: a full disk says so, it does not blame the image.
+            with im:
+                sizes.add(im.size)
+                if src.suffix.lower() == ".png" and im.mode in ("RGB", "L", "I;16", "RGBA"):
+                    shutil.copyfile(src, dst)
+                else:
+                    im.convert("RGB").save(dst)
             row["image"] = name
             row["split"] = splits[row["sequence"]]
-        warnings = list(meta.get("warnings", []))
         if len(sizes) > 1:
             warnings.append(f"mixed image sizes {sorted(sizes)[:4]}: training resizes all to one input size")
         cols = LABEL_COLUMNS + [c for c in rows[0] if c not in LABEL_COLUMNS]
+        (partial / PARTIAL_MARKER).unlink()
         return finish_dataset(partial, out, rows, cols, {"source": source, "n_sequences": len(splits),
                                                          "size": list(sorted(sizes)[0]), **meta,
                                                          "warnings": warnings})
@@ -91,7 +107,17 @@ def read_csv_rows(path: Path) -> list[dict]:
     if not path.is_file():
         raise DatasetError(f"{path}: file not found")
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:  # a byte-order mark is not part of a column name
             return list(csv.DictReader(f))
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise DatasetError(f"{path}: unreadable CSV ({exc})") from None
+
+
+def read_text_lines(path: Path) -> list[str]:
+    """Lines of a UTF-8 text file; DatasetError naming the file when it is missing or not UTF-8."""
+    try:
+        return path.read_bytes().decode("utf-8").splitlines()
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: file not found") from None
+    except UnicodeDecodeError as exc:
+        raise DatasetError(f"{path}: not UTF-8 text (byte {exc.start})") from None

@@ -29,9 +29,18 @@ def import_folder(root_dir: str, labels: str, out: str, seed: int = 0, progress:
         warnings.append("no 'sequence' column: every image is its own sequence, so neighbouring frames of one "
                         "recording can land in different splits and leak")
         print(f"velnet: warning: {warnings[-1]}", file=sys.stderr)
-    rows, sources, seq_ids, frame_in_seq, missing = [], [], {}, {}, 0
+    rows, sources, seq_ids, frame_in_seq, missing, seen = [], [], {}, {}, 0, {}
+    base = root.resolve()
     for n, r in enumerate(table, 2):
-        img = root / r["image"]
+        name = (r.get("image") or "").strip()
+        img = (root / name).resolve()
+        # An image path must stay inside the source folder: no '..', no absolute paths, no links out.
+        if not name or not img.is_relative_to(base):
+            raise DatasetError(f"{labels}:{n}: image '{name}' is not inside {root}")
+        key_row = (r.get("sequence", ""), name)
+        if key_row in seen:
+            raise DatasetError(f"{labels}:{n}: image '{name}' is listed twice (first at line {seen[key_row]})")
+        seen[key_row] = n
         if not img.is_file():
             missing += 1
             continue

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import DatasetError, empty_row, read_mapping_csv, write_imported
+from .common import DatasetError, empty_row, read_mapping_csv, read_text_lines, write_imported
 
 # The 30 fields of an oxts line, as documented in KITTI's raw-data devkit.
 OXTS_FIELDS = ("lat", "lon", "alt", "roll", "pitch", "yaw", "vn", "ve", "vf", "vl", "vu", "ax", "ay", "az", "af",
@@ -22,12 +22,14 @@ def read_timestamps(path: Path) -> np.ndarray:
     if not path.is_file():
         raise DatasetError(f"{path}: file not found")
     times, t0 = [], None
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(read_text_lines(path), 1):
         line = line.strip()
         if not line:
             continue
         try:
             date, frac = (line.split(".") + ["0"])[:2]
+            if not frac.isdigit() or line.count(".") > 1:
+                raise ValueError(frac)
             whole = datetime.strptime(date, "%Y-%m-%d %H:%M:%S")
             t0 = whole if t0 is None else t0
             # Whole seconds relative to the first line, so nanosecond fractions keep their precision.
@@ -41,10 +43,10 @@ def read_timestamps(path: Path) -> np.ndarray:
 
 
 def read_oxts(path: Path) -> dict | None:
-    """One oxts file as a field dict, or None when it is missing, empty or has fewer than 30 numbers."""
+    """One oxts file as a field dict, or None when it is missing, empty, not text or has fewer than 30 numbers."""
     try:
-        vals = [float(v) for v in path.read_text().split()]
-    except (OSError, ValueError):
+        vals = [float(v) for v in path.read_bytes().decode("utf-8").split()]
+    except (OSError, ValueError):  # UnicodeDecodeError is a ValueError
         return None
     if len(vals) < len(OXTS_FIELDS) or not all(math.isfinite(v) for v in vals[:len(OXTS_FIELDS)]):
         return None
@@ -71,6 +73,7 @@ def import_kitti(raw_dir: str, out: str, categories: str | None = None, camera: 
     cat_map = read_mapping_csv(categories, "drive", "category", {c: c for c in CATEGORIES}) if categories else {}
     rows, sources = [], []
     counts = {"interpolated": 0, "unlabelled_images": 0, "labels_without_images": 0, "person_drives": 0}
+    bad_oxts: list[str] = []
     for seq, drive in enumerate(drives):
         cat = cat_map.get(drive.name, "")
         if cat == "person":
@@ -95,6 +98,7 @@ def import_kitti(raw_dir: str, out: str, categories: str | None = None, camera: 
         if (drive / "oxts" / "timestamps.txt").is_file():
             read_timestamps(drive / "oxts" / "timestamps.txt")  # validated: monotonic
         data = {f: read_oxts(oxts_files[f]) if f in oxts_files else None for f in frames}
+        bad_oxts += [str(oxts_files[f]) for f in frames if f in oxts_files and data[f] is None]
         valid = [f for f in frames if data[f] is not None]
         if len(valid) < 1:
             counts["unlabelled_images"] += len(frames)
@@ -116,5 +120,8 @@ def import_kitti(raw_dir: str, out: str, categories: str | None = None, camera: 
             rows.append(row)
             sources.append(images[f])
     warnings = [f"{v} {k.replace('_', ' ')}" for k, v in counts.items() if v]
+    if bad_oxts:
+        more = f" and {len(bad_oxts) - 3} more" if len(bad_oxts) > 3 else ""
+        warnings.append(f"{len(bad_oxts)} unreadable oxts files interpolated over: {', '.join(bad_oxts[:3])}{more}")
     return write_imported(out, rows, sources, "kitti", {"importer": "kitti", "raw_dir": str(raw), "counts": counts,
                                                         "warnings": warnings}, seed=seed, progress=progress)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..poses import positions_from_extrinsics
-from .common import DatasetError, empty_row, write_imported
+from .common import DatasetError, empty_row, read_text_lines, write_imported
 
 FRAME_RATE_HZ = 10.0
 
@@ -24,7 +24,7 @@ def read_extrinsics(path: Path, camera_column: bool) -> dict[int, np.ndarray]:
     if not path.is_file():
         raise DatasetError(f"{path}: file not found")
     out = {}
-    lines = path.read_text().splitlines()
+    lines = read_text_lines(path)
     if not lines or not lines[0].strip().startswith("frame"):
         raise DatasetError(f"{path}:1: expected a header line starting with 'frame'")
     width = 18 if camera_column else 17
@@ -38,6 +38,10 @@ def read_extrinsics(path: Path, camera_column: bool) -> dict[int, np.ndarray]:
             vals = [float(v) for v in parts]
         except ValueError:
             raise DatasetError(f"{path}:{n}: non-numeric value") from None
+        if not all(np.isfinite(vals)):
+            raise DatasetError(f"{path}:{n}: NaN or infinite value")
+        if vals[0] != int(vals[0]) or vals[0] < 0 or (camera_column and vals[1] != int(vals[1])):
+            raise DatasetError(f"{path}:{n}: frame and camera must be non-negative integers")
         if camera_column and int(vals[1]) != 0:
             continue
         frame = int(vals[0])

@@ -44,6 +44,8 @@ def estimate_linear_blur(image: np.ndarray, min_length_px: float = 3.0, max_leng
     h, w = gray.shape
     if min(h, w) < 16:
         raise ValueError(f"image {w}x{h} is too small for blur estimation (at least 16x16)")
+    if not np.isfinite(gray).all() or gray.std() < 0.5:
+        raise ValueError("no blur can be estimated: the image is flat (no texture for a spectrum to read)")
     n = min(h, w)
     # Square crop keeps the cepstrum's radial scale the same in every direction.
     y0, x0 = (h - n) // 2, (w - n) // 2
