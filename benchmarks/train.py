@@ -1,9 +1,13 @@
-"""Training/inference throughput: fp32 vs bf16 autocast + channels_last (and torch.compile).
+"""Training/inference throughput against the machine's own peak: a roofline table.
 
-    python -m benchmarks.train [--quick-only] [--repeats R]
+    python -m benchmarks.train [--quick-only] [--repeats R] [--no-compile]
 
-Each variant runs in its own subprocess (so peak RSS is its own), interleaved and
-repeated; the table gives img/s, peak memory and the speed-up over fp32 as ratios.
+First the machine's matmul peak (GFLOP/s of torch.matmul on large square matrices, fp32 and
+bf16, with the thread count training uses). Then each variant (fp32; bf16 autocast; + channels_last;
++ torch.compile) runs in its own subprocess (so peak RSS is its own), interleaved and repeated;
+the table gives img/s, the model's FLOPs per image (counted by torch.utils.flop_counter), the
+achieved GFLOP/s and its fraction of the peak of that precision, peak memory, and the speed-up
+over fp32 as a ratio.
 """
 
 from __future__ import annotations
@@ -61,12 +65,44 @@ def _worker(setting: str, variant: str, mode: str) -> dict:
             with torch.no_grad(), ctx():
                 fwd(x)
 
+    t0 = time.perf_counter()
     step()  # warm-up (and compilation)
+    first_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     for _ in range(s["steps"]):
         step()
     dt = time.perf_counter() - t0
-    return {"img_s": batch * s["steps"] / dt, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False)
+    plain = model  # FLOPs are the model's, whatever wraps it
+    with counter:
+        if mode == "train":
+            with ctx():
+                out = plain(x)
+            euclidean_loss(out.float(), y).backward()
+        else:
+            with torch.no_grad(), ctx():
+                plain(x)
+    opt.zero_grad()
+    return {"img_s": batch * s["steps"] / dt, "first_step_s": first_s, "flops_per_img": counter.get_total_flops() / batch,
+            "threads": torch.get_num_threads(),
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def matmul_peak_gflops(dtype_name: str, n: int = 2048, repeats: int = 10) -> float:
+    """Best GFLOP/s of an n x n matmul in this process (its thread count), fp32 or bf16."""
+    import torch
+
+    dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[dtype_name]
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+    torch.matmul(a, b)
+    best = 0.0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        torch.matmul(a, b)
+        best = max(best, 2 * n ** 3 / (time.perf_counter() - t0) / 1e9)
+    return best
 
 
 def main(argv=None) -> int:
@@ -76,10 +112,21 @@ def main(argv=None) -> int:
     ap.add_argument("--quick-only", action="store_true")
     ap.add_argument("--no-compile", action="store_true")
     ap.add_argument("--worker", nargs=3, help=argparse.SUPPRESS)
+    ap.add_argument("--peak", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.worker:
         print(json.dumps(_worker(*a.worker)))
         return 0
+    if a.peak:
+        import torch
+
+        print(json.dumps({"fp32": matmul_peak_gflops("fp32"), "bf16": matmul_peak_gflops("bf16"),
+                          "threads": torch.get_num_threads()}))
+        return 0
+    out = subprocess.run([sys.executable, "-m", "benchmarks.train", "--peak"], capture_output=True, text=True)
+    peak = json.loads(out.stdout.strip().splitlines()[-1])
+    print(f"machine peak ({peak['threads']} threads, 2048x2048 torch.matmul): fp32 {peak['fp32']:.0f} GFLOP/s, "
+          f"bf16 {peak['bf16']:.0f} GFLOP/s")
     settings = ["quick"] if a.quick_only else ["quick", "paper"]
     variants = [v for v in VARIANTS if not (a.no_compile and "compile" in v)]
     res: dict = {}
@@ -106,8 +153,14 @@ def main(argv=None) -> int:
                     continue
                 best = max(m["img_s"] for m in runs)
                 mem = max(m["peak_rss_mb"] for m in runs)
+                flops = runs[0]["flops_per_img"]
+                v = VARIANTS[variant]
+                prec = "bf16" if v["bf16"] or v.get("bf16_weights") else "fp32"
+                achieved = best * flops / 1e9
                 print(f"{setting:5s} width {s['width']:<4} {s['size']}px  {mode:5s} {variant:16s} {best:8.2f} img/s"
-                      f"  x{best / base:5.2f} vs fp32   peak RSS {mem:7.0f} MB")
+                      f"  x{best / base:5.2f} vs fp32  {flops / 1e9:7.2f} GFLOP/img  {achieved:7.1f} GFLOP/s"
+                      f" = {achieved / peak[prec]:6.1%} of {prec} peak  first step {runs[0]['first_step_s']:6.1f} s"
+                      f"  peak RSS {mem:6.0f} MB")
     return 0
 
 

@@ -76,66 +76,85 @@ class Hit:
 def cast(scene: Scene, cam: Camera, dirs_cam: np.ndarray, R_cw: np.ndarray, origin: np.ndarray,
          far_m: float) -> Hit:
     """Cast one ray per pixel from `origin` with orientation R_cw; nearest hit wins."""
-    H, W = cam.height, cam.width
-    d = dirs_cam @ R_cw.T  # world directions
-    o = np.asarray(origin, dtype=np.float64)
-    t_best = np.full((H, W), far_m)
-    obj = np.full((H, W), SKY, dtype=np.int64)
-    axis = np.full((H, W), 1, dtype=np.int8)
+    hit = cast_stack(scene, cam, dirs_cam[None], np.asarray(R_cw)[None], np.asarray(origin, np.float64)[None], far_m)
+    return Hit(hit.t_m, hit.obj, hit.axis, hit.dirs_world, np.asarray(origin, dtype=np.float64))
+
+
+def cast_stack(scene: Scene, cam: Camera, dirs_cam: np.ndarray, R_cw: np.ndarray, origins: np.ndarray,
+               far_m: float) -> Hit:
+    """Cast n whole images of rays at once: dirs_cam (n, H, W, 3), R_cw (n, 3, 3), origins (n, 3).
+
+    The samples of one frame (sub-frames of the exposure, positions in the pixel) are tested
+    against each box together, inside the union of the box's screen rectangles over the samples,
+    so Python loops once per box per frame rather than once per box per sample. Returns a Hit
+    whose arrays are (n*H, W) and whose origin is per ray.
+    """
+    n, H, W = dirs_cam.shape[:3]
+    d = np.einsum("nhwj,nkj->nhwk", dirs_cam, R_cw)  # world directions
+    o = np.asarray(origins, dtype=np.float64)
+    on = o[:, None, None, :]
+    t_best = np.full((n, H, W), far_m)
+    obj = np.full((n, H, W), SKY, dtype=np.int64)
+    axis = np.full((n, H, W), 1, dtype=np.int8)
     dy = d[..., 1]
     with np.errstate(divide="ignore", invalid="ignore"):
-        tg = np.where(dy < -1e-9, -o[1] / dy, np.inf)
+        tg = np.where(dy < -1e-9, -on[..., 1] / dy, np.inf)
     m = tg < t_best
     t_best[m], obj[m] = tg[m], GROUND
     if scene.ceiling_m is not None:
         with np.errstate(divide="ignore", invalid="ignore"):
-            tc = np.where(dy > 1e-9, (scene.ceiling_m - o[1]) / dy, np.inf)
+            tc = np.where(dy > 1e-9, (scene.ceiling_m - on[..., 1]) / dy, np.inf)
         m = tc < t_best
         t_best[m], obj[m] = tc[m], CEILING
-    nb = len(scene.box_material)
-    if nb:
-        _cast_boxes(scene, cam, d, R_cw, o, far_m, t_best, obj, axis)
-    return Hit(t_best, obj, axis, d, o)
+    if len(scene.box_material):
+        _cast_boxes_stack(scene, cam, d, R_cw, o, far_m, t_best, obj, axis)
+    return Hit(t_best.reshape(n * H, W), obj.reshape(n * H, W), axis.reshape(n * H, W), d.reshape(n * H, W, 3),
+               np.broadcast_to(on, (n, H, W, 3)).reshape(n * H, W, 3))
 
 
-def _cast_boxes(scene, cam, d, R_cw, o, far_m, t_best, obj, axis):
-    """Slab tests of every potentially visible box against the rays in its screen rectangle."""
-    H, W = cam.height, cam.width
+def _cast_boxes_stack(scene, cam, d, R_cw, o, far_m, t_best, obj, axis):
+    """Slab tests of every box visible in any sample against all samples' rays in the union rectangle."""
+    n, H, W = t_best.shape
     lo, hi = scene.boxes_min, scene.boxes_max
     corners = np.stack([np.stack([np.where(c & 1, hi[:, 0], lo[:, 0]), np.where(c & 2, hi[:, 1], lo[:, 1]),
                                   np.where(c & 4, hi[:, 2], lo[:, 2])], axis=-1) for c in range(8)], axis=1)
-    Xc = (corners - o) @ R_cw  # camera frame (B, 8, 3)
+    # (corners - o_k) @ R_k for every sample k: (n, B, 8, 3) in each sample's camera frame.
+    Xc = np.einsum("bcj,njk->nbck", corners, R_cw) - np.einsum("nj,njk->nk", o, R_cw)[:, None, None, :]
     z = Xc[..., 2]
     in_front = z > NEAR_M
-    visible = in_front.any(axis=1) & (z.min(axis=1) < far_m)
+    visible = in_front.any(axis=2) & (z.min(axis=2) < far_m)  # (n, B)
     with np.errstate(divide="ignore", invalid="ignore"):
         f = cam.focal_px
         u = f * Xc[..., 0] / z + W / 2
         v = f * Xc[..., 1] / z + H / 2
-    all_front = in_front.all(axis=1)
-    inv = 1.0 / np.where(np.abs(d) < 1e-12, 1e-12, d)
-    # Screen rectangles of all boxes at once (boxes crossing the image plane get the whole screen).
+    all_front = in_front.all(axis=2)
     with np.errstate(invalid="ignore"):
-        x0s = np.where(all_front, np.clip(np.floor(u.min(axis=1)), 0, W), 0).astype(np.int64)
-        x1s = np.where(all_front, np.clip(np.ceil(u.max(axis=1)) + 1, 0, W), W).astype(np.int64)
-        y0s = np.where(all_front, np.clip(np.floor(v.min(axis=1)), 0, H), 0).astype(np.int64)
-        y1s = np.where(all_front, np.clip(np.ceil(v.max(axis=1)) + 1, 0, H), H).astype(np.int64)
-    todo = np.nonzero(visible & (x0s < x1s) & (y0s < y1s))[0]
-    for b in todo:
-        x0, x1, y0, y1 = x0s[b], x1s[b], y0s[b], y1s[b]
-        iv = inv[y0:y1, x0:x1]
-        t1 = (lo[b] - o) * iv
-        t2 = (hi[b] - o) * iv
+        x0s = np.where(all_front, np.clip(np.floor(u.min(axis=2)), 0, W), 0)
+        x1s = np.where(all_front, np.clip(np.ceil(u.max(axis=2)) + 1, 0, W), W)
+        y0s = np.where(all_front, np.clip(np.floor(v.min(axis=2)), 0, H), 0)
+        y1s = np.where(all_front, np.clip(np.ceil(v.max(axis=2)) + 1, 0, H), H)
+    big = np.iinfo(np.int64).max
+    X0 = np.where(visible, x0s, big).min(axis=0)
+    X1 = np.where(visible, x1s, -1).max(axis=0)
+    Y0 = np.where(visible, y0s, big).min(axis=0)
+    Y1 = np.where(visible, y1s, -1).max(axis=0)
+    inv = 1.0 / np.where(np.abs(d) < 1e-12, 1e-12, d)
+    on = o[:, None, None, :]
+    for b in np.nonzero(visible.any(axis=0) & (X0 < X1) & (Y0 < Y1))[0]:
+        x0, x1, y0, y1 = int(X0[b]), int(X1[b]), int(Y0[b]), int(Y1[b])
+        iv = inv[:, y0:y1, x0:x1]
+        t1 = (lo[b] - on) * iv
+        t2 = (hi[b] - on) * iv
         tmin = np.minimum(t1, t2)
         tnear = tmin.max(axis=-1)
         tfar = np.maximum(t1, t2).min(axis=-1)
-        tb = t_best[y0:y1, x0:x1]
+        tb = t_best[:, y0:y1, x0:x1]
         m = (tnear <= tfar) & (tnear > NEAR_M) & (tnear < tb)
         if not m.any():
             continue
         tb[m] = tnear[m]
-        obj[y0:y1, x0:x1][m] = b
-        axis[y0:y1, x0:x1][m] = tmin.argmax(axis=-1)[m]
+        obj[:, y0:y1, x0:x1][m] = b
+        axis[:, y0:y1, x0:x1][m] = tmin.argmax(axis=-1)[m]
 
 
 @dataclass(frozen=True)
@@ -238,7 +257,8 @@ def shade(scene: Scene, hit: Hit, cam: Camera, illumination: str, samples_per_px
     s = ~sky
     if not s.any():
         return out.reshape(H, W, 3)
-    X = hit.origin + t[s, None] * d[s]
+    org = hit.origin if hit.origin.ndim == 1 else hit.origin.reshape(-1, 3)[s]
+    X = org + t[s, None] * d[s]
     o_s = obj[s]
     mat = np.empty(len(o_s), dtype=np.int64)
     tint = np.ones((len(o_s), 3))

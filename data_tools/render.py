@@ -28,13 +28,14 @@ from .config import ConfigError, atomic_write_bytes, atomic_write_json, atomic_w
 from .poses import extrinsic_from_pose
 from .presets import RenderConfig, render_config_dict
 from .psf import convolve_image, gaussian_psf, linear_motion_psf
-from .raycast import SKY, Camera, Hit, cast, shade
+from .raycast import SKY, Camera, Hit, cast, cast_stack, shade
 from .scene import INDOOR_CLASSES, SPEED_RANGES_MPS, Scene, build_scene
 from .trajectory import Trajectory, car_trajectory, drone_trajectory, to_and_fro_trajectory
 
 T0_S = 1.0  # time of frame 0; leaves room for sub-frames before it
 # Bumped whenever the same config would render different pixels or labels; part of dataset cache keys.
 RENDERER_VERSION = 3
+SAMPLE_BATCH = 16  # samples cast together (memory grows with it; Python overhead shrinks)
 WHITE_BALANCE = {"day": (1.0, 1.0, 1.0), "dusk": (1.25, 1.0, 0.75)}
 LABEL_COLUMNS = (
     ["image", "sequence", "frame", "split", "scene_class", "indoor", "speed_mps", "vx_mps", "vy_mps", "vz_mps",
@@ -160,11 +161,18 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
     if n == 1:
         return shade(ctx.scene, centre, cam, illum, 1, cfg.texture_lod_bias), stats
     acc = np.zeros((cam.height, cam.width, 3), dtype=np.float64)
-    for k, offset in enumerate(sample_offsets_px(n)):
-        tk = t_s - exposure_s / 2 + (k + 0.5) / n * exposure_s if n_time > 1 else t_s
-        Rk, pk = ctx.trajectory.pose(tk)
-        dk = cam.ray_dirs(offset)
-        acc += shade(ctx.scene, cast(ctx.scene, cam, dk, Rk, pk, cfg.far_m), cam, illum, n, cfg.texture_lod_bias)
+    offsets = sample_offsets_px(n)
+    # Samples go through the ray caster in batches: one Python pass over the boxes per batch.
+    for k0 in range(0, n, SAMPLE_BATCH):
+        ks = range(k0, min(n, k0 + SAMPLE_BATCH))
+        poses = [ctx.trajectory.pose(t_s - exposure_s / 2 + (k + 0.5) / n * exposure_s if n_time > 1 else t_s)
+                 for k in ks]
+        dirs_k = np.stack([cam.ray_dirs(offsets[k]) for k in ks])
+        hit = cast_stack(ctx.scene, cam, dirs_k, np.stack([R for R, _ in poses]), np.stack([p for _, p in poses]),
+                         cfg.far_m)
+        rad = shade(ctx.scene, hit, cam, illum, n, cfg.texture_lod_bias)
+        for r in rad.reshape(len(ks), cam.height, cam.width, 3):
+            acc += r  # one sample at a time, in order: the same sums as casting them one by one
     return (acc / n).astype(np.float32), stats
 
 

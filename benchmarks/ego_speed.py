@@ -1,0 +1,119 @@
+"""Two-frame ego-speed baselines on renders with exact ground truth, over the whole 0.5-30 m/s range.
+
+    python -m benchmarks.ego_speed [--sequences N] [--frames F] [--seed S]
+
+Methods: `ground_plane_direct` (velnet's default: direct alignment of the ground plane between
+the frames, velnet/baselines/ground_vo.py) and `dis_ground_rows` (OpenCV DIS dense flow, the
+vertical flow of ground rows turned into metres; the method velnet used before). Every
+consecutive pair of every sequence counts (context_coupling 0, so speeds cover the whole range);
+a pair a method reports as unmeasurable counts as a failure, not as an error. Settings: 64x64 at
+the quickstart's exposures (x3) and 128x96 at the presets' own. Targets: median relative error
+<= 10 % at 128x96 and <= 20 % at 64x64 on `sharp` and `blurred`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+
+import numpy as np
+
+from data_tools.presets import preset_config
+from data_tools.render import render_frame, sequence_context
+
+BINS_MPS = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, 30.5))
+TARGETS = {64: 0.20, 128: 0.10}
+
+
+def _ground_direct(a, b, dt, cfg):
+    """Speed (m/s) or None from the ground-plane alignment."""
+    from velnet.baselines.ground_vo import ground_plane_motion
+
+    f = 0.5 * cfg.width / math.tan(math.radians(cfg.fov_deg) / 2)
+    return ground_plane_motion(a, b, dt, cfg.camera_height_m, f, cfg.pitch_deg).speed_mps
+
+
+def _dis_rows(a, b, dt, cfg):
+    """Speed (m/s) or None from DIS flow of ground rows."""
+    from velnet.baselines.flow import dense_flow, ground_plane_speed_mps
+
+    v = ground_plane_speed_mps(dense_flow(a, b), dt, cfg.camera_height_m, cfg.fov_deg, cfg.pitch_deg)
+    return v if math.isfinite(v) else None
+
+
+METHODS = {"ground_plane_direct": _ground_direct, "dis_ground_rows": _dis_rows}
+
+
+def evaluate(preset: str, width: int, height: int, exposure_scale: float, n_seq: int, frames: int, seed: int):
+    """Per-method arrays of (true speed, estimate or nan) and seconds per pair."""
+    cfg = preset_config(preset, {"width": width, "height": height, "seed": seed, "n_sequences": n_seq,
+                                 "frames_per_sequence": frames, "context_coupling": 0.0})
+    if exposure_scale != 1.0 and cfg.exposure_s > 0:
+        cfg = preset_config(preset, {"width": width, "height": height, "seed": seed, "n_sequences": n_seq,
+                                     "frames_per_sequence": frames, "context_coupling": 0.0,
+                                     "exposure_s": cfg.exposure_s * exposure_scale})
+    dt = 1.0 / cfg.frame_rate_hz
+    out = {m: {"y": [], "p": [], "t": 0.0} for m in METHODS}
+    for s in range(n_seq):
+        ctx = sequence_context(cfg, s)
+        imgs = [render_frame(cfg, ctx, f) for f in range(frames)]
+        for f in range(frames - 1):
+            (a, row), (b, _) = imgs[f], imgs[f + 1]
+            for name, fn in METHODS.items():
+                t0 = time.perf_counter()
+                v = fn(a, b, dt, cfg)
+                out[name]["t"] += time.perf_counter() - t0
+                out[name]["y"].append(row["speed_mps"])
+                out[name]["p"].append(np.nan if v is None else v)
+    return out
+
+
+def summary(y, p, lo=0.0, hi=1e9):
+    """(n, median rel. error, 90th-percentile rel. error, failure rate) for lo <= speed < hi (speed > 0.5)."""
+    y, p = np.asarray(y), np.asarray(p)
+    sel = (y >= lo) & (y < hi) & (y > 0.5)
+    if not sel.any():
+        return 0, float("nan"), float("nan"), float("nan")
+    ok = sel & np.isfinite(p)
+    rel = np.abs(p[ok] - y[ok]) / y[ok]
+    fail = 1 - ok.sum() / sel.sum()
+    if not len(rel):
+        return int(sel.sum()), float("nan"), float("nan"), fail
+    return int(sel.sum()), float(np.median(rel)), float(np.percentile(rel, 90)), float(fail)
+
+
+def main(argv=None) -> int:
+    """Print the table of every method, domain and size, binned by speed, with the targets."""
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sequences", type=int, default=16)
+    ap.add_argument("--frames", type=int, default=4)
+    ap.add_argument("--seed", type=int, default=21)
+    a = ap.parse_args(argv)
+    print(f"ego-speed benchmark: {a.sequences} sequences x {a.frames} frames per setting (every consecutive pair), "
+          f"context_coupling 0, seed {a.seed}")
+    print(f"{'setting':<26} {'method':<20} {'speed m/s':>9} {'n':>4} {'median':>7} {'p90':>7} {'fail':>6} "
+          f"{'ms/pair':>8}")
+    verdicts = []
+    for (w, h, scale) in ((64, 64, 3.0), (128, 96, 1.0)):
+        for preset in ("sharp", "blurred", "dusk"):
+            res = evaluate(preset, w, h, scale, a.sequences, a.frames, a.seed)
+            name = f"{preset} {w}x{h}" + (f" exp x{scale:g}" if scale != 1 and preset != "sharp" else "")
+            for method, r in res.items():
+                ms = 1000 * r["t"] / max(len(r["y"]), 1)
+                for lo, hi in ((0.0, 1e9),) + BINS_MPS:
+                    n, med, p90, fail = summary(r["y"], r["p"], lo, hi)
+                    label = "all" if hi == 1e9 else f"{lo:.0f}-{min(hi, 30):.0f}"
+                    print(f"{name:<26} {method:<20} {label:>9} {n:4d} {med:7.1%} {p90:7.1%} {fail:6.1%} "
+                          f"{ms if label == 'all' else float('nan'):8.1f}")
+                if method == "ground_plane_direct" and preset in ("sharp", "blurred"):
+                    med = summary(r["y"], r["p"])[1]
+                    verdicts.append(f"{name}: median {med:.1%} vs target <= {TARGETS[w]:.0%}: "
+                                    f"{'met' if med <= TARGETS[w] else 'MISSED'}")
+    print("\n" + "\n".join(verdicts))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
