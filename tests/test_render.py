@@ -180,6 +180,9 @@ def test_resume_of_partial_render(tmp_path):
     render_dataset(cfg, tmp_path / "cut", progress=False)
     shutil.move(tmp_path / "cut", partial)
     (partial / "rows").mkdir()
+    from data_tools.render import PARTIAL_MARKER
+
+    (partial / PARTIAL_MARKER).write_text("{}")  # what velnet's own partial folder carries
     (partial / "config.json").write_text(json.dumps(__import__("data_tools.presets", fromlist=["x"])
                                                     .render_config_dict(cfg)))
     for p in list((partial / "images").glob("0001_*.png")):

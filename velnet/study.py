@@ -256,7 +256,10 @@ class Study:
         rows = []
         flow = flow_predictions(te, 1.0 / rc.frame_rate_hz, rc.camera_height_m, rc.fov_deg, rc.pitch_deg)
         ok = np.isfinite(flow)
-        rows.append(("two_frame_optical_flow", regression_metrics(y[ok], flow[ok])))
+        pairs = set(zip(te.labels.sequence, te.labels.frame))
+        has_next = np.array([(s, f + 1) in pairs for s, f in zip(te.labels.sequence, te.labels.frame)])
+        rows.append(("two_frame_ground_plane_vo", {**regression_metrics(y[ok], flow[ok]),
+                                                   "unmeasured_frac": float(1 - ok.sum() / max(has_next.sum(), 1))}))
         if rc.exposure_s > 0:
             blur, depth = blur_physics_predictions(self.split(domain, "train"), te, rc.fov_deg)
             ok = np.isfinite(blur)

@@ -128,10 +128,11 @@ def report(res: dict, out: Path) -> list[str]:
                   f"tx {e['tx_px']:.2f} px, ty {e['ty_px']:.2f} px, rotation {e['rotation_rad']:.4f} rad, "
                   f"scale {e['scale']:.4f} per frame.", "", "![flow needles](flow_needles.png)"]
         rows = {r["model"]: r for r in res["metrics"]}
-        fl = rows.get("two_frame_optical_flow")
+        fl = rows.get("two_frame_ground_plane_vo")
         if fl:
-            lines += ["", f"Two frames (optical flow, ground-plane metric speed, no learning): {fl['mae_mps']:.2f} m/s "
-                      f"MAE against {vel.mae_mps:.2f} m/s from one image with the CNN."]
+            lines += ["", f"Two frames (direct ground-plane visual odometry, no learning): {fl['mae_mps']:.2f} m/s "
+                      f"MAE on the {1 - fl.get('unmeasured_frac', 0):.0%} of consecutive test pairs it could measure "
+                      f"(it says so for the rest), against {vel.mae_mps:.2f} m/s from one image with the CNN."]
     return lines
 
 

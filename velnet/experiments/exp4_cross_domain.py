@@ -59,9 +59,10 @@ def run(study) -> dict:
             y = study.split(d, "test").targets.numpy()
             rng = float(y.max() - y.min())
             mean = float(study.split(d, "train").targets.mean())
+            base_mae = regression_metrics(y, np.full(len(y), mean))["mae_mps"]
             rows.append({**r, "mae_frac_range": r["mae_mps"] / rng if rng > 0 else float("nan"),
-                         "study_mae_mps": None,
-                         "baseline_mae_mps": regression_metrics(y, np.full(len(y), mean))["mae_mps"]})
+                         "study_mae_mps": None, "baseline_mae_mps": base_mae,
+                         "mae_over_baseline": r["mae_mps"] / base_mae if base_mae > 0 else float("nan")})
     grad = []
     for d in ("blurred", "sharp", "frame_avg", "dusk", "drone"):
         s = study.split(d, "test")
