@@ -221,3 +221,25 @@ def test_bad_predict_options(tiny_run, images, capsys, flag):
     rc = main(["predict", str(images["rgb"]), "--checkpoint", str(tiny_run / "best.pt"), *flag])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and err.startswith("velnet: error:")
+
+
+def test_conformal_coverage_bound_on_the_tiny_model(tiny_run, tiny_dataset):
+    from velnet.calibration import intervals
+    from velnet.data import load_split
+    from velnet.predict import load_predictor
+    from velnet.train import predict_batches
+
+    model, cfg, cal = load_predictor(tiny_run / "best.pt")
+    val = load_split(tiny_dataset, "val", (cfg.data.image_height, cfg.data.image_width))
+    y = val.targets.numpy()
+    pred = predict_batches(model, val.images)
+    for coverage in (0.5, 0.8):
+        lo, hi = intervals(cal, pred, None, coverage)
+        # Split conformal: on its own calibration frames the interval covers at least the asked share.
+        assert ((y >= lo) & (y <= hi)).mean() >= coverage
+    # The half-width is the ceil((n + 1) * coverage)-th smallest validation residual, no wider.
+    from velnet.calibration import conformal_halfwidth
+
+    res = np.sort(np.abs(pred - y))
+    k = int(np.ceil((len(y) + 1) * 0.5))
+    assert conformal_halfwidth(cal["abs_residuals_mps"].numpy(), 0.5) == pytest.approx(res[k - 1], abs=1e-4)

@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import torch
 import torch.nn.functional as F
 from PIL import Image
@@ -29,15 +28,17 @@ class Split:
 
     images: torch.Tensor
     targets: torch.Tensor
-    labels: pd.DataFrame
+    labels: "pd.DataFrame"  # noqa: F821 (pandas loads on first use: predict does not need it)
 
     def __len__(self) -> int:
         """Number of frames."""
         return len(self.targets)
 
 
-def read_labels(root: str | os.PathLike) -> pd.DataFrame:
+def read_labels(root: str | os.PathLike) -> "pd.DataFrame":  # noqa: F821
     """labels.csv of a dataset folder, with a clear error for a missing or non-dataset folder."""
+    import pandas as pd
+
     root = Path(root)
     if not (root / "labels.csv").is_file():
         raise VelnetError(f"{root} is not a velnet dataset folder (no labels.csv); make one with 'velnet render'")

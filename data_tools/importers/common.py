@@ -23,8 +23,6 @@ class DatasetError(ConfigError):
 def write_imported(out: str | os.PathLike, rows: list[dict], sources: list[Path], source: str, meta: dict,
                    seed: int = 0, progress: bool = True) -> dict:
     """Write rows (label dicts) and their source images as a dataset folder at `out`, atomically."""
-    from tqdm import tqdm
-
     out = Path(out)
     if not rows:
         raise DatasetError(f"{source}: no labelled images found")
