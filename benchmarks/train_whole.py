@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for seed in seeds:
             for v in variants:
-                out = Path(tmp) / f"{v}-{seed}"
+                out = Path(tmp) / f"{v.replace('+', '_')}-{seed}"
                 sets = QUICKSTART + VARIANTS[v] + [f"train.seed={seed}"]
                 cmd = [sys.executable, "-m", "velnet.cli", "train", "--data", a.dataset, "--out", str(out), "--quiet"]
                 cmd += sum([["--set", s] for s in sets], [])

@@ -13,16 +13,24 @@ from data_tools.config import atomic_write_bytes
 from .data import Split
 
 
-@torch.no_grad()
 def extract_fc7(model, images_u8: torch.Tensor, batch_size: int = 128) -> np.ndarray:
-    """Post-ReLU fc7 features (N, fc7_dim) float32 of uint8 images (N, 3, H, W), model in eval mode."""
-    model.eval()
+    """Post-ReLU fc7 features (N, fc7_dim) float32 of uint8 images (N, 3, H, W), model in eval mode.
+
+    bf16 autocast with channels_last: the fastest inference variant measured by benchmarks.train.
+    """
+    model.eval().to(memory_format=torch.channels_last)  # outside inference mode: weights stay autograd-usable
     out = []
+    with torch.inference_mode():
+        _fc7_loop(model, images_u8, batch_size, out)
+    return np.concatenate(out) if out else np.zeros((0, model.fc7_dim), np.float32)
+
+
+def _fc7_loop(model, images_u8: torch.Tensor, batch_size: int, out: list) -> None:
+    """extract_fc7's forward passes, appending (n, fc7_dim) arrays to `out`."""
     for i in range(0, len(images_u8), batch_size):
-        x = images_u8[i:i + batch_size].float() / 255.0
+        x = (images_u8[i:i + batch_size].float() / 255.0).contiguous(memory_format=torch.channels_last)
         with torch.autocast("cpu", dtype=torch.bfloat16):
             out.append(model.fc7(x).float().numpy())
-    return np.concatenate(out) if out else np.zeros((0, model.fc7_dim), np.float32)
 
 
 def cached_fc7(cache: Path, model, split: Split) -> np.ndarray:

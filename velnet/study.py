@@ -217,7 +217,7 @@ class Study:
     def predict(self, tag: str, domain: str, split: str | None = "test") -> tuple[Split, np.ndarray]:
         """(split, predictions in the model's target units) of a model on a domain."""
         s = self.split(domain, split)
-        return s, predict_batches(self.model(tag), s.images, batch_size=128, precision="bf16")
+        return s, predict_batches(self.model(tag), s.images, batch_size=128, precision="bf16", channels_last=True)
 
     def fc7(self, tag: str, domain: str, split: str | None) -> np.ndarray:
         """Cached post-ReLU fc7 features of a model on a domain split."""

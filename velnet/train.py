@@ -130,12 +130,24 @@ def regression_metrics(y: np.ndarray, pred: np.ndarray) -> dict:
             "rmse_mps": float(np.sqrt((err ** 2).mean())) if len(y) else float("nan"), "r2": r2, "n": int(len(y))}
 
 
-@torch.no_grad()
 def predict_batches(model, images_u8: torch.Tensor, batch_size: int = 64, precision: str = "fp32",
                     channels_last: bool = False, device: torch.device = torch.device("cpu")) -> np.ndarray:
-    """Predictions in m/s (N,) for uint8 images (N, 3, H, W)."""
+    """Predictions in m/s (N,) for uint8 images (N, 3, H, W).
+
+    benchmarks.train: bf16 with channels_last infers 3.2x (64 px, width 0.25) to 5.1x (224 px, width 1)
+    faster than fp32 here; evaluation and the study use it.
+    """
     model.eval()
+    if channels_last:  # outside inference mode: the converted weights must stay usable by autograd
+        model.to(memory_format=torch.channels_last)
     out = []
+    with torch.inference_mode():
+        _predict_loop(model, images_u8, batch_size, precision, channels_last, device, out)
+    return torch.cat(out).numpy() if out else np.zeros(0)
+
+
+def _predict_loop(model, images_u8, batch_size, precision, channels_last, device, out) -> None:
+    """predict_batches' forward passes, appending (n,) m/s tensors to `out`."""
     for i in range(0, len(images_u8), batch_size):
         x = images_u8[i:i + batch_size].to(device).float() / 255.0
         if channels_last:
@@ -143,7 +155,6 @@ def predict_batches(model, images_u8: torch.Tensor, batch_size: int = 64, precis
         with autocast(precision, device):
             y = model(x)
         out.append(model.to_mps(y.float()).cpu())
-    return torch.cat(out).numpy() if out else np.zeros(0)
 
 
 def train_one_epoch(model, opt, sched, split: Split, cfg: Config, epoch: int, rank: int, world: int,
