@@ -123,3 +123,22 @@ def test_compiled_training_runs(tiny_dataset, tmp_path):
     assert s["n"] > 0 and np.isfinite(s["mae_mps"])
     ckpt = torch.load(tmp_path / "compiled" / "best.pt", weights_only=True)
     assert not any(k.startswith("_orig_mod") for k in ckpt["model"])  # plain state_dict keys
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+@pytest.mark.parametrize("channels_last", [False, True])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_every_precision_layout_and_thread_count_trains_and_predicts(tiny_dataset, tmp_path, precision,
+                                                                     channels_last, threads):
+    from velnet.checkpoint import model_from_checkpoint
+    from velnet.data import load_split
+    from velnet.train import predict_batches
+
+    name = f"{precision}-{int(channels_last)}-{threads}"
+    extra = ["train.epochs=1", "train.max_steps_per_epoch=2", f'train.precision="{precision}"',
+             f"train.channels_last={str(channels_last).lower()}", f"train.threads={threads}"]
+    assert main(_args(tiny_dataset, tmp_path, name, extra)) == 0
+    model, cfg = model_from_checkpoint(tmp_path / name / "best.pt")
+    s = load_split(tiny_dataset, "test", (48, 48))
+    pred = predict_batches(model, s.images, precision=precision, channels_last=channels_last)
+    assert pred.shape == (len(s),) and np.isfinite(pred).all()

@@ -94,6 +94,8 @@ def _calibration(run_root: Path) -> list[str]:
     if not rows:
         return []
     df = pd.DataFrame(rows)
+    df = df[["model", "coverage_target", "absolute_coverage", "absolute_mean_width_mps", "mc_dropout_coverage",
+             "mc_dropout_mean_width_mps", "n"]]
     ok = df.absolute_coverage.between(0.85, 0.95)
     return ["## Prediction intervals (test split)", "",
             "Split-conformal 90 % intervals calibrated on each model's validation split (`velnet predict` "
