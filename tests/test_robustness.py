@@ -298,3 +298,13 @@ def test_two_renders_of_one_output_at_once(tmp_path):
     on_disk = {p.relative_to(d).as_posix() for p in d.rglob("*") if p.is_file()}
     assert on_disk == set(manifest["files"]) | {"manifest.json"} and manifest["n_frames"] == 12
     assert not (tmp_path / "d.partial").exists()
+
+
+def test_old_pickle_checkpoint_in_a_real_process(tiny_run, tmp_path):
+    # pytest captures Python warnings, so torch's UserWarning for old pickles only shows in a real process.
+    path = _checkpoint_variants(tiny_run, tmp_path)["protocol4"]
+    img = _frame(tmp_path / "img.png", (48, 48))
+    p = subprocess.run([sys.executable, "-m", "velnet.cli", "predict", str(img), "--checkpoint", str(path)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    err = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(err) == 1 and err[0].startswith("velnet: error:"), p.stderr
