@@ -98,7 +98,7 @@ def _raw_scores(pca: dict, feats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def fit_ood(train_feats: np.ndarray, val_feats: np.ndarray, train_sequences=None, k: int = OOD_COMPONENTS,
             folds: int = 5) -> dict:
-    """PCA of training fc7 features, and the score threshold from images the PCA did not see.
+    """PCA of standardised training OOD features (ood_features), and the threshold from images it did not see.
 
     k stays well under the number of training images so the whitened coordinates are estimated,
     not interpolated. Held-out scores come from the validation images and from training

@@ -192,19 +192,22 @@ class Study:
         self._models[tag] = m
         return m
 
+    def _summary_path(self, tag: str) -> Path:
+        """Where a model's run writes summary.json."""
+        cfg = self.train_config(tag)
+        return Path(cfg.train.out_dir) / cfg.train.name / "summary.json"
+
     def run_summary(self, tag: str) -> dict:
         """summary.json of a model's finished run (training it first when needed)."""
         self.model(tag)
-        cfg = self.train_config(tag)
-        return json.loads((Path(cfg.train.out_dir) / cfg.train.name / "summary.json").read_text())
+        return json.loads(self._summary_path(tag).read_text())
 
     def calibration_rows(self) -> list[dict]:
         """Test coverage and mean width of the 90 % intervals of every finished velocity model of this study."""
         rows = []
-        for tag in self.models:
-            cfg = self.train_config(tag) if self.models[tag][1] == "speed_mps" else None
-            path = Path(cfg.train.out_dir) / cfg.train.name / "summary.json" if cfg else None
-            if path is None or not path.is_file():
+        for tag, (_, target) in self.models.items():
+            path = self._summary_path(tag)
+            if target != "speed_mps" or not path.is_file():
                 continue
             iv = json.loads(path.read_text()).get("intervals")
             if not iv:

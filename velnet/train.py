@@ -327,15 +327,13 @@ def _write_shard_record(out: Path, model, rank: int, world: int, n: int, seed: i
         "param_sum": float(params.double().sum()), "param_sq_sum": float(params.double().pow(2).sum())})
 
 
-def calibrate_checkpoint(path: Path, model, train_split: Split, val_split: Split, cfg: Config) -> dict:
-    """Fit the conformal intervals, OOD score and camera on the validation split; store them in the checkpoint."""
+def calibrate_checkpoint(path: Path, ckpt: dict, model, train_split: Split, val_split: Split, cfg: Config) -> dict:
+    """Fit the conformal intervals, OOD score and camera on the validation split; store them in checkpoint `ckpt`."""
     from .calibration import fit_calibration
 
     cal = fit_calibration(model, val_split, train_split, cfg.data.path, seed=cfg.train.seed)
-    ckpt = load_checkpoint(path)
-    ckpt.pop("format", None)
-    ckpt.pop("versions", None)
-    save_checkpoint(path, {**ckpt, "calibration": cal})
+    payload = {k: v for k, v in ckpt.items() if k not in ("format", "versions")}
+    save_checkpoint(path, {**payload, "calibration": cal})
     return cal
 
 
@@ -345,8 +343,8 @@ def _final_test(cfg: Config, out: Path, train_split: Split, val_split: Split, de
 
     size_hw = (cfg.data.image_height, cfg.data.image_width)
     test_split = load_split(cfg.data.path, "test", size_hw, cfg.data.target)
-    model, _ = model_from_checkpoint(out / "best.pt")
-    cal = calibrate_checkpoint(out / "best.pt", model, train_split, val_split, cfg)
+    model, _, ckpt = model_from_checkpoint(out / "best.pt", return_checkpoint=True)
+    cal = calibrate_checkpoint(out / "best.pt", ckpt, model, train_split, val_split, cfg)
     model.to(device)
     metrics, pred = evaluate(model, test_split, cfg, device)
     mean = float(train_split.targets.mean())
@@ -358,7 +356,7 @@ def _final_test(cfg: Config, out: Path, train_split: Split, val_split: Split, de
     preds.to_csv(buf, index=False, float_format="%.6g")
     atomic_write_text(out / "predictions.csv", buf.getvalue())
     summary = {**metrics, "split": "test", "data": str(cfg.data.path), "baseline_mean": baseline,
-               "train_mean_mps": mean, "best_val_mae_mps": load_checkpoint(out / "best.pt")["best_val_mae_mps"],
+               "train_mean_mps": mean, "best_val_mae_mps": ckpt["best_val_mae_mps"],
                "intervals": interval_report(cal, model.cpu(), test_split, 0.9, seed=cfg.train.seed),
                "ood_threshold": cal["ood"]["threshold"]}
     atomic_write_json(out / "summary.json", summary)

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..data import Split
 from .blur import estimate_linear_blur, fit_depth_constant
-from .flow import flow_speed_mps
+from .ground_vo import ground_plane_motion
 
 
 def _focal_px(width: int, fov_deg: float) -> float:
@@ -53,15 +53,17 @@ def flow_predictions(test: Split, dt_s: float = 0.1, camera_height_m: float = 1.
 
     NaN for the last frame of a sequence and for pairs the method reports as unmeasurable.
     """
+    f = _focal_px(test.images.shape[-1], fov_deg)
     lab = test.labels.reset_index(drop=True)
-    index = {(s, f): i for i, (s, f) in enumerate(zip(lab.sequence, lab.frame))}
+    index = {(s, fr): i for i, (s, fr) in enumerate(zip(lab.sequence, lab.frame))}
     out = np.full(len(lab), np.nan)
-    for i, (s, f) in enumerate(zip(lab.sequence, lab.frame)):
-        j = index.get((s, f + 1))
+    for i, (s, fr) in enumerate(zip(lab.sequence, lab.frame)):
+        j = index.get((s, fr + 1))
         if j is None:
             continue
         a = test.images[i].permute(1, 2, 0).numpy()
         b = test.images[j].permute(1, 2, 0).numpy()
-        v = flow_speed_mps(a, b, dt_s, camera_height_m, fov_deg, pitch_deg)["speed_mps"]
+        # The speed alone: flow_speed_mps would also run DIS flow and the ego-motion fit, unused here.
+        v = ground_plane_motion(a, b, dt_s, camera_height_m, f, pitch_deg).speed_mps
         out[i] = np.nan if v is None else v
     return out
