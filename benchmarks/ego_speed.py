@@ -3,8 +3,10 @@
     python -m benchmarks.ego_speed [--sequences N] [--frames F] [--seed S]
 
 Methods: `ground_plane_direct` (velnet's default: direct alignment of the ground plane between
-the frames, velnet/baselines/ground_vo.py) and `dis_ground_rows` (OpenCV DIS dense flow, the
-vertical flow of ground rows turned into metres; the method velnet used before). Every
+the frames, velnet/baselines/ground_vo.py), `dis_ground_rows` (OpenCV DIS dense flow, the
+vertical flow of ground rows turned into metres; the method velnet used before) and
+`single_image_blur` (the first frame of each pair alone: the radial blur of its ground plane,
+velnet/baselines/ground_blur.py; it reads nothing from `sharp`, which has no exposure). Every
 consecutive pair of every sequence counts (context_coupling 0, so speeds cover the whole range);
 a pair a method reports as unmeasurable counts as a failure, not as an error. Settings: 64x64 at
 the quickstart's exposures (x3) and 128x96 at the presets' own. Targets: median relative error
@@ -27,7 +29,7 @@ BINS_MPS = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, 30.5))
 TARGETS = {64: 0.20, 128: 0.10}
 
 
-def _ground_direct(a, b, dt, cfg):
+def _ground_direct(a, b, dt, cfg, row):
     """Speed (m/s) or None from the ground-plane alignment."""
     from velnet.baselines.ground_vo import ground_plane_motion
 
@@ -35,7 +37,7 @@ def _ground_direct(a, b, dt, cfg):
     return ground_plane_motion(a, b, dt, cfg.camera_height_m, f, cfg.pitch_deg).speed_mps
 
 
-def _dis_rows(a, b, dt, cfg):
+def _dis_rows(a, b, dt, cfg, row):
     """Speed (m/s) or None from DIS flow of ground rows."""
     from velnet.baselines.flow import dense_flow, ground_plane_speed_mps
 
@@ -43,7 +45,15 @@ def _dis_rows(a, b, dt, cfg):
     return v if math.isfinite(v) else None
 
 
-METHODS = {"ground_plane_direct": _ground_direct, "dis_ground_rows": _dis_rows}
+def _ground_blur(a, b, dt, cfg, row):
+    """Speed (m/s) or None from the radial blur of frame a's ground plane alone (one image, no second frame)."""
+    from velnet.baselines.ground_blur import ground_blur_speed
+
+    f = 0.5 * cfg.width / math.tan(math.radians(cfg.fov_deg) / 2)
+    return ground_blur_speed(a, row["exposure_s"], cfg.camera_height_m, f, cfg.pitch_deg).speed_mps
+
+
+METHODS = {"ground_plane_direct": _ground_direct, "dis_ground_rows": _dis_rows, "single_image_blur": _ground_blur}
 
 
 def evaluate(preset: str, width: int, height: int, exposure_scale: float, n_seq: int, frames: int, seed: int):
@@ -63,7 +73,7 @@ def evaluate(preset: str, width: int, height: int, exposure_scale: float, n_seq:
             (a, row), (b, _) = imgs[f], imgs[f + 1]
             for name, fn in METHODS.items():
                 t0 = time.perf_counter()
-                v = fn(a, b, dt, cfg)
+                v = fn(a, b, dt, cfg, row)
                 out[name]["t"] += time.perf_counter() - t0
                 out[name]["y"].append(row["speed_mps"])
                 out[name]["p"].append(np.nan if v is None else v)
@@ -94,7 +104,7 @@ def main(argv=None) -> int:
     print(f"ego-speed benchmark: {a.sequences} sequences x {a.frames} frames per setting (every consecutive pair), "
           f"context_coupling 0, seed {a.seed}")
     print(f"{'setting':<26} {'method':<20} {'speed m/s':>9} {'n':>4} {'median':>7} {'p90':>7} {'fail':>6} "
-          f"{'ms/pair':>8}")
+          f"{'ms/call':>8}")
     verdicts = []
     for (w, h, scale) in ((64, 64, 3.0), (128, 96, 1.0)):
         for preset in ("sharp", "blurred", "dusk"):
@@ -105,8 +115,9 @@ def main(argv=None) -> int:
                 for lo, hi in ((0.0, 1e9),) + BINS_MPS:
                     n, med, p90, fail = summary(r["y"], r["p"], lo, hi)
                     label = "all" if hi == 1e9 else f"{lo:.0f}-{min(hi, 30):.0f}"
-                    print(f"{name:<26} {method:<20} {label:>9} {n:4d} {med:7.1%} {p90:7.1%} {fail:6.1%} "
-                          f"{ms if label == 'all' else float('nan'):8.1f}")
+                    pct = [f"{x:.1%}" if np.isfinite(x) else "-" for x in (med, p90, fail)]
+                    timing = f"{ms:.1f}" if label == "all" else ""
+                    print(f"{name:<26} {method:<20} {label:>9} {n:4d} {pct[0]:>7} {pct[1]:>7} {pct[2]:>6} {timing:>8}")
                 if method == "ground_plane_direct" and preset in ("sharp", "blurred"):
                     med = summary(r["y"], r["p"])[1]
                     verdicts.append(f"{name}: median {med:.1%} vs target <= {TARGETS[w]:.0%}: "

@@ -190,3 +190,50 @@ def test_flow_speed_bad_numbers(tmp_path, capsys, flag):
     assert main(["flow-speed", str(tmp_path / "a.png"), str(tmp_path / "a.png"), *flag]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("velnet: error:")
+
+
+def _blurred_ground_view(texture, width, height, focal_px, speed_mps, exposure_s, n_sub=24):
+    """The ground view integrated over an exposure while the camera drives forward (n_sub instants)."""
+    travel = speed_mps * exposure_s
+    return np.mean([_ground_view(texture, width, height, focal_px, 1.65, 2.0, 10.0 + travel * ((k + 0.5) / n_sub - 0.5))
+                    for k in range(n_sub)], axis=0)
+
+
+@pytest.mark.parametrize("speed", [15.0, 28.0])
+def test_ground_blur_speed_on_constructed_exposure(speed):
+    from velnet.baselines.ground_blur import ground_blur_speed
+
+    tex = data.gravel().astype(np.float64)
+    f = 0.5 * 64 / np.tan(np.radians(40))
+    img = _blurred_ground_view(tex, 64, 64, f, speed, 0.036)
+    r = ground_blur_speed(img, 0.036, 1.65, f, 2.0)
+    assert r.reason is None and r.speed_mps == pytest.approx(speed, rel=0.15)
+
+
+def test_ground_blur_says_when_there_is_nothing_to_read():
+    from velnet.baselines.ground_blur import ground_blur_speed
+
+    tex = data.gravel().astype(np.float64)
+    f = 0.5 * 64 / np.tan(np.radians(40))
+    sharp = _ground_view(tex, 64, 64, f, 1.65, 2.0, 10.0)
+    # The sharp twin of the 15 m/s test frame, read as if exposed for 36 ms: no trough, so no number.
+    r = ground_blur_speed(sharp, 0.036, 1.65, f, 2.0)
+    assert r.speed_mps is None and "no clear blur trough" in r.reason
+    assert ground_blur_speed(sharp, 0.0, 1.65, f, 2.0).reason.startswith("no exposure")
+    flat = np.full((64, 64), 120.0)
+    assert "no texture" in ground_blur_speed(flat, 0.036, 1.65, f, 2.0).reason
+    with pytest.raises(ValueError, match="too small"):
+        ground_blur_speed(np.zeros((8, 8)), 0.036, 1.65, f, 2.0)
+
+
+def test_ground_blur_paths_follow_the_homography():
+    from velnet.baselines.ground_blur import blur_paths
+
+    f = 0.5 * 64 / np.tan(np.radians(40))
+    xs, ys = np.array([32.0, 10.0, 54.0]), np.array([60.0, 50.0, 45.0])
+    c, u, length = blur_paths(64, 64, f, 1.65, 2.0, xs, ys, 0.5)
+    # Forward motion smears ground pixels away from the focus of expansion, longer near the camera.
+    assert np.all(u[1] > 0) and u[0, 0] == pytest.approx(0, abs=1e-9) and u[0, 1] < 0 < u[0, 2]
+    assert length[0] > length[1] > 0 and length[0] > length[2]
+    c2, _, length2 = blur_paths(64, 64, f, 1.65, 2.0, xs, ys, 1.0)
+    assert np.all(length2 > 1.9 * length)

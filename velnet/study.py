@@ -241,7 +241,7 @@ class Study:
 
     # ------------------------------------------------------------ shared by experiments
     def baseline_rows(self, domain: str, name_key: str, domain_key: str) -> list[dict]:
-        """Rows for the classical blur-physics and two-frame optical-flow speed estimates on a domain (memoised)."""
+        """Rows for the non-CNN speed estimates (two-frame VO, blur physics) on a domain (memoised)."""
         if domain not in self._baselines:
             self.split(domain, "test")
             self.split(domain, "train")
@@ -251,22 +251,32 @@ class Study:
 
     def _baseline_metrics(self, domain: str) -> list[tuple[str, dict]]:
         """(name, metrics) of the non-CNN speed estimates on a domain's test split."""
-        from .baselines.apply import blur_physics_predictions, flow_predictions
+        from .baselines.apply import blur_physics_predictions, flow_predictions, ground_blur_predictions
 
         rc = self.render_config(domain)
         te = self.split(domain, "test")
         y = te.targets.numpy()
+        train_mean = float(self.split(domain, "train").targets.mean())
+
+        def metrics(pred: np.ndarray, n_possible: int) -> dict:
+            """Metrics on the frames a method measured, the mean baseline on those same frames, and the share left."""
+            ok = np.isfinite(pred)
+            corr = (float(np.corrcoef(y[ok], pred[ok])[0, 1]) if ok.sum() > 2 and np.std(pred[ok]) > 0
+                    and np.std(y[ok]) > 0 else float("nan"))
+            return {**regression_metrics(y[ok], pred[ok]), "corr": corr,
+                    "baseline_mae_mps": regression_metrics(y[ok], np.full(int(ok.sum()), train_mean))["mae_mps"],
+                    "unmeasured_frac": float(1 - ok.sum() / max(n_possible, 1))}
+
         rows = []
         flow = flow_predictions(te, 1.0 / rc.frame_rate_hz, rc.camera_height_m, rc.fov_deg, rc.pitch_deg)
-        ok = np.isfinite(flow)
         pairs = set(zip(te.labels.sequence, te.labels.frame))
         has_next = np.array([(s, f + 1) in pairs for s, f in zip(te.labels.sequence, te.labels.frame)])
-        rows.append(("two_frame_ground_plane_vo", {**regression_metrics(y[ok], flow[ok]),
-                                                   "unmeasured_frac": float(1 - ok.sum() / max(has_next.sum(), 1))}))
+        rows.append(("two_frame_ground_plane_vo", metrics(flow, int(has_next.sum()))))
         if rc.exposure_s > 0:
             blur, depth = blur_physics_predictions(self.split(domain, "train"), te, rc.fov_deg)
-            ok = np.isfinite(blur)
-            rows.append((f"classical_blur_physics(depth {depth:.1f} m)", regression_metrics(y[ok], blur[ok])))
+            rows.append((f"classical_blur_physics(depth {depth:.1f} m)", metrics(blur, len(y))))
+            gb = ground_blur_predictions(te, rc.camera_height_m, rc.fov_deg, rc.pitch_deg)
+            rows.append(("single_image_ground_blur", metrics(gb, len(y))))
         return rows
 
     # ------------------------------------------------------------ the run

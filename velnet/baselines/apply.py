@@ -8,6 +8,7 @@ import numpy as np
 
 from ..data import Split
 from .blur import estimate_linear_blur, fit_depth_constant
+from .ground_blur import ground_blur_speed
 from .ground_vo import ground_plane_motion
 
 
@@ -66,4 +67,17 @@ def flow_predictions(test: Split, dt_s: float = 0.1, camera_height_m: float = 1.
         # The speed alone: flow_speed_mps would also run DIS flow and the ego-motion fit, unused here.
         v = ground_plane_motion(a, b, dt_s, camera_height_m, f, pitch_deg).speed_mps
         out[i] = np.nan if v is None else v
+    return out
+
+
+def ground_blur_predictions(test: Split, camera_height_m: float = 1.65, fov_deg: float = 80.0,
+                            pitch_deg: float = 2.0) -> np.ndarray:
+    """Single-image speed (m/s) of every frame from the radial blur of its ground plane; NaN where unmeasurable."""
+    f = _focal_px(test.images.shape[-1], fov_deg)
+    exposure = test.labels.exposure_s.to_numpy(float)
+    out = np.full(len(test), np.nan)
+    for i in range(len(test)):
+        r = ground_blur_speed(test.images[i].permute(1, 2, 0).numpy(), float(exposure[i]), camera_height_m, f,
+                              pitch_deg)
+        out[i] = np.nan if r.speed_mps is None else r.speed_mps
     return out

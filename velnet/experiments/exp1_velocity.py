@@ -133,6 +133,12 @@ def report(res: dict, out: Path) -> list[str]:
             lines += ["", f"Two frames (direct ground-plane visual odometry, no learning): {fl['mae_mps']:.2f} m/s "
                       f"MAE on the {1 - fl.get('unmeasured_frac', 0):.0%} of consecutive test pairs it could measure "
                       f"(it says so for the rest), against {vel.mae_mps:.2f} m/s from one image with the CNN."]
+        gb = rows.get("single_image_ground_blur")
+        if gb and gb.get("n"):
+            lines += ["", f"One image, blur physics on the ground plane (no learning): {gb['mae_mps']:.2f} m/s MAE "
+                      f"against {gb['baseline_mae_mps']:.2f} for the mean on the {1 - gb['unmeasured_frac']:.0%} of "
+                      f"test frames it could measure (correlation with truth {gb['corr']:.2f}); it reports the rest "
+                      "as unmeasurable."]
     return lines
 
 

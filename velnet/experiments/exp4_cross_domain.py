@@ -54,14 +54,14 @@ def run(study) -> dict:
             _, y, pa, seqs = frames[a]
             d, lo, hi = mae_difference_ci(y, pa, frames[b][2], seqs, seed=study.s.seed)
             comparisons.append({"a": f"{a[0]}→{a[1]}", "b": f"{b[0]}→{b[1]}", "mae_difference": d, "lo": lo, "hi": hi})
-    for d in ("blurred", "sharp", "dusk"):
+    for d in ("blurred", "sharp", "dusk", "blurred_c0"):
         for r in study.baseline_rows(d, "train_domain", "test_domain"):
             y = study.split(d, "test").targets.numpy()
             rng = float(y.max() - y.min())
-            mean = float(study.split(d, "train").targets.mean())
-            base_mae = regression_metrics(y, np.full(len(y), mean))["mae_mps"]
+            # Against the mean on the frames the method measured (it says which it could not).
+            base_mae = r["baseline_mae_mps"]
             rows.append({**r, "mae_frac_range": r["mae_mps"] / rng if rng > 0 else float("nan"),
-                         "study_mae_mps": None, "baseline_mae_mps": base_mae,
+                         "study_mae_mps": None,
                          "mae_over_baseline": r["mae_mps"] / base_mae if base_mae > 0 else float("nan")})
     grad = []
     for d in ("blurred", "sharp", "frame_avg", "dusk", "drone"):
@@ -133,10 +133,12 @@ def report(res: dict, out: Path) -> list[str]:
         + ", ".join(f"{t} {sal[t]['periphery_fraction_mean']:.2f}" for t in tags) + ".",
     ]
     cols = ["train_domain", "test_domain", "mae_mps", "mae_lo", "mae_hi", "study_mae_mps", "baseline_mae_mps",
-            "mae_over_baseline", "ratio_lo", "ratio_hi", "r2", "corr", "n"]
+            "mae_over_baseline", "ratio_lo", "ratio_hi", "r2", "corr", "n", "unmeasured_frac"]
     df = df.reindex(columns=list(dict.fromkeys(cols + list(df.columns))))
     return ["## Train × test domains (test splits)", "", "mae_lo/mae_hi and ratio_lo/ratio_hi: 95 % intervals from "
-            "resampling test sequences.", "", md_table(df[cols]), "", "## Gradient blur metric (Table 1)", "",
+            "resampling test sequences. Rows without training are scored on the frames they measured, "
+            "against the mean on those same frames; unmeasured_frac is the share they reported as unmeasurable.", "",
+            md_table(df[cols]), "", "## Gradient blur metric (Table 1)", "",
             md_table(gm), "", *text, "", "![saliency](saliency.png)"]
 
 
