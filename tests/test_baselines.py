@@ -237,3 +237,17 @@ def test_ground_blur_paths_follow_the_homography():
     assert length[0] > length[1] > 0 and length[0] > length[2]
     c2, _, length2 = blur_paths(64, 64, f, 1.65, 2.0, xs, ys, 1.0)
     assert np.all(length2 > 1.9 * length)
+
+
+def test_ground_plane_reverse_search():
+    from velnet.baselines.ground_vo import ground_plane_motion
+
+    tex = data.gravel().astype(np.float64)
+    f, h, pitch = 0.5 * 128 / np.tan(np.radians(40)), 1.65, 2.0
+    a = _ground_view(tex, 128, 96, f, h, pitch, 10.0)
+    b = _ground_view(tex, 128, 96, f, h, pitch, 9.0)  # 1 m backwards in 0.1 s
+    back = ground_plane_motion(a, b, 0.1, h, f, pitch, reverse=True)
+    assert back.forward_m == pytest.approx(-1.0, rel=0.1) and back.speed_mps == pytest.approx(10.0, rel=0.1)
+    # The default (a vehicle camera) searches forward only and must not turn the reversal into a forward speed.
+    fwd = ground_plane_motion(a, b, 0.1, h, f, pitch)
+    assert fwd.speed_mps is None and "no clear alignment" in fwd.reason

@@ -183,7 +183,7 @@ def _cmd_estimate_blur(args) -> int:
 
 
 def _cmd_flow_speed(args) -> int:
-    """velnet flow-speed FRAME1 FRAME2 [--dt 0.1] [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--json]"""
+    """velnet flow-speed FRAME1 FRAME2 [--dt 0.1] [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--reverse] [--json]"""
     import math
 
     from .baselines.flow import flow_speed_mps
@@ -203,7 +203,8 @@ def _cmd_flow_speed(args) -> int:
     if min(a.shape[:2]) < MIN_BASELINE_PX:
         raise VelnetError(f"{args.frame1}: {a.shape[1]}x{a.shape[0]} is too small for two-frame speed "
                           f"(at least {MIN_BASELINE_PX}x{MIN_BASELINE_PX})")
-    out = flow_speed_mps(a, b, args.dt, args.camera_height_m, args.fov_deg, args.pitch_deg, args.focal_px)
+    out = flow_speed_mps(a, b, args.dt, args.camera_height_m, args.fov_deg, args.pitch_deg, args.focal_px,
+                         args.reverse)
     if args.json:
         print(json.dumps(out, allow_nan=False))
     elif out["speed_mps"] is None:
@@ -291,6 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
     fs.add_argument("--focal-px", type=float, dest="focal_px",
                     help="focal length in px, in place of --fov-deg (KITTI: 721.5 with --camera-height-m 1.65)")
     fs.add_argument("--pitch-deg", type=float, default=2.0, dest="pitch_deg", help="downward camera pitch")
+    fs.add_argument("--reverse", action="store_true",
+                    help="the camera may also move backwards (default: forward only, as a vehicle camera)")
     fs.add_argument("--json", action="store_true")
     fs.set_defaults(func=_cmd_flow_speed)
 

@@ -108,17 +108,19 @@ def ground_plane_speed_mps(flow: np.ndarray, dt_s: float, camera_height_m: float
 
 
 def flow_speed_mps(frame1: np.ndarray, frame2: np.ndarray, dt_s: float = 0.1, camera_height_m: float = 1.65,
-                   fov_deg: float = 80.0, pitch_deg: float = 2.0, focal_px: float | None = None) -> dict:
+                   fov_deg: float = 80.0, pitch_deg: float = 2.0, focal_px: float | None = None,
+                   reverse: bool = False) -> dict:
     """Metric speed (m/s) between two frames by direct ground-plane alignment, plus the DIS ego-motion fit.
 
     `speed_mps` is None with a `reason` when the pair cannot be measured (no ground texture, no
-    ground in view, no clear alignment); defaults are velnet's render camera.
+    ground in view, no clear alignment); defaults are velnet's render camera, moving forward
+    (`reverse` also searches backward travel).
     """
     from .ground_vo import ground_plane_motion
 
     w = np.shape(frame1)[1]
     f = focal_px if focal_px is not None else 0.5 * w / math.tan(math.radians(fov_deg) / 2)
-    gm = ground_plane_motion(frame1, frame2, dt_s, camera_height_m, f, pitch_deg)
+    gm = ground_plane_motion(frame1, frame2, dt_s, camera_height_m, f, pitch_deg, reverse)
     em = fit_ego_motion(dense_flow(frame1, frame2))
     return {"speed_mps": gm.speed_mps, "confidence": gm.confidence, "reason": gm.reason,
             "forward_m": gm.forward_m, "lateral_m": gm.lateral_m, "yaw_rad": gm.yaw_rad,

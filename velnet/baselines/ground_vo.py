@@ -6,7 +6,7 @@ camera moves by c (camera-1 frame) and turns by R, the point is X2 = R (X1 - c),
 map between the frames through the homography  H = K R (I - c n^T / h) K^-1.  Every ground
 pixel takes part, so there is no feature to lose at high speed: the forward travel D, lateral
 shift L and yaw psi are found by a coarse search over D (the whole 0-40 m/s range at once,
-backwards too) and a local refinement of (D, L, psi), minimising the robust photometric error
+forward, or backwards too on request) and a local refinement of (D, L, psi), minimising the robust photometric error
 between frame 1 and frame 2 warped back onto it. Pixels that do not fit the ground model
 (cars, poles, facades, independently moving objects) are outliers the trimmed error ignores,
 which is seed 002's residual test in photometric form.
@@ -132,8 +132,14 @@ class GroundAligner:
 
 
 def ground_plane_motion(frame1, frame2, dt_s: float = 0.1, camera_height_m: float = 1.65, focal_px: float = 38.1,
-                        pitch_deg: float = 2.0) -> GroundMotion:
-    """Metric ego-motion between two frames from the ground plane, or the reason it cannot be measured."""
+                        pitch_deg: float = 2.0, reverse: bool = False) -> GroundMotion:
+    """Metric ego-motion between two frames from the ground plane, or the reason it cannot be measured.
+
+    A vehicle camera moves forward, and the search covers 0 to MAX_SPEED_MPS forward only: periodic
+    ground marks (lane dashes every ~3 m) make a backward move of (period - D) fit nearly as well as the
+    true forward D, and at 20-30 m/s that alias wins a both-ways search (benchmarks.ego_speed, 64 px:
+    90th-percentile error 50 % both ways, 6 % forward only). `reverse=True` searches backwards too.
+    """
     al = GroundAligner(frame1, frame2, dt_s, camera_height_m, focal_px, pitch_deg)
     if al.n_ground < MIN_GROUND_PX:
         return GroundMotion(None, 0, 0, 0, 0.0, al.n_ground, "too little ground in view")
@@ -141,7 +147,7 @@ def ground_plane_motion(frame1, frame2, dt_s: float = 0.1, camera_height_m: floa
         return GroundMotion(None, 0, 0, 0, 0.0, al.n_ground, f"ground has no texture (mean gradient "
                             f"{al.texture:.2f} grey levels)")
     d_max = MAX_SPEED_MPS * dt_s
-    grid = np.linspace(-d_max, d_max, 161)
+    grid = np.linspace(-d_max, d_max, 161) if reverse else np.linspace(-d_max / 40, d_max, 82)
     errs = np.array([al.error(d)[0] for d in grid])
     if not np.isfinite(errs).any():
         return GroundMotion(None, 0, 0, 0, 0.0, al.n_ground, "the ground leaves the view at every candidate motion")
