@@ -6,7 +6,8 @@ Methods: `ground_plane_direct` (velnet's default: direct alignment of the ground
 the frames, velnet/baselines/ground_vo.py), `dis_ground_rows` (OpenCV DIS dense flow, the
 vertical flow of ground rows turned into metres; the method velnet used before) and
 `single_image_blur` (the first frame of each pair alone: the radial blur of its ground plane,
-velnet/baselines/ground_blur.py; it reads nothing from `sharp`, which has no exposure). Every
+velnet/baselines/ground_blur.py; on `sharp`, which has no blur, it is the negative control: the
+frames are read as if exposed like `blurred`, and every speed it reports there is a false alarm). Every
 consecutive pair of every sequence counts (context_coupling 0, so speeds cover the whole range);
 a pair a method reports as unmeasurable counts as a failure, not as an error. Settings: 64x64 at
 the quickstart's exposures (x3) and 128x96 at the presets' own. Targets: median relative error
@@ -50,7 +51,8 @@ def _ground_blur(a, b, dt, cfg, row):
     from velnet.baselines.ground_blur import ground_blur_speed
 
     f = 0.5 * cfg.width / math.tan(math.radians(cfg.fov_deg) / 2)
-    return ground_blur_speed(a, row["exposure_s"], cfg.camera_height_m, f, cfg.pitch_deg).speed_mps
+    exposure = row["exposure_s"] or row["null_exposure_s"]  # a sharp frame is read as if exposed (control)
+    return ground_blur_speed(a, exposure, cfg.camera_height_m, f, cfg.pitch_deg).speed_mps
 
 
 METHODS = {"ground_plane_direct": _ground_direct, "dis_ground_rows": _dis_rows, "single_image_blur": _ground_blur}
@@ -65,12 +67,16 @@ def evaluate(preset: str, width: int, height: int, exposure_scale: float, n_seq:
                                      "frames_per_sequence": frames, "context_coupling": 0.0,
                                      "exposure_s": cfg.exposure_s * exposure_scale})
     dt = 1.0 / cfg.frame_rate_hz
+    # Negative control of the one-image method: `sharp` frames carry no blur, and are read with the exposure
+    # the `blurred` preset has at this size; every number it then reports is a false trough.
+    null_exposure = preset_config("blurred", {"width": width, "height": height}).exposure_s * exposure_scale
     out = {m: {"y": [], "p": [], "t": 0.0} for m in METHODS}
     for s in range(n_seq):
         ctx = sequence_context(cfg, s)
         imgs = [render_frame(cfg, ctx, f) for f in range(frames)]
         for f in range(frames - 1):
             (a, row), (b, _) = imgs[f], imgs[f + 1]
+            row = {**row, "null_exposure_s": null_exposure}
             for name, fn in METHODS.items():
                 t0 = time.perf_counter()
                 v = fn(a, b, dt, cfg, row)
