@@ -39,9 +39,13 @@ MIN_BLUR_PX = 2.0  # the one-pixel difference correlates with itself at a lag of
 MAX_BLUR_FRAC = 0.25  # of the image height: longer paths reach far past the ground patch they describe
 MIN_PIXELS = 40
 MIN_TEXTURE = 1.0  # grey levels: mean one-pixel difference of the ground below this is blank
-# -z of the deepest trough, z = rho sqrt(N) (rho ~ N(0, 1/N) where there is no blur). Chosen on the train split
-# of the quickstart's blurred_c0 render (300 frames): 3 -> 62 % of frames measured, 4 -> 37 %, 5 -> 21 %.
-MIN_CONFIDENCE = 4.0
+# -z of the deepest trough, z = rho sqrt(N). Neighbouring pixels are correlated, so z is not a standard normal
+# where there is no blur; the threshold is set at a false-alarm rate instead, on frames that have no blur:
+# `sharp` renders of seed 21 (72 frames, 64 px, not a study split) read as if exposed for 36 ms report a speed
+# for 35 % of frames at 4, 11 % at 5, 4 % at 6; the matching `blurred` frames are measured 43 %, 29 %, 17 %
+# of the time, with median errors 19 %, 14 %, 12 %. At 128x96 and 12 ms, 6 gives 6 % false alarms and 36 % of
+# blurred frames measured (median error 21 %).
+MIN_CONFIDENCE = 6.0
 
 
 @dataclass
