@@ -277,8 +277,7 @@ class Study:
             rows.append((f"classical_blur_physics(depth {depth:.1f} m)", metrics(blur, len(y))))
             gb = ground_blur_predictions(te, rc.camera_height_m, rc.fov_deg, rc.pitch_deg)
             rows.append(("single_image_ground_blur", metrics(gb, len(y))))
-        # A method that measured no frame has no metrics to show (its MAE would be NaN in every table).
-        return [(name, m) for name, m in rows if m["n"] > 0]
+        return rows
 
     # ------------------------------------------------------------ the run
     def run(self) -> dict:

@@ -63,7 +63,10 @@ def _needles(study, domain: str, step: int = 4) -> dict:
 def report(res: dict, out: Path) -> list[str]:
     """Exp 1 tables and figures; returns README lines."""
     plt = _plt()
-    df = pd.DataFrame(res["metrics"])[["model", "test_domain", "mae_mps", "rmse_mps", "r2", "n"]]
+    # A non-CNN method that measured no test frame has no metrics; the text says so instead of a row of NaN.
+    empty = [r for r in res["metrics"] if r["n"] == 0]
+    df = pd.DataFrame([r for r in res["metrics"] if r["n"] > 0])[["model", "test_domain", "mae_mps", "rmse_mps",
+                                                                  "r2", "n"]]
     _csv(out / "metrics.csv", df)
     seq = res["sequences"]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
@@ -139,6 +142,8 @@ def report(res: dict, out: Path) -> list[str]:
                       f"against {gb['baseline_mae_mps']:.2f} for the mean on the {1 - gb['unmeasured_frac']:.0%} of "
                       f"test frames it could measure (correlation with truth {gb['corr']:.2f}); it reports the rest "
                       "as unmeasurable."]
+    lines += [f"\n{r['model']} measured none of the {r['test_domain']} test frames (it reported every one as "
+              "unmeasurable)." for r in empty]
     return lines
 
 

@@ -85,7 +85,9 @@ def run(study) -> dict:
 def report(res: dict, out: Path) -> list[str]:
     """Exp 4 tables, the gradient metric and saliency figure."""
     plt = _plt()
-    df = pd.DataFrame(res["cross_domain"])
+    # A non-CNN method that measured no test frame has no metrics; the text says so instead of a row of NaN.
+    empty = [r for r in res["cross_domain"] if r["n"] == 0]
+    df = pd.DataFrame([r for r in res["cross_domain"] if r["n"] > 0])
     _csv(out / "cross_domain.csv", df[["train_domain", "test_domain", "mae_mps", "mae_frac_range", "study_mae_mps"]])
     _csv(out / "cross_domain_full.csv", df)
     gm = pd.DataFrame(res["gradient_metric"])
@@ -129,6 +131,8 @@ def report(res: dict, out: Path) -> list[str]:
            else ": the sharp model tracks speed beyond chance, so something carries speed into sharp frames; "
                 "investigate."),
         *(["- Paired on the same test frames (sequences resampled): " + "; ".join(comp) + "."] if comp else []),
+        *[f"- {r['train_domain']} measured none of the {r['test_domain']} test frames (it reported every one as "
+          "unmeasurable)." for r in empty],
         "- Input-gradient saliency, share in the outer quarter ring of the image (which covers 75 % of its area): "
         + ", ".join(f"{t} {sal[t]['periphery_fraction_mean']:.2f}" for t in tags) + ".",
     ]
@@ -154,7 +158,7 @@ TRAINED = ("blurred", "sharp", "frame_avg", "dusk", "drone", "blurred_c0", "shar
 def headline(res: dict) -> list[dict]:
     """Headline rows for reports/README.md."""
     rows = []
-    for r in res["cross_domain"]:
+    for r in (r for r in res["cross_domain"] if r["n"] > 0):
         what = (f"train {r['train_domain']} → test {r['test_domain']}" if r["train_domain"] in TRAINED
                 else f"{r['train_domain']} (no training) on {r['test_domain']}")
         rows.append({"experiment": "[exp4](exp4/README.md)", "result": f"{what}, MAE m/s", "velnet": r["mae_mps"],
