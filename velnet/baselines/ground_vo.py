@@ -135,10 +135,11 @@ def ground_plane_motion(frame1, frame2, dt_s: float = 0.1, camera_height_m: floa
                         pitch_deg: float = 2.0, reverse: bool = False) -> GroundMotion:
     """Metric ego-motion between two frames from the ground plane, or the reason it cannot be measured.
 
-    A vehicle camera moves forward, and the search covers 0 to MAX_SPEED_MPS forward only: periodic
-    ground marks (lane dashes every ~3 m) make a backward move of (period - D) fit nearly as well as the
-    true forward D, and at 20-30 m/s that alias wins a both-ways search (benchmarks.ego_speed, 64 px:
-    90th-percentile error 50 % both ways, 6 % forward only). `reverse=True` searches backwards too.
+    A vehicle camera moves forward, and the search covers 0 to MAX_SPEED_MPS forward only: at 20-30 m/s a
+    backward move can fit slightly better than the true forward travel D (in the failing pairs the two
+    summed to ~3.1 m, where periodic ground structure lines up again), so a both-ways search picks it
+    (benchmarks.ego_speed, 64 px: 90th-percentile error 50 % both ways, 6 % forward only).
+    `reverse=True` searches backwards too.
     """
     al = GroundAligner(frame1, frame2, dt_s, camera_height_m, focal_px, pitch_deg)
     if al.n_ground < MIN_GROUND_PX:
