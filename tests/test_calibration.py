@@ -41,6 +41,26 @@ def test_mc_dropout_spreads_and_restores_state():
     assert torch.equal(torch.get_rng_state(), state)
 
 
+def test_mc_dropout_equals_full_passes():
+    from velnet.config import ModelConfig
+    from velnet.model import build_model
+
+    torch.manual_seed(1)
+    model = build_model(ModelConfig(width=0.0625, batch_norm=True)).eval()
+    x = torch.randint(0, 255, (5, 3, 32, 32), dtype=torch.uint8)
+    mean, std = mc_dropout(model, x, passes=4, seed=3, batch_size=2)
+    # Reference: whole forward passes with dropout on, the same seed and batches.
+    torch.manual_seed(3)
+    for m in model.modules():
+        if isinstance(m, torch.nn.Dropout):
+            m.train()
+    with torch.no_grad():
+        runs = np.stack([torch.cat([model.to_mps(model(x[i:i + 2].float() / 255.0)) for i in range(0, 5, 2)]).numpy()
+                         for _ in range(4)])
+    model.eval()
+    assert np.array_equal(mean, runs.mean(axis=0)) and np.array_equal(std, runs.std(axis=0))
+
+
 def test_ood_score_separates_far_points():
     rng = np.random.default_rng(1)
     basis = rng.standard_normal((5, 40))

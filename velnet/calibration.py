@@ -41,9 +41,17 @@ def conformal_halfwidth(sorted_scores: np.ndarray, coverage: float) -> float:
 @torch.no_grad()
 def mc_dropout(model, images_u8: torch.Tensor, passes: int = MC_PASSES, seed: int = 0,
                batch_size: int = 128) -> tuple[np.ndarray, np.ndarray]:
-    """(mean, std) in m/s (N,) over `passes` forward passes with only the dropout layers in training mode."""
+    """(mean, std) in m/s (N,) over `passes` forward passes with only the dropout layers in training mode.
+
+    Dropout lives in the classifier only, so the convolutional trunk is the same in every pass: it runs
+    once per batch and the classifier `passes` times, which draws the same dropout masks in the same
+    order as full passes would (bit-identical output, ~passes x less convolution).
+    """
     model.eval()
     drops = [m for m in model.modules() if isinstance(m, torch.nn.Dropout)]
+    if any(not any(m is d for d in model.vgg.classifier.modules()) for m in drops):
+        raise RuntimeError("mc_dropout expects dropout in the classifier only")
+    trunks = [model._trunk(images_u8[i:i + batch_size].float() / 255.0) for i in range(0, len(images_u8), batch_size)]
     gen_state = torch.get_rng_state()
     torch.manual_seed(seed)
     try:
@@ -51,10 +59,7 @@ def mc_dropout(model, images_u8: torch.Tensor, passes: int = MC_PASSES, seed: in
             m.train()
         runs = []
         for _ in range(passes):
-            out = []
-            for i in range(0, len(images_u8), batch_size):
-                x = images_u8[i:i + batch_size].float() / 255.0
-                out.append(model.to_mps(model(x).float()))
+            out = [model.to_mps(model.vgg.classifier(t).squeeze(1).float()) for t in trunks]
             runs.append(torch.cat(out).numpy() if out else np.zeros(0))
     finally:
         for m in drops:
