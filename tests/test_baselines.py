@@ -251,3 +251,22 @@ def test_ground_plane_reverse_search():
     # The default (a vehicle camera) searches forward only and must not turn the reversal into a forward speed.
     fwd = ground_plane_motion(a, b, 0.1, h, f, pitch)
     assert fwd.speed_mps is None and "no clear alignment" in fwd.reason
+
+
+def test_blur_speed_cli(tmp_path, capsys):
+    tex = data.gravel().astype(np.float64)
+    f = 0.5 * 64 / np.tan(np.radians(40))
+    img = np.clip(_blurred_ground_view(tex, 64, 64, f, 15.0, 0.036), 0, 255).round().astype(np.uint8)
+    Image.fromarray(img).save(tmp_path / "blurred.png")
+    assert main(["blur-speed", str(tmp_path / "blurred.png"), "--exposure-s", "0.036", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["speed_mps"] == pytest.approx(15.0, rel=0.15) and out["reason"] is None
+    # Its sharp twin shows no blur: exit 2 and a null speed with the reason, never a number.
+    sharp = np.clip(_ground_view(tex, 64, 64, f, 1.65, 2.0, 10.0), 0, 255).round().astype(np.uint8)
+    Image.fromarray(sharp).save(tmp_path / "sharp.png")
+    assert main(["blur-speed", str(tmp_path / "sharp.png"), "--exposure-s", "0.036", "--json"]) == 2
+    out = json.loads(capsys.readouterr().out)
+    assert out["speed_mps"] is None and "no clear blur trough" in out["reason"]
+    assert main(["blur-speed", str(tmp_path / "sharp.png"), "--exposure-s", "0.036"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot be read from its blur" in err[0]

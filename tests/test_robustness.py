@@ -145,6 +145,12 @@ def test_baselines_refuse_tiny_and_flat_images(tmp_path, capsys, monkeypatch):
     _refused(tmp_path, capsys, ["estimate-blur", str(tmp_path / "flat.png")], "no blur")
     big = _frame(tmp_path / "big.png")
     _refused(tmp_path, capsys, ["flow-speed", str(big), str(big), "--dt", "nan"], "--dt")
+    _refused(tmp_path, capsys, ["blur-speed", str(small), "--exposure-s", "0.01"], "too small")
+    _refused(tmp_path, capsys, ["blur-speed", str(big), "--exposure-s", "nan"], "--exposure-s")
+    _refused(tmp_path, capsys, ["blur-speed", str(big), "--exposure-s", "0"], "--exposure-s")
+    _refused(tmp_path, capsys, ["blur-speed", str(big), "--exposure-s", "0.01", "--focal-px", "-1"], "--focal-px")
+    _refused(tmp_path, capsys, ["blur-speed", str(tmp_path / "flat.png"), "--exposure-s", "0.01"], "no texture")
+    _refused(tmp_path, capsys, ["blur-speed", str(tmp_path / "missing.png"), "--exposure-s", "0.01"], "missing.png")
 
 
 # ------------------------------------------------------------------ importers

@@ -182,6 +182,61 @@ def _cmd_estimate_blur(args) -> int:
     return 0
 
 
+def _check_camera(args) -> None:
+    """One-line errors for non-finite or unphysical --camera-height-m, --pitch-deg, --fov-deg, --focal-px."""
+    import math
+
+    for name in ("camera_height_m", "pitch_deg", "fov_deg", "focal_px"):
+        v = getattr(args, name)
+        if v is not None and not math.isfinite(v):
+            raise VelnetError(f"--{name.replace('_', '-')} must be a finite number, got {v}")
+    if args.camera_height_m <= 0 or not 1 <= args.fov_deg <= 170 or not -60 <= args.pitch_deg <= 60:
+        raise VelnetError("--camera-height-m must be positive, --fov-deg in [1, 170], --pitch-deg in [-60, 60]")
+    if args.focal_px is not None and args.focal_px <= 0:
+        raise VelnetError(f"--focal-px must be positive, got {args.focal_px}")
+
+
+def _cmd_blur_speed(args) -> int:
+    """velnet blur-speed IMAGE --exposure-s T [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--json]"""
+    import math
+
+    import numpy as np
+
+    from .baselines.ground_blur import ground_blur_speed
+    from .data import load_image
+
+    if not math.isfinite(args.exposure_s) or not 0 < args.exposure_s <= 10:
+        raise VelnetError(f"--exposure-s must be in (0, 10] seconds, got {args.exposure_s}")
+    _check_camera(args)
+    img = load_image(args.image) * 255.0
+    if min(img.shape[:2]) < MIN_BASELINE_PX:
+        raise VelnetError(f"{args.image}: {img.shape[1]}x{img.shape[0]} is too small for ground blur "
+                          f"(at least {MIN_BASELINE_PX}x{MIN_BASELINE_PX})")
+    if not np.isfinite(img).all():
+        raise VelnetError(f"{args.image}: the image has non-finite pixels")
+    w = img.shape[1]
+    f = args.focal_px if args.focal_px is not None else 0.5 * w / math.tan(math.radians(args.fov_deg) / 2)
+    r = ground_blur_speed(img, args.exposure_s, args.camera_height_m, f, args.pitch_deg)
+    out = {"path": args.image, "speed_mps": r.speed_mps, "confidence": r.confidence, "n_pixels": r.n_pixels,
+           "reason": r.reason, "method": "single_image_ground_blur"}
+    if args.json:
+        print(json.dumps(out, allow_nan=False))
+    elif r.speed_mps is None:
+        raise VelnetError(f"{args.image}: speed cannot be read from its blur: {r.reason}")
+    else:
+        print(f"speed_mps {r.speed_mps:.3f}  confidence {r.confidence:.2f}")
+    return 0 if r.speed_mps is not None else EXIT_USAGE
+
+
+def _add_camera_flags(p) -> None:
+    """--camera-height-m, --fov-deg, --focal-px, --pitch-deg (defaults: velnet's render camera)."""
+    p.add_argument("--camera-height-m", type=float, default=1.65, dest="camera_height_m")
+    p.add_argument("--fov-deg", type=float, default=80.0, dest="fov_deg", help="horizontal field of view")
+    p.add_argument("--focal-px", type=float, dest="focal_px",
+                   help="focal length in px, in place of --fov-deg (KITTI: 721.5 with --camera-height-m 1.65)")
+    p.add_argument("--pitch-deg", type=float, default=2.0, dest="pitch_deg", help="downward camera pitch")
+
+
 def _cmd_flow_speed(args) -> int:
     """velnet flow-speed FRAME1 FRAME2 [--dt 0.1] [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--reverse] [--json]"""
     import math
@@ -189,14 +244,9 @@ def _cmd_flow_speed(args) -> int:
     from .baselines.flow import flow_speed_mps
     from .data import load_image
 
-    for name in ("dt", "camera_height_m", "pitch_deg", "fov_deg", "focal_px"):
-        v = getattr(args, name)
-        if v is not None and not math.isfinite(v):
-            raise VelnetError(f"--{name.replace('_', '-')} must be a finite number, got {v}")
-    if args.dt <= 0 or args.camera_height_m <= 0 or not 1 <= args.fov_deg <= 170 or not -60 <= args.pitch_deg <= 60:
-        raise VelnetError("--dt and --camera-height-m must be positive, --fov-deg in [1, 170], --pitch-deg in [-60, 60]")
-    if args.focal_px is not None and args.focal_px <= 0:
-        raise VelnetError(f"--focal-px must be positive, got {args.focal_px}")
+    if not math.isfinite(args.dt) or args.dt <= 0:
+        raise VelnetError(f"--dt must be a positive finite number of seconds, got {args.dt}")
+    _check_camera(args)
     a, b = load_image(args.frame1) * 255.0, load_image(args.frame2) * 255.0
     if a.shape != b.shape:
         raise VelnetError(f"frames differ in size: {a.shape[1]}x{a.shape[0]} vs {b.shape[1]}x{b.shape[0]}")
@@ -287,15 +337,18 @@ def build_parser() -> argparse.ArgumentParser:
     fs.add_argument("frame1")
     fs.add_argument("frame2")
     fs.add_argument("--dt", type=float, default=0.1, help="seconds between the frames (velnet renders: 0.1)")
-    fs.add_argument("--camera-height-m", type=float, default=1.65, dest="camera_height_m")
-    fs.add_argument("--fov-deg", type=float, default=80.0, dest="fov_deg", help="horizontal field of view")
-    fs.add_argument("--focal-px", type=float, dest="focal_px",
-                    help="focal length in px, in place of --fov-deg (KITTI: 721.5 with --camera-height-m 1.65)")
-    fs.add_argument("--pitch-deg", type=float, default=2.0, dest="pitch_deg", help="downward camera pitch")
+    _add_camera_flags(fs)
     fs.add_argument("--reverse", action="store_true",
                     help="the camera may also move backwards (default: forward only, as a vehicle camera)")
     fs.add_argument("--json", action="store_true")
     fs.set_defaults(func=_cmd_flow_speed)
+
+    bs = sub.add_parser("blur-speed", help="metric speed from the motion blur of one image's ground plane (no learning)")
+    bs.add_argument("image")
+    bs.add_argument("--exposure-s", type=float, required=True, dest="exposure_s", help="the image's exposure time")
+    _add_camera_flags(bs)
+    bs.add_argument("--json", action="store_true")
+    bs.set_defaults(func=_cmd_blur_speed)
 
     ru = sub.add_parser("run", help="run an experiment config end to end (render, train, probe, report)")
     ru.add_argument("config", help="experiments/NAME.toml")
