@@ -86,8 +86,7 @@ class RenderConfig:
             check_range("psf_lengths_px", v, 0.0, 512.0, lo_open=True)
         for v in self.gauss_sigmas_px:
             check_range("gauss_sigmas_px", v, 0.0, 128.0, lo_open=True)
-        if not 0.0 <= self.context_coupling <= 1.0:
-            raise ConfigError(f"context_coupling: must be in [0, 1], got {self.context_coupling}")
+        check_range("context_coupling", self.context_coupling, 0.0, 1.0)
         if self.exposure_s < 0 or self.exposure_s > 0.5:
             raise ConfigError(f"exposure_s: must be in [0, 0.5] s, got {self.exposure_s}")
         if not 0 <= self.exposure_jitter < 1:

@@ -200,8 +200,6 @@ def _cmd_blur_speed(args) -> int:
     """velnet blur-speed IMAGE --exposure-s T [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--json]"""
     import math
 
-    import numpy as np
-
     from .baselines.ground_blur import ground_blur_speed
     from .data import load_image
 
@@ -212,8 +210,6 @@ def _cmd_blur_speed(args) -> int:
     if min(img.shape[:2]) < MIN_BASELINE_PX:
         raise VelnetError(f"{args.image}: {img.shape[1]}x{img.shape[0]} is too small for ground blur "
                           f"(at least {MIN_BASELINE_PX}x{MIN_BASELINE_PX})")
-    if not np.isfinite(img).all():
-        raise VelnetError(f"{args.image}: the image has non-finite pixels")
     w = img.shape[1]
     f = args.focal_px if args.focal_px is not None else 0.5 * w / math.tan(math.radians(args.fov_deg) / 2)
     r = ground_blur_speed(img, args.exposure_s, args.camera_height_m, f, args.pitch_deg)

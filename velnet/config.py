@@ -93,8 +93,6 @@ class TrainConfig:
             raise ConfigError(f"train.schedule: one of {', '.join(SCHEDULES)}, got '{self.schedule}'")
         if self.precision not in PRECISIONS:
             raise ConfigError(f"train.precision: one of {', '.join(PRECISIONS)}, got '{self.precision}'")
-        if self.epochs < 1 or self.batch_size < 1:
-            raise ConfigError("train.epochs, train.batch_size: must be at least 1")
         check_range("train.lr", self.lr, 0.0, 10.0, lo_open=True)
         check_range("train.weight_decay", self.weight_decay, 0.0, 10.0)
         check_range("train.momentum", self.momentum, 0.0, 1.0)

@@ -55,9 +55,9 @@ def run(study) -> dict:
             d, lo, hi = mae_difference_ci(y, pa, frames[b][2], seqs, seed=study.s.seed)
             comparisons.append({"a": f"{a[0]}→{a[1]}", "b": f"{b[0]}→{b[1]}", "mae_difference": d, "lo": lo, "hi": hi})
     for d in ("blurred", "sharp", "dusk", "blurred_c0"):
+        y = study.split(d, "test").targets.numpy()
+        rng = float(y.max() - y.min())
         for r in study.baseline_rows(d, "train_domain", "test_domain"):
-            y = study.split(d, "test").targets.numpy()
-            rng = float(y.max() - y.min())
             # Against the mean on the frames the method measured (it says which it could not).
             base_mae = r["baseline_mae_mps"]
             rows.append({**r, "mae_frac_range": r["mae_mps"] / rng if rng > 0 else float("nan"),
