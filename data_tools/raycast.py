@@ -139,22 +139,31 @@ def _cast_boxes_stack(scene, cam, d, R_cw, o, far_m, t_best, obj, axis):
     Y0 = np.where(visible, y0s, big).min(axis=0)
     Y1 = np.where(visible, y1s, -1).max(axis=0)
     inv = 1.0 / np.where(np.abs(d) < 1e-12, 1e-12, d)
-    on = o[:, None, None, :]
+    # One contiguous plane per axis: the slab test below works axis by axis, because numpy's
+    # reductions over a trailing axis of length 3 are several times slower than elementwise
+    # maximum/minimum of three planes (the same numbers, so the same hits, bit for bit).
+    inv_ax = [np.ascontiguousarray(inv[..., k]) for k in range(3)]
+    o_ax = [o[:, k, None, None] for k in range(3)]
     for b in np.nonzero(visible.any(axis=0) & (X0 < X1) & (Y0 < Y1))[0]:
         x0, x1, y0, y1 = int(X0[b]), int(X1[b]), int(Y0[b]), int(Y1[b])
-        iv = inv[:, y0:y1, x0:x1]
-        t1 = (lo[b] - on) * iv
-        t2 = (hi[b] - on) * iv
-        tmin = np.minimum(t1, t2)
-        tnear = tmin.max(axis=-1)
-        tfar = np.maximum(t1, t2).min(axis=-1)
+        tmin, tmax = [], []
+        for k in range(3):
+            iv = inv_ax[k][:, y0:y1, x0:x1]
+            t1 = (lo[b, k] - o_ax[k]) * iv
+            t2 = (hi[b, k] - o_ax[k]) * iv
+            tmin.append(np.minimum(t1, t2))
+            tmax.append(np.maximum(t1, t2))
+        tnear = np.maximum(np.maximum(tmin[0], tmin[1]), tmin[2])
+        tfar = np.minimum(np.minimum(tmax[0], tmax[1]), tmax[2])
         tb = t_best[:, y0:y1, x0:x1]
         m = (tnear <= tfar) & (tnear > NEAR_M) & (tnear < tb)
         if not m.any():
             continue
         tb[m] = tnear[m]
         obj[:, y0:y1, x0:x1][m] = b
-        axis[:, y0:y1, x0:x1][m] = tmin.argmax(axis=-1)[m]
+        # The entry face's axis: the first axis whose slab entry is the latest (argmax's tie rule).
+        tn = tnear[m]
+        axis[:, y0:y1, x0:x1][m] = np.where(tmin[0][m] == tn, 0, np.where(tmin[1][m] == tn, 1, 2))
 
 
 @dataclass(frozen=True)

@@ -270,3 +270,18 @@ def test_blur_speed_cli(tmp_path, capsys):
     assert main(["blur-speed", str(tmp_path / "sharp.png"), "--exposure-s", "0.036"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot be read from its blur" in err[0]
+
+
+def test_split_baselines_same_over_worker_processes(tiny_dataset):
+    # Each frame's estimate depends on that frame alone: two spawned workers give the serial numbers
+    # (to rounding: the workers' BLAS/OpenCV run on one thread, so sums may associate differently).
+    from velnet.baselines.apply import flow_predictions, ground_blur_predictions
+    from velnet.data import load_split
+
+    te = load_split(tiny_dataset, "test", (48, 48))
+    one = flow_predictions(te, 0.1, workers=1)
+    two = flow_predictions(te, 0.1, workers=2)
+    assert np.isfinite(one).sum() > 0
+    np.testing.assert_allclose(one, two, rtol=1e-12)
+    np.testing.assert_allclose(ground_blur_predictions(te, workers=1), ground_blur_predictions(te, workers=2),
+                               rtol=1e-12)

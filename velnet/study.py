@@ -13,6 +13,8 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import multiprocessing as mp
+import os
 import subprocess
 import time
 from dataclasses import replace
@@ -78,6 +80,18 @@ def git_revision() -> str:
         return "unknown"
 
 
+def _train_job(cfg: Config, resume: bool, threads: int) -> str:
+    """Train one model in a worker process on `threads` threads; returns its run name."""
+    torch.set_num_threads(threads)
+    train(cfg, resume=resume, progress=False)
+    return cfg.train.name
+
+
+def _star_train_job(args: tuple) -> str:
+    """_train_job(*args), for Pool.imap_unordered."""
+    return _train_job(*args)
+
+
 class Study:
     """One study run: knows where everything lives and builds what is missing."""
 
@@ -100,6 +114,7 @@ class Study:
         self._splits: dict = {}
         self._models: dict = {}
         self._baselines: dict = {}
+        self._running: str | None = None  # the experiment being run, for the USES_MODELS check
 
     @contextlib.contextmanager
     def timed(self, stage: str):
@@ -185,12 +200,39 @@ class Study:
             cfg = self.train_config(tag)
             run = Path(cfg.train.out_dir) / cfg.train.name
             if not (run / "summary.json").is_file():
+                if self._running and tag not in experiment(self._running).USES_MODELS:
+                    # A programming error, not bad input: prepare_models trains only what is declared.
+                    raise RuntimeError(f"{self._running} uses model '{tag}' without listing it in USES_MODELS")
                 with self.timed(f"train {tag}"):
                     train(cfg, resume=(run / "last.pt").is_file(), progress=self.progress)
                 self.actions["trained"].append(tag)
             m, _ = model_from_checkpoint(run / "best.pt")
         self._models[tag] = m
         return m
+
+    def prepare_models(self, experiments: list[str]) -> None:
+        """Render the datasets of, and train, every model the experiments use that has no finished run.
+
+        With study.train_jobs > 1 on a CPU the models train side by side, each in its own process
+        on cpu_count // train_jobs threads: on a 2-core machine two one-thread runs train 1.4x the
+        images per second of one two-thread run (small 64 px batches keep two threads half idle).
+        """
+        tags = list(dict.fromkeys(t for e in experiments for t in experiment(e).USES_MODELS))
+        todo = [t for t in tags if not self._summary_path(t).is_file()]
+        jobs = min(self.s.train_jobs, len(todo))
+        if jobs <= 1 or torch.cuda.is_available():
+            return  # each model is trained on first use, in this process
+        cfgs = [self.train_config(t) for t in todo]  # renders any missing dataset first
+        threads = max(1, (os.cpu_count() or 1) // jobs)
+        from tqdm import tqdm
+
+        with self.timed(f"train ({jobs} jobs, {len(todo)} models)"):
+            with mp.get_context("spawn").Pool(jobs) as pool:
+                args = [(c, (Path(c.train.out_dir) / c.train.name / "last.pt").is_file(), threads) for c in cfgs]
+                for _ in tqdm(pool.imap_unordered(_star_train_job, args), total=len(args), desc="train models",
+                              disable=not self.progress, dynamic_ncols=True):
+                    pass
+        self.actions["trained"].extend(todo)
 
     def _summary_path(self, tag: str) -> Path:
         """Where a model's run writes summary.json."""
@@ -268,14 +310,15 @@ class Study:
                     "unmeasured_frac": float(1 - ok.sum() / max(n_possible, 1))}
 
         rows = []
-        flow = flow_predictions(te, 1.0 / rc.frame_rate_hz, rc.camera_height_m, rc.fov_deg, rc.pitch_deg)
+        flow = flow_predictions(te, 1.0 / rc.frame_rate_hz, rc.camera_height_m, rc.fov_deg, rc.pitch_deg,
+                                workers=self.s.workers)
         pairs = set(zip(te.labels.sequence, te.labels.frame))
         has_next = np.array([(s, f + 1) in pairs for s, f in zip(te.labels.sequence, te.labels.frame)])
         rows.append(("two_frame_ground_plane_vo", metrics(flow, int(has_next.sum()))))
         if rc.exposure_s > 0:
             blur, depth = blur_physics_predictions(self.split(domain, "train"), te, rc.fov_deg)
             rows.append((f"classical_blur_physics(depth {depth:.1f} m)", metrics(blur, len(y))))
-            gb = ground_blur_predictions(te, rc.camera_height_m, rc.fov_deg, rc.pitch_deg)
+            gb = ground_blur_predictions(te, rc.camera_height_m, rc.fov_deg, rc.pitch_deg, workers=self.s.workers)
             rows.append(("single_image_ground_blur", metrics(gb, len(y))))
         return rows
 
@@ -285,14 +328,25 @@ class Study:
         from .report import write_reports
 
         results_dir = self.root / "results"
+
+        def done(exp: str) -> bool:
+            """Whether exp's results exist for this very config."""
+            path = results_dir / f"{exp}.json"
+            return path.is_file() and json.loads(path.read_text()).get("meta", {}).get("config") == to_dict(self.cfg)
+
+        self.prepare_models([e for e in self.s.experiments if not done(e)])
         for exp in self.s.experiments:
             path = results_dir / f"{exp}.json"
-            if path.is_file() and json.loads(path.read_text()).get("meta", {}).get("config") == to_dict(self.cfg):
-                continue  # done with this very config
+            if done(exp):
+                continue
             if self.progress:
                 print(f"[{self.s.name}] {exp}", flush=True)
             with self.timed(f"{exp} (probes, metrics)"):
-                result = experiment(exp).run(self)
+                self._running = exp
+                try:
+                    result = experiment(exp).run(self)
+                finally:
+                    self._running = None
             result["meta"] = {"experiment": exp, "study": to_dict(self.s), "config": to_dict(self.cfg),
                               "git_revision": git_revision(),
                               "datasets": {d: str(self.dataset(d)) for d in self._used_domains()}}

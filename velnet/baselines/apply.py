@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import multiprocessing as mp
+import os
 
 import numpy as np
 
@@ -15,6 +17,33 @@ from .ground_vo import ground_plane_motion
 def _focal_px(width: int, fov_deg: float) -> float:
     """Focal length in px of a pinhole with this horizontal field of view."""
     return 0.5 * width / math.tan(math.radians(fov_deg) / 2)
+
+
+def _one_thread() -> None:
+    """Pool initialiser: parallelism comes from the processes, not from threads inside each."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+
+
+def _map(fn, tasks: list, workers: int) -> list:
+    """[fn(*t) for t in tasks], over `workers` spawned processes when workers > 1 (same results, same order)."""
+    if workers <= 1 or len(tasks) < 2:
+        return [fn(*t) for t in tasks]
+    with mp.get_context("spawn").Pool(min(workers, len(tasks)), initializer=_one_thread) as pool:
+        return pool.starmap(fn, tasks, chunksize=max(1, len(tasks) // (4 * workers)))
+
+
+def _pair_speed(a: np.ndarray, b: np.ndarray, dt_s: float, camera_height_m: float, f: float,
+                pitch_deg: float) -> float:
+    """Ground-plane speed (m/s) of one frame pair (H, W, 3) uint8; NaN when unmeasurable."""
+    # The speed alone: flow_speed_mps would also run DIS flow and the ego-motion fit, unused here.
+    v = ground_plane_motion(a, b, dt_s, camera_height_m, f, pitch_deg).speed_mps
+    return np.nan if v is None else v
+
+
+def _blur_speed(img: np.ndarray, exposure_s: float, camera_height_m: float, f: float, pitch_deg: float) -> float:
+    """One-image ground-blur speed (m/s) of a frame (H, W, 3) uint8; NaN when unmeasurable."""
+    r = ground_blur_speed(img, exposure_s, camera_height_m, f, pitch_deg)
+    return np.nan if r.speed_mps is None else r.speed_mps
 
 
 def blur_lengths_px(split: Split) -> np.ndarray:
@@ -49,7 +78,7 @@ def blur_physics_predictions(train: Split, test: Split, fov_deg: float = 80.0) -
 
 
 def flow_predictions(test: Split, dt_s: float = 0.1, camera_height_m: float = 1.65, fov_deg: float = 80.0,
-                     pitch_deg: float = 2.0) -> np.ndarray:
+                     pitch_deg: float = 2.0, workers: int = 1) -> np.ndarray:
     """Two-frame ground-plane speed for every frame whose successor is in the split.
 
     NaN for the last frame of a sequence and for pairs the method reports as unmeasurable.
@@ -58,26 +87,20 @@ def flow_predictions(test: Split, dt_s: float = 0.1, camera_height_m: float = 1.
     lab = test.labels.reset_index(drop=True)
     index = {(s, fr): i for i, (s, fr) in enumerate(zip(lab.sequence, lab.frame))}
     out = np.full(len(lab), np.nan)
-    for i, (s, fr) in enumerate(zip(lab.sequence, lab.frame)):
-        j = index.get((s, fr + 1))
-        if j is None:
-            continue
-        a = test.images[i].permute(1, 2, 0).numpy()
-        b = test.images[j].permute(1, 2, 0).numpy()
-        # The speed alone: flow_speed_mps would also run DIS flow and the ego-motion fit, unused here.
-        v = ground_plane_motion(a, b, dt_s, camera_height_m, f, pitch_deg).speed_mps
-        out[i] = np.nan if v is None else v
+    pairs = [(i, index[(s, fr + 1)]) for i, (s, fr) in enumerate(zip(lab.sequence, lab.frame))
+             if (s, fr + 1) in index]
+    tasks = [(test.images[i].permute(1, 2, 0).numpy(), test.images[j].permute(1, 2, 0).numpy(), dt_s,
+              camera_height_m, f, pitch_deg) for i, j in pairs]
+    for (i, _), v in zip(pairs, _map(_pair_speed, tasks, workers)):
+        out[i] = v
     return out
 
 
 def ground_blur_predictions(test: Split, camera_height_m: float = 1.65, fov_deg: float = 80.0,
-                            pitch_deg: float = 2.0) -> np.ndarray:
+                            pitch_deg: float = 2.0, workers: int = 1) -> np.ndarray:
     """Single-image speed (m/s) of every frame from the radial blur of its ground plane; NaN where unmeasurable."""
     f = _focal_px(test.images.shape[-1], fov_deg)
     exposure = test.labels.exposure_s.to_numpy(float)
-    out = np.full(len(test), np.nan)
-    for i in range(len(test)):
-        r = ground_blur_speed(test.images[i].permute(1, 2, 0).numpy(), float(exposure[i]), camera_height_m, f,
-                              pitch_deg)
-        out[i] = np.nan if r.speed_mps is None else r.speed_mps
-    return out
+    tasks = [(test.images[i].permute(1, 2, 0).numpy(), float(exposure[i]), camera_height_m, f, pitch_deg)
+             for i in range(len(test))]
+    return np.asarray(_map(_blur_speed, tasks, workers), dtype=np.float64).reshape(len(test))

@@ -1,7 +1,8 @@
 """The study's experiments, one module each: what it computes (`run(study)`) and how it reports (`report`).
 
 A module holds NAME, TITLE, `run(study) -> dict` (the results JSON), `report(res, out) -> list[str]`
-(tables, figures, README lines), `headline(res) -> list[dict]` (rows of reports/README.md), and
+(tables, figures, README lines), `headline(res) -> list[dict]` (rows of reports/README.md),
+USES_MODELS (the trained model tags `run` reads, so `velnet run` can train them first), and
 optionally `controls(res)` (rows of the controls table) and DOMAINS / MODELS it adds to the
 study's shared ones. A new experiment is a new module and one line here.
 """

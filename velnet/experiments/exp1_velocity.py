@@ -13,6 +13,8 @@ from ..train import regression_metrics
 
 NAME = "exp1"
 TITLE = "Experiment 1: velocity regression"
+# The trained models it reads: `velnet run` trains them first (side by side with study.train_jobs).
+USES_MODELS = ("velocity_blurred", "velocity_blurred_c0", "othertask_depth")
 
 
 def run(study) -> dict:

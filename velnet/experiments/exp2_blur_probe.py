@@ -13,6 +13,8 @@ from ..stats import sequence_bootstrap
 
 NAME = "exp2"
 TITLE = "Experiment 2: motion-blur probe"
+# The trained models it reads: `velnet run` trains them first (side by side with study.train_jobs).
+USES_MODELS = ("velocity_blurred", "othertask_depth")
 
 
 def run(study) -> dict:

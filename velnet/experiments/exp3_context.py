@@ -14,6 +14,8 @@ from ..report import _csv, _plt, _savefig, md_table
 
 NAME = "exp3"
 TITLE = "Experiment 3: scene-context probe"
+# The trained models it reads: `velnet run` trains them first (side by side with study.train_jobs).
+USES_MODELS = ("velocity_blurred", "velocity_blurred_c0")
 
 
 def run(study) -> dict:

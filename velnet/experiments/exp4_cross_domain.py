@@ -16,6 +16,9 @@ from ..train import regression_metrics
 
 NAME = "exp4"
 TITLE = "Experiment 4: cross-domain"
+# The trained models it reads: `velnet run` trains them first (side by side with study.train_jobs).
+USES_MODELS = ("velocity_blurred", "velocity_sharp", "velocity_frame_avg", "velocity_dusk", "velocity_drone",
+                "velocity_blurred_c0", "velocity_sharp_c0")  # trained models it reads (velnet run trains them first)
 # The study's numbers (seed 001): MAE in m/s.
 STUDY_MAE = {("blurred", "blurred"): 3.15, ("sharp", "sharp"): 4.83, ("blurred", "sharp"): 6.70,
              ("sharp", "blurred"): 6.81, ("dusk", "dusk"): 4.06, ("drone", "drone"): 0.51,

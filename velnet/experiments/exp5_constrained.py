@@ -13,6 +13,8 @@ from ..train import regression_metrics
 
 NAME = "exp5"
 TITLE = "Experiment 5: constrained context"
+# The trained models it reads: `velnet run` trains them first (side by side with study.train_jobs).
+USES_MODELS = ("velocity_constrained", "velocity_constrained_sharp")
 
 
 def run(study) -> dict:

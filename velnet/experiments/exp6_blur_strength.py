@@ -28,6 +28,8 @@ MODELS = {f"velocity_{d}": (d, "speed_mps") for d in DOMAINS}
 LADDER = ((0.0, "sharp_c0", "velocity_sharp_c0"),
           *((f, f"blurred_c0_x{int(f * 100)}", f"velocity_blurred_c0_x{int(f * 100)}") for f in FRACTIONS),
           (1.0, "blurred_c0", "velocity_blurred_c0"))
+# The trained models it reads: `velnet run` trains them first (side by side with study.train_jobs).
+USES_MODELS = tuple(tag for _, _, tag in LADDER)
 
 
 def run(study) -> dict:
