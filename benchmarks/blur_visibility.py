@@ -7,7 +7,8 @@ noise; context_coupling 0 so speeds cover 0.5-30 m/s in every class) at the quic
 scale (64x64, exposure x3) and at 128x128 (the default 12 ms), and prints, overall and by
 speed: the study's gradient metric ratio sharp/blurred (Table 1 measured 1.127 on
 vKITTI/KITTI), the mean absolute paired difference in grey levels, and the fraction of
-pixels that change by more than 3 grey levels. Targets: ratio >= 1.08 over the domain, and
+pixels that change by more than 3 grey levels (`--settings 1242x375:0.012` measures at KITTI's frame
+size instead, a few minutes per 20 pairs). Targets: ratio >= 1.08 over the domain, and
 at least a quarter of the pixels visibly changed at 15-30 m/s.
 """
 
@@ -28,9 +29,9 @@ CHANGED_TARGET = 0.25
 CHANGED_GREY = 3.0
 
 
-def paired_frames(size: int, exposure_s: float, n_sequences: int, frames: int, seed: int):
+def paired_frames(size: tuple[int, int], exposure_s: float, n_sequences: int, frames: int, seed: int):
     """Yield (speed_mps, sharp uint8 (H, W, 3), blurred uint8 (H, W, 3)) pairs of the same scene and pose."""
-    common = {"width": size, "height": size, "seed": seed, "n_sequences": n_sequences,
+    common = {"width": size[0], "height": size[1], "seed": seed, "n_sequences": n_sequences,
               "frames_per_sequence": frames, "context_coupling": 0.0}
     cfg_b = preset_config("blurred", {**common, "exposure_s": exposure_s})
     cfg_s = preset_config("sharp", common)
@@ -42,7 +43,7 @@ def paired_frames(size: int, exposure_s: float, n_sequences: int, frames: int, s
             yield row["speed_mps"], img_s, img_b
 
 
-def measure(size: int, exposure_s: float, n_sequences: int, frames: int, seed: int) -> dict:
+def measure(size: tuple[int, int], exposure_s: float, n_sequences: int, frames: int, seed: int) -> dict:
     """Per-pair gradient metrics, mean absolute difference and changed-pixel fraction."""
     out = {"speed": [], "g_sharp": [], "g_blur": [], "mad": [], "changed": []}
     for speed, a, b in paired_frames(size, exposure_s, n_sequences, frames, seed):
@@ -71,15 +72,17 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=2)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--settings", default="64:0.036,128:0.012",
-                    help="comma list of size:exposure_s (default: the quickstart's scale, and 128 px at 12 ms)")
+                    help="comma list of SIZE:exposure_s, SIZE being N (square) or WxH (default: the quickstart's "
+                         "scale, and 128 px at 12 ms; KITTI's frame is 1242x375:0.012)")
     a = ap.parse_args(argv)
     ok = True
     print(f"blur visibility: paired sharp/blurred renders, context_coupling 0, seed {a.seed}, "
           f"{a.sequences} sequences x {a.frames} frames")
     for item in a.settings.split(","):
-        size, exposure = int(item.split(":")[0]), float(item.split(":")[1])
+        dims, exposure = item.split(":")[0].lower(), float(item.split(":")[1])
+        size = tuple(int(v) for v in dims.split("x")) if "x" in dims else (int(dims), int(dims))
         m = measure(size, exposure, a.sequences, a.frames, a.seed)
-        print(f"\n{size}x{size}, exposure {exposure * 1000:.0f} ms")
+        print(f"\n{size[0]}x{size[1]}, exposure {exposure * 1000:.0f} ms")
         print(f"  {'speed m/s':>10} {'n':>4} {'grad sharp/blurred':>19} {'mean |diff| grey':>17} "
               f"{'pixels > 3 grey':>16}")
         for lo, hi in ((0.0, 99.0),) + SPEED_BINS_MPS:
