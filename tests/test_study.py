@@ -35,6 +35,8 @@ def study(tmp_path_factory):
     """Run the tiny study once; returns its root."""
     root = tmp_path_factory.mktemp("study")
     assert main(_argv(root)) == 0
+    # Later runs rewrite timings.json; keep the first run's, which trained everything.
+    (root / "first_timings.json").write_bytes((root / "runs" / "tiny" / "timings.json").read_bytes())
     return root
 
 
@@ -87,3 +89,27 @@ def test_dataset_path_in_place_of_a_render(tmp_path, tiny_dataset):
     res = json.loads((tmp_path / "runs" / "real" / "results" / "exp1.json").read_text())
     assert res["meta"]["datasets"]["blurred"] == str(tiny_dataset)
     assert main(argv[:-2] + ["--set", 'study.datasets=["mars=/x"]', "--set", "study.name=bad"]) == 2
+
+
+def test_models_trained_side_by_side_first(study):
+    import json
+
+    # quickstart.toml sets study.train_jobs = 2: every model the experiments list is trained up front,
+    # in two worker processes, before any experiment runs (none is trained lazily afterwards).
+    stages = json.loads((study / "first_timings.json").read_text())["stages_s"]
+    assert "train (2 jobs, 13 models)" in stages
+    assert not any(k.startswith("train velocity") or k.startswith("train othertask") for k in stages)
+
+
+def test_an_experiment_must_list_the_models_it_reads(study, tmp_path):
+    from velnet.config import load_experiment
+    from velnet.study import Study
+
+    argv = _argv(study)
+    sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
+    cfg = load_experiment("experiments/quickstart.toml",
+                          [s for s in sets if not s.startswith("study.runs_dir")] + [f'study.runs_dir="{tmp_path}"'])
+    st = Study(cfg, progress=False)
+    st._running = "exp5"
+    with pytest.raises(RuntimeError, match="USES_MODELS"):
+        st.model("velocity_blurred")
