@@ -148,7 +148,7 @@ class StudyConfig:
     blur_probe_frames: int = 1500  # frames of the blur_probe dataset (30 % of its sequences are the test split)
     seed: int = 0
     workers: int = 2
-    # Models trained at once, each in its own process on cpu_count // train_jobs threads (CPU only;
+    # Models trained at once, each in its own process on torch's threads // train_jobs (CPU only;
     # with a GPU they train one after another). 1: one at a time in this process.
     train_jobs: int = 1
     data_dir: str = "data/cache"

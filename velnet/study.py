@@ -14,7 +14,6 @@ import contextlib
 import hashlib
 import json
 import multiprocessing as mp
-import os
 import subprocess
 import time
 from dataclasses import replace
@@ -214,7 +213,7 @@ class Study:
         """Render the datasets of, and train, every model the experiments use that has no finished run.
 
         With study.train_jobs > 1 on a CPU the models train side by side, each in its own process
-        on cpu_count // train_jobs threads: on a 2-core machine two one-thread runs train 1.4x the
+        on torch's thread count // train_jobs threads: on a 2-core machine two one-thread runs train 1.4x the
         images per second of one two-thread run (small 64 px batches keep two threads half idle).
         """
         tags = list(dict.fromkeys(t for e in experiments for t in experiment(e).USES_MODELS))
@@ -223,7 +222,7 @@ class Study:
         if jobs <= 1 or torch.cuda.is_available():
             return  # each model is trained on first use, in this process
         cfgs = [self.train_config(t) for t in todo]  # renders any missing dataset first
-        threads = max(1, (os.cpu_count() or 1) // jobs)
+        threads = max(1, torch.get_num_threads() // jobs)  # the threads one run would have, shared out
         from tqdm import tqdm
 
         with self.timed(f"train ({jobs} jobs, {len(todo)} models)"):
