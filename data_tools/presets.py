@@ -31,6 +31,9 @@ class RenderConfig:
     max_subframe_px: float = 1.0  # no pixel moves more than this between sub-frames
     max_subframes: int = 64
     aa_samples: int = 4  # rays per pixel at least (stratified), so sharp frames keep pixel-scale detail
+    # Control: a frame casts the samples its motion would need, all at mid-exposure (no blur), so what
+    # the sample count alone leaves in an image (smoother aliasing, texture footprint) can be tested.
+    freeze_exposure: bool = False
     texture_lod_bias: float = 0.0  # mip levels added to the footprint's level (1 = textures twice as blurred)
     scene_classes: tuple[str, ...] = ("highway", "rural", "residential", "city", "campus")
     context_coupling: float = 1.0  # 1: speed from the class's range, 0: from the global range

@@ -34,7 +34,7 @@ from .trajectory import Trajectory, car_trajectory, drone_trajectory, to_and_fro
 
 T0_S = 1.0  # time of frame 0; leaves room for sub-frames before it
 # Bumped whenever the same config would render different pixels or labels; part of dataset cache keys.
-RENDERER_VERSION = 3
+RENDERER_VERSION = 4
 SAMPLE_BATCH = 16  # samples cast together (memory grows with it; Python overhead shrinks)
 WHITE_BALANCE = {"day": (1.0, 1.0, 1.0), "dusk": (1.25, 1.0, 0.75)}
 LABEL_COLUMNS = (
@@ -139,10 +139,16 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
     """Render linear radiance at time t_s integrated over the exposure and the pixel area; blur/depth statistics.
 
     Distribution ray tracing: sample k of n is cast at the centre of the k-th of n equal slices of
-    the exposure, through the k-th stratified position inside the pixel. n is at least
+    the exposure, through position k mod `aa_samples` of one stratified in-pixel pattern. n is
     `aa_samples` (anti-aliasing, so sharp frames are not pre-blurred by coarse texture filtering)
-    and at least the sub-frame count that keeps every pixel's motion under `max_subframe_px`
-    between samples. A frame at zero speed therefore equals its sharp twin exactly.
+    or, when the motion needs more, the sub-frame count that keeps every pixel's motion under
+    `max_subframe_px` between samples, rounded up to whole cycles of the pattern. Every frame
+    therefore samples each pixel at the same positions with the same texture footprint, fast or
+    slow: what does not move during the exposure renders as in the sharp twin, so the number of
+    samples (which grows with speed) leaves nothing but the blur itself in the image. (With a new
+    position per sample, as before, a static region of a fast frame was smoother than in a slow
+    one: measured on `freeze_exposure` renders, a CNN read speed from that alone at 0.9x the mean
+    baseline with correlation 0.52.) A frame at zero speed equals its sharp twin exactly.
     """
     illum = cfg.illumination
     R, p = ctx.trajectory.pose(t_s)
@@ -157,20 +163,22 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
         blur = float(disp.max())
         n_time = int(min(cfg.max_subframes, max(1, math.ceil(blur / cfg.max_subframe_px))))
         stats.update(blur_px_max=blur, n_subframes=n_time)
-    n = max(n_time, cfg.aa_samples)
+    aa = cfg.aa_samples
+    n = aa * math.ceil(n_time / aa) if n_time > aa else aa
+    spread = n_time > 1 and not cfg.freeze_exposure  # samples spread over the exposure (motion blur)
     if n == 1:
         return shade(ctx.scene, centre, cam, illum, 1, cfg.texture_lod_bias), stats
     acc = np.zeros((cam.height, cam.width, 3), dtype=np.float64)
-    offsets = sample_offsets_px(n)
+    offsets = sample_offsets_px(aa)
     # Samples go through the ray caster in batches: one Python pass over the boxes per batch.
     for k0 in range(0, n, SAMPLE_BATCH):
         ks = range(k0, min(n, k0 + SAMPLE_BATCH))
-        poses = [ctx.trajectory.pose(t_s - exposure_s / 2 + (k + 0.5) / n * exposure_s if n_time > 1 else t_s)
+        poses = [ctx.trajectory.pose(t_s - exposure_s / 2 + (k + 0.5) / n * exposure_s if spread else t_s)
                  for k in ks]
-        dirs_k = np.stack([cam.ray_dirs(offsets[k]) for k in ks])
+        dirs_k = np.stack([cam.ray_dirs(offsets[k % aa]) for k in ks])
         hit = cast_stack(ctx.scene, cam, dirs_k, np.stack([R for R, _ in poses]), np.stack([p for _, p in poses]),
                          cfg.far_m)
-        rad = shade(ctx.scene, hit, cam, illum, n, cfg.texture_lod_bias)
+        rad = shade(ctx.scene, hit, cam, illum, aa, cfg.texture_lod_bias)  # footprint of one pattern position
         for r in rad.reshape(len(ks), cam.height, cam.width, 3):
             acc += r  # one sample at a time, in order: the same sums as casting them one by one
     return (acc / n).astype(np.float32), stats

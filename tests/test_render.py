@@ -59,7 +59,8 @@ def test_blur_grows_with_speed_times_exposure():
 def test_sharp_has_higher_gradient_metric_than_blurred():
     # The metric reads the strongest edges, which at low resolution are mostly near lane-marking edges
     # that run along the flow, so the margin is a few percent, not the study's 13 % at 1242 px.
-    # Same scenes and poses, sharp vs 30 ms exposure.
+    # Same scenes and poses, sharp vs 30 ms exposure. One frame may come out a little higher (the metric
+    # is the median of 9 pixels, and a blurred edge can land better on the pixel grid); the set may not.
     ratios = []
     for cls, v in (("rural", 20.0), ("residential", 12.0)):
         over = dict(width=96, height=96, n_sequences=4, frames_per_sequence=4, scene_classes=(cls,),
@@ -70,7 +71,7 @@ def test_sharp_has_higher_gradient_metric_than_blurred():
             b, row = render_frame(cb, sequence_context(cb, s), 2)
             assert row["blur_px_max"] > 5
             ratios.append(gradient_blur_metric(a) / gradient_blur_metric(b))
-    assert min(ratios) > 0.999 and np.mean(ratios) > 1.01, ratios
+    assert min(ratios) > 0.98 and np.mean(ratios) > 1.01 and np.median(ratios) > 1.01, ratios
 
 
 def test_blur_is_radial_and_depth_dependent():
@@ -298,3 +299,21 @@ def test_a_finished_dataset_is_reused_by_a_waiting_study_writer(tmp_path):
     cfg = preset_config("blurred", {"width": 32, "height": 32, "n_sequences": 3, "frames_per_sequence": 1})
     m1 = render_dataset(cfg, tmp_path / "d", progress=False)
     assert render_dataset(cfg, tmp_path / "d", progress=False, reuse_complete=True) == m1
+
+
+def test_sample_count_alone_leaves_nothing_in_the_image():
+    # freeze_exposure casts the samples a frame's motion needs (here 14-44) without the motion: every
+    # pixel is sampled at the same positions with the same texture footprint as in the sharp twin, so
+    # the images are equal; only the blur itself may tell a fast frame from a slow one.
+    over = dict(width=64, height=64, n_sequences=3, frames_per_sequence=1, seed=11, context_coupling=0.0,
+                exposure_s=0.036, global_speed_mps=(12.0, 30.0))
+    cs = preset_config("sharp", {**over, "exposure_s": 0.0})
+    cf = preset_config("blurred", {**over, "freeze_exposure": True})
+    cb = preset_config("blurred", over)
+    for s in range(3):
+        a, _ = render_frame(cs, sequence_context(cs, s), 0)
+        f, row = render_frame(cf, sequence_context(cf, s), 0)
+        b, _ = render_frame(cb, sequence_context(cb, s), 0)
+        assert row["n_subframes"] > 8
+        np.testing.assert_array_equal(f, a)
+        assert np.abs(b.astype(int) - a).mean() > 1.0  # the same frame with its motion does change
