@@ -287,7 +287,7 @@ def _render_task(args: tuple) -> list[dict]:
     return rows
 
 
-def _worker_init() -> None:
+def one_thread_worker() -> None:
     """Keep each worker on one thread: parallelism comes from the processes."""
     os.environ["OMP_NUM_THREADS"] = "1"
 
@@ -404,7 +404,7 @@ def _render_locked(cfg: RenderConfig, out: Path, workers: int, progress: bool) -
         for t in tasks:
             bar.update(len(_render_task(t)))
     else:
-        with mp.get_context("spawn").Pool(workers, initializer=_worker_init) as pool:
+        with mp.get_context("spawn").Pool(workers, initializer=one_thread_worker) as pool:
             for rows in pool.imap_unordered(_render_task, tasks):
                 bar.update(len(rows))
     bar.close()

@@ -333,11 +333,10 @@ class Study:
             path = results_dir / f"{exp}.json"
             return path.is_file() and json.loads(path.read_text()).get("meta", {}).get("config") == to_dict(self.cfg)
 
-        self.prepare_models([e for e in self.s.experiments if not done(e)])
-        for exp in self.s.experiments:
+        pending = [e for e in self.s.experiments if not done(e)]
+        self.prepare_models(pending)
+        for exp in pending:
             path = results_dir / f"{exp}.json"
-            if done(exp):
-                continue
             if self.progress:
                 print(f"[{self.s.name}] {exp}", flush=True)
             with self.timed(f"{exp} (probes, metrics)"):

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
-import os
 
 import numpy as np
+
+from data_tools.render import one_thread_worker
 
 from ..data import Split
 from .blur import estimate_linear_blur, fit_depth_constant
@@ -19,16 +20,11 @@ def _focal_px(width: int, fov_deg: float) -> float:
     return 0.5 * width / math.tan(math.radians(fov_deg) / 2)
 
 
-def _one_thread() -> None:
-    """Pool initialiser: parallelism comes from the processes, not from threads inside each."""
-    os.environ["OMP_NUM_THREADS"] = "1"
-
-
 def _map(fn, tasks: list, workers: int) -> list:
     """[fn(*t) for t in tasks], over `workers` spawned processes when workers > 1 (same results, same order)."""
     if workers <= 1 or len(tasks) < 2:
         return [fn(*t) for t in tasks]
-    with mp.get_context("spawn").Pool(min(workers, len(tasks)), initializer=_one_thread) as pool:
+    with mp.get_context("spawn").Pool(min(workers, len(tasks)), initializer=one_thread_worker) as pool:
         return pool.starmap(fn, tasks, chunksize=max(1, len(tasks) // (4 * workers)))
 
 
