@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from data_tools.presets import preset_config
+from data_tools.raycast import focal_from_fov_px
 from data_tools.render import render_frame, sequence_context
 
 BINS_MPS = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, 30.5))
@@ -34,7 +35,7 @@ def _ground_direct(a, b, dt, cfg, row):
     """Speed (m/s) or None from the ground-plane alignment."""
     from velnet.baselines.ground_vo import ground_plane_motion
 
-    f = 0.5 * cfg.width / math.tan(math.radians(cfg.fov_deg) / 2)
+    f = focal_from_fov_px(cfg.width, cfg.fov_deg)
     return ground_plane_motion(a, b, dt, cfg.camera_height_m, f, cfg.pitch_deg).speed_mps
 
 
@@ -50,7 +51,7 @@ def _ground_blur(a, b, dt, cfg, row):
     """Speed (m/s) or None from the radial blur of frame a's ground plane alone (one image, no second frame)."""
     from velnet.baselines.ground_blur import ground_blur_speed
 
-    f = 0.5 * cfg.width / math.tan(math.radians(cfg.fov_deg) / 2)
+    f = focal_from_fov_px(cfg.width, cfg.fov_deg)
     exposure = row["exposure_s"] or row["null_exposure_s"]  # a sharp frame is read as if exposed (control)
     return ground_blur_speed(a, exposure, cfg.camera_height_m, f, cfg.pitch_deg).speed_mps
 

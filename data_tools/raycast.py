@@ -26,6 +26,11 @@ _MAT_PATTERN = np.array([PATTERN_NAMES.index(MATERIAL_PATTERNS[m]) if m in MATER
                          for m in MATERIALS], dtype=np.int64)
 
 
+def focal_from_fov_px(width_px: float, fov_deg: float) -> float:
+    """Focal length in px of a pinhole `width_px` wide with horizontal field of view `fov_deg`."""
+    return 0.5 * width_px / math.tan(math.radians(fov_deg) / 2)
+
+
 @dataclass(frozen=True)
 class Camera:
     """Pinhole camera; focal length in pixels from the horizontal field of view."""
@@ -37,7 +42,7 @@ class Camera:
     @property
     def focal_px(self) -> float:
         """Focal length in pixels."""
-        return 0.5 * self.width / math.tan(math.radians(self.fov_deg) / 2)
+        return focal_from_fov_px(self.width, self.fov_deg)
 
     def ray_dirs(self, offset_px: tuple[float, float] = (0.5, 0.5)) -> np.ndarray:
         """Unit ray directions (H, W, 3) in the camera frame (x right, y down, z forward).

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from data_tools.raycast import focal_from_fov_px
 MC_PASSES = 8
 OOD_COMPONENTS = 32
 OOD_PERCENTILE = 99.0
@@ -163,7 +164,7 @@ def training_camera(data_path: str | Path, labels) -> dict:
         cam["width_px"], cam["height_px"] = int(size[0]), int(size[1])
         fov = cfg.get("fov_deg")
         if isinstance(fov, (int, float)) and 0 < fov < 180:
-            cam["focal_px"] = 0.5 * size[0] / math.tan(math.radians(fov) / 2)
+            cam["focal_px"] = focal_from_fov_px(size[0], fov)
     if "exposure_s" in labels.columns:
         e = labels.exposure_s.to_numpy(float)
         e = e[np.isfinite(e)]

@@ -200,6 +200,8 @@ def _cmd_blur_speed(args) -> int:
     """velnet blur-speed IMAGE --exposure-s T [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--json]"""
     import math
 
+    from data_tools.raycast import focal_from_fov_px
+
     from .baselines.ground_blur import ground_blur_speed
     from .data import load_image
 
@@ -211,7 +213,7 @@ def _cmd_blur_speed(args) -> int:
         raise VelnetError(f"{args.image}: {img.shape[1]}x{img.shape[0]} is too small for ground blur "
                           f"(at least {MIN_BASELINE_PX}x{MIN_BASELINE_PX})")
     w = img.shape[1]
-    f = args.focal_px if args.focal_px is not None else 0.5 * w / math.tan(math.radians(args.fov_deg) / 2)
+    f = args.focal_px if args.focal_px is not None else focal_from_fov_px(w, args.fov_deg)
     r = ground_blur_speed(img, args.exposure_s, args.camera_height_m, f, args.pitch_deg)
     out = {"path": args.image, "speed_mps": r.speed_mps, "confidence": r.confidence, "n_pixels": r.n_pixels,
            "reason": r.reason, "method": "single_image_ground_blur"}

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from data_tools.raycast import focal_from_fov_px
 from .errors import VelnetError
 
 # Beyond the exposure range of the training data, blur scales this much further before we warn.
@@ -188,8 +189,8 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
                 pr.lo_mps = pr.hi_mps = None
                 pr.warnings.append(f"too few validation frames ({cal['n_val']}) for a {coverage:.0%} interval")
             exif = read_exif_camera(p, arr.shape[1])
-            focal = camera.focal_px or (0.5 * arr.shape[1] / math.tan(math.radians(camera.fov_deg) / 2)
-                                        if camera.fov_deg else exif["focal_px"])
+            focal = camera.focal_px or (focal_from_fov_px(arr.shape[1], camera.fov_deg) if camera.fov_deg
+                                        else exif["focal_px"])
             pr.warnings += camera_warnings(cal["camera"], focal, camera.exposure_s or exif["exposure_s"],
                                            crop.shape[1], W)
         if explain:

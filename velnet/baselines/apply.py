@@ -2,44 +2,13 @@
 
 from __future__ import annotations
 
-import math
-import multiprocessing as mp
-
 import numpy as np
 
-from data_tools.render import one_thread_worker
+from data_tools.raycast import focal_from_fov_px
 
 from ..data import Split
 from .blur import estimate_linear_blur, fit_depth_constant
-from .ground_blur import ground_blur_speed
-from .ground_vo import ground_plane_motion
-
-
-def _focal_px(width: int, fov_deg: float) -> float:
-    """Focal length in px of a pinhole with this horizontal field of view."""
-    return 0.5 * width / math.tan(math.radians(fov_deg) / 2)
-
-
-def _map(fn, tasks: list, workers: int) -> list:
-    """[fn(*t) for t in tasks], over `workers` spawned processes when workers > 1 (same results, same order)."""
-    if workers <= 1 or len(tasks) < 2:
-        return [fn(*t) for t in tasks]
-    with mp.get_context("spawn").Pool(min(workers, len(tasks)), initializer=one_thread_worker) as pool:
-        return pool.starmap(fn, tasks, chunksize=max(1, len(tasks) // (4 * workers)))
-
-
-def _pair_speed(a: np.ndarray, b: np.ndarray, dt_s: float, camera_height_m: float, f: float,
-                pitch_deg: float) -> float:
-    """Ground-plane speed (m/s) of one frame pair (H, W, 3) uint8; NaN when unmeasurable."""
-    # The speed alone: flow_speed_mps would also run DIS flow and the ego-motion fit, unused here.
-    v = ground_plane_motion(a, b, dt_s, camera_height_m, f, pitch_deg).speed_mps
-    return np.nan if v is None else v
-
-
-def _blur_speed(img: np.ndarray, exposure_s: float, camera_height_m: float, f: float, pitch_deg: float) -> float:
-    """One-image ground-blur speed (m/s) of a frame (H, W, 3) uint8; NaN when unmeasurable."""
-    r = ground_blur_speed(img, exposure_s, camera_height_m, f, pitch_deg)
-    return np.nan if r.speed_mps is None else r.speed_mps
+from .per_frame import blur_speed_mps, map_frames, pair_speed_mps
 
 
 def blur_lengths_px(split: Split) -> np.ndarray:
@@ -63,7 +32,7 @@ def blur_lengths_px(split: Split) -> np.ndarray:
 
 def blur_physics_predictions(train: Split, test: Split, fov_deg: float = 80.0) -> tuple[np.ndarray, float]:
     """Physics speed from blur length, speed = L * depth / (f * exposure), depth fitted on the training frames."""
-    f = _focal_px(train.images.shape[-1], fov_deg)
+    f = focal_from_fov_px(train.images.shape[-1], fov_deg)
     tr_len = blur_lengths_px(train)
     depth = fit_depth_constant(tr_len, train.targets.numpy(), f, train.labels.exposure_s.to_numpy(float))
     te_len = blur_lengths_px(test)
@@ -79,7 +48,7 @@ def flow_predictions(test: Split, dt_s: float = 0.1, camera_height_m: float = 1.
 
     NaN for the last frame of a sequence and for pairs the method reports as unmeasurable.
     """
-    f = _focal_px(test.images.shape[-1], fov_deg)
+    f = focal_from_fov_px(test.images.shape[-1], fov_deg)
     lab = test.labels.reset_index(drop=True)
     index = {(s, fr): i for i, (s, fr) in enumerate(zip(lab.sequence, lab.frame))}
     out = np.full(len(lab), np.nan)
@@ -87,7 +56,7 @@ def flow_predictions(test: Split, dt_s: float = 0.1, camera_height_m: float = 1.
              if (s, fr + 1) in index]
     tasks = [(test.images[i].permute(1, 2, 0).numpy(), test.images[j].permute(1, 2, 0).numpy(), dt_s,
               camera_height_m, f, pitch_deg) for i, j in pairs]
-    for (i, _), v in zip(pairs, _map(_pair_speed, tasks, workers)):
+    for (i, _), v in zip(pairs, map_frames(pair_speed_mps, tasks, workers)):
         out[i] = v
     return out
 
@@ -95,8 +64,8 @@ def flow_predictions(test: Split, dt_s: float = 0.1, camera_height_m: float = 1.
 def ground_blur_predictions(test: Split, camera_height_m: float = 1.65, fov_deg: float = 80.0,
                             pitch_deg: float = 2.0, workers: int = 1) -> np.ndarray:
     """Single-image speed (m/s) of every frame from the radial blur of its ground plane; NaN where unmeasurable."""
-    f = _focal_px(test.images.shape[-1], fov_deg)
+    f = focal_from_fov_px(test.images.shape[-1], fov_deg)
     exposure = test.labels.exposure_s.to_numpy(float)
     tasks = [(test.images[i].permute(1, 2, 0).numpy(), float(exposure[i]), camera_height_m, f, pitch_deg)
              for i in range(len(test))]
-    return np.asarray(_map(_blur_speed, tasks, workers), dtype=np.float64).reshape(len(test))
+    return np.asarray(map_frames(blur_speed_mps, tasks, workers), dtype=np.float64).reshape(len(test))

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from data_tools.metrics import to_gray_255
+from data_tools.raycast import focal_from_fov_px
 
 
 @dataclass
@@ -89,7 +90,7 @@ def ground_plane_speed_mps(flow: np.ndarray, dt_s: float, camera_height_m: float
     to the odd object standing on the ground.
     """
     h, w, _ = flow.shape
-    f = 0.5 * w / math.tan(math.radians(fov_deg) / 2)
+    f = focal_from_fov_px(w, fov_deg)
     horizon = h / 2 - f * math.tan(math.radians(pitch_deg))
     r0 = int(horizon + band[0] * (h - horizon))
     r1 = int(horizon + band[1] * (h - horizon))
@@ -119,7 +120,7 @@ def flow_speed_mps(frame1: np.ndarray, frame2: np.ndarray, dt_s: float = 0.1, ca
     from .ground_vo import ground_plane_motion
 
     w = np.shape(frame1)[1]
-    f = focal_px if focal_px is not None else 0.5 * w / math.tan(math.radians(fov_deg) / 2)
+    f = focal_px if focal_px is not None else focal_from_fov_px(w, fov_deg)
     gm = ground_plane_motion(frame1, frame2, dt_s, camera_height_m, f, pitch_deg, reverse)
     em = fit_ego_motion(dense_flow(frame1, frame2))
     return {"speed_mps": gm.speed_mps, "confidence": gm.confidence, "reason": gm.reason,

@@ -1,0 +1,38 @@
+"""Per-frame baseline estimates and the process pool that maps them; torch-free, so workers start fast.
+
+A spawned worker imports the module that defines the function it runs. Keeping these here, away from
+`velnet.data` (which imports torch), saves each worker about 1.5 s of import on this 2-core machine.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+
+import numpy as np
+
+from data_tools.render import one_thread_worker
+
+from .ground_blur import ground_blur_speed
+from .ground_vo import ground_plane_motion
+
+
+def pair_speed_mps(a: np.ndarray, b: np.ndarray, dt_s: float, camera_height_m: float, f: float,
+                   pitch_deg: float) -> float:
+    """Ground-plane speed (m/s) of one frame pair (H, W, 3) uint8; NaN when unmeasurable."""
+    # The speed alone: flow_speed_mps would also run DIS flow and the ego-motion fit, unused here.
+    v = ground_plane_motion(a, b, dt_s, camera_height_m, f, pitch_deg).speed_mps
+    return np.nan if v is None else v
+
+
+def blur_speed_mps(img: np.ndarray, exposure_s: float, camera_height_m: float, f: float, pitch_deg: float) -> float:
+    """One-image ground-blur speed (m/s) of a frame (H, W, 3) uint8; NaN when unmeasurable."""
+    r = ground_blur_speed(img, exposure_s, camera_height_m, f, pitch_deg)
+    return np.nan if r.speed_mps is None else r.speed_mps
+
+
+def map_frames(fn, tasks: list, workers: int) -> list:
+    """[fn(*t) for t in tasks], over `workers` spawned processes when workers > 1 (same results, same order)."""
+    if workers <= 1 or len(tasks) < 2:
+        return [fn(*t) for t in tasks]
+    with mp.get_context("spawn").Pool(min(workers, len(tasks)), initializer=one_thread_worker) as pool:
+        return pool.starmap(fn, tasks, chunksize=max(1, len(tasks) // (4 * workers)))
