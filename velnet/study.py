@@ -222,15 +222,24 @@ class Study:
         if jobs <= 1 or torch.cuda.is_available():
             return  # each model is trained on first use, in this process
         cfgs = [self.train_config(t) for t in todo]  # renders any missing dataset first
-        threads = max(1, torch.get_num_threads() // jobs)  # the threads one run would have, shared out
+        total = torch.get_num_threads()
+        # Full rounds of `jobs` side by side; the models left over (fewer than `jobs`) share all the
+        # threads instead of leaving cores idle while one one-thread run finishes.
+        full = len(cfgs) - len(cfgs) % jobs
+        rounds = [(cfgs[:full], jobs), (cfgs[full:], len(cfgs) - full)]
         from tqdm import tqdm
 
         with self.timed(f"train ({jobs} jobs, {len(todo)} models)"):
-            with mp.get_context("spawn").Pool(jobs) as pool:
-                args = [(c, (Path(c.train.out_dir) / c.train.name / "last.pt").is_file(), threads) for c in cfgs]
-                for _ in tqdm(pool.imap_unordered(_star_train_job, args), total=len(args), desc="train models",
-                              disable=not self.progress, dynamic_ncols=True):
-                    pass
+            bar = tqdm(total=len(cfgs), desc="train models", disable=not self.progress, dynamic_ncols=True)
+            for group, n in rounds:
+                if not group:
+                    continue
+                args = [(c, (Path(c.train.out_dir) / c.train.name / "last.pt").is_file(), max(1, total // n))
+                        for c in group]
+                with mp.get_context("spawn").Pool(n) as pool:
+                    for _ in pool.imap_unordered(_star_train_job, args):
+                        bar.update(1)
+            bar.close()
         self.actions["trained"].extend(todo)
 
     def _summary_path(self, tag: str) -> Path:
