@@ -1,0 +1,39 @@
+"""The benchmarks' argument handling (their measurements are run by hand: README, Benchmarks)."""
+
+import pytest
+
+from benchmarks.blur_needed import main as blur_needed_main
+from benchmarks.blur_needed import parse_variant
+from benchmarks.blur_visibility import lens_blurred
+from benchmarks.blur_visibility import main as blur_visibility_main
+
+
+def test_parse_variant_splits_name_and_overrides():
+    assert parse_variant("x2:study.exposure_scale=6.0;study.width=128") == (
+        "x2", ["study.exposure_scale=6.0", "study.width=128"])
+    assert parse_variant("as_is:") == ("as_is", [])
+    with pytest.raises(ValueError, match="NAME"):
+        parse_variant(":study.width=128")
+
+
+def test_bad_arguments_exit_2(capsys):
+    with pytest.raises(SystemExit) as e:
+        blur_needed_main(["--variant", ":study.width=1"])
+    assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:
+        blur_visibility_main(["--optics-sigma", "0"])
+    assert e.value.code == 2
+    assert "--optics-sigma" in capsys.readouterr().err
+
+
+def test_lens_blur_lowers_the_gradient_metric():
+    """The optics reference is a real blur: it lowers the study's metric on a frame with edges."""
+    import numpy as np
+
+    from data_tools.metrics import gradient_blur_metric
+
+    img = np.zeros((32, 32, 3), np.uint8)
+    img[:, 16:] = 200
+    out = lens_blurred(img, 1.0)
+    assert out.dtype == np.uint8 and out.shape == img.shape
+    assert gradient_blur_metric(out) < 0.8 * gradient_blur_metric(img)
