@@ -30,7 +30,6 @@ from .presets import RenderConfig, render_config_dict
 from .psf import convolve_image, gaussian_psf, linear_motion_psf
 from .raycast import SKY, Camera, Hit, cast, cast_stack, shade
 from .scene import INDOOR_CLASSES, SPEED_RANGES_MPS, Scene, build_scene
-from .textures import texture_bank, use_bank
 from .trajectory import Trajectory, car_trajectory, drone_trajectory, to_and_fro_trajectory
 
 T0_S = 1.0  # time of frame 0; leaves room for sub-frames before it
@@ -293,12 +292,6 @@ def one_thread_worker() -> None:
     os.environ["OMP_NUM_THREADS"] = "1"
 
 
-def _render_worker(bank: np.ndarray) -> None:
-    """Render worker start: one thread, and the parent's texture bank instead of building its own."""
-    one_thread_worker()
-    use_bank(bank)
-
-
 PARTIAL_MARKER = ".velnet-partial"
 
 
@@ -411,8 +404,9 @@ def _render_locked(cfg: RenderConfig, out: Path, workers: int, progress: bool) -
         for t in tasks:
             bar.update(len(_render_task(t)))
     else:
-        with mp.get_context("spawn").Pool(workers, initializer=_render_worker,
-                                          initargs=(texture_bank(),)) as pool:
+        # Each worker builds its own texture bank (~1.5 s): handing the parent's over through the pool's
+        # initargs measured 10-20 % slower renders in the workers (4 interleaved runs of 450 dusk frames).
+        with mp.get_context("spawn").Pool(workers, initializer=one_thread_worker) as pool:
             for rows in pool.imap_unordered(_render_task, tasks):
                 bar.update(len(rows))
     bar.close()

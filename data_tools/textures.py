@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy import ndimage
 
@@ -36,25 +38,9 @@ def _photo(name: str) -> np.ndarray:
     return (img - img.mean()) / (img.std() + 1e-9)
 
 
-_BANK: list[np.ndarray] = []  # the process's bank, built once (or handed over by the parent, see use_bank)
-
-
+@functools.lru_cache(maxsize=1)
 def texture_bank() -> np.ndarray:
     """Multiplicative detail maps (MIP_LEVELS, K, S, S) float32 with mean 1; level l is blurred by 2**l texels."""
-    if not _BANK:
-        _BANK.append(_build_bank())
-    return _BANK[0]
-
-
-def use_bank(bank: np.ndarray) -> None:
-    """Adopt a bank built by another process (render workers: ~1.5 s of building saved per worker)."""
-    if bank.shape != (MIP_LEVELS, len(TEXTURE_NAMES), TEXTURE_SIZE, TEXTURE_SIZE) or bank.dtype != np.float32:
-        raise ValueError(f"texture bank of shape {bank.shape} {bank.dtype} is not this version's")
-    _BANK[:] = [bank]
-
-
-def _build_bank() -> np.ndarray:
-    """Build the texture bank (see texture_bank)."""
     rng = np.random.default_rng(1234)
     detail = {
         "brick": 0.45 * _photo("brick"),

@@ -318,13 +318,3 @@ def test_sample_count_alone_leaves_nothing_in_the_image():
         np.testing.assert_array_equal(f, a)
         assert np.abs(b.astype(int) - a).mean() > 1.0  # the same frame with its motion does change
 
-
-def test_use_bank_refuses_a_bank_of_another_shape():
-    """A render worker only adopts a texture bank shaped like this version's (else it would render wrong)."""
-    from data_tools.textures import texture_bank, use_bank
-
-    bank = texture_bank()
-    with pytest.raises(ValueError, match="texture bank"):
-        use_bank(bank[:, :2])
-    use_bank(bank)
-    assert texture_bank() is bank
