@@ -149,7 +149,9 @@ class StudyConfig:
     seed: int = 0
     workers: int = 2
     # Models trained at once, each in its own process on torch's threads // train_jobs (CPU only;
-    # with a GPU they train one after another). 1: one at a time in this process.
+    # with a GPU they train one after another). 1: one at a time in this process. Models left over
+    # after full rounds share all the threads; a model's numbers depend (slightly) on its thread count,
+    # so a study resumed with other models missing can differ from one run from empty.
     train_jobs: int = 1
     data_dir: str = "data/cache"
     runs_dir: str = "runs"
