@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from data_tools.presets import preset_config
-from data_tools.raycast import focal_from_fov_px
+from data_tools.poses import focal_from_fov_px
 from data_tools.render import render_frame, sequence_context
 
 BINS_MPS = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, 30.5))

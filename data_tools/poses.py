@@ -1,8 +1,15 @@
-"""Camera poses: world-to-camera extrinsics, camera positions and velocities (the study's eq. 4)."""
+"""Camera geometry: world-to-camera extrinsics, positions and velocities (the study's eq. 4), focal length."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+
+def focal_from_fov_px(width_px: float, fov_deg: float) -> float:
+    """Focal length in px of a pinhole `width_px` wide with horizontal field of view `fov_deg`."""
+    return 0.5 * width_px / math.tan(math.radians(fov_deg) / 2)
 
 
 def _as_rt(extrinsics: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .poses import focal_from_fov_px
 from .scene import MAT, MATERIAL_PATTERNS, MATERIALS, Scene
 from .textures import MIP_LEVELS, TEXTURE_SIZE, texture_bank, texture_index
 
@@ -24,11 +25,6 @@ _MAT_TPM = np.array([MATERIALS[m][2] for m in MATERIALS], dtype=np.float32)
 PATTERN_NAMES = ("kerb", "slabs", "tiles", "mats", "pickets", "rail_posts")
 _MAT_PATTERN = np.array([PATTERN_NAMES.index(MATERIAL_PATTERNS[m]) if m in MATERIAL_PATTERNS else -1
                          for m in MATERIALS], dtype=np.int64)
-
-
-def focal_from_fov_px(width_px: float, fov_deg: float) -> float:
-    """Focal length in px of a pinhole `width_px` wide with horizontal field of view `fov_deg`."""
-    return 0.5 * width_px / math.tan(math.radians(fov_deg) / 2)
 
 
 @dataclass(frozen=True)

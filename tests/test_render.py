@@ -317,4 +317,3 @@ def test_sample_count_alone_leaves_nothing_in_the_image():
         assert row["n_subframes"] > 8
         np.testing.assert_array_equal(f, a)
         assert np.abs(b.astype(int) - a).mean() > 1.0  # the same frame with its motion does change
-

@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from data_tools.raycast import focal_from_fov_px
+from data_tools.poses import focal_from_fov_px
+
 MC_PASSES = 8
 OOD_COMPONENTS = 32
 OOD_PERCENTILE = 99.0

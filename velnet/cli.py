@@ -200,7 +200,7 @@ def _cmd_blur_speed(args) -> int:
     """velnet blur-speed IMAGE --exposure-s T [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--json]"""
     import math
 
-    from data_tools.raycast import focal_from_fov_px
+    from data_tools.poses import focal_from_fov_px
 
     from .baselines.ground_blur import ground_blur_speed
     from .data import load_image

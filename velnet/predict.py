@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from data_tools.raycast import focal_from_fov_px
+from data_tools.poses import focal_from_fov_px
+
 from .errors import VelnetError
 
 # Beyond the exposure range of the training data, blur scales this much further before we warn.

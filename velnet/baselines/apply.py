@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from data_tools.raycast import focal_from_fov_px
+from data_tools.poses import focal_from_fov_px
 
 from ..data import Split
 from .blur import estimate_linear_blur, fit_depth_constant

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from data_tools.metrics import to_gray_255
-from data_tools.raycast import focal_from_fov_px
+from data_tools.poses import focal_from_fov_px
 
 
 @dataclass
