@@ -15,6 +15,7 @@ Models go under `runs/blur_needed/` (trained ones are reused); datasets under th
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 
@@ -39,10 +40,10 @@ def measure(config: str, domain: str, sets: list[str], progress: bool) -> dict:
     import pandas as pd
 
     from velnet.config import load_experiment
-    from velnet.study import Study
+    from velnet.study.context import Context
 
     cfg = load_experiment(config, ["study.name=blur_needed"] + sets)
-    study = Study(cfg, progress=progress)
+    study = Context(cfg, progress=progress)
     tag = f"velocity_{domain}"
     if tag not in study.models:
         raise ValueError(f"--domain {domain}: no model '{tag}' (choose from "
@@ -50,7 +51,8 @@ def measure(config: str, domain: str, sets: list[str], progress: bool) -> dict:
     study.model(tag)
     train, val = study.split(domain, "train"), study.split(domain, "val")
     baseline = float(np.abs(val.targets.numpy() - train.targets.numpy().mean()).mean())
-    best = float(study.run_summary(tag)["best_val_mae_mps"])
+    study.model(tag)
+    best = float(json.loads(study.summary_path(tag).read_text())["best_val_mae_mps"])
     labels = pd.read_csv(study.dataset(domain) / "labels.csv")
     rc = study.render_config(domain)
     return {"val_mae_mps": best, "baseline_mps": baseline, "ratio": best / baseline,

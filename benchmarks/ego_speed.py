@@ -20,11 +20,12 @@ import argparse
 import math
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
+from data_tools.camera import Camera
 from data_tools.presets import preset_config
-from data_tools.poses import focal_from_fov_px
 from data_tools.render import render_frame, sequence_context
 
 BINS_MPS = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, 30.5))
@@ -35,15 +36,14 @@ def _ground_direct(a, b, dt, cfg, row):
     """Speed (m/s) or None from the ground-plane alignment."""
     from velnet.baselines.ground_vo import ground_plane_motion
 
-    f = focal_from_fov_px(cfg.width, cfg.fov_deg)
-    return ground_plane_motion(a, b, dt, cfg.camera_height_m, f, cfg.pitch_deg).speed_mps
+    return ground_plane_motion(a, b, replace(Camera.from_render_config(cfg), frame_interval_s=dt)).speed_mps
 
 
 def _dis_rows(a, b, dt, cfg, row):
     """Speed (m/s) or None from DIS flow of ground rows."""
     from velnet.baselines.flow import dense_flow, ground_plane_speed_mps
 
-    v = ground_plane_speed_mps(dense_flow(a, b), dt, cfg.camera_height_m, cfg.fov_deg, cfg.pitch_deg)
+    v = ground_plane_speed_mps(dense_flow(a, b), replace(Camera.from_render_config(cfg), frame_interval_s=dt))
     return v if math.isfinite(v) else None
 
 
@@ -51,9 +51,8 @@ def _ground_blur(a, b, dt, cfg, row):
     """Speed (m/s) or None from the radial blur of frame a's ground plane alone (one image, no second frame)."""
     from velnet.baselines.ground_blur import ground_blur_speed
 
-    f = focal_from_fov_px(cfg.width, cfg.fov_deg)
     exposure = row["exposure_s"] or row["null_exposure_s"]  # a sharp frame is read as if exposed (control)
-    return ground_blur_speed(a, exposure, cfg.camera_height_m, f, cfg.pitch_deg).speed_mps
+    return ground_blur_speed(a, Camera.from_render_config(cfg).with_exposure(exposure)).speed_mps
 
 
 METHODS = {"ground_plane_direct": _ground_direct, "dis_ground_rows": _dis_rows, "single_image_blur": _ground_blur}

@@ -130,7 +130,7 @@ def main(argv=None) -> int:
     settings = ["quick"] if a.quick_only else ["quick", "paper"]
     variants = [v for v in VARIANTS if not (a.no_compile and "compile" in v)]
     res: dict = {}
-    for r in range(a.repeats):
+    for _ in range(a.repeats):
         for setting in settings:
             for mode in ("train", "infer"):
                 for variant in variants:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .camera import FOV_DEG, FRAME_INTERVAL_S, HEIGHT_M, PITCH_DEG
 from .config import ConfigError, check_range, from_dict, to_dict
 
 MOTIONS = ("car", "drone", "to_and_fro")
@@ -22,10 +23,10 @@ class RenderConfig:
     width: int = 128
     height: int = 128
     seed: int = 0
-    frame_rate_hz: float = 10.0  # KITTI's rate
-    fov_deg: float = 80.0  # horizontal field of view
-    camera_height_m: float = 1.65  # KITTI's camera height
-    pitch_deg: float = 2.0  # downward tilt
+    frame_rate_hz: float = 1.0 / FRAME_INTERVAL_S  # KITTI's 10 Hz
+    fov_deg: float = FOV_DEG  # horizontal field of view
+    camera_height_m: float = HEIGHT_M  # KITTI's camera height
+    pitch_deg: float = PITCH_DEG  # downward tilt
     exposure_s: float = 0.012  # 0 means a sharp (instantaneous) shutter
     exposure_jitter: float = 0.0  # per-sequence exposure varies by +- this fraction
     max_subframe_px: float = 1.0  # no pixel moves more than this between sub-frames

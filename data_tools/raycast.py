@@ -6,12 +6,11 @@ so the cost follows the screen area each box covers, not pixels x boxes.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .poses import focal_from_fov_px
+from .camera import Camera
 from .scene import MAT, MATERIAL_PATTERNS, MATERIALS, Scene
 from .textures import MIP_LEVELS, TEXTURE_SIZE, texture_bank, texture_index
 
@@ -25,37 +24,6 @@ _MAT_TPM = np.array([MATERIALS[m][2] for m in MATERIALS], dtype=np.float32)
 PATTERN_NAMES = ("kerb", "slabs", "tiles", "mats", "pickets", "rail_posts")
 _MAT_PATTERN = np.array([PATTERN_NAMES.index(MATERIAL_PATTERNS[m]) if m in MATERIAL_PATTERNS else -1
                          for m in MATERIALS], dtype=np.int64)
-
-
-@dataclass(frozen=True)
-class Camera:
-    """Pinhole camera; focal length in pixels from the horizontal field of view."""
-
-    width: int
-    height: int
-    fov_deg: float
-
-    @property
-    def focal_px(self) -> float:
-        """Focal length in pixels."""
-        return focal_from_fov_px(self.width, self.fov_deg)
-
-    def ray_dirs(self, offset_px: tuple[float, float] = (0.5, 0.5)) -> np.ndarray:
-        """Unit ray directions (H, W, 3) in the camera frame (x right, y down, z forward).
-
-        `offset_px` is where in each pixel the ray passes, (0.5, 0.5) being the pixel centre.
-        """
-        f = self.focal_px
-        u = (np.arange(self.width) + offset_px[0] - self.width / 2) / f
-        v = (np.arange(self.height) + offset_px[1] - self.height / 2) / f
-        d = np.stack(np.broadcast_arrays(u[None, :], v[:, None], np.ones((1, 1))), axis=-1)
-        return d / np.linalg.norm(d, axis=-1, keepdims=True)
-
-    def project(self, X_cam: np.ndarray) -> np.ndarray:
-        """Pixel coordinates (..., 2) of camera-frame points (..., 3)."""
-        f = self.focal_px
-        z = X_cam[..., 2]
-        return np.stack([f * X_cam[..., 0] / z + self.width / 2, f * X_cam[..., 1] / z + self.height / 2], axis=-1)
 
 
 @dataclass

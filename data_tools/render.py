@@ -8,27 +8,33 @@ frames are kept) and renamed to OUT only when complete.
 
 from __future__ import annotations
 
-import contextlib
-import csv
-import hashlib
 import io
 import json
 import math
 import multiprocessing as mp
 import os
 import shutil
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-from .config import ConfigError, atomic_write_bytes, atomic_write_json, atomic_write_text
+from .camera import Camera
+from .config import ConfigError, atomic_write_bytes, atomic_write_json
+from .dataset import (
+    LABEL_COLUMNS,
+    PARTIAL_MARKER,
+    check_output_dir,
+    finish_dataset,
+    open_partial,
+    output_lock,
+    split_sequences,
+)
 from .poses import extrinsic_from_pose
 from .presets import RenderConfig, render_config_dict
 from .psf import convolve_image, gaussian_psf, linear_motion_psf
-from .raycast import SKY, Camera, Hit, cast, cast_stack, shade
+from .raycast import SKY, Hit, cast, cast_stack, shade
 from .scene import INDOOR_CLASSES, SPEED_RANGES_MPS, Scene, build_scene
 from .trajectory import Trajectory, car_trajectory, drone_trajectory, to_and_fro_trajectory
 
@@ -37,12 +43,6 @@ T0_S = 1.0  # time of frame 0; leaves room for sub-frames before it
 RENDERER_VERSION = 4
 SAMPLE_BATCH = 16  # samples cast together (memory grows with it; Python overhead shrinks)
 WHITE_BALANCE = {"day": (1.0, 1.0, 1.0), "dusk": (1.25, 1.0, 0.75)}
-LABEL_COLUMNS = (
-    ["image", "sequence", "frame", "split", "scene_class", "indoor", "speed_mps", "vx_mps", "vy_mps", "vz_mps",
-     "yaw_rate_dps", "exposure_s", "blur_px_max", "n_subframes", "median_depth_m"]
-    + [f"e{r}{c}" for r in range(3) for c in range(4)]
-    + ["blur_kind", "psf_length_px", "psf_angle_deg", "gauss_sigma_px"]
-)
 
 
 def _version() -> str:
@@ -168,7 +168,7 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
     spread = n_time > 1 and not cfg.freeze_exposure  # samples spread over the exposure (motion blur)
     if n == 1:
         return shade(ctx.scene, centre, cam, illum, 1, cfg.texture_lod_bias), stats
-    acc = np.zeros((cam.height, cam.width, 3), dtype=np.float64)
+    acc = np.zeros((cam.height_px, cam.width_px, 3), dtype=np.float64)
     offsets = sample_offsets_px(aa)
     # Samples go through the ray caster in batches: one Python pass over the boxes per batch.
     for k0 in range(0, n, SAMPLE_BATCH):
@@ -179,14 +179,14 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
         hit = cast_stack(ctx.scene, cam, dirs_k, np.stack([R for R, _ in poses]), np.stack([p for _, p in poses]),
                          cfg.far_m)
         rad = shade(ctx.scene, hit, cam, illum, aa, cfg.texture_lod_bias)  # footprint of one pattern position
-        for r in rad.reshape(len(ks), cam.height, cam.width, 3):
+        for r in rad.reshape(len(ks), cam.height_px, cam.width_px, 3):
             acc += r  # one sample at a time, in order: the same sums as casting them one by one
     return (acc / n).astype(np.float32), stats
 
 
 def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[np.ndarray, dict]:
     """Render frame `frame` of sequence ctx: uint8 image (H, W, 3) and its label row."""
-    cam = Camera(cfg.width, cfg.height, cfg.fov_deg)
+    cam = Camera.from_render_config(cfg)
     dirs = cam.ray_dirs()
     rng = np.random.default_rng([cfg.seed, ctx.index, frame, 3])
     t_s = T0_S + frame / cfg.frame_rate_hz
@@ -240,20 +240,6 @@ def _apply_probe_psf(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Gen
     return radiance.astype(np.float32), labels
 
 
-def split_sequences(sequences, fractions=(0.7, 0.15, 0.15), seed: int = 0) -> dict:
-    """Sequence id -> 'train' / 'val' / 'test' by a seeded shuffle of whole sequences (never frames)."""
-    ids = sorted(set(sequences))
-    order = [ids[i] for i in np.random.default_rng([seed, 999]).permutation(len(ids))]
-    n = len(ids)
-    n_val = int(round(fractions[1] * n))
-    n_test = int(round(fractions[2] * n))
-    if n >= 3:
-        n_val = max(n_val, 1 if fractions[1] > 0 else 0)
-        n_test = max(n_test, 1 if fractions[2] > 0 else 0)
-    n_train = n - n_val - n_test
-    return {s: ("train" if k < n_train else "val" if k < n_train + n_val else "test") for k, s in enumerate(order)}
-
-
 def assign_splits(cfg: RenderConfig) -> dict[int, str]:
     """Sequence id -> split for a rendered dataset, drawn from its seed."""
     return split_sequences(range(cfg.n_sequences), cfg.split_fractions, cfg.seed)
@@ -290,67 +276,6 @@ def _render_task(args: tuple) -> list[dict]:
 def one_thread_worker() -> None:
     """Keep each worker on one thread: parallelism comes from the processes."""
     os.environ["OMP_NUM_THREADS"] = "1"
-
-
-PARTIAL_MARKER = ".velnet-partial"
-
-
-def open_partial(partial: Path, keep_if) -> None:
-    """Make (or take over) a dataset's `.partial` folder; only a folder velnet's marker identifies is reused.
-
-    `keep_if(partial)` says whether an existing velnet partial folder can be resumed; otherwise it
-    is removed and made afresh. A `.partial` folder without the marker is someone else's: refused.
-    """
-    if partial.exists():
-        if not (partial / PARTIAL_MARKER).is_file():
-            raise ConfigError(f"{partial} exists and was not made by velnet (no {PARTIAL_MARKER} marker); "
-                              "move it away or choose another --out")
-        if keep_if(partial):
-            return
-        shutil.rmtree(partial)
-    partial.mkdir(parents=True)
-    atomic_write_json(partial / PARTIAL_MARKER, {"pid": os.getpid(), "by": "velnet"})
-
-
-@contextlib.contextmanager
-def output_lock(out: Path, wait: bool = True, progress: bool = True):
-    """Hold an exclusive OS lock (flock) on `out` while it is written; the kernel drops it if we die.
-
-    The lock file `.OUT.lock` sits beside the output and is never deleted (deleting it would let a
-    waiting and a new writer both think they hold it). A second writer waits, saying once who holds it.
-    """
-    import fcntl
-
-    out.parent.mkdir(parents=True, exist_ok=True)
-    lock = out.with_name(f".{out.name}.lock")
-    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
-            if not wait:
-                raise ConfigError(f"{out} is being written by {holder}; try again when it has finished") from None
-            if progress:
-                print(f"velnet: waiting for {holder}, which is writing {out}", file=sys.stderr, flush=True)
-            fcntl.flock(fd, fcntl.LOCK_EX)
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"velnet pid {os.getpid()}".encode(), 0)
-        yield
-    finally:
-        os.close(fd)
-
-
-def check_output_dir(out: Path) -> None:
-    """Refuse an output folder that exists and is not empty, or whose parent is not writable."""
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ConfigError(f"--out {out} exists and is not an empty folder")
-    parent = out.resolve().parent
-    probe = parent
-    while not probe.exists():
-        probe = probe.parent
-    if not os.access(probe, os.W_OK):
-        raise ConfigError(f"--out {out}: {probe} is not writable")
 
 
 def render_dataset(cfg: RenderConfig, out: str | os.PathLike, workers: int = 1, progress: bool = True,
@@ -429,29 +354,6 @@ def _finalise(cfg: RenderConfig, cfg_dict: dict, partial: Path, out: Path) -> di
         "velnet_version": _version(), "renderer_version": RENDERER_VERSION, "source": "render",
         "preset": cfg.preset, "seed": cfg.seed, "config": cfg_dict, "n_sequences": cfg.n_sequences,
         "size": [cfg.width, cfg.height]})
-
-
-def finish_dataset(partial: Path, out: Path, rows: list[dict], columns: list[str], fields: dict) -> dict:
-    """Write labels.csv and manifest.json (with sha256 of every file) into `partial`, then rename it to `out`.
-
-    Shared by the renderer and the importers: the rename is the moment a dataset exists.
-    """
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
-    w.writeheader()
-    for row in rows:
-        w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
-    atomic_write_text(partial / "labels.csv", buf.getvalue())
-    files = {p.relative_to(partial).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-             for p in sorted((partial / "images").glob("*.png")) + [partial / "labels.csv"]}
-    manifest = {"format": "velnet-dataset/1", "n_frames": len(rows), "files": files,
-                "split_frames": {k: sum(1 for r in rows if r["split"] == k) for k in ("train", "val", "test")},
-                **fields}
-    atomic_write_json(partial / "manifest.json", manifest)
-    if out.exists():
-        out.rmdir()
-    os.replace(partial, out)
-    return manifest
 
 
 def summarise(manifest: dict, labels_csv: str | os.PathLike) -> str:

@@ -8,11 +8,12 @@ import pytest
 from PIL import Image
 from skimage import data
 
+from data_tools.camera import Camera
 from data_tools.presets import preset_config
 from data_tools.psf import convolve_image, linear_motion_psf
 from data_tools.render import render_frame, sequence_context
 from velnet.baselines.blur import estimate_linear_blur, fit_depth_constant, physics_speed_mps
-from velnet.baselines.flow import dense_flow, ego_flow, fit_ego_motion, EgoMotion
+from velnet.baselines.flow import EgoMotion, dense_flow, ego_flow, fit_ego_motion
 from velnet.cli import main
 from velnet.probes import angle_error_deg
 
@@ -143,14 +144,14 @@ def test_ground_plane_speed_on_constructed_motion(speed):
     f, h, pitch = 0.5 * 128 / np.tan(np.radians(40)), 1.65, 2.0
     a = _ground_view(tex, 128, 96, f, h, pitch, 10.0)
     b = _ground_view(tex, 128, 96, f, h, pitch, 10.0 + speed * 0.1)
-    gm = ground_plane_motion(a, b, 0.1, h, f, pitch)
+    gm = ground_plane_motion(a, b, Camera(128, 96, f, h, pitch, frame_interval_s=0.1))
     assert gm.speed_mps == pytest.approx(speed, rel=0.1) and gm.reason is None
 
 
 def test_ground_homography_moves_ground_points():
-    from velnet.baselines.ground_vo import camera_matrix, ground_homography, ground_normal
+    from velnet.baselines.ground_vo import ground_homography, ground_normal
 
-    K, pitch, h = camera_matrix(128, 96, 76.3), 3.0, 1.65
+    K, pitch, h = Camera(128, 96, 76.3).matrix(), 3.0, 1.65
     n = ground_normal(pitch)
     p = np.radians(pitch)
     fwd = np.array([0, -np.sin(p), np.cos(p)])
@@ -206,7 +207,7 @@ def test_ground_blur_speed_on_constructed_exposure(speed):
     tex = data.gravel().astype(np.float64)
     f = 0.5 * 64 / np.tan(np.radians(40))
     img = _blurred_ground_view(tex, 64, 64, f, speed, 0.036)
-    r = ground_blur_speed(img, 0.036, 1.65, f, 2.0)
+    r = ground_blur_speed(img, Camera(64, 64, f, exposure_s=0.036))
     assert r.reason is None and r.speed_mps == pytest.approx(speed, rel=0.15)
 
 
@@ -217,13 +218,13 @@ def test_ground_blur_says_when_there_is_nothing_to_read():
     f = 0.5 * 64 / np.tan(np.radians(40))
     sharp = _ground_view(tex, 64, 64, f, 1.65, 2.0, 10.0)
     # The sharp twin of the 15 m/s test frame, read as if exposed for 36 ms: no trough, so no number.
-    r = ground_blur_speed(sharp, 0.036, 1.65, f, 2.0)
+    r = ground_blur_speed(sharp, Camera(64, 64, f, exposure_s=0.036))
     assert r.speed_mps is None and "no clear blur trough" in r.reason
-    assert ground_blur_speed(sharp, 0.0, 1.65, f, 2.0).reason.startswith("no exposure")
+    assert ground_blur_speed(sharp, Camera(64, 64, f, exposure_s=0.0)).reason.startswith("no exposure")
     flat = np.full((64, 64), 120.0)
-    assert "no texture" in ground_blur_speed(flat, 0.036, 1.65, f, 2.0).reason
+    assert "no texture" in ground_blur_speed(flat, Camera(64, 64, f, exposure_s=0.036)).reason
     with pytest.raises(ValueError, match="too small"):
-        ground_blur_speed(np.zeros((8, 8)), 0.036, 1.65, f, 2.0)
+        ground_blur_speed(np.zeros((8, 8)), Camera(64, 64, f, exposure_s=0.036))
 
 
 def test_ground_blur_paths_follow_the_homography():
@@ -231,11 +232,11 @@ def test_ground_blur_paths_follow_the_homography():
 
     f = 0.5 * 64 / np.tan(np.radians(40))
     xs, ys = np.array([32.0, 10.0, 54.0]), np.array([60.0, 50.0, 45.0])
-    c, u, length = blur_paths(64, 64, f, 1.65, 2.0, xs, ys, 0.5)
+    c, u, length = blur_paths(Camera(64, 64, f, 1.65, 2.0), xs, ys, 0.5)
     # Forward motion smears ground pixels away from the focus of expansion, longer near the camera.
     assert np.all(u[1] > 0) and u[0, 0] == pytest.approx(0, abs=1e-9) and u[0, 1] < 0 < u[0, 2]
     assert length[0] > length[1] > 0 and length[0] > length[2]
-    c2, _, length2 = blur_paths(64, 64, f, 1.65, 2.0, xs, ys, 1.0)
+    c2, _, length2 = blur_paths(Camera(64, 64, f, 1.65, 2.0), xs, ys, 1.0)
     assert np.all(length2 > 1.9 * length)
 
 
@@ -246,10 +247,10 @@ def test_ground_plane_reverse_search():
     f, h, pitch = 0.5 * 128 / np.tan(np.radians(40)), 1.65, 2.0
     a = _ground_view(tex, 128, 96, f, h, pitch, 10.0)
     b = _ground_view(tex, 128, 96, f, h, pitch, 9.0)  # 1 m backwards in 0.1 s
-    back = ground_plane_motion(a, b, 0.1, h, f, pitch, reverse=True)
+    back = ground_plane_motion(a, b, Camera(128, 96, f, h, pitch, frame_interval_s=0.1), reverse=True)
     assert back.forward_m == pytest.approx(-1.0, rel=0.1) and back.speed_mps == pytest.approx(10.0, rel=0.1)
     # The default (a vehicle camera) searches forward only and must not turn the reversal into a forward speed.
-    fwd = ground_plane_motion(a, b, 0.1, h, f, pitch)
+    fwd = ground_plane_motion(a, b, Camera(128, 96, f, h, pitch, frame_interval_s=0.1))
     assert fwd.speed_mps is None and "no clear alignment" in fwd.reason
 
 
@@ -279,9 +280,10 @@ def test_split_baselines_same_over_worker_processes(tiny_dataset):
     from velnet.data import load_split
 
     te = load_split(tiny_dataset, "test", (48, 48))
-    one = flow_predictions(te, 0.1, workers=1)
-    two = flow_predictions(te, 0.1, workers=2)
+    cam = Camera.from_fov(48, 48, frame_interval_s=0.1)
+    one = flow_predictions(te, cam, workers=1)
+    two = flow_predictions(te, cam, workers=2)
     assert np.isfinite(one).sum() > 0
     np.testing.assert_allclose(one, two, rtol=1e-12)
-    np.testing.assert_allclose(ground_blur_predictions(te, workers=1), ground_blur_predictions(te, workers=2),
+    np.testing.assert_allclose(ground_blur_predictions(te, cam, workers=1), ground_blur_predictions(te, cam, workers=2),
                                rtol=1e-12)

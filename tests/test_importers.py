@@ -65,7 +65,7 @@ def test_kitti_import(tmp_path):
     assert d1.interpolated.tolist() == [0, 0, 0, 1, 0, 0]
     assert (df.groupby("sequence").split.nunique() == 1).all() and set(df.split) == {"train", "val", "test"}
     np.testing.assert_allclose(df.yaw_rate_dps, np.degrees(0.02))
-    for name, sha in m["files"].items():
+    for name in m["files"]:
         assert (tmp_path / "out" / name).is_file()
 
 

@@ -3,8 +3,12 @@
 import numpy as np
 import pytest
 
-from data_tools.poses import (camera_to_world_rotation, extrinsic_from_pose, positions_from_extrinsics,
-                              velocities_from_extrinsics)
+from data_tools.poses import (
+    camera_to_world_rotation,
+    extrinsic_from_pose,
+    positions_from_extrinsics,
+    velocities_from_extrinsics,
+)
 
 
 def test_position_is_minus_rt_t():

@@ -4,7 +4,6 @@ import json
 import re
 import struct
 import zlib
-
 from pathlib import Path
 
 import numpy as np
@@ -29,13 +28,19 @@ def images(tmp_path, tiny_dataset):
     """One file per accepted format, made from a real rendered frame."""
     src = np.asarray(Image.open(sorted((tiny_dataset / "images").glob("*.png"))[0]))
     out = {}
-    Image.fromarray(src).save(p := tmp_path / "rgb.png"); out["rgb"] = p
-    Image.fromarray(src).convert("RGBA").save(p := tmp_path / "rgba.png"); out["rgba"] = p
-    Image.fromarray(src).convert("L").save(p := tmp_path / "grey.png"); out["grey"] = p
-    Image.fromarray(src).save(p := tmp_path / "photo.jpg", quality=95); out["jpeg"] = p
+    Image.fromarray(src).save(p := tmp_path / "rgb.png")
+    out["rgb"] = p
+    Image.fromarray(src).convert("RGBA").save(p := tmp_path / "rgba.png")
+    out["rgba"] = p
+    Image.fromarray(src).convert("L").save(p := tmp_path / "grey.png")
+    out["grey"] = p
+    Image.fromarray(src).save(p := tmp_path / "photo.jpg", quality=95)
+    out["jpeg"] = p
     g16 = (np.asarray(Image.fromarray(src).convert("L"), dtype=np.uint16) * 257)
-    Image.fromarray(g16).save(p := tmp_path / "grey16.png"); out["grey16"] = p
-    Image.fromarray(np.repeat(np.repeat(src, 3, 0), 3, 1)).save(p := tmp_path / "large.png"); out["large"] = p
+    Image.fromarray(g16).save(p := tmp_path / "grey16.png")
+    out["grey16"] = p
+    Image.fromarray(np.repeat(np.repeat(src, 3, 0), 3, 1)).save(p := tmp_path / "large.png")
+    out["large"] = p
     return out
 
 
@@ -119,8 +124,8 @@ def test_json_record_fields_and_interval(tiny_run, images, capsys):
 
 def test_checkpoint_calibration_matches_validation_residuals(tiny_run, tiny_dataset):
     from velnet.data import load_split
+    from velnet.inference import predict_batches
     from velnet.predict import load_predictor
-    from velnet.train import predict_batches
 
     model, cfg, cal = load_predictor(tiny_run / "best.pt")
     val = load_split(tiny_dataset, "val", (cfg.data.image_height, cfg.data.image_width))
@@ -226,8 +231,8 @@ def test_bad_predict_options(tiny_run, images, capsys, flag):
 def test_conformal_coverage_bound_on_the_tiny_model(tiny_run, tiny_dataset):
     from velnet.calibration import intervals
     from velnet.data import load_split
+    from velnet.inference import predict_batches
     from velnet.predict import load_predictor
-    from velnet.train import predict_batches
 
     model, cfg, cal = load_predictor(tiny_run / "best.pt")
     val = load_split(tiny_dataset, "val", (cfg.data.image_height, cfg.data.image_width))

@@ -181,7 +181,7 @@ def test_resume_of_partial_render(tmp_path):
     render_dataset(cfg, tmp_path / "cut", progress=False)
     shutil.move(tmp_path / "cut", partial)
     (partial / "rows").mkdir()
-    from data_tools.render import PARTIAL_MARKER
+    from data_tools.dataset import PARTIAL_MARKER
 
     (partial / PARTIAL_MARKER).write_text("{}")  # what velnet's own partial folder carries
     (partial / "config.json").write_text(json.dumps(__import__("data_tools.presets", fromlist=["x"])
@@ -274,10 +274,10 @@ def test_output_lock_waits_and_survives_a_killed_holder(tmp_path):
     import time
 
     from data_tools.config import ConfigError
-    from data_tools.render import output_lock
+    from data_tools.dataset import output_lock
 
     out = tmp_path / "d"
-    holder = ("import sys, time; from pathlib import Path; from data_tools.render import output_lock\n"
+    holder = ("import sys, time; from pathlib import Path; from data_tools.dataset import output_lock\n"
               "with output_lock(Path(sys.argv[1]), progress=False):\n    print('held', flush=True); time.sleep(60)\n")
     p = subprocess.Popen([sys.executable, "-c", holder, str(out)], stdout=subprocess.PIPE, text=True)
     try:

@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from velnet.stats import mae_difference_ci, mae_ratio_ci, r2_ci, sequence_bootstrap
+from velnet.scoring import r2_ci
+from velnet.stats import mae_difference_ci, mae_ratio_ci, sequence_bootstrap
 
 
 def test_interval_brackets_estimate_and_widens_with_correlated_frames():

@@ -24,7 +24,8 @@ COLUMNS = {
 def _argv(root):
     """`velnet run` on the quickstart config shrunk to seconds."""
     sets = ["study.name=tiny", "study.width=32", "study.height=32", "study.n_sequences=4",
-            "study.frames_per_sequence=6", "study.probe_frames=30", "study.blur_probe_frames=60", "study.workers=1", "train.epochs=1",
+            "study.frames_per_sequence=6", "study.probe_frames=30", "study.blur_probe_frames=60", "study.workers=1",
+            "train.epochs=1",
             "model.width=0.0625", "train.batch_size=8", f'study.data_dir="{root}/data"',
             f'study.runs_dir="{root}/runs"', f'study.reports_dir="{root}/reports"']
     return ["run", "experiments/quickstart.toml", "--quiet"] + sum([["--set", s] for s in sets], [])
@@ -103,13 +104,13 @@ def test_models_trained_side_by_side_first(study):
 
 def test_an_experiment_must_list_the_models_it_reads(study, tmp_path):
     from velnet.config import load_experiment
-    from velnet.study import Study
+    from velnet.study.context import Context
 
     argv = _argv(study)
     sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
     cfg = load_experiment("experiments/quickstart.toml",
                           [s for s in sets if not s.startswith("study.runs_dir")] + [f'study.runs_dir="{tmp_path}"'])
-    st = Study(cfg, progress=False)
-    st._running = "exp5"
+    st = Context(cfg, progress=False)
+    st.running = "exp5"
     with pytest.raises(RuntimeError, match="USES_MODELS"):
         st.model("velocity_blurred")

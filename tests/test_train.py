@@ -11,8 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-
 from conftest import TINY_TRAIN
+
 from velnet.checkpoint import load_checkpoint
 from velnet.cli import main
 from velnet.train import shard_indices
@@ -132,7 +132,7 @@ def test_every_precision_layout_and_thread_count_trains_and_predicts(tiny_datase
                                                                      channels_last, threads):
     from velnet.checkpoint import model_from_checkpoint
     from velnet.data import load_split
-    from velnet.train import predict_batches
+    from velnet.inference import predict_batches
 
     name = f"{precision}-{int(channels_last)}-{threads}"
     extra = ["train.epochs=1", "train.max_steps_per_epoch=2", f'train.precision="{precision}"',

@@ -27,6 +27,8 @@ import torch
 
 from data_tools.poses import focal_from_fov_px
 
+from .inference import batched_forward, batches, predict_batches
+
 MC_PASSES = 8
 OOD_COMPONENTS = 32
 OOD_PERCENTILE = 99.0
@@ -53,7 +55,7 @@ def mc_dropout(model, images_u8: torch.Tensor, passes: int = MC_PASSES, seed: in
     drops = [m for m in model.modules() if isinstance(m, torch.nn.Dropout)]
     if any(not any(m is d for d in model.vgg.classifier.modules()) for m in drops):
         raise RuntimeError("mc_dropout expects dropout in the classifier only")
-    trunks = [model._trunk(images_u8[i:i + batch_size].float() / 255.0) for i in range(0, len(images_u8), batch_size)]
+    trunks = [model.trunk(x) for x in batches(images_u8, batch_size)]
     gen_state = torch.get_rng_state()
     torch.manual_seed(seed)
     try:
@@ -61,7 +63,7 @@ def mc_dropout(model, images_u8: torch.Tensor, passes: int = MC_PASSES, seed: in
             m.train()
         runs = []
         for _ in range(passes):
-            out = [model.to_mps(model.vgg.classifier(t).squeeze(1).float()) for t in trunks]
+            out = [model.to_mps(model.head(t).float()) for t in trunks]
             runs.append(torch.cat(out).numpy() if out else np.zeros(0))
     finally:
         for m in drops:
@@ -71,20 +73,20 @@ def mc_dropout(model, images_u8: torch.Tensor, passes: int = MC_PASSES, seed: in
     return r.mean(axis=0), r.std(axis=0)
 
 
+def _block_statistics(model, x: torch.Tensor) -> torch.Tensor:
+    """Channel means and stds (n, 2 * sum of block widths) of each conv block's output."""
+    parts = []
+    for b in model.block_outputs(x):
+        parts += [b.mean(dim=(2, 3)), b.std(dim=(2, 3), correction=0)]
+    return torch.cat(parts, dim=1)
+
+
 @torch.no_grad()
 def ood_features(model, images_u8: torch.Tensor, batch_size: int = 128) -> np.ndarray:
     """Channel mean and std after each conv block's max-pool, (N, 2 * sum of block widths), float64."""
     model.eval()
-    out = []
-    for i in range(0, len(images_u8), batch_size):
-        x = (images_u8[i:i + batch_size].float() / 255.0 - model.pixel_mean) / model.pixel_std
-        parts = []
-        for layer in model.vgg.features:
-            x = layer(x)
-            if isinstance(layer, torch.nn.MaxPool2d):
-                parts += [x.mean(dim=(2, 3)), x.std(dim=(2, 3), correction=0)]
-        out.append(torch.cat(parts, dim=1).double().numpy())
-    return np.concatenate(out) if out else np.zeros((0, 0))
+    y = batched_forward(lambda x: _block_statistics(model, x), images_u8, batch_size)
+    return y.double().numpy() if y is not None else np.zeros((0, 0))
 
 
 def _pca(X: np.ndarray, k: int) -> dict:
@@ -177,8 +179,6 @@ def training_camera(data_path: str | Path, labels) -> dict:
 def fit_calibration(model, val_split, train_split, data_path: str | Path, seed: int = 0) -> dict:
     """Everything `predict` needs to qualify an answer, fitted on the validation split."""
     y = val_split.targets.numpy().astype(np.float64)
-    from .train import predict_batches
-
     pred = predict_batches(model, val_split.images, batch_size=128)
     _, sigma = mc_dropout(model, val_split.images, seed=seed)
     abs_res = np.abs(pred - y)
@@ -208,8 +208,6 @@ def intervals(cal: dict, pred: np.ndarray, sigma: np.ndarray | None, coverage: f
 
 def interval_report(cal: dict, model, split, coverage: float = 0.9, seed: int = 0) -> dict:
     """Empirical coverage and mean width of both interval methods on a labelled split (the test split)."""
-    from .train import predict_batches
-
     y = split.targets.numpy().astype(np.float64)
     pred = predict_batches(model, split.images, batch_size=128)
     _, sigma = mc_dropout(model, split.images, seed=seed)

@@ -28,6 +28,21 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"size must be WxH (e.g. 128x128), got '{text}'") from None
 
 
+def add_render_parser(sub) -> None:
+    """The `velnet render` subcommand."""
+    p = sub.add_parser("render", help="render a dataset folder from a domain preset")
+    p.add_argument("preset", help="blurred, sharp, frame_avg, dusk, drone, places, blur_probe or constrained")
+    p.add_argument("--out", required=True, help="output dataset folder (must not exist or be empty)")
+    p.add_argument("--n-sequences", type=int, dest="n_sequences")
+    p.add_argument("--frames-per-sequence", type=int, dest="frames_per_sequence")
+    p.add_argument("--size", type=_size, help="WxH in pixels")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override any render config key")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_render)
+
+
 def _cmd_render(args) -> int:
     """velnet render PRESET --out DIR ..."""
     from data_tools.config import apply_overrides
@@ -69,6 +84,24 @@ def _train_overrides(args) -> list[str]:
     return sets
 
 
+def add_train_parser(sub) -> None:
+    """The `velnet train` subcommand."""
+    p = sub.add_parser("train", help="train the VGG16 velocity regressor on a dataset folder")
+    p.add_argument("config", nargs="?", help="experiment TOML with [data], [model], [train] sections")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
+    p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/last.pt")
+    p.add_argument("--data", help="dataset folder (data.path)")
+    p.add_argument("--out", help="run folder (train.out_dir/train.name)")
+    p.add_argument("--epochs", type=int)
+    p.add_argument("--batch-size", type=int, dest="batch_size")
+    p.add_argument("--width", type=float, help="VGG width multiplier (1.0 = the study's VGG16)")
+    p.add_argument("--image-size", type=_size, dest="image_size", help="network input WxH")
+    p.add_argument("--precision", choices=["fp32", "bf16"])
+    p.add_argument("--seed", type=int)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_train)
+
+
 def _cmd_train(args) -> int:
     """velnet train [CONFIG] [--set ...] [--resume]"""
     from .config import load_config
@@ -81,12 +114,38 @@ def _cmd_train(args) -> int:
     return 0
 
 
+def add_evaluate_parser(sub) -> None:
+    """The `velnet evaluate` subcommand."""
+    p = sub.add_parser("evaluate", help="metrics of a checkpoint on a dataset split")
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--data", required=True)
+    p.add_argument("--split", default="test")
+    p.add_argument("--out", help="where to write the metrics JSON (default: beside the checkpoint)")
+    p.set_defaults(func=_cmd_evaluate)
+
+
 def _cmd_evaluate(args) -> int:
     """velnet evaluate --checkpoint CKPT --data DIR [--split test]"""
     from .train import evaluate_checkpoint, summary_json
 
     print(summary_json(evaluate_checkpoint(args.checkpoint, args.data, args.split, args.out)))
     return 0
+
+
+def add_predict_parser(sub) -> None:
+    """The `velnet predict` subcommand."""
+    p = sub.add_parser("predict", help="predict the speed (m/s) of images")
+    p.add_argument("images", nargs="+")
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--coverage", type=float, default=0.9, help="coverage of the conformal interval (default 0.9)")
+    p.add_argument("--interval", default="absolute", choices=["absolute", "mc_dropout"],
+                    help="interval width: one calibrated half-width, or scaled by the image's MC-dropout spread")
+    p.add_argument("--exposure-s", type=float, help="exposure of the images (default: EXIF ExposureTime)")
+    p.add_argument("--focal-px", type=float, help="focal length in px of the full image (default: EXIF)")
+    p.add_argument("--fov-deg", type=float, help="horizontal field of view, in place of --focal-px")
+    p.add_argument("--explain", metavar="OUT.png", help="write input-gradient saliency over the input image")
+    p.set_defaults(func=_cmd_predict)
 
 
 def _cmd_predict(args) -> int:
@@ -108,10 +167,19 @@ def _cmd_predict(args) -> int:
     return EXIT_USAGE if any(r.error for r in results) else 0
 
 
+def add_run_parser(sub) -> None:
+    """The `velnet run` subcommand."""
+    p = sub.add_parser("run", help="run an experiment config end to end (render, train, probe, report)")
+    p.add_argument("config", help="experiments/NAME.toml")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_run)
+
+
 def _cmd_run(args) -> int:
     """velnet run EXPERIMENT.toml [--set ...]"""
     from .config import load_experiment
-    from .study import run_study
+    from .study.runner import run_study
 
     cfg = load_experiment(args.config, args.set or [])
     actions, timings = run_study(cfg, progress=not args.quiet)
@@ -122,13 +190,37 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def add_report_parser(sub) -> None:
+    """The `velnet report` subcommand."""
+    p = sub.add_parser("report", help="regenerate reports from finished runs (no training)")
+    p.add_argument("names", nargs="*", help="study names under runs/ (default: quickstart)")
+    p.add_argument("--runs-dir", default="runs")
+    p.add_argument("--reports-dir", help="default: the study's own reports_dir")
+    p.set_defaults(func=_cmd_report)
+
+
 def _cmd_report(args) -> int:
     """velnet report [NAME ...]"""
-    from .report import report
+    from .study.report import report
 
     for p in report(args.names or ["quickstart"], runs_dir=args.runs_dir, reports_dir=args.reports_dir):
         print(p)
     return 0
+
+
+def add_import_parser(sub) -> None:
+    """The `velnet import` subcommand."""
+    p = sub.add_parser("import", help="convert a real dataset on disk to a velnet dataset folder")
+    p.add_argument("kind", choices=["kitti", "vkitti", "places", "folder"])
+    p.add_argument("source", help="the dataset's root folder")
+    p.add_argument("--out", required=True)
+    p.add_argument("--categories", help="kitti: CSV drive,category (Road, Residential, City, Campus, Person)")
+    p.add_argument("--camera", default="image_02", help="kitti: camera folder")
+    p.add_argument("--variation", default="clone", help="vkitti: clone, fog, rain, morning, ...")
+    p.add_argument("--indoor", help="places: CSV scene_class,indoor (0/1)")
+    p.add_argument("--labels", help="folder: CSV with image, speed_mps[, sequence, frame, scene_class]")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_import)
 
 
 def _cmd_import(args) -> int:
@@ -156,20 +248,39 @@ def _cmd_import(args) -> int:
     return 0
 
 
-MIN_BASELINE_PX = 16  # the blur and flow baselines need a few windows of texture
+def add_estimate_blur_parser(sub) -> None:
+    """The `velnet estimate-blur` subcommand."""
+    p = sub.add_parser("estimate-blur", help="classical linear-motion blur angle and length of one image")
+    p.add_argument("image")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_estimate_blur)
+
+
+def _require_size(img, path: str, what: str):
+    """img (H, W, 3), or a one-line error naming path when it is too small for a baseline."""
+    from .baselines import check_image_size
+
+    try:
+        check_image_size(img.shape[1], img.shape[0], what)
+    except ValueError as exc:
+        raise VelnetError(f"{path}: {exc}") from None
+    return img
+
+
+def _baseline_image(path: str, what: str):
+    """An image file as float RGB (H, W, 3) in grey levels 0-255, refused when too small for a baseline."""
+    from .data import load_image
+
+    return _require_size(load_image(path) * 255.0, path, what)
 
 
 def _cmd_estimate_blur(args) -> int:
     """velnet estimate-blur IMAGE [--json]"""
-    from .baselines.blur import estimate_linear_blur
-    from .data import load_image
-
-    img = load_image(args.image) * 255.0
-    if min(img.shape[:2]) < MIN_BASELINE_PX:
-        raise VelnetError(f"{args.image}: {img.shape[1]}x{img.shape[0]} is too small for blur estimation "
-                          f"(at least {MIN_BASELINE_PX}x{MIN_BASELINE_PX})")
     import math
 
+    from .baselines.blur import estimate_linear_blur
+
+    img = _baseline_image(args.image, "blur estimation")
     try:
         est = estimate_linear_blur(img)
     except ValueError as exc:
@@ -182,7 +293,19 @@ def _cmd_estimate_blur(args) -> int:
     return 0
 
 
-def _check_camera(args) -> None:
+def _add_camera_flags(p) -> None:
+    """--camera-height-m, --fov-deg, --focal-px, --pitch-deg (defaults: velnet's render camera)."""
+    from data_tools import camera
+
+    p.add_argument("--camera-height-m", type=float, default=camera.HEIGHT_M, dest="camera_height_m")
+    p.add_argument("--fov-deg", type=float, default=camera.FOV_DEG, dest="fov_deg", help="horizontal field of view")
+    p.add_argument("--focal-px", type=float, dest="focal_px",
+                   help="focal length in px, in place of --fov-deg (KITTI: 721.5 with --camera-height-m 1.65)")
+    p.add_argument("--pitch-deg", type=float, default=camera.PITCH_DEG, dest="pitch_deg",
+                   help="downward camera pitch")
+
+
+def _check_camera_flags(args) -> None:
     """One-line errors for non-finite or unphysical --camera-height-m, --pitch-deg, --fov-deg, --focal-px."""
     import math
 
@@ -196,25 +319,39 @@ def _check_camera(args) -> None:
         raise VelnetError(f"--focal-px must be positive, got {args.focal_px}")
 
 
+def _camera(args, image, exposure_s: float = 0.0, frame_interval_s: float | None = None):
+    """The Camera the (checked) flags describe for an image (H, W, 3)."""
+    from data_tools.camera import FRAME_INTERVAL_S, Camera
+
+    h, w = image.shape[:2]
+    kw = {"height_m": args.camera_height_m, "pitch_deg": args.pitch_deg, "exposure_s": exposure_s,
+          "frame_interval_s": FRAME_INTERVAL_S if frame_interval_s is None else frame_interval_s}
+    cam = Camera(w, h, args.focal_px, **kw) if args.focal_px is not None else Camera.from_fov(w, h, args.fov_deg, **kw)
+    cam.validate()
+    return cam
+
+
+def add_blur_speed_parser(sub) -> None:
+    """The `velnet blur-speed` subcommand."""
+    p = sub.add_parser("blur-speed", help="metric speed from the motion blur of one image's ground plane (no learning)")
+    p.add_argument("image")
+    p.add_argument("--exposure-s", type=float, required=True, dest="exposure_s", help="the image's exposure time")
+    _add_camera_flags(p)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_blur_speed)
+
+
 def _cmd_blur_speed(args) -> int:
     """velnet blur-speed IMAGE --exposure-s T [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--json]"""
     import math
 
-    from data_tools.poses import focal_from_fov_px
-
     from .baselines.ground_blur import ground_blur_speed
-    from .data import load_image
 
     if not math.isfinite(args.exposure_s) or not 0 < args.exposure_s <= 10:
         raise VelnetError(f"--exposure-s must be in (0, 10] seconds, got {args.exposure_s}")
-    _check_camera(args)
-    img = load_image(args.image) * 255.0
-    if min(img.shape[:2]) < MIN_BASELINE_PX:
-        raise VelnetError(f"{args.image}: {img.shape[1]}x{img.shape[0]} is too small for ground blur "
-                          f"(at least {MIN_BASELINE_PX}x{MIN_BASELINE_PX})")
-    w = img.shape[1]
-    f = args.focal_px if args.focal_px is not None else focal_from_fov_px(w, args.fov_deg)
-    r = ground_blur_speed(img, args.exposure_s, args.camera_height_m, f, args.pitch_deg)
+    _check_camera_flags(args)
+    img = _baseline_image(args.image, "ground blur")
+    r = ground_blur_speed(img, _camera(args, img, exposure_s=args.exposure_s))
     out = {"path": args.image, "speed_mps": r.speed_mps, "confidence": r.confidence, "n_pixels": r.n_pixels,
            "reason": r.reason, "method": "single_image_ground_blur"}
     if args.json:
@@ -226,17 +363,21 @@ def _cmd_blur_speed(args) -> int:
     return 0 if r.speed_mps is not None else EXIT_USAGE
 
 
-def _add_camera_flags(p) -> None:
-    """--camera-height-m, --fov-deg, --focal-px, --pitch-deg (defaults: velnet's render camera)."""
-    p.add_argument("--camera-height-m", type=float, default=1.65, dest="camera_height_m")
-    p.add_argument("--fov-deg", type=float, default=80.0, dest="fov_deg", help="horizontal field of view")
-    p.add_argument("--focal-px", type=float, dest="focal_px",
-                   help="focal length in px, in place of --fov-deg (KITTI: 721.5 with --camera-height-m 1.65)")
-    p.add_argument("--pitch-deg", type=float, default=2.0, dest="pitch_deg", help="downward camera pitch")
+def add_flow_speed_parser(sub) -> None:
+    """The `velnet flow-speed` subcommand."""
+    p = sub.add_parser("flow-speed", help="metric speed from two consecutive frames (ground-plane alignment)")
+    p.add_argument("frame1")
+    p.add_argument("frame2")
+    p.add_argument("--dt", type=float, default=0.1, help="seconds between the frames (velnet renders: 0.1)")
+    _add_camera_flags(p)
+    p.add_argument("--reverse", action="store_true",
+                   help="the camera may also move backwards (default: forward only, as a vehicle camera)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_flow_speed)
 
 
 def _cmd_flow_speed(args) -> int:
-    """velnet flow-speed FRAME1 FRAME2 [--dt 0.1] [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--reverse] [--json]"""
+    """velnet flow-speed FRAME1 FRAME2 [--dt 0.1] [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--reverse]"""
     import math
 
     from .baselines.flow import flow_speed_mps
@@ -244,15 +385,12 @@ def _cmd_flow_speed(args) -> int:
 
     if not math.isfinite(args.dt) or args.dt <= 0:
         raise VelnetError(f"--dt must be a positive finite number of seconds, got {args.dt}")
-    _check_camera(args)
+    _check_camera_flags(args)
     a, b = load_image(args.frame1) * 255.0, load_image(args.frame2) * 255.0
     if a.shape != b.shape:
         raise VelnetError(f"frames differ in size: {a.shape[1]}x{a.shape[0]} vs {b.shape[1]}x{b.shape[0]}")
-    if min(a.shape[:2]) < MIN_BASELINE_PX:
-        raise VelnetError(f"{args.frame1}: {a.shape[1]}x{a.shape[0]} is too small for two-frame speed "
-                          f"(at least {MIN_BASELINE_PX}x{MIN_BASELINE_PX})")
-    out = flow_speed_mps(a, b, args.dt, args.camera_height_m, args.fov_deg, args.pitch_deg, args.focal_px,
-                         args.reverse)
+    _require_size(a, args.frame1, "two-frame speed")
+    out = flow_speed_mps(a, b, _camera(args, a, frame_interval_s=args.dt), args.reverse)
     if args.json:
         print(json.dumps(out, allow_nan=False))
     elif out["speed_mps"] is None:
@@ -266,99 +404,9 @@ def build_parser() -> argparse.ArgumentParser:
     """The full argument parser with one subcommand per library entry point."""
     p = _Parser(prog="velnet", description="Ego-velocity from single images: render, train, probe, report.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-
-    r = sub.add_parser("render", help="render a dataset folder from a domain preset")
-    r.add_argument("preset", help="blurred, sharp, frame_avg, dusk, drone, places, blur_probe or constrained")
-    r.add_argument("--out", required=True, help="output dataset folder (must not exist or be empty)")
-    r.add_argument("--n-sequences", type=int, dest="n_sequences")
-    r.add_argument("--frames-per-sequence", type=int, dest="frames_per_sequence")
-    r.add_argument("--size", type=_size, help="WxH in pixels")
-    r.add_argument("--seed", type=int)
-    r.add_argument("--workers", type=int, default=1)
-    r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override any render config key")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
-    r.set_defaults(func=_cmd_render)
-
-    t = sub.add_parser("train", help="train the VGG16 velocity regressor on a dataset folder")
-    t.add_argument("config", nargs="?", help="experiment TOML with [data], [model], [train] sections")
-    t.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
-    t.add_argument("--resume", action="store_true", help="continue from RUN_DIR/last.pt")
-    t.add_argument("--data", help="dataset folder (data.path)")
-    t.add_argument("--out", help="run folder (train.out_dir/train.name)")
-    t.add_argument("--epochs", type=int)
-    t.add_argument("--batch-size", type=int, dest="batch_size")
-    t.add_argument("--width", type=float, help="VGG width multiplier (1.0 = the study's VGG16)")
-    t.add_argument("--image-size", type=_size, dest="image_size", help="network input WxH")
-    t.add_argument("--precision", choices=["fp32", "bf16"])
-    t.add_argument("--seed", type=int)
-    t.add_argument("--quiet", action="store_true")
-    t.set_defaults(func=_cmd_train)
-
-    e = sub.add_parser("evaluate", help="metrics of a checkpoint on a dataset split")
-    e.add_argument("--checkpoint", required=True)
-    e.add_argument("--data", required=True)
-    e.add_argument("--split", default="test")
-    e.add_argument("--out", help="where to write the metrics JSON (default: beside the checkpoint)")
-    e.set_defaults(func=_cmd_evaluate)
-
-    pr = sub.add_parser("predict", help="predict the speed (m/s) of images")
-    pr.add_argument("images", nargs="+")
-    pr.add_argument("--checkpoint", required=True)
-    pr.add_argument("--json", action="store_true")
-    pr.add_argument("--coverage", type=float, default=0.9, help="coverage of the conformal interval (default 0.9)")
-    pr.add_argument("--interval", default="absolute", choices=["absolute", "mc_dropout"],
-                    help="interval width: one calibrated half-width, or scaled by the image's MC-dropout spread")
-    pr.add_argument("--exposure-s", type=float, help="exposure of the images (default: EXIF ExposureTime)")
-    pr.add_argument("--focal-px", type=float, help="focal length in px of the full image (default: EXIF)")
-    pr.add_argument("--fov-deg", type=float, help="horizontal field of view, in place of --focal-px")
-    pr.add_argument("--explain", metavar="OUT.png", help="write input-gradient saliency over the input image")
-    pr.set_defaults(func=_cmd_predict)
-
-    im = sub.add_parser("import", help="convert a real dataset on disk to a velnet dataset folder")
-    im.add_argument("kind", choices=["kitti", "vkitti", "places", "folder"])
-    im.add_argument("source", help="the dataset's root folder")
-    im.add_argument("--out", required=True)
-    im.add_argument("--categories", help="kitti: CSV drive,category (Road, Residential, City, Campus, Person)")
-    im.add_argument("--camera", default="image_02", help="kitti: camera folder")
-    im.add_argument("--variation", default="clone", help="vkitti: clone, fog, rain, morning, ...")
-    im.add_argument("--indoor", help="places: CSV scene_class,indoor (0/1)")
-    im.add_argument("--labels", help="folder: CSV with image, speed_mps[, sequence, frame, scene_class]")
-    im.add_argument("--quiet", action="store_true")
-    im.set_defaults(func=_cmd_import)
-
-    eb = sub.add_parser("estimate-blur", help="classical linear-motion blur angle and length of one image")
-    eb.add_argument("image")
-    eb.add_argument("--json", action="store_true")
-    eb.set_defaults(func=_cmd_estimate_blur)
-
-    fs = sub.add_parser("flow-speed", help="metric speed from two consecutive frames (ground-plane alignment)")
-    fs.add_argument("frame1")
-    fs.add_argument("frame2")
-    fs.add_argument("--dt", type=float, default=0.1, help="seconds between the frames (velnet renders: 0.1)")
-    _add_camera_flags(fs)
-    fs.add_argument("--reverse", action="store_true",
-                    help="the camera may also move backwards (default: forward only, as a vehicle camera)")
-    fs.add_argument("--json", action="store_true")
-    fs.set_defaults(func=_cmd_flow_speed)
-
-    bs = sub.add_parser("blur-speed", help="metric speed from the motion blur of one image's ground plane (no learning)")
-    bs.add_argument("image")
-    bs.add_argument("--exposure-s", type=float, required=True, dest="exposure_s", help="the image's exposure time")
-    _add_camera_flags(bs)
-    bs.add_argument("--json", action="store_true")
-    bs.set_defaults(func=_cmd_blur_speed)
-
-    ru = sub.add_parser("run", help="run an experiment config end to end (render, train, probe, report)")
-    ru.add_argument("config", help="experiments/NAME.toml")
-    ru.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
-    ru.add_argument("--quiet", action="store_true")
-    ru.set_defaults(func=_cmd_run)
-
-    rp = sub.add_parser("report", help="regenerate reports from finished runs (no training)")
-    rp.add_argument("names", nargs="*", help="study names under runs/ (default: quickstart)")
-    rp.add_argument("--runs-dir", default="runs")
-    rp.add_argument("--reports-dir", help="default: the study's own reports_dir")
-    rp.set_defaults(func=_cmd_report)
+    for add in (add_render_parser, add_train_parser, add_evaluate_parser, add_predict_parser, add_import_parser,
+                add_estimate_blur_parser, add_flow_speed_parser, add_blur_speed_parser, add_run_parser, add_report_parser):
+        add(sub)
     return p
 
 

@@ -10,8 +10,6 @@ from dataclasses import dataclass, field
 
 from data_tools.config import ConfigError, apply_overrides, check_name, check_range, from_dict, load_toml, to_dict
 
-from .experiments import EXPERIMENT_NAMES as EXPERIMENTS  # names only; the modules load on use
-
 OPTIMIZERS = ("sgd", "adamw")
 SCHEDULES = ("cosine", "step", "constant")
 PRECISIONS = ("fp32", "bf16")
@@ -139,7 +137,7 @@ class StudyConfig:
     """Scale and places of a study run: which experiments, dataset sizes, where data/runs/reports go."""
 
     name: str = "quickstart"
-    experiments: tuple[str, ...] = EXPERIMENTS
+    experiments: tuple[str, ...] = ()  # names from velnet.experiments; empty: every one
     width: int = 64  # render size = network input size (no resize, so blur keeps its pixel scale)
     height: int = 64
     n_sequences: int = 60
@@ -164,10 +162,7 @@ class StudyConfig:
     datasets: tuple[str, ...] = ()
 
     def validate(self) -> None:
-        """Check the experiment names and sizes."""
-        for e in self.experiments:
-            if e not in EXPERIMENTS:
-                raise ConfigError(f"study.experiments: unknown experiment '{e}' (choose from {', '.join(EXPERIMENTS)})")
+        """Check the sizes (the experiment names are checked against the registry by velnet.study.registry)."""
         if self.n_sequences < 3 or self.frames_per_sequence < 1 or self.probe_frames < 6 or self.blur_probe_frames < 30:
             raise ConfigError("study.n_sequences >= 3, study.frames_per_sequence >= 1, study.probe_frames >= 6, "
                               "study.blur_probe_frames >= 30")

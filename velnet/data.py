@@ -28,14 +28,14 @@ class Split:
 
     images: torch.Tensor
     targets: torch.Tensor
-    labels: "pd.DataFrame"  # noqa: F821 (pandas loads on first use: predict does not need it)
+    labels: pd.DataFrame  # noqa: F821 (pandas loads on first use: predict does not need it)
 
     def __len__(self) -> int:
         """Number of frames."""
         return len(self.targets)
 
 
-def read_labels(root: str | os.PathLike) -> "pd.DataFrame":  # noqa: F821
+def read_labels(root: str | os.PathLike) -> pd.DataFrame:  # noqa: F821
     """labels.csv of a dataset folder, with a clear error for a missing or non-dataset folder."""
     import pandas as pd
 

@@ -63,19 +63,35 @@ class VelocityVGG(nn.Module):
         """Size of the penultimate (fc7) layer: 4096 at width 1."""
         return self.vgg.classifier[3].out_features
 
-    def _trunk(self, x: torch.Tensor) -> torch.Tensor:
-        """Normalise, convolutional blocks, adaptive pool, flatten: (N, C*7*7)."""
-        x = (x - self.pixel_mean) / self.pixel_std
-        x = self.vgg.avgpool(self.vgg.features(x))
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        """RGB (N, 3, H, W) in [0, 1] -> ImageNet-normalised input of the first convolution."""
+        return (x - self.pixel_mean) / self.pixel_std
+
+    def block_outputs(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """The output of each of the five conv blocks (after its max-pool), for x (N, 3, H, W) in [0, 1]."""
+        x, out = self.normalize(x), []
+        for layer in self.vgg.features:
+            x = layer(x)
+            if isinstance(layer, nn.MaxPool2d):
+                out.append(x)
+        return out
+
+    def trunk(self, x: torch.Tensor) -> torch.Tensor:
+        """The convolutional trunk (timm's forward_features): normalise, conv blocks, adaptive pool, flatten: (N, C*7*7)."""
+        x = self.vgg.avgpool(self.vgg.features(self.normalize(x)))
         return torch.flatten(x, 1)
+
+    def head(self, features: torch.Tensor) -> torch.Tensor:
+        """The classifier (fc6, fc7, the one-output layer) on trunk features -> (N,) normalised prediction."""
+        return self.vgg.classifier(features).squeeze(1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(N, 3, H, W) in [0, 1] -> (N,) normalised prediction."""
-        return self.vgg.classifier(self._trunk(x)).squeeze(1)
+        return self.head(self.trunk(x))
 
     def fc7(self, x: torch.Tensor, pre_relu: bool = False) -> torch.Tensor:
         """fc7 features (N, fc7_dim): post-ReLU by default (what the probes use), or pre-ReLU."""
-        h = self._trunk(x)
+        h = self.trunk(x)
         c = self.vgg.classifier
         h = c[3](c[2](c[1](c[0](h))))
         return h if pre_relu else c[4](h)

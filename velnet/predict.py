@@ -151,6 +151,7 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
     """Predict each image's speed with an interval; a bad image gets an error entry, the others are still predicted."""
     from .calibration import METHODS, intervals, mc_dropout, ood_features, ood_scores
     from .data import image_to_input, load_image
+    from .inference import predict_batches
 
     if not 0 < coverage < 1 or not math.isfinite(coverage):
         raise VelnetError(f"--coverage must be in (0, 1), got {coverage}")
@@ -173,7 +174,7 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
         crop, how = centre_crop_to_aspect(arr, W, H)
         x_u8 = (image_to_input(crop, (H, W))[0] * 255.0).round().to(torch.uint8)[None]
         with torch.no_grad():
-            speed = float(model.to_mps(model(x_u8.float() / 255.0))[0])
+            speed = float(predict_batches(model, x_u8)[0])
         pr = Prediction(str(p), speed_mps=speed, preprocess=how)
         if cal is None:
             pr.warnings.append("checkpoint has no calibration (trained by an older velnet): no interval, no OOD score")

@@ -45,13 +45,6 @@ def angle_error_deg(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
     return np.minimum(d, 180 - d)
 
 
-def r2_score(y: np.ndarray, pred: np.ndarray) -> float:
-    """Coefficient of determination (nan for constant targets)."""
-    y, pred = np.asarray(y, float), np.asarray(pred, float)
-    ss = ((y - y.mean()) ** 2).sum()
-    return float(1 - ((y - pred) ** 2).sum() / ss) if ss > 0 else float("nan")
-
-
 def linear_class_probe(X_train, c_train, X_test, c_test, seed: int = 0) -> dict:
     """Accuracy of a linear (logistic) probe of class from features, with chance = majority-class rate."""
     model = make_pipeline(StandardScaler(), LogisticRegression(max_iter=2000, C=0.1, random_state=seed))

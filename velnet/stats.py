@@ -6,7 +6,7 @@ samples: an interval from resampled frames would be far too narrow.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -49,15 +49,3 @@ def mae_difference_ci(y, pred_a, pred_b, sequences, seed: int = 0) -> tuple[floa
     ea = np.abs(np.asarray(pred_a, float) - np.asarray(y, float))
     eb = np.abs(np.asarray(pred_b, float) - np.asarray(y, float))
     return sequence_bootstrap(lambda i: ea[i].mean() - eb[i].mean(), sequences, seed=seed)
-
-
-def r2_ci(y, pred, sequences, seed: int = 0) -> tuple[float, float, float]:
-    """Coefficient of determination with its sequence-bootstrap 95 % interval."""
-    y = np.asarray(y, float)
-    p = np.asarray(pred, float)
-
-    def r2(i):
-        ss = ((y[i] - y[i].mean()) ** 2).sum()
-        return 1 - ((p[i] - y[i]) ** 2).sum() / ss if ss > 0 else float("nan")
-
-    return sequence_bootstrap(r2, sequences, seed=seed)

@@ -7,13 +7,12 @@ Resumable: last.pt after every epoch holds everything needed to continue; with
 
 from __future__ import annotations
 
-import contextlib
 import io
 import json
 import math
 import os
 import time
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,12 +22,14 @@ import torch.distributed as dist
 
 from data_tools.config import atomic_write_json, atomic_write_text
 
+from .calibration import fit_calibration, interval_report
 from .checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
 from .config import Config, config_to_dict
 from .data import Split, load_split, read_labels
 from .errors import VelnetError
+from .inference import autocast, predict_batches, to_unit
 from .model import build_model, euclidean_loss
-
+from .scoring import mean_baseline, regression_metrics
 
 # Checkpoint keys only resuming needs; best.pt leaves them out.
 RESUME_ONLY = ("optimizer", "scheduler", "rng_torch")
@@ -64,20 +65,13 @@ def shard_indices(n: int, epoch: int, seed: int, rank: int, world: int) -> torch
 
 # ---------------------------------------------------------------- pieces
 
-def autocast(precision: str, device: torch.device):
-    """bf16 autocast context for precision 'bf16', a no-op for 'fp32'."""
-    if precision == "bf16":
-        return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
-    return contextlib.nullcontext()
-
-
 def augment(x_u8: torch.Tensor, gen: torch.Generator, data_cfg) -> torch.Tensor:
     """uint8 (N, 3, H, W) -> float [0, 1] with blur-safe augmentation: mirror and photometric jitter only.
 
     Never resizes, crops with rescale, rotates or blurs: each would change blur length or
     direction without changing the label.
     """
-    x = x_u8.float() / 255.0
+    x = to_unit(x_u8)
     n = x.shape[0]
     if data_cfg.hflip:
         flip = torch.rand(n, generator=gen) < 0.5
@@ -117,44 +111,6 @@ def make_scheduler(opt, tcfg, steps_per_epoch: int):
         return 1.0
 
     return torch.optim.lr_scheduler.LambdaLR(opt, factor)
-
-
-def regression_metrics(y: np.ndarray, pred: np.ndarray) -> dict:
-    """MAE, RMSE (m/s), R^2 and n of predictions against ground truth."""
-    y = np.asarray(y, dtype=np.float64)
-    pred = np.asarray(pred, dtype=np.float64)
-    err = pred - y
-    ss_tot = float(((y - y.mean()) ** 2).sum()) if len(y) else 0.0
-    r2 = 1 - float((err ** 2).sum()) / ss_tot if ss_tot > 0 else float("nan")
-    return {"mae_mps": float(np.abs(err).mean()) if len(y) else float("nan"),
-            "rmse_mps": float(np.sqrt((err ** 2).mean())) if len(y) else float("nan"), "r2": r2, "n": int(len(y))}
-
-
-def predict_batches(model, images_u8: torch.Tensor, batch_size: int = 64, precision: str = "fp32",
-                    channels_last: bool = False, device: torch.device = torch.device("cpu")) -> np.ndarray:
-    """Predictions in m/s (N,) for uint8 images (N, 3, H, W).
-
-    benchmarks.train: bf16 with channels_last infers 3.2x (64 px, width 0.25) to 5.1x (224 px, width 1)
-    faster than fp32 here; evaluation and the study use it.
-    """
-    model.eval()
-    if channels_last:  # outside inference mode: the converted weights must stay usable by autograd
-        model.to(memory_format=torch.channels_last)
-    out = []
-    with torch.inference_mode():
-        _predict_loop(model, images_u8, batch_size, precision, channels_last, device, out)
-    return torch.cat(out).numpy() if out else np.zeros(0)
-
-
-def _predict_loop(model, images_u8, batch_size, precision, channels_last, device, out) -> None:
-    """predict_batches' forward passes, appending (n,) m/s tensors to `out`."""
-    for i in range(0, len(images_u8), batch_size):
-        x = images_u8[i:i + batch_size].to(device).float() / 255.0
-        if channels_last:
-            x = x.contiguous(memory_format=torch.channels_last)
-        with autocast(precision, device):
-            y = model(x)
-        out.append(model.to_mps(y.float()).cpu())
 
 
 def train_one_epoch(model, opt, sched, split: Split, cfg: Config, epoch: int, rank: int, world: int,
@@ -228,13 +184,9 @@ def _configure_torch(tcfg) -> None:
         torch.backends.cudnn.benchmark = False
 
 
-def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
-    """Train on cfg.data.path, write runs/<name>/ (config, metrics, last/best checkpoints, predictions, summary)."""
-    rank, world, device = setup_distributed()
-    tcfg, dcfg = cfg.train, cfg.data
-    _configure_torch(tcfg)
-    out = run_dir(cfg)
-    size_hw = (dcfg.image_height, dcfg.image_width)
+def check_dataset(cfg: Config) -> None:
+    """Refuse a dataset whose target column is missing or not finite, or that lacks a split."""
+    dcfg = cfg.data
     labels = read_labels(dcfg.path)
     if dcfg.target not in labels.columns:
         raise VelnetError(f"data.target: {dcfg.path}/labels.csv has no column '{dcfg.target}'")
@@ -243,14 +195,26 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
     for s in ("train", "val", "test"):
         if not (labels.split == s).any():
             raise VelnetError(f"{dcfg.path}: no '{s}' sequences; render more sequences (at least 3)")
-    if rank == 0:
-        if out.exists() and (out / "last.pt").exists() and not resume:
-            raise VelnetError(f"{out} already holds a run; use --resume to continue it or pick another train.name")
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "config.json", config_to_dict(cfg))
-    train_split = load_split(dcfg.path, "train", size_hw, dcfg.target, progress=progress and rank == 0)
-    val_split = load_split(dcfg.path, "val", size_hw, dcfg.target)
 
+
+@dataclass
+class TrainState:
+    """Everything an epoch changes and last.pt keeps: model, optimiser, schedule, progress so far."""
+
+    model: torch.nn.Module
+    opt: torch.optim.Optimizer
+    sched: torch.optim.lr_scheduler.LRScheduler
+    steps_per_epoch: int
+    epoch: int = 0
+    step: int = 0
+    best_val_mae_mps: float = float("inf")
+    history: list = field(default_factory=list)
+
+
+def init_or_resume(cfg: Config, out: Path, train_split: Split, world: int, device: torch.device,
+                   resume: bool) -> TrainState:
+    """A fresh model (seeded, targets normalised on the training split), or the state in out/last.pt."""
+    tcfg = cfg.train
     torch.manual_seed(tcfg.seed)
     model = build_model(cfg.model)
     if tcfg.normalize_targets:
@@ -265,7 +229,7 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
     if tcfg.max_steps_per_epoch:
         steps_per_epoch = min(steps_per_epoch, tcfg.max_steps_per_epoch)
     sched = make_scheduler(opt, tcfg, max(1, steps_per_epoch))
-    start_epoch, best, history, step = 0, float("inf"), [], 0
+    state = TrainState(model, opt, sched, steps_per_epoch)
     if resume and (out / "last.pt").exists():
         ckpt = load_checkpoint(out / "last.pt")
         if ckpt["config"] != config_to_dict(cfg):
@@ -273,42 +237,63 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
         model.load_state_dict(ckpt["model"])
         opt.load_state_dict(ckpt["optimizer"])
         sched.load_state_dict(ckpt["scheduler"])
-        start_epoch, best, step = ckpt["epoch"], ckpt["best_val_mae_mps"], ckpt["step"]
-        history = list(ckpt["history"])
+        state.epoch, state.best_val_mae_mps, state.step = ckpt["epoch"], ckpt["best_val_mae_mps"], ckpt["step"]
+        state.history = list(ckpt["history"])
         torch.set_rng_state(ckpt["rng_torch"])
-    ddp = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
-    if tcfg.compile:
-        ddp = torch.compile(ddp)
-    raw = model
+    return state
 
-    for epoch in range(start_epoch, tcfg.epochs):
+
+def save_epoch(out: Path, cfg: Config, state: TrainState, val_mae_mps: float) -> None:
+    """last.pt (and best.pt when validation improved) and metrics.csv after an epoch, each written atomically."""
+    payload = {"model": state.model.state_dict(), "optimizer": state.opt.state_dict(),
+               "scheduler": state.sched.state_dict(), "epoch": state.epoch, "step": state.step,
+               "config": config_to_dict(cfg), "model_config": config_to_dict(cfg.model), "history": state.history,
+               "rng_torch": torch.get_rng_state(), "best_val_mae_mps": state.best_val_mae_mps}
+    if val_mae_mps < state.best_val_mae_mps:
+        state.best_val_mae_mps = payload["best_val_mae_mps"] = val_mae_mps
+        # best.pt is for use, not for resuming: no optimizer, scheduler or RNG state (last.pt has them).
+        save_checkpoint(out / "best.pt", {k: v for k, v in payload.items() if k not in RESUME_ONLY})
+    save_checkpoint(out / "last.pt", payload)
+    _write_metrics_csv(out / "metrics.csv", state.history)
+
+
+def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
+    """Train on cfg.data.path, write runs/<name>/ (config, metrics, last/best checkpoints, predictions, summary)."""
+    rank, world, device = setup_distributed()
+    tcfg, dcfg = cfg.train, cfg.data
+    _configure_torch(tcfg)
+    out = run_dir(cfg)
+    size_hw = (dcfg.image_height, dcfg.image_width)
+    check_dataset(cfg)
+    if rank == 0:
+        if out.exists() and (out / "last.pt").exists() and not resume:
+            raise VelnetError(f"{out} already holds a run; use --resume to continue it or pick another train.name")
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "config.json", config_to_dict(cfg))
+    train_split = load_split(dcfg.path, "train", size_hw, dcfg.target, progress=progress and rank == 0)
+    val_split = load_split(dcfg.path, "val", size_hw, dcfg.target)
+    state = init_or_resume(cfg, out, train_split, world, device, resume)
+    net = torch.nn.parallel.DistributedDataParallel(state.model) if world > 1 else state.model
+    if tcfg.compile:
+        net = torch.compile(net)
+    for epoch in range(state.epoch, tcfg.epochs):
         t0 = time.time()
-        loss = train_one_epoch(ddp, opt, sched, train_split, cfg, epoch, rank, world, device, progress)
-        step += steps_per_epoch
+        loss = train_one_epoch(net, state.opt, state.sched, train_split, cfg, epoch, rank, world, device, progress)
+        state.epoch, state.step = epoch + 1, state.step + state.steps_per_epoch
         if rank == 0:
-            metrics, _ = evaluate(raw, val_split, cfg, device)
+            metrics, _ = evaluate(state.model, val_split, cfg, device)
             row = {"epoch": epoch + 1, "train_loss": loss, "val_mae_mps": metrics["mae_mps"],
-                   "val_rmse_mps": metrics["rmse_mps"], "lr": opt.param_groups[0]["lr"],
+                   "val_rmse_mps": metrics["rmse_mps"], "lr": state.opt.param_groups[0]["lr"],
                    "epoch_time_s": time.time() - t0}
-            history.append(row)
-            payload = {"model": raw.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-                       "epoch": epoch + 1, "step": step, "config": config_to_dict(cfg),
-                       "model_config": config_to_dict(cfg.model), "history": history,
-                       "rng_torch": torch.get_rng_state(), "best_val_mae_mps": best}
-            if metrics["mae_mps"] < best:
-                best = metrics["mae_mps"]
-                payload["best_val_mae_mps"] = best
-                # best.pt is for use, not for resuming: no optimizer, scheduler or RNG state (last.pt has them).
-                save_checkpoint(out / "best.pt", {k: v for k, v in payload.items() if k not in RESUME_ONLY})
-            save_checkpoint(out / "last.pt", payload)
-            _write_metrics_csv(out / "metrics.csv", history)
+            state.history.append(row)
+            save_epoch(out, cfg, state, metrics["mae_mps"])
             if progress:
                 print(f"epoch {epoch + 1}/{tcfg.epochs}  train_loss {loss:.4f}  val_mae {metrics['mae_mps']:.3f} m/s"
                       f"  ({row['epoch_time_s']:.0f} s)", flush=True)
         if world > 1:
             dist.barrier()
     if world > 1:
-        _write_shard_record(out, raw, rank, world, len(train_split), tcfg.seed)
+        _write_shard_record(out, state.model, rank, world, len(train_split), tcfg.seed)
         dist.barrier()
     summary = {}
     if rank == 0:
@@ -329,8 +314,6 @@ def _write_shard_record(out: Path, model, rank: int, world: int, n: int, seed: i
 
 def calibrate_checkpoint(path: Path, ckpt: dict, model, train_split: Split, val_split: Split, cfg: Config) -> dict:
     """Fit the conformal intervals, OOD score and camera on the validation split; store them in checkpoint `ckpt`."""
-    from .calibration import fit_calibration
-
     cal = fit_calibration(model, val_split, train_split, cfg.data.path, seed=cfg.train.seed)
     payload = {k: v for k, v in ckpt.items() if k not in ("format", "versions")}
     save_checkpoint(path, {**payload, "calibration": cal})
@@ -339,8 +322,6 @@ def calibrate_checkpoint(path: Path, ckpt: dict, model, train_split: Split, val_
 
 def _final_test(cfg: Config, out: Path, train_split: Split, val_split: Split, device) -> dict:
     """Calibrate and test the best checkpoint: predictions.csv and summary.json (baseline, interval coverage)."""
-    from .calibration import interval_report
-
     size_hw = (cfg.data.image_height, cfg.data.image_width)
     test_split = load_split(cfg.data.path, "test", size_hw, cfg.data.target)
     model, _, ckpt = model_from_checkpoint(out / "best.pt", return_checkpoint=True)
@@ -348,7 +329,7 @@ def _final_test(cfg: Config, out: Path, train_split: Split, val_split: Split, de
     model.to(device)
     metrics, pred = evaluate(model, test_split, cfg, device)
     mean = float(train_split.targets.mean())
-    baseline = regression_metrics(test_split.targets.numpy(), np.full(len(test_split), mean))
+    baseline = regression_metrics(test_split.targets.numpy(), mean_baseline(mean, len(test_split)))
     df = test_split.labels
     preds = pd.DataFrame({"image": df.image, "sequence": df.sequence, "frame": df.frame,
                           "speed_mps": test_split.targets.numpy(), "pred_mps": pred})

@@ -11,7 +11,15 @@ from pathlib import Path
 from PIL import Image
 
 from ..config import ConfigError
-from ..render import LABEL_COLUMNS, PARTIAL_MARKER, check_output_dir, finish_dataset, open_partial, output_lock, split_sequences
+from ..dataset import (
+    LABEL_COLUMNS,
+    PARTIAL_MARKER,
+    check_output_dir,
+    finish_dataset,
+    open_partial,
+    output_lock,
+    split_sequences,
+)
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -48,7 +56,7 @@ def _write_locked(out: Path, rows: list[dict], sources: list[Path], source: str,
         print(f"velnet: warning: {warnings[-1]}", file=sys.stderr)
     sizes = set()
     try:
-        for k, (row, src) in enumerate(tqdm(list(zip(rows, sources)), desc=f"import {source}", disable=not progress)):
+        for row, src in tqdm(list(zip(rows, sources)), desc=f"import {source}", disable=not progress):
             name = f"images/{int(row['sequence']):04d}_{int(row['frame']):06d}.png"
             dst = partial / name
             if dst.exists():

@@ -64,7 +64,7 @@ def _scenes(root: Path, variation: str) -> list[tuple[str, Path, callable, bool]
             scene = f.stem[: -len(variation) - 1]
             if rgb_dir is None:
                 raise DatasetError(f"{root}: no *_rgb folder beside {ext_dir.name}")
-            found.append((scene, f, lambda fr, s=scene: rgb_dir / s / variation / f"{fr:05d}.png", False))
+            found.append((scene, f, lambda fr, s=scene, d=rgb_dir: d / s / variation / f"{fr:05d}.png", False))
     for f in sorted(root.glob(f"Scene*/{variation}/extrinsic.txt")):
         base = f.parent / "frames" / "rgb" / "Camera_0"
         found.append((f.parent.parent.name, f, lambda fr, b=base: b / f"rgb_{fr:05d}.jpg", True))

@@ -1,13 +1,17 @@
-"""The non-CNN baselines run over dataset splits, for the Experiment 1 and 4 tables."""
+"""The non-CNN baselines run over dataset splits, for the Experiment 1 and 4 tables.
+
+Each takes the camera the split was taken with (at the split's image size): focal length, mount,
+frame interval; the exposure comes from each frame's label.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from data_tools.poses import focal_from_fov_px
+from data_tools.camera import Camera
 
 from ..data import Split
-from .blur import estimate_linear_blur, fit_depth_constant
+from .blur import estimate_linear_blur, fit_depth_constant, physics_speed_mps
 from .per_frame import blur_speed_mps, map_frames, pair_speed_mps
 
 
@@ -30,42 +34,40 @@ def blur_lengths_px(split: Split) -> np.ndarray:
     return out
 
 
-def blur_physics_predictions(train: Split, test: Split, fov_deg: float = 80.0) -> tuple[np.ndarray, float]:
+def _split_camera(split: Split, camera: Camera) -> Camera:
+    """The camera at the split's image size."""
+    return camera.at_size(split.images.shape[-1], split.images.shape[-2])
+
+
+def blur_physics_predictions(train: Split, test: Split, camera: Camera) -> tuple[np.ndarray, float]:
     """Physics speed from blur length, speed = L * depth / (f * exposure), depth fitted on the training frames."""
-    f = focal_from_fov_px(train.images.shape[-1], fov_deg)
-    tr_len = blur_lengths_px(train)
-    depth = fit_depth_constant(tr_len, train.targets.numpy(), f, train.labels.exposure_s.to_numpy(float))
-    te_len = blur_lengths_px(test)
-    exp = test.labels.exposure_s.to_numpy(float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        pred = np.where(exp > 0, te_len * depth / (f * exp), np.nan)
-    return pred, depth
+    f = _split_camera(train, camera).focal_px
+    depth = fit_depth_constant(blur_lengths_px(train), train.targets.numpy(), f,
+                               train.labels.exposure_s.to_numpy(float))
+    return physics_speed_mps(blur_lengths_px(test), depth, f, test.labels.exposure_s.to_numpy(float)), depth
 
 
-def flow_predictions(test: Split, dt_s: float = 0.1, camera_height_m: float = 1.65, fov_deg: float = 80.0,
-                     pitch_deg: float = 2.0, workers: int = 1) -> np.ndarray:
+def flow_predictions(test: Split, camera: Camera, workers: int = 1) -> np.ndarray:
     """Two-frame ground-plane speed for every frame whose successor is in the split.
 
     NaN for the last frame of a sequence and for pairs the method reports as unmeasurable.
     """
-    f = focal_from_fov_px(test.images.shape[-1], fov_deg)
+    cam = _split_camera(test, camera)
     lab = test.labels.reset_index(drop=True)
     index = {(s, fr): i for i, (s, fr) in enumerate(zip(lab.sequence, lab.frame))}
     out = np.full(len(lab), np.nan)
     pairs = [(i, index[(s, fr + 1)]) for i, (s, fr) in enumerate(zip(lab.sequence, lab.frame))
              if (s, fr + 1) in index]
-    tasks = [(test.images[i].permute(1, 2, 0).numpy(), test.images[j].permute(1, 2, 0).numpy(), dt_s,
-              camera_height_m, f, pitch_deg) for i, j in pairs]
+    tasks = [(test.images[i].permute(1, 2, 0).numpy(), test.images[j].permute(1, 2, 0).numpy(), cam)
+             for i, j in pairs]
     for (i, _), v in zip(pairs, map_frames(pair_speed_mps, tasks, workers)):
         out[i] = v
     return out
 
 
-def ground_blur_predictions(test: Split, camera_height_m: float = 1.65, fov_deg: float = 80.0,
-                            pitch_deg: float = 2.0, workers: int = 1) -> np.ndarray:
+def ground_blur_predictions(test: Split, camera: Camera, workers: int = 1) -> np.ndarray:
     """Single-image speed (m/s) of every frame from the radial blur of its ground plane; NaN where unmeasurable."""
-    f = focal_from_fov_px(test.images.shape[-1], fov_deg)
+    cam = _split_camera(test, camera)
     exposure = test.labels.exposure_s.to_numpy(float)
-    tasks = [(test.images[i].permute(1, 2, 0).numpy(), float(exposure[i]), camera_height_m, f, pitch_deg)
-             for i in range(len(test))]
+    tasks = [(test.images[i].permute(1, 2, 0).numpy(), cam.with_exposure(exposure[i])) for i in range(len(test))]
     return np.asarray(map_frames(blur_speed_mps, tasks, workers), dtype=np.float64).reshape(len(test))

@@ -17,6 +17,8 @@ from scipy import ndimage
 
 from data_tools.metrics import to_gray_255
 
+from . import check_image_size
+
 
 @dataclass
 class BlurEstimate:
@@ -42,8 +44,7 @@ def estimate_linear_blur(image: np.ndarray, min_length_px: float = 3.0, max_leng
     """Angle and length of a uniform linear motion blur in an (H, W[, C]) image."""
     gray = to_gray_255(image)
     h, w = gray.shape
-    if min(h, w) < 16:
-        raise ValueError(f"image {w}x{h} is too small for blur estimation (at least 16x16)")
+    check_image_size(w, h, "blur estimation")
     if not np.isfinite(gray).all() or gray.std() < 0.5:
         raise ValueError("no blur can be estimated: the image is flat (no texture for a spectrum to read)")
     n = min(h, w)
@@ -79,11 +80,12 @@ def estimate_linear_blur(image: np.ndarray, min_length_px: float = 3.0, max_leng
     return BlurEstimate(angle_deg=float(angles[i]), length_px=float(r), confidence=float(-prof[j]))
 
 
-def physics_speed_mps(length_px: float, depth_m: float, focal_px: float, exposure_s: float) -> float:
-    """speed = blur length x depth / (focal length x exposure): blur is image motion during the exposure."""
-    if exposure_s <= 0:
-        return float("nan")
-    return float(length_px * depth_m / (focal_px * exposure_s))
+def physics_speed_mps(length_px, depth_m: float, focal_px: float, exposure_s):
+    """speed = blur length x depth / (focal length x exposure), NaN without exposure; scalars or arrays (N,)."""
+    length, exposure = np.asarray(length_px, np.float64), np.asarray(exposure_s, np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = np.where(exposure > 0, length * depth_m / (focal_px * exposure), np.nan)
+    return float(v) if v.ndim == 0 else v
 
 
 def fit_depth_constant(lengths_px: np.ndarray, speeds_mps: np.ndarray, focal_px: float,

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from data_tools.camera import Camera
 from data_tools.metrics import to_gray_255
-from data_tools.poses import focal_from_fov_px
 
 
 @dataclass
@@ -81,8 +81,7 @@ def ego_flow(em: EgoMotion, shape_hw: tuple[int, int]) -> np.ndarray:
     return np.stack([em.tx - em.rotation * y + em.scale * x, em.ty + em.rotation * x + em.scale * y], axis=-1)
 
 
-def ground_plane_speed_mps(flow: np.ndarray, dt_s: float, camera_height_m: float, fov_deg: float,
-                           pitch_deg: float = 0.0, band: tuple[float, float] = (0.05, 0.3)) -> float:
+def ground_plane_speed_mps(flow: np.ndarray, camera: Camera, band: tuple[float, float] = (0.05, 0.3)) -> float:
     """Forward speed (m/s) from the vertical flow of ground pixels in the central lower image.
 
     Uses rows between `band` fractions of the distance from the horizon to the bottom edge and
@@ -90,7 +89,8 @@ def ground_plane_speed_mps(flow: np.ndarray, dt_s: float, camera_height_m: float
     to the odd object standing on the ground.
     """
     h, w, _ = flow.shape
-    f = focal_from_fov_px(w, fov_deg)
+    camera = camera.at_size(w, h)
+    f, pitch_deg, camera_height_m, dt_s = camera.focal_px, camera.pitch_deg, camera.height_m, camera.frame_interval_s
     horizon = h / 2 - f * math.tan(math.radians(pitch_deg))
     r0 = int(horizon + band[0] * (h - horizon))
     r1 = int(horizon + band[1] * (h - horizon))
@@ -108,20 +108,15 @@ def ground_plane_speed_mps(flow: np.ndarray, dt_s: float, camera_height_m: float
     return float(np.median(vals) / dt_s)
 
 
-def flow_speed_mps(frame1: np.ndarray, frame2: np.ndarray, dt_s: float = 0.1, camera_height_m: float = 1.65,
-                   fov_deg: float = 80.0, pitch_deg: float = 2.0, focal_px: float | None = None,
-                   reverse: bool = False) -> dict:
+def flow_speed_mps(frame1: np.ndarray, frame2: np.ndarray, camera: Camera, reverse: bool = False) -> dict:
     """Metric speed (m/s) between two frames by direct ground-plane alignment, plus the DIS ego-motion fit.
 
     `speed_mps` is None with a `reason` when the pair cannot be measured (no ground texture, no
-    ground in view, no clear alignment); defaults are velnet's render camera, moving forward
-    (`reverse` also searches backward travel).
+    ground in view, no clear alignment); the camera moves forward (`reverse` also searches backward travel).
     """
     from .ground_vo import ground_plane_motion
 
-    w = np.shape(frame1)[1]
-    f = focal_px if focal_px is not None else focal_from_fov_px(w, fov_deg)
-    gm = ground_plane_motion(frame1, frame2, dt_s, camera_height_m, f, pitch_deg, reverse)
+    gm = ground_plane_motion(frame1, frame2, camera, reverse)
     em = fit_ego_motion(dense_flow(frame1, frame2))
     return {"speed_mps": gm.speed_mps, "confidence": gm.confidence, "reason": gm.reason,
             "forward_m": gm.forward_m, "lateral_m": gm.lateral_m, "yaw_rad": gm.yaw_rad,

@@ -30,8 +30,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from data_tools.camera import Camera
 from data_tools.metrics import to_gray_255
-from .ground_vo import camera_matrix, ground_homography, ground_normal
+
+from . import check_image_size
+from .ground_vo import ground_homography, ground_normal
 
 MAX_SPEED_MPS = 40.0
 SPEED_STEP_MPS = 0.25
@@ -59,10 +62,10 @@ class GroundBlur:
     reason: str | None = None
 
 
-def blur_paths(width: int, height: int, focal_px: float, camera_height_m: float, pitch_deg: float,
-               xs: np.ndarray, ys: np.ndarray, travel_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def blur_paths(camera: Camera, xs: np.ndarray, ys: np.ndarray, travel_m: float) -> tuple[np.ndarray, np.ndarray,
+                                                                                       np.ndarray]:
     """Exposure blur path of ground pixels (pixel-centre coords, (N,)) for a forward travel (m): centre, unit u, length px."""
-    K = camera_matrix(width, height, focal_px)
+    K, pitch_deg, camera_height_m = camera.matrix(), camera.pitch_deg, camera.height_m
     n = ground_normal(pitch_deg)
     p = np.stack([xs, ys, np.ones_like(xs)])
     ends = []
@@ -82,15 +85,16 @@ def _diff(gray: np.ndarray, cx: np.ndarray, cy: np.ndarray, u: np.ndarray) -> np
     return a - b
 
 
-def ground_blur_speed(image: np.ndarray, exposure_s: float, camera_height_m: float, focal_px: float,
-                      pitch_deg: float) -> GroundBlur:
-    """Ego-speed (m/s) of one (H, W[, C]) image from the radial box blur of its ground plane."""
+def ground_blur_speed(image: np.ndarray, camera: Camera) -> GroundBlur:
+    """Ego-speed (m/s) of one (H, W[, C]) image taken by `camera` from the radial box blur of its ground plane."""
+    exposure_s = camera.exposure_s
     if not (math.isfinite(exposure_s) and exposure_s > 0):
         return GroundBlur(None, 0.0, 0.0, 0, "no exposure: a zero-length shutter carries no blur")
     gray = to_gray_255(image)
     h, w = gray.shape
-    if min(h, w) < 16:
-        raise ValueError(f"image {w}x{h} is too small for ground blur estimation (at least 16x16)")
+    check_image_size(w, h, "ground blur estimation")
+    camera = camera.at_size(w, h)
+    focal_px, pitch_deg = camera.focal_px, camera.pitch_deg
     # Ground pixels: rows below the horizon (focal * tan(pitch) above the centre), two rows of margin.
     horizon = h / 2 - focal_px * math.tan(math.radians(pitch_deg))
     yy, xx = np.mgrid[0:h, 0:w] + 0.5
@@ -104,7 +108,7 @@ def ground_blur_speed(image: np.ndarray, exposure_s: float, camera_height_m: flo
     best = (0.0, 0.0, 0, None)  # (z, rho, n, speed)
     max_len = MAX_BLUR_FRAC * h
     for v in np.arange(SPEED_STEP_MPS, MAX_SPEED_MPS + 1e-9, SPEED_STEP_MPS):
-        c, u, length = blur_paths(w, h, focal_px, camera_height_m, pitch_deg, xs, ys, v * exposure_s)
+        c, u, length = blur_paths(camera, xs, ys, v * exposure_s)
         keep = (length >= MIN_BLUR_PX) & (length <= max_len)
         u_k, length_k, c_k = u[:, keep], length[keep], c[:, keep]
         # The same lag across the blur (u rotated by 90 degrees) is the image's own texture, which cancels.

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from data_tools.camera import Camera
 from data_tools.metrics import to_gray_255
 
 MAX_SPEED_MPS = 40.0
@@ -43,11 +44,6 @@ class GroundMotion:
     confidence: float
     n_ground_px: int
     reason: str | None = None
-
-
-def camera_matrix(width: int, height: int, focal_px: float) -> np.ndarray:
-    """Pinhole K with the principal point at the image centre (pixel centres at +0.5)."""
-    return np.array([[focal_px, 0, width / 2], [0, focal_px, height / 2], [0, 0, 1.0]])
 
 
 def ground_normal(pitch_deg: float) -> np.ndarray:
@@ -90,7 +86,7 @@ class GroundAligner:
             raise ValueError(f"frames differ in size: {g1.shape[::-1]} vs {g2.shape[::-1]}")
         h, w = g1.shape
         self.g1, self.g2, self.dt_s, self.h_m, self.pitch = g1, g2, dt_s, camera_height_m, pitch_deg
-        self.K = camera_matrix(w, h, focal_px)
+        self.K = Camera(w, h, focal_px).matrix()
         self.n = ground_normal(pitch_deg)
         ys, xs = np.mgrid[0:h, 0:w].astype(np.float64) + 0.5
         rays = np.stack([(xs - w / 2) / focal_px, (ys - h / 2) / focal_px, np.ones_like(xs)], axis=-1)
@@ -131,9 +127,8 @@ class GroundAligner:
         return float(e[: max(1, int(TRIM * k))].mean()), k / (2 * self.n_ground)
 
 
-def ground_plane_motion(frame1, frame2, dt_s: float = 0.1, camera_height_m: float = 1.65, focal_px: float = 38.1,
-                        pitch_deg: float = 2.0, reverse: bool = False) -> GroundMotion:
-    """Metric ego-motion between two frames from the ground plane, or the reason it cannot be measured.
+def ground_plane_motion(frame1, frame2, camera: Camera, reverse: bool = False) -> GroundMotion:
+    """Metric ego-motion between two frames of `camera` (frame_interval_s apart) from the ground plane, or why not.
 
     A vehicle camera moves forward, and the search covers 0 to MAX_SPEED_MPS forward only: at 20-30 m/s a
     backward move can fit slightly better than the true forward travel D (in the failing pairs the two
@@ -141,7 +136,10 @@ def ground_plane_motion(frame1, frame2, dt_s: float = 0.1, camera_height_m: floa
     (benchmarks.ego_speed, 64 px: 90th-percentile error 50 % both ways, 6 % forward only).
     `reverse=True` searches backwards too.
     """
-    al = GroundAligner(frame1, frame2, dt_s, camera_height_m, focal_px, pitch_deg)
+    h, w = np.shape(frame1)[:2]
+    camera = camera.at_size(w, h)
+    dt_s = camera.frame_interval_s
+    al = GroundAligner(frame1, frame2, dt_s, camera.height_m, camera.focal_px, camera.pitch_deg)
     if al.n_ground < MIN_GROUND_PX:
         return GroundMotion(None, 0, 0, 0, 0.0, al.n_ground, "too little ground in view")
     if al.texture < MIN_TEXTURE:

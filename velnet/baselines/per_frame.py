@@ -10,23 +10,23 @@ import multiprocessing as mp
 
 import numpy as np
 
+from data_tools.camera import Camera
 from data_tools.render import one_thread_worker
 
 from .ground_blur import ground_blur_speed
 from .ground_vo import ground_plane_motion
 
 
-def pair_speed_mps(a: np.ndarray, b: np.ndarray, dt_s: float, camera_height_m: float, f: float,
-                   pitch_deg: float) -> float:
+def pair_speed_mps(a: np.ndarray, b: np.ndarray, camera: Camera) -> float:
     """Ground-plane speed (m/s) of one frame pair (H, W, 3) uint8; NaN when unmeasurable."""
     # The speed alone: flow_speed_mps would also run DIS flow and the ego-motion fit, unused here.
-    v = ground_plane_motion(a, b, dt_s, camera_height_m, f, pitch_deg).speed_mps
+    v = ground_plane_motion(a, b, camera).speed_mps
     return np.nan if v is None else v
 
 
-def blur_speed_mps(img: np.ndarray, exposure_s: float, camera_height_m: float, f: float, pitch_deg: float) -> float:
-    """One-image ground-blur speed (m/s) of a frame (H, W, 3) uint8; NaN when unmeasurable."""
-    r = ground_blur_speed(img, exposure_s, camera_height_m, f, pitch_deg)
+def blur_speed_mps(img: np.ndarray, camera: Camera) -> float:
+    """One-image ground-blur speed (m/s) of a frame (H, W, 3) uint8 taken by `camera`; NaN when unmeasurable."""
+    r = ground_blur_speed(img, camera)
     return np.nan if r.speed_mps is None else r.speed_mps
 
 

@@ -8,8 +8,9 @@ import numpy as np
 import pandas as pd
 
 from ..probes import REGRESSORS, fit_predict
-from ..report import _csv, _plt, _savefig, md_table
-from ..train import regression_metrics
+from ..scoring import mean_baseline, regression_metrics
+from ..tables import md_table, pyplot, savefig, write_csv
+from .context import StudyContext
 
 NAME = "exp1"
 TITLE = "Experiment 1: velocity regression"
@@ -17,35 +18,33 @@ TITLE = "Experiment 1: velocity regression"
 USES_MODELS = ("velocity_blurred", "velocity_blurred_c0", "othertask_depth")
 
 
-def run(study) -> dict:
+def run(study: StudyContext) -> dict:
     """Velocity regression on blurred, against the mean and other-task fc7 baselines."""
     rows, seq = [], {}
     for tag in ("velocity_blurred", "velocity_blurred_c0"):
-        domain = study.models[tag][0]
+        domain = study.domain_of(tag)
         s, pred = study.predict(tag, domain)
         rows.append({"model": tag, "test_domain": domain, **regression_metrics(s.targets.numpy(), pred)})
-        train_mean = float(study.split(domain, "train").targets.mean())
         rows.append({"model": f"mean_baseline({domain})", "test_domain": domain,
-                     **regression_metrics(s.targets.numpy(), np.full(len(s), train_mean))})
+                     **regression_metrics(s.targets.numpy(), mean_baseline(study.train_mean(domain), len(s)))})
         seq[tag] = {"sequence": s.labels.sequence.tolist(), "frame": s.labels.frame.tolist(),
                     "speed_mps": s.targets.tolist(), "pred_mps": pred.tolist()}
     tr, te = study.split("blurred", "train"), study.split("blurred", "test")
     Xtr, Xte = study.fc7("othertask_depth", "blurred", "train"), study.fc7("othertask_depth", "blurred", "test")
     for reg in REGRESSORS:
-        pred = fit_predict(reg, Xtr, tr.targets.numpy(), Xte, seed=study.s.seed)
+        pred = fit_predict(reg, Xtr, tr.targets.numpy(), Xte, seed=study.seed)
         rows.append({"model": f"othertask_depth_fc7+{reg}", "test_domain": "blurred",
                      **regression_metrics(te.targets.numpy(), pred)})
         if reg == "mlp":
             seq["othertask_depth_fc7+mlp"] = {"sequence": te.labels.sequence.tolist(),
                                               "frame": te.labels.frame.tolist(),
                                               "speed_mps": te.targets.tolist(), "pred_mps": pred.tolist()}
-    rows += study.baseline_rows("blurred", "model", "test_domain")
-    intervals = [{"model": tag, **study.run_summary(tag)["intervals"]} for tag in ("velocity_blurred",
-                                                                                    "velocity_blurred_c0")]
+    rows += [{"model": name, "test_domain": "blurred", **m} for name, m in study.baselines("blurred")]
+    intervals = [{"model": tag, **study.intervals(tag)} for tag in ("velocity_blurred", "velocity_blurred_c0")]
     return {"metrics": rows, "sequences": seq, "needles": _needles(study, "blurred"), "intervals": intervals}
 
 
-def _needles(study, domain: str, step: int = 4) -> dict:
+def _needles(study: StudyContext, domain: str, step: int = 4) -> dict:
     """Flow between the first two test frames, and the flow left after removing the fitted ego-motion."""
     from ..baselines.flow import dense_flow, ego_flow, fit_ego_motion
 
@@ -64,12 +63,12 @@ def _needles(study, domain: str, step: int = 4) -> dict:
 
 def report(res: dict, out: Path) -> list[str]:
     """Exp 1 tables and figures; returns README lines."""
-    plt = _plt()
+    plt = pyplot()
     # A non-CNN method that measured no test frame has no metrics; the text says so instead of a row of NaN.
     empty = [r for r in res["metrics"] if r["n"] == 0]
     df = pd.DataFrame([r for r in res["metrics"] if r["n"] > 0])[["model", "test_domain", "mae_mps", "rmse_mps",
                                                                   "r2", "n"]]
-    _csv(out / "metrics.csv", df)
+    write_csv(out / "metrics.csv", df)
     seq = res["sequences"]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     v = pd.DataFrame(seq["velocity_blurred"])
@@ -77,7 +76,7 @@ def report(res: dict, out: Path) -> list[str]:
         if i >= 4:
             break
         g = g.sort_values("frame")
-        axes[0].plot(g.frame / 10.0 + i * 0.0, g.speed_mps, "-", color=f"C{i}", label=f"seq {sid} truth")
+        axes[0].plot(g.frame / 10.0, g.speed_mps, "-", color=f"C{i}", label=f"seq {sid} truth")
         axes[0].plot(g.frame / 10.0, g.pred_mps, "--", color=f"C{i}", label=f"seq {sid} predicted")
     axes[0].set_xlabel("time in sequence [s]")
     axes[0].set_ylabel("speed [m/s]")
@@ -92,7 +91,7 @@ def report(res: dict, out: Path) -> list[str]:
     axes[1].set_ylabel("predicted speed [m/s]")
     axes[1].set_title("test set scatter")
     axes[1].legend(fontsize=8)
-    _savefig(fig, out / "predictions.png")
+    savefig(fig, out / "predictions.png")
     best = df.set_index("model")
     vel = best.loc["velocity_blurred"]
     base = best.loc["mean_baseline(blurred)"]
@@ -127,7 +126,7 @@ def report(res: dict, out: Path) -> list[str]:
             ax.set_title(f"{title} [px per frame]", fontsize=9)
             ax.set_xlabel("x [px]")
             ax.set_ylabel("y [px]")
-        _savefig(fig, out / "flow_needles.png")
+        savefig(fig, out / "flow_needles.png")
         e = nd["ego"]
         lines += ["", f"Needle plot of `{nd['image']}` ({nd['speed_mps']:.1f} m/s): fitted ego-motion "
                   f"tx {e['tx_px']:.2f} px, ty {e['ty_px']:.2f} px, rotation {e['rotation_rad']:.4f} rad, "

@@ -7,9 +7,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..probes import REGRESSORS, angle_error_deg, angle_to_target, fit_predict, r2_score, target_to_angle
-from ..report import _csv, _plt, _savefig, md_table
+from ..probes import REGRESSORS, angle_error_deg, angle_to_target, fit_predict, target_to_angle
+from ..scoring import r2
 from ..stats import sequence_bootstrap
+from ..tables import md_table, pyplot, savefig, write_csv
+from .context import StudyContext
 
 NAME = "exp2"
 TITLE = "Experiment 2: motion-blur probe"
@@ -17,7 +19,7 @@ TITLE = "Experiment 2: motion-blur probe"
 USES_MODELS = ("velocity_blurred", "othertask_depth")
 
 
-def run(study) -> dict:
+def run(study: StudyContext) -> dict:
     """Blur probe: PSF length, angle and Gaussian sigma regressed from frozen fc7 features."""
     tr, te = study.split("blur_probe", "train"), study.split("blur_probe", "test")
     rows, per_kernel, errors = [], [], {}
@@ -34,17 +36,17 @@ def run(study) -> dict:
             for reg in REGRESSORS:
                 if target == "psf_angle_deg":
                     pred = target_to_angle(fit_predict(reg, Xtr[mtr], angle_to_target(ytr), Xte[mte],
-                                                       seed=study.s.seed))
+                                                       seed=study.seed))
                     err = angle_error_deg(pred, yte)
-                    r2 = r2_score(angle_to_target(yte).ravel(), angle_to_target(pred).ravel())
+                    r2_value = r2(angle_to_target(yte).ravel(), angle_to_target(pred).ravel())
                 else:
-                    pred = fit_predict(reg, Xtr[mtr], ytr, Xte[mte], seed=study.s.seed)
+                    pred = fit_predict(reg, Xtr[mtr], ytr, Xte[mte], seed=study.seed)
                     err = np.abs(pred - yte)
-                    r2 = r2_score(yte, pred)
+                    r2_value = r2(yte, pred)
                 seqs = te.labels.sequence.to_numpy()[mte]
-                _, lo, hi = sequence_bootstrap(lambda i, e=err: e[i].mean(), seqs, seed=study.s.seed)
+                _, lo, hi = sequence_bootstrap(lambda i, e=err: e[i].mean(), seqs, seed=study.seed)
                 rows.append({"features": feats, "target": target, "regressor": reg, "mae": float(err.mean()),
-                             "mae_lo": lo, "mae_hi": hi, "r2": r2, "n": int(mte.sum()),
+                             "mae_lo": lo, "mae_hi": hi, "r2": r2_value, "n": int(mte.sum()),
                              "n_sequences": int(len(np.unique(seqs)))})
                 errors[(feats, target, reg)] = (err, seqs)
                 for k in np.unique(yte):
@@ -62,7 +64,7 @@ def run(study) -> dict:
             if (other, target, reg) not in errors:
                 continue
             e2 = errors[(other, target, reg)][0]
-            d, lo, hi = sequence_bootstrap(lambda i, a=err, b=e2: a[i].mean() - b[i].mean(), seqs, seed=study.s.seed)
+            d, lo, hi = sequence_bootstrap(lambda i, a=err, b=e2: a[i].mean() - b[i].mean(), seqs, seed=study.seed)
             comparisons.append({"target": target, "regressor": reg, "features": feats, "versus": other,
                                 "mae_difference": d, "lo": lo, "hi": hi})
     return {"metrics": rows, "per_kernel": per_kernel, "comparisons": comparisons}
@@ -70,11 +72,11 @@ def run(study) -> dict:
 
 def report(res: dict, out: Path) -> list[str]:
     """Exp 2 tables and the per-kernel figure."""
-    plt = _plt()
+    plt = pyplot()
     df = pd.DataFrame(res["metrics"])[["features", "target", "regressor", "mae", "mae_lo", "mae_hi", "r2", "n"]]
-    _csv(out / "blur_probe.csv", df)
+    write_csv(out / "blur_probe.csv", df)
     pk = pd.DataFrame(res["per_kernel"])
-    _csv(out / "per_kernel.csv", pk)
+    write_csv(out / "per_kernel.csv", pk)
     targets = [t for t in ("psf_length_px", "psf_angle_deg", "gauss_sigma_px") if t in set(pk.target)]
     fig, axes = plt.subplots(1, len(targets), figsize=(4.5 * len(targets), 4), squeeze=False)
     for ax, t in zip(axes[0], targets):
@@ -90,7 +92,7 @@ def report(res: dict, out: Path) -> list[str]:
         ax.set_ylabel(f"predicted [{unit}] (mean ± std per kernel)")
         ax.set_title(t)
         ax.legend(fontsize=7)
-    _savefig(fig, out / "per_kernel.png")
+    savefig(fig, out / "per_kernel.png")
     ridge = df[df.regressor == "ridge"].pivot(index="target", columns="features", values="mae")
     comp = {(c["target"], c["regressor"], c["versus"]): c for c in res.get("comparisons", [])}
     text = []

@@ -10,7 +10,9 @@ import pandas as pd
 from data_tools.scene import INDOOR_CLASSES
 
 from ..probes import linear_class_probe
-from ..report import _csv, _plt, _savefig, md_table
+from ..scoring import correlation
+from ..tables import md_table, pyplot, savefig, write_csv
+from .context import StudyContext
 
 NAME = "exp3"
 TITLE = "Experiment 3: scene-context probe"
@@ -18,7 +20,7 @@ TITLE = "Experiment 3: scene-context probe"
 USES_MODELS = ("velocity_blurred", "velocity_blurred_c0")
 
 
-def run(study) -> dict:
+def run(study: StudyContext) -> dict:
     """Context probe: velocity networks on places; per-class predicted speed; linear class probe."""
     rows, probes = [], []
     for tag in ("velocity_blurred", "velocity_blurred_c0"):
@@ -31,19 +33,19 @@ def run(study) -> dict:
         tr, te = study.split("places", "train"), study.split("places", "test")
         probe = linear_class_probe(study.fc7(tag, "places", "train"), tr.labels.scene_class.to_numpy(),
                                    study.fc7(tag, "places", "test"), te.labels.scene_class.to_numpy(),
-                                   seed=study.s.seed)
+                                   seed=study.seed)
         probes.append({"model": tag, **probe})
     return {"context": rows, "class_probe": probes}
 
 
 def report(res: dict, out: Path) -> list[str]:
     """Exp 3 tables and the per-class figure."""
-    plt = _plt()
+    plt = pyplot()
     df = pd.DataFrame(res["context"])[["model", "scene_class", "indoor", "mean_pred_mps", "std_pred_mps",
                                        "true_mean_mps", "true_min_mps", "true_max_mps", "n"]]
-    _csv(out / "context.csv", df[["model", "scene_class", "mean_pred_mps", "std_pred_mps", "true_mean_mps", "n"]])
+    write_csv(out / "context.csv", df[["model", "scene_class", "mean_pred_mps", "std_pred_mps", "true_mean_mps", "n"]])
     probe = pd.DataFrame(res["class_probe"])[["model", "accuracy", "chance", "n_classes", "n"]]
-    _csv(out / "class_probe.csv", probe)
+    write_csv(out / "class_probe.csv", probe)
     models = list(dict.fromkeys(df.model))
     fig, axes = plt.subplots(1, len(models), figsize=(5.5 * len(models), 4), squeeze=False)
     for ax, m in zip(axes[0], models):
@@ -58,11 +60,11 @@ def report(res: dict, out: Path) -> list[str]:
         ax.set_ylabel("speed [m/s]")
         ax.set_title(m)
         ax.legend(fontsize=7)
-    _savefig(fig, out / "context.png")
+    savefig(fig, out / "context.png")
     text = []
     for m in models:
         g = df[df.model == m]
-        corr = float(np.corrcoef(g.mean_pred_mps, g.true_mean_mps)[0, 1]) if len(g) > 2 else float("nan")
+        corr = correlation(g.true_mean_mps, g.mean_pred_mps)
         p = probe[probe.model == m].iloc[0]
         text.append(f"- {m}: per-class mean prediction vs the class's true mean speed, correlation {corr:.2f}; "
                     f"linear probe of scene class from fc7: accuracy {p.accuracy:.2f} (majority-class rate {p.chance:.2f}, "

@@ -10,9 +10,10 @@ import pandas as pd
 from data_tools.metrics import gradient_blur_metric
 
 from ..features import input_saliency, periphery_fraction
-from ..report import _csv, _plt, _savefig, md_table
-from ..stats import mae_ci, mae_difference_ci, mae_ratio_ci
-from ..train import regression_metrics
+from ..scoring import score
+from ..stats import mae_difference_ci
+from ..tables import md_table, pyplot, savefig, write_csv
+from .context import StudyContext
 
 NAME = "exp4"
 TITLE = "Experiment 4: cross-domain"
@@ -25,7 +26,7 @@ STUDY_MAE = {("blurred", "blurred"): 3.15, ("sharp", "sharp"): 4.83, ("blurred",
              ("frame_avg", "frame_avg"): 5.3}
 
 
-def run(study) -> dict:
+def run(study: StudyContext) -> dict:
     """Cross-domain grid, validity controls, the gradient blur metric, and saliency."""
     pairs = [("blurred", "blurred"), ("blurred", "sharp"), ("sharp", "sharp"), ("sharp", "blurred"),
              ("frame_avg", "frame_avg"), ("blurred", "dusk"), ("dusk", "dusk"), ("drone", "drone"),
@@ -33,39 +34,32 @@ def run(study) -> dict:
     rows, frames = [], {}
     for train_d, test_d in pairs:
         s, pred = study.predict(f"velocity_{train_d}", test_d)
-        m = regression_metrics(s.targets.numpy(), pred)
-        y = s.targets.numpy()
+        y, seqs = s.targets.numpy(), s.labels.sequence.to_numpy()
         rng = float(y.max() - y.min()) if len(y) else float("nan")
-        mean_pred = np.full(len(y), float(study.split(test_d, "train").targets.mean()))
-        base = regression_metrics(y, mean_pred)
-        seqs = s.labels.sequence.to_numpy()
-        _, mae_lo, mae_hi = mae_ci(y, pred, seqs, seed=study.s.seed)
-        ratio, ratio_lo, ratio_hi = mae_ratio_ci(y, pred, mean_pred, seqs, seed=study.s.seed)
+        m = score(y, pred, study.train_mean(test_d), seqs, seed=study.seed)
         frames[(train_d, test_d)] = (s.labels.image.tolist(), y, pred, seqs)
-        corr = float(np.corrcoef(y, pred)[0, 1]) if len(y) > 2 and np.std(pred) > 0 and np.std(y) > 0 else 0.0
-        rows.append({"train_domain": train_d, "test_domain": test_d, "mae_mps": m["mae_mps"], "corr": corr,
+        rows.append({"train_domain": train_d, "test_domain": test_d, "mae_mps": m["mae_mps"], "corr": m["corr"],
                      "pred_std_mps": float(np.std(pred)), "true_std_mps": float(np.std(y)),
                      "n_sequences": int(s.labels.sequence.nunique()),
                      "mae_frac_range": m["mae_mps"] / rng if rng > 0 else float("nan"),
                      "study_mae_mps": STUDY_MAE.get((train_d, test_d)), "rmse_mps": m["rmse_mps"], "r2": m["r2"],
-                     "baseline_mae_mps": base["mae_mps"], "n": m["n"], "mae_lo": mae_lo, "mae_hi": mae_hi,
-                     "mae_over_baseline": ratio, "ratio_lo": ratio_lo, "ratio_hi": ratio_hi})
+                     "baseline_mae_mps": m["baseline_mae_mps"], "n": m["n"], "mae_lo": m["mae_lo"],
+                     "mae_hi": m["mae_hi"], "mae_over_baseline": m["mae_over_baseline"], "ratio_lo": m["ratio_lo"],
+                     "ratio_hi": m["ratio_hi"]})
     # Paired comparisons on the same test frames (blurred and sharp share scenes, poses and splits).
     comparisons = []
     for a, b in ((("blurred", "blurred"), ("sharp", "sharp")), (("blurred_c0", "blurred_c0"), ("sharp_c0", "sharp_c0"))):
         if a in frames and b in frames and frames[a][0] == frames[b][0]:
             _, y, pa, seqs = frames[a]
-            d, lo, hi = mae_difference_ci(y, pa, frames[b][2], seqs, seed=study.s.seed)
+            d, lo, hi = mae_difference_ci(y, pa, frames[b][2], seqs, seed=study.seed)
             comparisons.append({"a": f"{a[0]}→{a[1]}", "b": f"{b[0]}→{b[1]}", "mae_difference": d, "lo": lo, "hi": hi})
     for d in ("blurred", "sharp", "dusk", "blurred_c0"):
         y = study.split(d, "test").targets.numpy()
         rng = float(y.max() - y.min())
-        for r in study.baseline_rows(d, "train_domain", "test_domain"):
-            # Against the mean on the frames the method measured (it says which it could not).
-            base_mae = r["baseline_mae_mps"]
-            rows.append({**r, "mae_frac_range": r["mae_mps"] / rng if rng > 0 else float("nan"),
-                         "study_mae_mps": None,
-                         "mae_over_baseline": r["mae_mps"] / base_mae if base_mae > 0 else float("nan")})
+        # Scored against the mean on the frames each method measured (it says which it could not).
+        for name, m in study.baselines(d):
+            rows.append({"train_domain": name, "test_domain": d, **m,
+                         "mae_frac_range": m["mae_mps"] / rng if rng > 0 else float("nan"), "study_mae_mps": None})
     grad = []
     for d in ("blurred", "sharp", "frame_avg", "dusk", "drone"):
         s = study.split(d, "test")
@@ -76,7 +70,7 @@ def run(study) -> dict:
         s = study.split(d, "test")
         idx = np.linspace(0, len(s) - 1, min(len(s), 32)).astype(int)
         maps = input_saliency(study.model(tag), s.images[idx])
-        pick = np.linspace(0, len(idx) - 1, study.s.saliency_images).astype(int)
+        pick = np.linspace(0, len(idx) - 1, study.saliency_images).astype(int)
         show = idx[pick]
         sal[tag] = {"periphery_fraction_mean": float(periphery_fraction(maps).mean()),
                     "periphery_area_fraction": 1 - 0.25, "n": int(len(idx)),
@@ -87,14 +81,14 @@ def run(study) -> dict:
 
 def report(res: dict, out: Path) -> list[str]:
     """Exp 4 tables, the gradient metric and saliency figure."""
-    plt = _plt()
+    plt = pyplot()
     # A non-CNN method that measured no test frame has no metrics; the text says so instead of a row of NaN.
     empty = [r for r in res["cross_domain"] if r["n"] == 0]
     df = pd.DataFrame([r for r in res["cross_domain"] if r["n"] > 0])
-    _csv(out / "cross_domain.csv", df[["train_domain", "test_domain", "mae_mps", "mae_frac_range", "study_mae_mps"]])
-    _csv(out / "cross_domain_full.csv", df)
+    write_csv(out / "cross_domain.csv", df[["train_domain", "test_domain", "mae_mps", "mae_frac_range", "study_mae_mps"]])
+    write_csv(out / "cross_domain_full.csv", df)
     gm = pd.DataFrame(res["gradient_metric"])
-    _csv(out / "gradient_metric.csv", gm[["domain", "gradient_metric"]])
+    write_csv(out / "gradient_metric.csv", gm[["domain", "gradient_metric"]])
     sal = res["saliency"]
     tags = list(sal)
     k = len(sal[tags[0]]["images"])
@@ -106,7 +100,7 @@ def report(res: dict, out: Path) -> list[str]:
             ax.set_xticks([])
             ax.set_yticks([])
             ax.set_title(f"{tag}\n{Path(sal[tag]['images'][c]).name}", fontsize=7)
-    _savefig(fig, out / "saliency.png")
+    savefig(fig, out / "saliency.png")
     g = df.set_index(["train_domain", "test_domain"])
 
     def cell(a, b, key):
@@ -130,7 +124,7 @@ def report(res: dict, out: Path) -> list[str]:
         f"prediction with truth {sharp_c0:.2f} (blur alone: {cell('blurred_c0', 'blurred_c0', 'corr'):.2f}; with "
         f"{int(cell('sharp_c0', 'sharp_c0', 'n_sequences') or 0)} test sequences a correlation under {r_crit:.2f} is "
         "within chance)"
-        + (": no significant cue reaches the sharp model, as it must be." if abs(sharp_c0) < r_crit
+        + (": no significant cue reaches the sharp model, as it must be." if within_chance(sharp_c0, r_crit)
            else ": the sharp model tracks speed beyond chance, so something carries speed into sharp frames; "
                 "investigate."),
         *(["- Paired on the same test frames (sequences resampled): " + "; ".join(comp) + "."] if comp else []),
@@ -153,6 +147,11 @@ def chance_correlation(g: pd.DataFrame) -> float:
     """Largest |correlation| that chance gives with the sharp_c0 test sequence count (frames are not independent)."""
     n_seq = int(g.loc[("sharp_c0", "sharp_c0")].get("n_sequences", 0) or 0) if ("sharp_c0", "sharp_c0") in g.index else 0
     return 2 / np.sqrt(n_seq) if n_seq else float("nan")
+
+
+def within_chance(corr: float, r_crit: float) -> bool:
+    """Whether a correlation is within chance; an undefined one (constant predictions) carries no cue."""
+    return bool(np.isnan(corr) or abs(corr) < r_crit)
 
 
 TRAINED = ("blurred", "sharp", "frame_avg", "dusk", "drone", "blurred_c0", "sharp_c0")
@@ -185,5 +184,5 @@ def controls(res: dict) -> list[dict]:
         out.append({"control": "negative: sharp_c0 (no blur, no context)",
                     "measure": "correlation with truth; MAE / mean baseline (95 % CI)",
                     "value": f"{r['corr']:.2f}; {r.mae_over_baseline:.2f} ({r.ratio_lo:.2f}-{r.ratio_hi:.2f})",
-                    "target": f"|corr| < {r_crit:.2f} (chance)", "met": bool(abs(r["corr"]) < r_crit)})
+                    "target": f"|corr| < {r_crit:.2f} (chance)", "met": within_chance(r["corr"], r_crit)})
     return out

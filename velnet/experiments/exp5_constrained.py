@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..report import _csv, md_table
-from ..stats import mae_ratio_ci, r2_ci
-from ..train import regression_metrics
+from ..scoring import score
+from ..tables import md_table, write_csv
+from .context import StudyContext
 
 NAME = "exp5"
 TITLE = "Experiment 5: constrained context"
@@ -17,19 +17,17 @@ TITLE = "Experiment 5: constrained context"
 USES_MODELS = ("velocity_constrained", "velocity_constrained_sharp")
 
 
-def run(study) -> dict:
+def run(study: StudyContext) -> dict:
     """Constrained context: one scene, speed varies; blurred model vs the sharp control."""
     rows = []
     for tag, d in (("velocity_constrained", "constrained"), ("velocity_constrained_sharp", "constrained_sharp")):
         s, pred = study.predict(tag, d)
         y, seqs = s.targets.numpy(), s.labels.sequence.to_numpy()
-        mean_pred = np.full(len(s), float(study.split(d, "train").targets.mean()))
-        base = regression_metrics(y, mean_pred)
-        _, r2_lo, r2_hi = r2_ci(y, pred, seqs, seed=study.s.seed)
-        ratio, ratio_lo, ratio_hi = mae_ratio_ci(y, pred, mean_pred, seqs, seed=study.s.seed)
-        rows.append({"model": tag, "train_domain": d, "test_domain": d, **regression_metrics(y, pred),
-                     "baseline_mae_mps": base["mae_mps"], "r2_lo": r2_lo, "r2_hi": r2_hi, "mae_over_baseline": ratio,
-                     "ratio_lo": ratio_lo, "ratio_hi": ratio_hi, "n_sequences": int(len(np.unique(seqs)))})
+        m = score(y, pred, study.train_mean(d), seqs, seed=study.seed)
+        rows.append({"model": tag, "train_domain": d, "test_domain": d,
+                     **{k: m[k] for k in ("mae_mps", "rmse_mps", "r2", "n", "baseline_mae_mps", "r2_lo", "r2_hi",
+                                          "mae_over_baseline", "ratio_lo", "ratio_hi")},
+                     "n_sequences": int(len(np.unique(seqs)))})
     return {"constrained": rows}
 
 
@@ -37,7 +35,7 @@ def report(res: dict, out: Path) -> list[str]:
     """Exp 5 table."""
     df = pd.DataFrame(res["constrained"])[["model", "train_domain", "test_domain", "mae_mps", "rmse_mps", "r2",
                                            "baseline_mae_mps", "n"]]
-    _csv(out / "constrained.csv", df)
+    write_csv(out / "constrained.csv", df)
     g = df.set_index("model")
     full = pd.DataFrame(res["constrained"]).set_index("model")
     text = [f"- {m}: {r.mae_mps:.2f} m/s test MAE vs {r.baseline_mae_mps:.2f} m/s for the training mean (R² {r.r2:.2f}"

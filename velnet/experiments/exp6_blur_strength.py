@@ -13,15 +13,19 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..report import _csv, _plt, _savefig, md_table
-from ..stats import mae_ratio_ci
+from data_tools.presets import preset_config
+
+from ..scoring import score
+from ..tables import md_table, pyplot, savefig, write_csv
+from .context import StudyContext
 
 NAME = "exp6"
 TITLE = "Experiment 6: blur strength"
 
 # Fractions of the `blurred` exposure between the sharp control (0) and blurred_c0 (1).
 FRACTIONS = (0.25, 0.5, 0.75)
-DOMAINS = {f"blurred_c0_x{int(f * 100)}": ("blurred", {"context_coupling": 0.0, "exposure_s": 0.012 * f})
+BLURRED_EXPOSURE_S = preset_config("blurred").exposure_s
+DOMAINS = {f"blurred_c0_x{int(f * 100)}": ("blurred", {"context_coupling": 0.0, "exposure_s": BLURRED_EXPOSURE_S * f})
            for f in FRACTIONS}
 MODELS = {f"velocity_{d}": (d, "speed_mps") for d in DOMAINS}
 # (fraction of the blurred exposure, domain, model tag), the ends shared with exp4.
@@ -32,29 +36,28 @@ LADDER = ((0.0, "sharp_c0", "velocity_sharp_c0"),
 USES_MODELS = tuple(tag for _, _, tag in LADDER)
 
 
-def run(study) -> dict:
+def run(study: StudyContext) -> dict:
     """MAE / mean baseline of each exposure's model on its own test split, with blur statistics."""
     rows = []
     for frac, domain, tag in LADDER:
         s, pred = study.predict(tag, domain)
         y, seqs = s.targets.numpy(), s.labels.sequence.to_numpy()
-        mean_pred = np.full(len(y), float(study.split(domain, "train").targets.mean()))
-        ratio, lo, hi = mae_ratio_ci(y, pred, mean_pred, seqs, seed=study.s.seed)
+        m = score(y, pred, study.train_mean(domain), seqs, seed=study.seed)
         blur = s.labels.blur_px_max.to_numpy(float)
         rows.append({"domain": domain, "model": tag, "exposure_fraction": frac,
-                     "exposure_ms": 1000.0 * study.render_config(domain).exposure_s,
-                     "median_blur_px_max": float(np.median(blur)), "mae_mps": float(np.abs(pred - y).mean()),
-                     "baseline_mae_mps": float(np.abs(mean_pred - y).mean()), "mae_over_baseline": ratio,
-                     "ratio_lo": lo, "ratio_hi": hi, "n": int(len(y)), "n_sequences": int(len(np.unique(seqs)))})
+                     "exposure_ms": 1000.0 * study.exposure_s(domain), "median_blur_px_max": float(np.median(blur)),
+                     **{k: m[k] for k in ("mae_mps", "baseline_mae_mps", "mae_over_baseline", "ratio_lo", "ratio_hi",
+                                          "n")},
+                     "n_sequences": int(len(np.unique(seqs)))})
     return {"ladder": rows}
 
 
 def report(res: dict, out: Path) -> list[str]:
     """Exp 6 table and the blur-strength curve."""
-    plt = _plt()
+    plt = pyplot()
     df = pd.DataFrame(res["ladder"])[["domain", "exposure_ms", "median_blur_px_max", "mae_mps", "baseline_mae_mps",
                                       "mae_over_baseline", "ratio_lo", "ratio_hi", "n", "n_sequences"]]
-    _csv(out / "blur_strength.csv", df)
+    write_csv(out / "blur_strength.csv", df)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     err = [df.mae_over_baseline - df.ratio_lo, df.ratio_hi - df.mae_over_baseline]
     for ax, x, label in ((axes[0], df.exposure_ms, "exposure [ms]"),
@@ -66,7 +69,7 @@ def report(res: dict, out: Path) -> list[str]:
         ax.set_ylim(0, max(1.3, float(df.ratio_hi.max()) + 0.1))
         ax.legend(fontsize=8)
     axes[0].set_title("speed from blur alone (coupling 0)")
-    _savefig(fig, out / "blur_strength.png")
+    savefig(fig, out / "blur_strength.png")
     below = df[(df.ratio_hi < 1.0) & (df.exposure_ms > 0)]
     if len(below):
         first = below.iloc[0]

@@ -5,60 +5,16 @@ Nothing here trains or renders; `velnet report` reruns it and gets byte-identica
 
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
-from data_tools.config import atomic_write_bytes, atomic_write_text
+from data_tools.config import atomic_write_text
 
-
-
-def _fmt(v) -> str:
-    """Table cell text."""
-    if v is None or (isinstance(v, float) and np.isnan(v)):
-        return "–"
-    if isinstance(v, (float, np.floating)):
-        return f"{v:.3f}"
-    return str(v)
-
-
-def md_table(df: pd.DataFrame) -> str:
-    """A GitHub markdown table of a DataFrame."""
-    cols = list(df.columns)
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    for _, r in df.iterrows():
-        lines.append("| " + " | ".join(_fmt(r[c]) for c in cols) + " |")
-    return "\n".join(lines)
-
-
-def _csv(path: Path, df: pd.DataFrame) -> None:
-    """Write a CSV atomically with fixed float formatting."""
-    buf = io.StringIO()
-    df.to_csv(buf, index=False, float_format="%.6g", lineterminator="\n")
-    atomic_write_text(path, buf.getvalue())
-
-
-def _savefig(fig, path: Path) -> None:
-    """Save a matplotlib figure as PNG atomically, without metadata that changes between runs."""
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight", metadata={"Software": None})
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def _plt():
-    """matplotlib with the non-interactive backend."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from ..errors import VelnetError
+from ..experiments import EXPERIMENT_NAMES, experiment
+from ..tables import md_table
 
 
 def _meta_lines(res: dict) -> list[str]:
@@ -73,8 +29,6 @@ def _meta_lines(res: dict) -> list[str]:
 
 def _controls(results: dict) -> list[str]:
     """The controls table of reports/README.md: every positive and negative control with its target."""
-    from .experiments import experiment
-
     rows = []
     for exp, res in results.items():
         fn = getattr(experiment(exp), "controls", None)
@@ -107,7 +61,6 @@ def _calibration(run_root: Path) -> list[str]:
 def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
     """Write reports_dir/<exp>/ and reports_dir/README.md from run_root/results/*.json; returns files written."""
     run_root, reports_dir = Path(run_root), Path(reports_dir)
-    from .experiments import EXPERIMENT_NAMES, experiment
 
     results = {}
     for exp in EXPERIMENT_NAMES:
@@ -139,8 +92,6 @@ def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
 
 def report(names: list[str], runs_dir: str = "runs", reports_dir: str | None = None) -> list[Path]:
     """`velnet report NAME ...`: regenerate reports of finished studies from their runs alone."""
-    from .errors import VelnetError
-
     out = []
     for name in names:
         root = Path(runs_dir) / name

@@ -1,0 +1,43 @@
+"""What an experiment may ask of the study that runs it: a small typed interface, not the study object."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from ..data import Split
+
+
+class StudyContext(Protocol):
+    """The study as an experiment sees it; domains and model tags are those of velnet.study.registry."""
+
+    seed: int  # the study's seed: probes, bootstrap intervals
+    saliency_images: int  # how many saliency maps a figure shows
+
+    def split(self, domain: str, part: str | None, target: str = "speed_mps") -> Split:
+        """One split ('train', 'val', 'test', None for all) of a domain's dataset, in memory."""
+
+    def train_mean(self, domain: str) -> float:
+        """The mean speed (m/s) of a domain's training split: the mean baseline's one answer."""
+
+    def domain_of(self, tag: str) -> str:
+        """The domain a model tag is trained on."""
+
+    def exposure_s(self, domain: str) -> float:
+        """The exposure (s) a domain is rendered with at this study's scale (0 for a sharp shutter)."""
+
+    def model(self, tag: str):
+        """A trained model (eval mode), or 'untrained' for the untrained network."""
+
+    def predict(self, tag: str, domain: str, part: str | None = "test") -> tuple[Split, np.ndarray]:
+        """(split, predictions in m/s) of a model on a domain's split."""
+
+    def fc7(self, tag: str, domain: str, part: str | None) -> np.ndarray:
+        """Post-ReLU fc7 features (N, fc7_dim) of a model on a domain's split (cached)."""
+
+    def intervals(self, tag: str) -> dict:
+        """Test coverage and width of a model's calibrated prediction intervals (its summary.json)."""
+
+    def baselines(self, domain: str) -> list[tuple[str, dict]]:
+        """(name, scores) of the non-CNN speed estimates (two-frame VO, blur physics) on a domain's test split."""

@@ -1,0 +1,68 @@
+"""One way to score a regression: MAE, RMSE, R², correlation, the mean baseline and their intervals.
+
+Every experiment, the study's baselines and `train` score predictions here, so one rule decides
+each number: R² and the correlation are NaN where undefined (constant truth or prediction, fewer
+than three frames); intervals resample whole test sequences (velnet/stats.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .stats import mae_ci, mae_ratio_ci, sequence_bootstrap
+
+
+def r2(y, pred) -> float:
+    """Coefficient of determination (NaN for constant or empty targets)."""
+    y, pred = np.asarray(y, np.float64), np.asarray(pred, np.float64)
+    ss = float(((y - y.mean()) ** 2).sum()) if len(y) else 0.0
+    return 1 - float(((pred - y) ** 2).sum()) / ss if ss > 0 else float("nan")
+
+
+def correlation(y, pred) -> float:
+    """Pearson correlation of prediction with truth; NaN under three frames or when either is constant."""
+    y, pred = np.asarray(y, np.float64), np.asarray(pred, np.float64)
+    if len(y) < 3 or np.std(y) == 0 or np.std(pred) == 0:
+        return float("nan")
+    return float(np.corrcoef(y, pred)[0, 1])
+
+
+def regression_metrics(y, pred) -> dict:
+    """MAE, RMSE (target units, m/s for speed), R² and n of predictions against ground truth."""
+    y, pred = np.asarray(y, np.float64), np.asarray(pred, np.float64)
+    err = pred - y
+    return {"mae_mps": float(np.abs(err).mean()) if len(y) else float("nan"),
+            "rmse_mps": float(np.sqrt((err ** 2).mean())) if len(y) else float("nan"), "r2": r2(y, pred),
+            "n": int(len(y))}
+
+
+def r2_ci(y, pred, sequences, seed: int = 0) -> tuple[float, float, float]:
+    """R² with its sequence-bootstrap 95 % interval."""
+    y, pred = np.asarray(y, np.float64), np.asarray(pred, np.float64)
+    return sequence_bootstrap(lambda i: r2(y[i], pred[i]), sequences, seed=seed)
+
+
+def mean_baseline(train_mean: float, n: int) -> np.ndarray:
+    """The mean baseline's predictions: the training split's mean target for each of n test frames."""
+    return np.full(int(n), float(train_mean))
+
+
+def score(y, pred, train_mean: float, sequences=None, seed: int = 0) -> dict:
+    """regression_metrics plus corr, the mean baseline's MAE and the ratio to it, with 95 % intervals over sequences.
+
+    `train_mean` is the training split's mean target (the baseline's one answer); with `sequences`
+    (one id per test frame) the MAE, the ratio and R² get sequence-bootstrap intervals
+    (mae_lo/hi, ratio_lo/hi, r2_lo/hi).
+    """
+    y, pred = np.asarray(y, np.float64), np.asarray(pred, np.float64)
+    base = mean_baseline(train_mean, len(y))
+    m = regression_metrics(y, pred)
+    b = regression_metrics(y, base)["mae_mps"]
+    out = {**m, "corr": correlation(y, pred), "baseline_mae_mps": b,
+           "mae_over_baseline": m["mae_mps"] / b if b > 0 else float("nan")}
+    if sequences is not None:
+        seqs = np.asarray(sequences)
+        _, out["mae_lo"], out["mae_hi"] = mae_ci(y, pred, seqs, seed=seed)
+        out["mae_over_baseline"], out["ratio_lo"], out["ratio_hi"] = mae_ratio_ci(y, pred, base, seqs, seed=seed)
+        _, out["r2_lo"], out["r2_hi"] = r2_ci(y, pred, seqs, seed=seed)
+    return out

@@ -1,0 +1,189 @@
+"""What experiments read from a study (velnet.experiments.context.StudyContext), built on first use and memoised.
+
+Datasets are rendered when missing, models trained (or resumed) when their run is incomplete, fc7
+features cached per (model run, dataset, split); everything lands where velnet.study.store says.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from data_tools.camera import Camera
+from data_tools.render import render_dataset
+
+from ..checkpoint import model_from_checkpoint
+from ..config import Config, ExperimentConfig
+from ..data import Split, load_split
+from ..errors import VelnetError
+from ..experiments import experiment
+from ..features import cached_fc7
+from ..inference import predict_batches
+from ..model import build_model
+from ..train import train
+from . import registry
+from .baselines import baseline_scores
+from .store import Store
+from .timing import StageTimer
+
+
+class Context:
+    """One study's datasets, models, splits, features and baselines; implements StudyContext."""
+
+    def __init__(self, cfg: ExperimentConfig, progress: bool = True, timer: StageTimer | None = None):
+        self.cfg, self.s, self.progress = cfg, cfg.study, progress
+        self.experiments = registry.experiment_names(cfg.study)
+        self.domains, self.models = registry.domains_and_models(self.experiments)
+        unknown = sorted(set(self.s.dataset_paths()) - set(self.domains))
+        if unknown:
+            raise VelnetError(f"study.datasets: unknown domain '{unknown[0]}' (choose from {', '.join(self.domains)})")
+        self.store = Store(cfg)
+        self.timed = timer or StageTimer()
+        self.seed, self.saliency_images = self.s.seed, self.s.saliency_images
+        self.built = {"rendered": [], "trained": [], "features": []}
+        self.running: str | None = None  # the experiment being run, for the USES_MODELS check
+        self._splits: dict = {}
+        self._models: dict = {}
+        self._baselines: dict = {}
+
+    # ------------------------------------------------------------ datasets
+    def render_config(self, domain: str):
+        """The RenderConfig of a domain at this study's scale."""
+        return registry.render_config(self.domains[domain], self.s)
+
+    def exposure_s(self, domain: str) -> float:
+        """The exposure (s) a domain is rendered with at this study's scale."""
+        return self.render_config(domain).exposure_s
+
+    def camera(self, domain: str) -> Camera:
+        """The camera of a domain's frames at this study's scale."""
+        return Camera.from_render_config(self.render_config(domain))
+
+    def dataset_path(self, domain: str) -> Path:
+        """Where a domain's dataset is or will be: a given folder, or its cached render's folder."""
+        given = self.s.dataset_paths()
+        return Path(given[domain]) if domain in given else self.store.dataset_dir(self.render_config(domain))
+
+    def dataset(self, domain: str) -> Path:
+        """Path of a domain's dataset: a given folder, or a cached render (rendered when missing)."""
+        path = self.dataset_path(domain)
+        if domain in self.s.dataset_paths():
+            if not (path / "labels.csv").is_file():
+                raise VelnetError(f"study.datasets: {path} (for '{domain}') is not a velnet dataset folder")
+            return path
+        rc = self.render_config(domain)
+        if not (path / "manifest.json").is_file():
+            if path.exists() and not any(path.iterdir()):
+                path.rmdir()
+            with self.timed(f"render {domain}"):
+                render_dataset(rc, path, workers=self.s.workers, progress=self.progress, reuse_complete=True)
+            self.built["rendered"].append(domain)
+        return path
+
+    def split(self, domain: str, part: str | None, target: str = "speed_mps") -> Split:
+        """A loaded split of a domain's dataset (memoised)."""
+        key = (domain, part, target)
+        if key not in self._splits:
+            root = self.dataset(domain)
+            with self.timed("load images"):
+                self._splits[key] = load_split(root, part, (self.s.height, self.s.width), target)
+        return self._splits[key]
+
+    def train_mean(self, domain: str) -> float:
+        """The mean speed (m/s) of a domain's training split."""
+        return float(self.split(domain, "train").targets.mean())
+
+    def used_domains(self) -> list[str]:
+        """Domains whose splits this process loaded."""
+        return sorted({k[0] for k in self._splits})
+
+    # ------------------------------------------------------------ models
+    def domain_of(self, tag: str) -> str:
+        """The domain a model tag is trained on."""
+        return self.models[tag][0]
+
+    def train_config(self, tag: str) -> Config:
+        """The training Config of a model tag at this study's scale, its run folder keyed by its settings."""
+        domain, target = self.models[tag]
+        path = str(self.dataset(domain))
+        return registry.train_config(self.cfg, target, path, self.store.run_name(tag, path, target),
+                                     str(self.store.models_dir))
+
+    def summary_path(self, tag: str) -> Path:
+        """Where a model's run writes summary.json."""
+        return self.store.run_dir(self.train_config(tag)) / "summary.json"
+
+    def model(self, tag: str):
+        """A trained model (eval mode), training or resuming it when its run is incomplete."""
+        if tag in self._models:
+            return self._models[tag]
+        if tag == "untrained":
+            torch.manual_seed(self.cfg.train.seed)
+            m = build_model(self.cfg.model).eval()
+        else:
+            cfg = self.train_config(tag)
+            run = self.store.run_dir(cfg)
+            if not (run / "summary.json").is_file():
+                if self.running and tag not in experiment(self.running).USES_MODELS:
+                    # A programming error, not bad input: the runner trains only what is declared.
+                    raise RuntimeError(f"{self.running} uses model '{tag}' without listing it in USES_MODELS")
+                with self.timed(f"train {tag}"):
+                    train(cfg, resume=(run / "last.pt").is_file(), progress=self.progress)
+                self.built["trained"].append(tag)
+            m, _ = model_from_checkpoint(run / "best.pt")
+        self._models[tag] = m
+        return m
+
+    def intervals(self, tag: str) -> dict:
+        """Test coverage and width of a model's prediction intervals, from its summary.json."""
+        self.model(tag)
+        return json.loads(self.summary_path(tag).read_text())["intervals"]
+
+    def predict(self, tag: str, domain: str, part: str | None = "test") -> tuple[Split, np.ndarray]:
+        """(split, predictions in the model's target units) of a model on a domain."""
+        s = self.split(domain, part)
+        return s, predict_batches(self.model(tag), s.images, batch_size=128, precision="bf16", channels_last=True)
+
+    def fc7(self, tag: str, domain: str, part: str | None) -> np.ndarray:
+        """Cached post-ReLU fc7 features of a model on a domain split."""
+        # Keyed by the exact model run and dataset, so a retrained model or re-rendered data never reuses features.
+        name = self.store.untrained_name() if tag == "untrained" else self.train_config(tag).train.name
+        path = self.store.features_path(name, self.dataset(domain), part)
+        existed = path.is_file()
+        model, data = self.model(tag), self.split(domain, part)
+        with self.timed("features"):
+            feats = cached_fc7(path, model, data)
+        if not existed:
+            self.built["features"].append(path.name)
+        return feats
+
+    # ------------------------------------------------------------ non-CNN baselines
+    def baselines(self, domain: str) -> list[tuple[str, dict]]:
+        """(name, scores) of the non-CNN speed estimates on a domain's test split (memoised)."""
+        if domain not in self._baselines:
+            te, tr = self.split(domain, "test"), self.split(domain, "train")
+            with self.timed("baselines (flow, blur physics)"):
+                self._baselines[domain] = baseline_scores(tr, te, self.camera(domain), workers=self.s.workers)
+        return self._baselines[domain]
+
+    def calibration_rows(self) -> list[dict]:
+        """Test coverage and mean width of the 90 % intervals of every finished velocity model of this study."""
+        rows = []
+        for tag, (domain, target) in self.models.items():
+            # Only models whose dataset exists: asking for a run's path must not render a domain.
+            if target != "speed_mps" or not (self.dataset_path(domain) / "labels.csv").is_file():
+                continue
+            path = self.summary_path(tag)
+            if not path.is_file():
+                continue
+            iv = json.loads(path.read_text()).get("intervals")
+            if not iv:
+                continue
+            rows.append({"model": tag, "coverage_target": iv["coverage_target"], "n": iv["n"],
+                         **{f"{m}_{k}": iv[m][k] for m in ("absolute", "mc_dropout")
+                            for k in ("coverage", "mean_width_mps")}})
+        return rows
+

@@ -1,0 +1,85 @@
+"""The study's domains and models, and the render and training configs they stand for at a study's scale.
+
+Pure functions of the config: nothing here renders, trains or touches the disk.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from data_tools.config import ConfigError
+from data_tools.presets import RenderConfig, preset_config
+
+from ..config import Config, ExperimentConfig, StudyConfig
+from ..experiments import EXPERIMENT_NAMES, experiment
+
+# Shared by several experiments; an experiment module adds its own in its DOMAINS / MODELS.
+# domain -> (render preset, overrides). blurred and sharp share seeds: the same scenes and poses.
+DOMAINS = {
+    "blurred": ("blurred", {}),
+    "blurred_c0": ("blurred", {"context_coupling": 0.0}),
+    "sharp": ("sharp", {}),
+    "sharp_c0": ("sharp", {"context_coupling": 0.0}),
+    "frame_avg": ("frame_avg", {}),
+    "dusk": ("dusk", {}),
+    "drone": ("drone", {}),
+    "constrained": ("constrained", {}),
+    "constrained_sharp": ("constrained", {"exposure_s": 0.0}),
+    "places": ("places", {}),
+    "blur_probe": ("blur_probe", {}),
+}
+# model tag -> (training domain, target)
+MODELS = {
+    "velocity_blurred": ("blurred", "speed_mps"),
+    "velocity_blurred_c0": ("blurred_c0", "speed_mps"),
+    "velocity_sharp": ("sharp", "speed_mps"),
+    "velocity_sharp_c0": ("sharp_c0", "speed_mps"),
+    "velocity_frame_avg": ("frame_avg", "speed_mps"),
+    "velocity_dusk": ("dusk", "speed_mps"),
+    "velocity_drone": ("drone", "speed_mps"),
+    "velocity_constrained": ("constrained", "speed_mps"),
+    "velocity_constrained_sharp": ("constrained_sharp", "speed_mps"),
+    # The study's other-task baseline: the same VGG trained on an unrelated target (median scene depth).
+    "othertask_depth": ("blurred", "median_depth_m"),
+}
+
+
+def experiment_names(s: StudyConfig) -> tuple[str, ...]:
+    """The study's experiments (every registered one when the config lists none); unknown names refused."""
+    for e in s.experiments:
+        if e not in EXPERIMENT_NAMES:
+            raise ConfigError(f"study.experiments: unknown experiment '{e}' (choose from {', '.join(EXPERIMENT_NAMES)})")
+    return tuple(s.experiments) or EXPERIMENT_NAMES
+
+
+def domains_and_models(experiments: tuple[str, ...]) -> tuple[dict, dict]:
+    """(domain -> (preset, overrides), tag -> (domain, target)): the shared ones plus each experiment's own."""
+    domains, models = dict(DOMAINS), dict(MODELS)
+    for name in experiments:
+        mod = experiment(name)
+        domains.update(getattr(mod, "DOMAINS", {}))
+        models.update(getattr(mod, "MODELS", {}))
+    return domains, models
+
+
+def render_config(spec: tuple[str, dict], s: StudyConfig) -> RenderConfig:
+    """The RenderConfig of a domain spec (preset, overrides) at the study's scale."""
+    preset, over = spec
+    base = {"width": s.width, "height": s.height, "seed": s.seed, "n_sequences": s.n_sequences,
+            "frames_per_sequence": s.frames_per_sequence}
+    if preset == "places":
+        base.update(n_sequences=s.probe_frames, frames_per_sequence=1)
+    if preset == "blur_probe":
+        # 30 % of the sequences for testing: enough motion-PSF test frames to carry a conclusion.
+        base.update(n_sequences=max(3, s.blur_probe_frames // 10), frames_per_sequence=10,
+                    split_fractions=(0.6, 0.1, 0.3))
+    rc = preset_config(preset, {**base, **over})
+    if s.exposure_scale != 1.0 and rc.exposure_s > 0:
+        rc = preset_config(preset, {**base, **over, "exposure_s": rc.exposure_s * s.exposure_scale})
+    return rc
+
+
+def train_config(cfg: ExperimentConfig, target: str, dataset: str, run_name: str, models_dir: str) -> Config:
+    """The training Config of one model: the study's [data]/[model]/[train] on its dataset, input size and target."""
+    data = replace(cfg.data, path=dataset, image_width=cfg.study.width, image_height=cfg.study.height, target=target)
+    return Config(data=data, model=cfg.model, train=replace(cfg.train, name=run_name, out_dir=models_dir))

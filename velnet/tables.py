@@ -1,0 +1,56 @@
+"""Table and figure writers the reports share: markdown tables, CSVs and PNGs, byte-identical between runs."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from data_tools.config import atomic_write_bytes, atomic_write_text
+
+
+def fmt_cell(v) -> str:
+    """Table cell text: 3 decimals for floats, an en dash for missing values."""
+    if v is None or (isinstance(v, float) and np.isnan(v)):
+        return "–"
+    if isinstance(v, (float, np.floating)):
+        return f"{v:.3f}"
+    return str(v)
+
+
+def md_table(df: pd.DataFrame) -> str:
+    """A GitHub markdown table of a DataFrame."""
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    for _, r in df.iterrows():
+        lines.append("| " + " | ".join(fmt_cell(r[c]) for c in cols) + " |")
+    return "\n".join(lines)
+
+
+def write_csv(path: Path, df: pd.DataFrame) -> None:
+    """Write a CSV atomically with fixed float formatting."""
+    buf = io.StringIO()
+    df.to_csv(buf, index=False, float_format="%.6g", lineterminator="\n")
+    atomic_write_text(path, buf.getvalue())
+
+
+def pyplot():
+    """matplotlib.pyplot with the non-interactive backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def savefig(fig, path: Path) -> None:
+    """Save a matplotlib figure as PNG atomically, without metadata that changes between runs."""
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight", metadata={"Software": None})
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
