@@ -59,8 +59,12 @@ class RenderConfig:
 
     def validate(self) -> None:
         """Reject values no renderer could honour, naming the key."""
-        from .scene import SCENE_CLASSES
+        self._check_size()
+        self._check_ranges()
+        self._check_choices()
 
+    def _check_size(self) -> None:
+        """Counts, image size and the frame budget."""
         if self.preset not in PRESETS:
             raise ConfigError(f"preset: unknown preset '{self.preset}' (choose from {', '.join(PRESETS)})")
         for key in ("n_sequences", "frames_per_sequence", "width", "height", "max_subframes", "aa_samples"):
@@ -73,6 +77,9 @@ class RenderConfig:
         if self.n_frames > MAX_FRAMES:
             raise ConfigError(f"n_sequences x frames_per_sequence: {self.n_frames} frames is more than the "
                               f"{MAX_FRAMES} one dataset may hold")
+
+    def _check_ranges(self) -> None:
+        """Physical and numerical ranges of the scalar keys."""
         check_range("seed", self.seed, 0, 2 ** 32 - 1)
         check_range("frame_rate_hz", self.frame_rate_hz, 0.5, 1000.0)
         check_range("camera_height_m", self.camera_height_m, 0.05, 100.0)
@@ -85,27 +92,29 @@ class RenderConfig:
         check_range("lateral_sway_m", self.lateral_sway_m, 0.0, 10.0)
         check_range("max_subframes", self.max_subframes, 1, 4096)
         check_range("aa_samples", self.aa_samples, 1, 256)
+        check_range("fov_deg", self.fov_deg, 1.0, 150.0)
+        check_range("texture_lod_bias", self.texture_lod_bias, -2.0, 6.0)
+        check_range("exposure_s", self.exposure_s, 0.0, 0.5)
         check_range("global_speed_mps[1]", self.global_speed_mps[1], 0.0, 200.0)
         for v in self.psf_lengths_px:
             check_range("psf_lengths_px", v, 0.0, 512.0, lo_open=True)
         for v in self.gauss_sigmas_px:
             check_range("gauss_sigmas_px", v, 0.0, 128.0, lo_open=True)
         check_range("context_coupling", self.context_coupling, 0.0, 1.0)
-        if self.exposure_s < 0 or self.exposure_s > 0.5:
-            raise ConfigError(f"exposure_s: must be in [0, 0.5] s, got {self.exposure_s}")
         if not 0 <= self.exposure_jitter < 1:
             raise ConfigError(f"exposure_jitter: must be in [0, 1), got {self.exposure_jitter}")
-        if not 1.0 <= self.fov_deg <= 150.0:
-            raise ConfigError(f"fov_deg: must be in [1, 150], got {self.fov_deg}")
-        if self.frame_rate_hz <= 0:
-            raise ConfigError(f"frame_rate_hz: must be positive, got {self.frame_rate_hz}")
-        if not -2.0 <= self.texture_lod_bias <= 6.0:
-            raise ConfigError(f"texture_lod_bias: must be in [-2, 6], got {self.texture_lod_bias}")
         if self.max_subframe_px <= 0:
             raise ConfigError(f"max_subframe_px: must be positive, got {self.max_subframe_px}")
         lo, hi = self.global_speed_mps
         if not 0 <= lo <= hi:
             raise ConfigError(f"global_speed_mps: need 0 <= min <= max, got {self.global_speed_mps}")
+        if not 0 < self.sway_wavelength_m[0] <= self.sway_wavelength_m[1]:
+            raise ConfigError(f"sway_wavelength_m: need 0 < min <= max, got {self.sway_wavelength_m}")
+
+    def _check_choices(self) -> None:
+        """Named choices and the fractions that must sum to one."""
+        from .scene import SCENE_CLASSES
+
         if self.motion not in MOTIONS:
             raise ConfigError(f"motion: must be one of {', '.join(MOTIONS)}, got '{self.motion}'")
         if self.illumination not in ILLUMINATIONS:
@@ -119,12 +128,6 @@ class RenderConfig:
             raise ConfigError(f"split_fractions: must be non-negative and sum to 1, got {self.split_fractions}")
         if any(f < 0 for f in self.blur_probe_mix) or sum(self.blur_probe_mix) <= 0:
             raise ConfigError(f"blur_probe_mix: must be non-negative with a positive sum, got {self.blur_probe_mix}")
-        if self.lateral_sway_m < 0 or not 0 < self.sway_wavelength_m[0] <= self.sway_wavelength_m[1]:
-            raise ConfigError("lateral_sway_m >= 0 and 0 < sway_wavelength_m[0] <= sway_wavelength_m[1]")
-        if self.gain <= 0:
-            raise ConfigError(f"gain: must be positive, got {self.gain}")
-        if self.read_noise < 0 or self.shot_noise < 0:
-            raise ConfigError("read_noise, shot_noise: must be non-negative")
 
     @property
     def n_frames(self) -> int:

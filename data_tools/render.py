@@ -145,10 +145,8 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
     `max_subframe_px` between samples, rounded up to whole cycles of the pattern. Every frame
     therefore samples each pixel at the same positions with the same texture footprint, fast or
     slow: what does not move during the exposure renders as in the sharp twin, so the number of
-    samples (which grows with speed) leaves nothing but the blur itself in the image. (With a new
-    position per sample, as before, a static region of a fast frame was smoother than in a slow
-    one: measured on `freeze_exposure` renders, a CNN read speed from that alone at 0.9x the mean
-    baseline with correlation 0.52.) A frame at zero speed equals its sharp twin exactly.
+    samples (which grows with speed) leaves nothing but the blur itself in the image (docs/renderer.md
+    says what a position per sample did). A frame at zero speed equals its sharp twin exactly.
     """
     illum = cfg.illumination
     R, p = ctx.trajectory.pose(t_s)

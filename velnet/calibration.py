@@ -10,9 +10,8 @@ best.pt as tensors and primitives:
 - an out-of-distribution score: the channel means and standard deviations of every conv block
   (feature statistics, from colour up to scene layout), standardised, then the Mahalanobis
   distance in the top principal components of the training images plus the norm of what those
-  components miss, with a threshold at the 99th percentile of held-out images. fc7 alone was
-  tried first and measured too weak: at quickstart scale it scored scikit-learn's china.jpg
-  1.93 against a threshold of 2.59, while these statistics score it 2.85 against 2.58;
+  components miss, with a threshold at the 99th percentile of held-out images (fc7 alone is too
+  weak: docs/predict.md);
 - the training camera: image size, focal length in px and exposure, from the dataset manifest.
 """
 

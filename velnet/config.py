@@ -71,7 +71,7 @@ class TrainConfig:
     epochs: int = 8
     batch_size: int = 32
     optimizer: str = "adamw"
-    lr: float = 3e-4  # 1e-3 collapsed small from-scratch VGG16-BN runs to the mean; 3e-4 learned
+    lr: float = 3e-4  # without warmup; the quickstart's 1e-3 needs its one warmup epoch (experiments/quickstart.toml)
     weight_decay: float = 1e-4
     momentum: float = 0.9  # SGD only
     schedule: str = "cosine"

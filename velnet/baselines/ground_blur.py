@@ -43,11 +43,8 @@ MAX_BLUR_FRAC = 0.25  # of the image height: longer paths reach far past the gro
 MIN_PIXELS = 40
 MIN_TEXTURE = 1.0  # grey levels: mean one-pixel difference of the ground below this is blank
 # -z of the deepest trough, z = rho sqrt(N). Neighbouring pixels are correlated, so z is not a standard normal
-# where there is no blur; the threshold is set at a false-alarm rate instead, on frames that have no blur:
-# `sharp` renders of seed 21 (72 frames, 64 px, not a study split) read as if exposed for 36 ms report a speed
-# for 35 % of frames at 4, 11 % at 5, 4 % at 6; the matching `blurred` frames are measured 43 %, 29 %, 17 %
-# of the time, with median errors 19 %, 14 %, 12 %. At 128x96 and 12 ms, 6 gives 6 % false alarms and 36 % of
-# blurred frames measured (median error 21 %).
+# where there is no blur: the threshold is set at a false-alarm rate on frames with no blur (about 4-6 %;
+# the calibration is in docs/baselines.md).
 MIN_CONFIDENCE = 6.0
 
 
