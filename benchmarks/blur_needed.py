@@ -48,7 +48,6 @@ def measure(config: str, domain: str, sets: list[str], progress: bool) -> dict:
     if tag not in study.models:
         raise ValueError(f"--domain {domain}: no model '{tag}' (choose from "
                          f"{', '.join(t[9:] for t in study.models if t.startswith('velocity_'))})")
-    study.model(tag)
     train, val = study.split(domain, "train"), study.split(domain, "val")
     baseline = float(np.abs(val.targets.numpy() - train.targets.numpy().mean()).mean())
     study.model(tag)

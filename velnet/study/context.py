@@ -74,12 +74,12 @@ class Context:
             if not (path / "labels.csv").is_file():
                 raise VelnetError(f"study.datasets: {path} (for '{domain}') is not a velnet dataset folder")
             return path
-        rc = self.render_config(domain)
         if not (path / "manifest.json").is_file():
             if path.exists() and not any(path.iterdir()):
                 path.rmdir()
             with self.timed(f"render {domain}"):
-                render_dataset(rc, path, workers=self.s.workers, progress=self.progress, reuse_complete=True)
+                render_dataset(self.render_config(domain), path, workers=self.s.workers, progress=self.progress,
+                               reuse_complete=True)
             self.built["rendered"].append(domain)
         return path
 
@@ -108,9 +108,7 @@ class Context:
     def train_config(self, tag: str) -> Config:
         """The training Config of a model tag at this study's scale, its run folder keyed by its settings."""
         domain, target = self.models[tag]
-        path = str(self.dataset(domain))
-        return registry.train_config(self.cfg, target, path, self.store.run_name(tag, path, target),
-                                     str(self.store.models_dir))
+        return self.store.place(tag, registry.train_config(self.cfg, target, str(self.dataset(domain))))
 
     def summary_path(self, tag: str) -> Path:
         """Where a model's run writes summary.json."""

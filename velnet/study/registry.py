@@ -79,7 +79,7 @@ def render_config(spec: tuple[str, dict], s: StudyConfig) -> RenderConfig:
     return rc
 
 
-def train_config(cfg: ExperimentConfig, target: str, dataset: str, run_name: str, models_dir: str) -> Config:
-    """The training Config of one model: the study's [data]/[model]/[train] on its dataset, input size and target."""
+def train_config(cfg: ExperimentConfig, target: str, dataset: str) -> Config:
+    """The training Config of one model (its run folder not yet placed: velnet.study.store.Store.place)."""
     data = replace(cfg.data, path=dataset, image_width=cfg.study.width, image_height=cfg.study.height, target=target)
-    return Config(data=data, model=cfg.model, train=replace(cfg.train, name=run_name, out_dir=models_dir))
+    return Config(data=data, model=cfg.model, train=cfg.train)

@@ -45,12 +45,11 @@ class Store:
         """Parent of every model run of the study."""
         return self.root / "models"
 
-    def run_name(self, tag: str, data_path: str, target: str) -> str:
-        """The run folder name of a model: its tag and the key of everything that shapes it."""
-        c = self.cfg
-        data = replace(c.data, path=data_path, image_width=c.study.width, image_height=c.study.height, target=target)
-        key = cache_key([to_dict(data), to_dict(c.model), to_dict(replace(c.train, name="", out_dir=""))], 8)
-        return f"{tag}-{key}"
+    def place(self, tag: str, cfg: Config) -> Config:
+        """cfg with its run folder set: models_dir/<tag>-<key of data, model and train settings but the place>."""
+        unplaced = replace(cfg.train, name="", out_dir="")
+        key = cache_key([to_dict(cfg.data), to_dict(cfg.model), to_dict(unplaced)], 8)
+        return replace(cfg, train=replace(cfg.train, name=f"{tag}-{key}", out_dir=str(self.models_dir)))
 
     @staticmethod
     def run_dir(cfg: Config) -> Path:
