@@ -63,14 +63,18 @@ class Camera:
                 raise ConfigError(f"camera {name} must be a finite number, got {getattr(self, name)}")
         if self.width_px < 1 or self.height_px < 1:
             raise ConfigError(f"camera size must be positive, got {self.width_px}x{self.height_px}")
-        if self.focal_px <= 0:
-            raise ConfigError(f"camera focal_px must be positive, got {self.focal_px}")
-        if self.height_m <= 0:
-            raise ConfigError(f"camera height_m must be positive, got {self.height_m}")
+        # Bounds wide enough for any real camera, narrow enough that the geometry stays well conditioned
+        # (a focal length of 1e-300 px makes the ground-plane homography singular).
+        lo_f, hi_f = 0.01 * self.width_px, 1000.0 * self.width_px  # fields of view from ~179° to ~0.06°
+        if not lo_f <= self.focal_px <= hi_f:
+            raise ConfigError(f"camera focal_px must be in [{lo_f:g}, {hi_f:g}] for a {self.width_px} px wide image, "
+                              f"got {self.focal_px:g}")
+        if not 0.01 <= self.height_m <= 1000:
+            raise ConfigError(f"camera height_m must be in [0.01, 1000] m, got {self.height_m:g}")
         if not -60 <= self.pitch_deg <= 60:
             raise ConfigError(f"camera pitch_deg must be in [-60, 60], got {self.pitch_deg}")
-        if self.exposure_s < 0 or self.frame_interval_s <= 0:
-            raise ConfigError("camera exposure_s must be >= 0 and frame_interval_s > 0")
+        if not 0 <= self.exposure_s <= 10 or not 0 < self.frame_interval_s <= 3600:
+            raise ConfigError("camera exposure_s must be in [0, 10] s and frame_interval_s in (0, 3600] s")
 
     def matrix(self) -> np.ndarray:
         """The intrinsic matrix K (3, 3)."""

@@ -8,12 +8,10 @@ unknown keys and wrong types are rejected with the dotted key's name.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import math
 import os
 import re
-import tempfile
 import tomllib
 import types
 import typing
@@ -173,39 +171,3 @@ def check_range(key: str, value: float, lo: float | None = None, hi: float | Non
         left = "(" if lo_open else "["
         raise ConfigError(f"{key}: must be in {left}{lo if lo is not None else '-inf'}, "
                           f"{hi if hi is not None else 'inf'}], got {value}")
-
-
-@functools.lru_cache(maxsize=1)
-def _umask() -> int:
-    """The process umask (read once; setting it back at once leaves it unchanged)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write bytes to `path` via a temporary file in the same folder and an atomic rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; files should follow the umask like open() does
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write text atomically (UTF-8)."""
-    atomic_write_bytes(path, text.encode("utf-8"))
-
-
-def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
-    """Write an object as indented, key-sorted JSON atomically."""
-    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")

@@ -7,18 +7,17 @@ complete: the rename is the moment a dataset exists. Splits are by whole sequenc
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import hashlib
 import io
 import os
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError, atomic_write_json, atomic_write_text
+from .config import ConfigError
+from .files import atomic_write_json, atomic_write_text, check_out_name, csv_cell
 
 LABEL_COLUMNS = (
     ["image", "sequence", "frame", "split", "scene_class", "indoor", "speed_mps", "vx_mps", "vy_mps", "vz_mps",
@@ -62,37 +61,12 @@ def open_partial(partial: Path, keep_if) -> None:
     atomic_write_json(partial / PARTIAL_MARKER, {"pid": os.getpid(), "by": "velnet"})
 
 
-@contextlib.contextmanager
-def output_lock(out: Path, wait: bool = True, progress: bool = True):
-    """Hold an exclusive OS lock (flock) on `out` while it is written; the kernel drops it if we die.
-
-    The lock file `.OUT.lock` sits beside the output and is never deleted (deleting it would let a
-    waiting and a new writer both think they hold it). A second writer waits, saying once who holds it.
-    """
-    import fcntl
-
-    out.parent.mkdir(parents=True, exist_ok=True)
-    lock = out.with_name(f".{out.name}.lock")
-    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
-            if not wait:
-                raise ConfigError(f"{out} is being written by {holder}; try again when it has finished") from None
-            if progress:
-                print(f"velnet: waiting for {holder}, which is writing {out}", file=sys.stderr, flush=True)
-            fcntl.flock(fd, fcntl.LOCK_EX)
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"velnet pid {os.getpid()}".encode(), 0)
-        yield
-    finally:
-        os.close(fd)
-
-
 def check_output_dir(out: Path) -> None:
-    """Refuse an output folder that exists and is not empty, or whose parent is not writable."""
+    """Refuse an output folder named unplainly, that is a link, exists and is not empty, or whose parent is read-only."""
+    check_out_name(out)
+    if out.is_symlink():
+        # The finished dataset is renamed onto --out: a link there would be replaced, not followed.
+        raise ConfigError(f"--out {out} is a symbolic link; give the folder it points to instead")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ConfigError(f"--out {out} exists and is not an empty folder")
     parent = out.resolve().parent
@@ -112,7 +86,7 @@ def finish_dataset(partial: Path, out: Path, rows: list[dict], columns: list[str
     w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
     w.writeheader()
     for row in rows:
-        w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+        w.writerow({k: (repr(v) if isinstance(v, float) else csv_cell(v)) for k, v in row.items()})
     atomic_write_text(partial / "labels.csv", buf.getvalue())
     files = {p.relative_to(partial).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
              for p in sorted((partial / "images").glob("*.png")) + [partial / "labels.csv"]}

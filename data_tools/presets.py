@@ -6,11 +6,10 @@ from dataclasses import dataclass
 
 from .camera import FOV_DEG, FRAME_INTERVAL_S, HEIGHT_M, PITCH_DEG
 from .config import ConfigError, check_range, from_dict, to_dict
+from .limits import MAX_FRAMES, MAX_RENDER_PIXELS, MAX_SEQUENCE_S
 
 MOTIONS = ("car", "drone", "to_and_fro")
 ILLUMINATIONS = ("day", "dusk")
-MAX_PIXELS = 1024 * 1024
-MAX_FRAMES = 2_000_000  # a dataset larger than this is refused before any work starts
 
 
 @dataclass(frozen=True)
@@ -72,8 +71,8 @@ class RenderConfig:
                 raise ConfigError(f"{key}: must be at least 1, got {getattr(self, key)}")
         if self.width < 8 or self.height < 8:
             raise ConfigError(f"size: at least 8x8 pixels, got {self.width}x{self.height}")
-        if self.width * self.height > MAX_PIXELS:
-            raise ConfigError(f"size: {self.width}x{self.height} is larger than {MAX_PIXELS} pixels")
+        if self.width * self.height > MAX_RENDER_PIXELS:
+            raise ConfigError(f"size: {self.width}x{self.height} is larger than {MAX_RENDER_PIXELS} pixels")
         if self.n_frames > MAX_FRAMES:
             raise ConfigError(f"n_sequences x frames_per_sequence: {self.n_frames} frames is more than the "
                               f"{MAX_FRAMES} one dataset may hold")
@@ -82,6 +81,11 @@ class RenderConfig:
         """Physical and numerical ranges of the scalar keys."""
         check_range("seed", self.seed, 0, 2 ** 32 - 1)
         check_range("frame_rate_hz", self.frame_rate_hz, 0.5, 1000.0)
+        duration_s = self.frames_per_sequence / self.frame_rate_hz
+        if duration_s > MAX_SEQUENCE_S:
+            raise ConfigError(f"frames_per_sequence: {self.frames_per_sequence} frames at {self.frame_rate_hz} Hz "
+                              f"last {duration_s:.0f} s, longer than the {MAX_SEQUENCE_S:.0f} s one sequence may last; "
+                              "render more sequences instead")
         check_range("camera_height_m", self.camera_height_m, 0.05, 100.0)
         check_range("pitch_deg", self.pitch_deg, -45.0, 45.0)
         check_range("far_m", self.far_m, 5.0, 10000.0)

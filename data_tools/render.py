@@ -21,16 +21,17 @@ import numpy as np
 from PIL import Image
 
 from .camera import Camera
-from .config import ConfigError, atomic_write_bytes, atomic_write_json
+from .config import ConfigError
 from .dataset import (
     LABEL_COLUMNS,
     PARTIAL_MARKER,
     check_output_dir,
     finish_dataset,
     open_partial,
-    output_lock,
     split_sequences,
 )
+from .files import atomic_write_bytes, atomic_write_json, output_lock
+from .limits import worker_count
 from .poses import extrinsic_from_pose
 from .presets import RenderConfig, render_config_dict
 from .psf import convolve_image, gaussian_psf, linear_motion_psf
@@ -272,8 +273,14 @@ def _render_task(args: tuple) -> list[dict]:
 
 
 def one_thread_worker() -> None:
-    """Keep each worker on one thread: parallelism comes from the processes."""
+    """Keep each worker on one thread (parallelism comes from the processes), and leave Ctrl-C to the parent.
+
+    The parent stops the pool on an interrupt; workers that also caught it would each print a traceback.
+    """
+    import signal
+
     os.environ["OMP_NUM_THREADS"] = "1"
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def render_dataset(cfg: RenderConfig, out: str | os.PathLike, workers: int = 1, progress: bool = True,
@@ -314,7 +321,7 @@ def _render_locked(cfg: RenderConfig, out: Path, workers: int, progress: bool) -
     (partial / "rows").mkdir(exist_ok=True)
     atomic_write_json(stamp, cfg_dict)
 
-    done = {p.stem for p in (partial / "rows").glob("*.json")}
+    done = _frames_done(partial)
     tasks = []
     chunk = 5
     for s in range(cfg.n_sequences):
@@ -323,7 +330,8 @@ def _render_locked(cfg: RenderConfig, out: Path, workers: int, progress: bool) -
             tasks.append((cfg, str(partial), s, todo[k:k + chunk]))
     bar = tqdm(total=cfg.n_frames, initial=len(done), desc=f"render {cfg.preset}", unit="frame",
                disable=not progress, dynamic_ncols=True)
-    if workers == 1 or len(tasks) <= 1:
+    workers = worker_count(workers, len(tasks))
+    if workers == 1:
         for t in tasks:
             bar.update(len(_render_task(t)))
     else:
@@ -334,6 +342,27 @@ def _render_locked(cfg: RenderConfig, out: Path, workers: int, progress: bool) -
                 bar.update(len(rows))
     bar.close()
     return _finalise(cfg, cfg_dict, partial, out)
+
+
+def _frames_done(partial: Path) -> set[str]:
+    """Frames of a resumed render whose row record parses and whose image is there; the others are redone.
+
+    A frame's image is written before its row record, each atomically, so a record without its
+    image (or one that does not parse) was not left by velnet: both files are removed and redrawn.
+    """
+    done = set()
+    for rec in (partial / "rows").glob("*.json"):
+        img = partial / "images" / f"{rec.stem}.png"
+        try:
+            ok = isinstance(json.loads(rec.read_text()), dict) and img.is_file() and img.stat().st_size > 0
+        except (OSError, ValueError):
+            ok = False
+        if ok:
+            done.add(rec.stem)
+        else:
+            rec.unlink(missing_ok=True)
+            img.unlink(missing_ok=True)
+    return done
 
 
 def _finalise(cfg: RenderConfig, cfg_dict: dict, partial: Path, out: Path) -> dict:

@@ -127,7 +127,7 @@ def test_checkpoint_calibration_matches_validation_residuals(tiny_run, tiny_data
     from velnet.inference import predict_batches
     from velnet.predict import load_predictor
 
-    model, cfg, cal = load_predictor(tiny_run / "best.pt")
+    model, cfg, cal, _ = load_predictor(tiny_run / "best.pt")
     val = load_split(tiny_dataset, "val", (cfg.data.image_height, cfg.data.image_width))
     res = np.sort(np.abs(predict_batches(model, val.images) - val.targets.numpy()))
     np.testing.assert_allclose(cal["abs_residuals_mps"].numpy(), res, rtol=1e-4, atol=1e-4)
@@ -135,7 +135,8 @@ def test_checkpoint_calibration_matches_validation_residuals(tiny_run, tiny_data
     # The test-split coverage and width of both interval kinds are in summary.json.
     s = json.loads((tiny_run / "summary.json").read_text())["intervals"]
     for method in ("absolute", "mc_dropout"):
-        assert 0 <= s[method]["coverage"] <= 1 and s[method]["mean_width_mps"] > 0
+        # strict JSON: an unbounded width (too few validation frames for 90 %) is written as null
+        assert 0 <= s[method]["coverage"] <= 1 and (s[method]["mean_width_mps"] is None or s[method]["mean_width_mps"] > 0)
     # best.pt is lean: resuming state lives in last.pt only.
     best = torch.load(tiny_run / "best.pt", weights_only=True)
     assert "optimizer" not in best and "optimizer" in torch.load(tiny_run / "last.pt", weights_only=True)
@@ -234,7 +235,7 @@ def test_conformal_coverage_bound_on_the_tiny_model(tiny_run, tiny_dataset):
     from velnet.inference import predict_batches
     from velnet.predict import load_predictor
 
-    model, cfg, cal = load_predictor(tiny_run / "best.pt")
+    model, cfg, cal, _ = load_predictor(tiny_run / "best.pt")
     val = load_split(tiny_dataset, "val", (cfg.data.image_height, cfg.data.image_width))
     y = val.targets.numpy()
     pred = predict_batches(model, val.images)

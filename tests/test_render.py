@@ -274,10 +274,10 @@ def test_output_lock_waits_and_survives_a_killed_holder(tmp_path):
     import time
 
     from data_tools.config import ConfigError
-    from data_tools.dataset import output_lock
+    from data_tools.files import output_lock
 
     out = tmp_path / "d"
-    holder = ("import sys, time; from pathlib import Path; from data_tools.dataset import output_lock\n"
+    holder = ("import sys, time; from pathlib import Path; from data_tools.files import output_lock\n"
               "with output_lock(Path(sys.argv[1]), progress=False):\n    print('held', flush=True); time.sleep(60)\n")
     p = subprocess.Popen([sys.executable, "-c", holder, str(out)], stdout=subprocess.PIPE, text=True)
     try:

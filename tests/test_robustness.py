@@ -314,3 +314,486 @@ def test_old_pickle_checkpoint_in_a_real_process(tiny_run, tmp_path):
                        cwd=ROOT, capture_output=True, text=True, timeout=120)
     err = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(err) == 1 and err[0].startswith("velnet: error:"), p.stderr
+
+
+# ================================================================== round two: outputs apart from inputs,
+# confined paths, validated files, bounded resources. Every case keeps _refused's contract and, where a
+# command could overwrite something, checks that its inputs are byte-identical afterwards.
+
+def _digest(*paths) -> dict:
+    """path -> bytes of every file under the given files and folders (to show inputs are untouched)."""
+    out = {}
+    for p in map(Path, paths):
+        for f in ([p] if p.is_file() else sorted(q for q in p.rglob("*") if q.is_file())):
+            out[str(f)] = f.read_bytes()
+    return out
+
+
+def _copy_run(tiny_run, tmp_path) -> Path:
+    """A private copy of the tiny run's best.pt and last.pt (tests may not alter the session's)."""
+    import shutil
+
+    run = tmp_path / "run"
+    run.mkdir()
+    for name in ("best.pt", "last.pt", "config.json"):
+        shutil.copy(tiny_run / name, run / name)
+    return run
+
+
+def _copy_dataset(tiny_dataset, tmp_path, name="ds") -> Path:
+    """A private copy of the tiny dataset."""
+    import shutil
+
+    return Path(shutil.copytree(tiny_dataset, tmp_path / name))
+
+
+# ------------------------------------------------------------------ 1. inputs overwritten
+
+@pytest.mark.parametrize("case", ["image", "checkpoint", "derived_name"])
+def test_predict_explain_never_overwrites_an_input(tiny_run, tmp_path, capsys, monkeypatch, case):
+    monkeypatch.chdir(tmp_path)
+    run = _copy_run(tiny_run, tmp_path)
+    x, s1, t = _frame(tmp_path / "x.png"), _frame(tmp_path / "s_1.png", seed=1), _frame(tmp_path / "t.png", seed=2)
+    argv = {"image": ["predict", str(x), "--checkpoint", str(run / "best.pt"), "--explain", str(x)],
+            "checkpoint": ["predict", str(x), "--checkpoint", str(run / "best.pt"), "--explain", str(run / "best.pt")],
+            "derived_name": ["predict", str(s1), str(t), "--checkpoint", str(run / "best.pt"),
+                             "--explain", str(tmp_path / "s.png")]}[case]
+    before = _digest(tmp_path)
+    _refused(tmp_path, capsys, argv, "would overwrite")
+    assert _digest(tmp_path) == before
+
+
+@pytest.mark.parametrize("target", ["checkpoint", "labels"])
+def test_evaluate_out_never_overwrites_an_input(tiny_run, tiny_dataset, tmp_path, capsys, monkeypatch, target):
+    monkeypatch.chdir(tmp_path)
+    run, ds = _copy_run(tiny_run, tmp_path), _copy_dataset(tiny_dataset, tmp_path)
+    out = run / "best.pt" if target == "checkpoint" else ds / "labels.csv"
+    before = _digest(tmp_path)
+    _refused(tmp_path, capsys, ["evaluate", "--checkpoint", str(run / "best.pt"), "--data", str(ds), "--out", str(out)],
+             "would overwrite")
+    assert _digest(tmp_path) == before
+
+
+def test_import_out_inside_its_source_is_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    src, labels = _folder_source(tmp_path, "image,sequence,speed_mps\n" + "".join(f"f{i}.png,{i},1\n" for i in range(4)))
+    before = _digest(tmp_path)
+    _refused(tmp_path, capsys, ["import", "folder", str(src), "--labels", str(labels), "--out", str(src / "o"),
+                                "--quiet"], "would overwrite")
+    assert _digest(tmp_path) == before
+
+
+# ------------------------------------------------------------------ 2. runs lost in training
+
+def _train_argv(ds, out, *extra):
+    """velnet train on a dataset folder with the tiny settings."""
+    from conftest import TINY_TRAIN
+
+    sets = sum([["--set", s] for s in TINY_TRAIN], [])
+    return ["train", "--data", str(ds), "--out", str(out), "--quiet", *sets, *extra]
+
+
+def test_second_train_of_one_run_folder_is_refused(tiny_dataset, tmp_path, capsys, monkeypatch):
+    from data_tools.files import output_lock
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "runs").mkdir()
+    with output_lock(tmp_path / "runs" / "x", wait=False):  # another velnet train holds it
+        _refused(tmp_path, capsys, _train_argv(tiny_dataset, tmp_path / "runs" / "x", "--seed", "2"),
+                 "being written")
+
+
+def test_refused_resume_keeps_the_run_config(tiny_run, tiny_dataset, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    run = _copy_run(tiny_run, tmp_path)
+    argv = _train_argv(tiny_dataset, run, "--resume", "--set", "train.lr=0.5")
+    before = _digest(run)
+    _refused(tmp_path, capsys, argv, "another config")
+    assert _digest(run) == before
+
+
+def test_resume_from_a_copy_of_best_is_refused(tiny_run, tiny_dataset, tmp_path, capsys, monkeypatch):
+    import shutil
+
+    monkeypatch.chdir(tmp_path)
+    run = _copy_run(tiny_run, tmp_path)
+    shutil.copy(run / "best.pt", run / "last.pt")
+    cfg = json.loads((tiny_run / "config.json").read_text())
+    argv = ["train", "--resume", "--quiet"] + sum([["--set", f"{sec}.{k}={json.dumps(v)}"] for sec in ("data", "model")
+                                                   for k, v in cfg[sec].items()], [])
+    argv += sum([["--set", f"train.{k}={json.dumps(v)}"] for k, v in cfg["train"].items()
+                 if k not in ("out_dir", "name")], [])
+    argv += ["--out", str(run)]
+    before = _digest(run)
+    _refused(tmp_path, capsys, argv, "resume")
+    assert _digest(run) == before
+
+
+@pytest.mark.parametrize("case", ["image_is_a_folder", "batch_too_big"])
+def test_refused_train_leaves_no_run_folder(tiny_dataset, tmp_path, capsys, monkeypatch, case):
+    monkeypatch.chdir(tmp_path)
+    ds = _copy_dataset(tiny_dataset, tmp_path)
+    extra = []
+    if case == "image_is_a_folder":
+        first = sorted((ds / "images").glob("*.png"))[0]
+        first.unlink()
+        first.mkdir()
+    else:
+        extra = ["--batch-size", "65536"]
+    (tmp_path / "runs").mkdir()
+    _refused(tmp_path, capsys, _train_argv(ds, tmp_path / "runs" / "x", *extra), "")
+    assert not (tmp_path / "runs" / "x").exists()
+
+
+# ------------------------------------------------------------------ 3. datasets stranded or finalised incomplete
+
+_RENDER = ["render", "blurred", "--n-sequences", "3", "--frames-per-sequence", "2", "--size", "16x16", "--quiet"]
+
+
+def test_render_out_that_is_a_link_is_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "d").symlink_to(tmp_path / "empty")
+    _refused(tmp_path, capsys, _RENDER + ["--out", "d"], "symbolic link")
+    assert not any((tmp_path / "empty").iterdir())
+
+
+@pytest.mark.parametrize("damage", ["image_deleted", "row_truncated"])
+def test_resume_redoes_frames_whose_files_are_damaged(tmp_path, capsys, monkeypatch, damage):
+    from data_tools.files import atomic_write_json
+    from data_tools.presets import preset_config
+    from data_tools.render import render_dataset
+
+    monkeypatch.chdir(tmp_path)
+    cfg = preset_config("blurred", {"n_sequences": 3, "frames_per_sequence": 2, "width": 16, "height": 16})
+    render_dataset(cfg, tmp_path / "ref", progress=False)
+    # An interrupted render of the same config: the rows and images of every frame, then one damaged.
+    partial = tmp_path / "d.partial"
+    import shutil
+
+    from data_tools.dataset import PARTIAL_MARKER
+    from data_tools.presets import render_config_dict
+    from data_tools.render import render_frame, sequence_context
+
+    (partial / "images").mkdir(parents=True)
+    (partial / "rows").mkdir()
+    atomic_write_json(partial / PARTIAL_MARKER, {"by": "velnet"})
+    atomic_write_json(partial / "config.json", render_config_dict(cfg))
+    for s in range(3):
+        for f in range(2):
+            shutil.copy(tmp_path / "ref" / "images" / f"{s:04d}_{f:04d}.png", partial / "images")
+            _, row = render_frame(cfg, sequence_context(cfg, s), f)
+            atomic_write_json(partial / "rows" / f"{s:04d}_{f:04d}.json", row)
+    if damage == "image_deleted":
+        (partial / "images" / "0001_0001.png").unlink()
+    else:
+        rec = partial / "rows" / "0001_0001.json"
+        rec.write_bytes(rec.read_bytes()[:20])
+    assert main(_RENDER + ["--out", "d"]) == 0, capsys.readouterr().err
+    assert "Traceback" not in capsys.readouterr().err
+    assert _digest(tmp_path / "d" / "images") == {k.replace("/ref/", "/d/"): v
+                                                  for k, v in _digest(tmp_path / "ref" / "images").items()}
+    assert (tmp_path / "d" / "labels.csv").read_bytes() == (tmp_path / "ref" / "labels.csv").read_bytes()
+
+
+# ------------------------------------------------------------------ 4. reads and writes outside the allowed folders
+
+def test_lock_file_that_is_a_link_is_not_followed(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "victim").write_text("precious")
+    (tmp_path / ".d.lock").symlink_to(tmp_path / "victim")
+    _refused(tmp_path, capsys, _RENDER + ["--out", "d"], "symbolic link")
+    assert (tmp_path / "victim").read_text() == "precious"
+
+
+@pytest.mark.parametrize("name", ["../elsewhere/x", "ABS"])
+def test_report_names_stay_in_runs_dir(tmp_path, capsys, monkeypatch, name):
+    monkeypatch.chdir(tmp_path)
+    other = tmp_path / "elsewhere" / "x"
+    (other / "results").mkdir(parents=True)
+    (other / "config.json").write_text(json.dumps({"study": {"reports_dir": str(tmp_path / "written_here")}}))
+    (tmp_path / "runs").mkdir()
+    _refused(tmp_path, capsys, ["report", str(other) if name == "ABS" else name, "--runs-dir", "runs"], "name")
+    assert not (tmp_path / "written_here").exists()
+
+
+@pytest.mark.parametrize("out", ["x/..", ".", "/"])
+def test_render_out_names_a_new_folder(tmp_path, capsys, monkeypatch, out):
+    monkeypatch.chdir(tmp_path)
+    _refused(tmp_path, capsys, _RENDER + ["--out", out], "--out")
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("image", ["ABS", "../outside.png"])
+@pytest.mark.parametrize("command", ["train", "evaluate"])
+def test_labels_image_paths_stay_in_the_dataset(tiny_run, tiny_dataset, tmp_path, capsys, monkeypatch, image, command):
+    import pandas as pd
+
+    monkeypatch.chdir(tmp_path)
+    ds = _copy_dataset(tiny_dataset, tmp_path)
+    secret = _frame(tmp_path / "outside.png", (48, 48))
+    df = pd.read_csv(ds / "labels.csv")
+    df.loc[0, "image"] = str(secret) if image == "ABS" else image
+    df.to_csv(ds / "labels.csv", index=False)
+    argv = (_train_argv(ds, tmp_path / "runs" / "x") if command == "train" else
+            ["evaluate", "--checkpoint", str(tiny_run / "best.pt"), "--data", str(ds), "--split", "all",
+             "--out", str(tmp_path / "m.json")])
+    (tmp_path / "runs").mkdir()
+    _refused(tmp_path, capsys, argv, "not inside")
+
+
+def test_kitti_drive_linked_from_outside_is_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    drive = _kitti(tmp_path / "elsewhere", "0001")
+    (tmp_path / "raw" / "2011_09_26").mkdir(parents=True)
+    (tmp_path / "raw" / "2011_09_26" / drive.name).symlink_to(drive)
+    _refused(tmp_path, capsys, ["import", "kitti", str(tmp_path / "raw"), "--out", "o", "--quiet"], "link")
+
+
+# ------------------------------------------------------------------ 5. unbounded memory or time
+
+def test_checkpoint_with_a_compressed_entry_is_refused_unread(tiny_run, tmp_path, capsys, monkeypatch):
+    import zipfile
+
+    monkeypatch.chdir(tmp_path)
+    src = tiny_run / "best.pt"
+    bomb = tmp_path / "bomb.pt"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(bomb, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            if info.filename.endswith("/data/0"):
+                data = bytes(64 * 1024 * 1024)  # 64 MiB of zeros deflate to ~64 KB
+            zout.writestr(info.filename, data, compress_type=zipfile.ZIP_DEFLATED)
+    assert bomb.stat().st_size < 2 * src.stat().st_size + 1_000_000
+    _refused(tmp_path, capsys, ["predict", str(_frame(tmp_path / "x.png")), "--checkpoint", str(bomb)], "compressed")
+
+
+def test_render_bounds_a_sequence_length(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _refused(tmp_path, capsys, ["render", "blurred", "--out", "d", "--n-sequences", "1", "--frames-per-sequence",
+                                "400000", "--size", "8x8"], "frames_per_sequence")
+
+
+def test_blur_speed_works_on_a_photo_at_a_bounded_size(tmp_path, capsys, monkeypatch):
+    import velnet.baselines.ground_blur as gb
+    from data_tools.limits import BASELINE_MAX_SIDE_PX
+
+    seen = {}
+
+    def fake(img, camera):
+        seen["shape"], seen["camera"] = img.shape, camera
+        return gb.GroundBlur(None, 0.0, 0.0, 0, "recorded")
+
+    monkeypatch.setattr(gb, "ground_blur_speed", fake)
+    photo = tmp_path / "photo.png"
+    Image.new("RGB", (4000, 3000), (90, 120, 60)).save(photo)
+    main(["blur-speed", str(photo), "--exposure-s", "0.01", "--focal-px", "3000", "--json"])
+    assert max(seen["shape"][:2]) == BASELINE_MAX_SIDE_PX
+    assert seen["camera"].focal_px == pytest.approx(3000 * BASELINE_MAX_SIDE_PX / 4000)
+
+
+def test_workers_are_trimmed_to_the_work(tmp_path, monkeypatch):
+    import multiprocessing as mp
+
+    from data_tools.limits import worker_count
+    from data_tools.presets import preset_config
+    from data_tools.render import render_dataset
+
+    assert worker_count(24, 1) == 1 and worker_count(24, 100) <= (os.cpu_count() or 1)
+
+    def no_pool(*a, **k):
+        raise AssertionError("a process pool was started for one task")
+
+    monkeypatch.setattr(mp, "get_context", no_pool)
+    cfg = preset_config("blurred", {"n_sequences": 1, "frames_per_sequence": 2, "width": 16, "height": 16})
+    render_dataset(cfg, tmp_path / "d", workers=24, progress=False)
+
+
+def test_study_with_a_bad_dataset_path_fails_before_any_work(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _refused(tmp_path, capsys, ["run", str(ROOT / "experiments" / "quickstart.toml"), "--quiet",
+                                "--set", 'study.datasets=["blurred=/nonexistent/ds"]',
+                                "--set", f'study.runs_dir="{tmp_path / "runs"}"',
+                                "--set", f'study.data_dir="{tmp_path / "data"}"'], "not a velnet dataset")
+
+
+# ------------------------------------------------------------------ 6. tracebacks
+
+def _with_calibration(tiny_run, tmp_path, change) -> Path:
+    """A copy of best.pt whose calibration dict was changed by change(cal)."""
+    ckpt = torch.load(tiny_run / "best.pt", weights_only=True)
+    change(ckpt["calibration"])
+    path = tmp_path / "changed.pt"
+    torch.save(ckpt, path)
+    return path
+
+
+_CALIBRATION_DAMAGE = {
+    "missing_ood": lambda c: c.pop("ood"),
+    "missing_sigma_floor": lambda c: c.pop("sigma_floor_mps"),
+    "camera_list": lambda c: c.update(camera=[1, 2]),
+    "residuals_list": lambda c: c.update(abs_residuals_mps=[0.1, 0.2]),
+    "threshold_str": lambda c: c["ood"].update(threshold="high"),
+    "focal_str": lambda c: c["camera"].update(focal_px="wide"),
+    "components_misshaped": lambda c: c["ood"].update(components=c["ood"]["components"][:, :3]),
+    "negative_residuals": lambda c: c.update(abs_residuals_mps=-c["abs_residuals_mps"].flip(0)),
+    "unsorted_residuals": lambda c: c.update(abs_residuals_mps=c["abs_residuals_mps"].flip(0) + 1),
+}
+
+
+@pytest.mark.parametrize("damage", sorted(_CALIBRATION_DAMAGE))
+def test_checkpoint_calibration_is_validated(tiny_run, tmp_path, capsys, monkeypatch, damage):
+    monkeypatch.chdir(tmp_path)
+    path = _with_calibration(tiny_run, tmp_path, _CALIBRATION_DAMAGE[damage])
+    img = _frame(tmp_path / "x.png")
+    _refused(tmp_path, capsys, ["predict", str(img), "--checkpoint", str(path)], "calibration")
+
+
+@pytest.mark.parametrize("content, words", [(b"", "empty"), (b"image,sequence,split\n\xff\xfe,1,train\n", "UTF-8"),
+                                            (b'image,sequence,split\n"images/a.png,1,train\n', "CSV")])
+def test_labels_csv_is_read_with_a_clear_error(tiny_run, tmp_path, capsys, monkeypatch, content, words):
+    monkeypatch.chdir(tmp_path)
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    (ds / "labels.csv").write_bytes(content)
+    _refused(tmp_path, capsys, ["evaluate", "--checkpoint", str(tiny_run / "best.pt"), "--data", str(ds),
+                                "--out", str(tmp_path / "m.json")], words)
+
+
+@pytest.mark.parametrize("flag", ["--focal-px", "--camera-height-m"])
+def test_flow_speed_refuses_degenerate_cameras(tmp_path, capsys, monkeypatch, flag):
+    monkeypatch.chdir(tmp_path)
+    a, b = _frame(tmp_path / "a.png"), _frame(tmp_path / "b.png", seed=1)
+    _refused(tmp_path, capsys, ["flow-speed", str(a), str(b), flag, "1e-300"], flag.strip("-").replace("-", "_")[:6])
+
+
+def test_report_with_null_meta(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    root = tmp_path / "runs" / "s"
+    (root / "results").mkdir(parents=True)
+    (root / "config.json").write_text(json.dumps({"study": {"reports_dir": str(tmp_path / "rep")}}))
+    (root / "results" / "exp1.json").write_text(json.dumps({"meta": None}))
+    _refused(tmp_path, capsys, ["report", "s", "--runs-dir", "runs"], "meta")
+
+
+def test_interrupted_render_with_workers_prints_one_line(tmp_path):
+    import signal
+    import time
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.Popen([sys.executable, "-m", "velnet.cli", "render", "blurred", "--out", str(tmp_path / "d"),
+                          "--n-sequences", "8", "--frames-per-sequence", "20", "--size", "64x64", "--workers", "2",
+                          "--quiet"], stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.time() + 60
+    while time.time() < deadline and not list((tmp_path / "d.partial" / "rows").glob("*.json")):
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    err = p.communicate(timeout=60)[1]
+    assert p.returncode == 130, err
+    assert err.strip().splitlines() == ["velnet: interrupted"], err
+
+
+# ------------------------------------------------------------------ 7. silent garbage
+
+def test_checkpoint_with_nan_weights_is_refused(tiny_run, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    ckpt = torch.load(tiny_run / "best.pt", weights_only=True)
+    key = next(k for k, v in ckpt["model"].items() if v.is_floating_point() and v.ndim > 1)
+    ckpt["model"][key] = torch.full_like(ckpt["model"][key], float("nan"))
+    torch.save(ckpt, tmp_path / "nan.pt")
+    _refused(tmp_path, capsys, ["predict", str(_frame(tmp_path / "x.png")), "--checkpoint", str(tmp_path / "nan.pt")],
+             "not finite")
+
+
+@pytest.mark.parametrize("case, words", [
+    ("not_orthonormal", "orthonormal"), ("bottom_row", "bottom row"), ("jump", "m/s")])
+def test_vkitti_poses_must_be_rigid_and_plausible(tmp_path, capsys, monkeypatch, case, words):
+    monkeypatch.chdir(tmp_path)
+    bad = {"not_orthonormal": "1 0 2 0 0 0 0 1 0 0 0 0 1 -1 0 0 0 1",
+           "bottom_row": "1 0 1 0 0 0 0 1 0 0 0 0 1 -1 1 2 3 4",
+           "jump": "1 0 1 0 0 0 0 1 0 0 0 0 1 -1e7 0 0 0 1"}[case]
+    _vkitti(tmp_path / "v", bad)
+    _refused(tmp_path, capsys, ["import", "vkitti", str(tmp_path / "v"), "--out", "o", "--quiet"], words)
+
+
+def test_folder_import_bounds_speed_and_pixels(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    src, labels = _folder_source(tmp_path, "image,sequence,speed_mps\nf0.png,a,1\nf1.png,a,1e300\n")
+    _refused(tmp_path, capsys, ["import", "folder", str(src), "--labels", str(labels), "--out", "o", "--quiet"],
+             "speed")
+    Image.new("L", (7000, 6500)).save(src / "f2.png")  # 45.5 Mpx
+    (tmp_path / "big.csv").write_text("image,sequence,speed_mps\nf0.png,a,1\nf2.png,a,2\n")
+    _refused(tmp_path, capsys, ["import", "folder", str(src), "--labels", str(tmp_path / "big.csv"), "--out", "o",
+                                "--quiet"], "too large")
+
+
+def _strict_json(text: str):
+    """json.loads that refuses NaN and Infinity, as every non-Python parser does."""
+    def bad(name):
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    return json.loads(text, parse_constant=bad)
+
+
+def test_json_outputs_are_strict_when_r2_is_undefined(tiny_run, tiny_dataset, tmp_path, capsys, monkeypatch):
+    import pandas as pd
+
+    monkeypatch.chdir(tmp_path)
+    ds = _copy_dataset(tiny_dataset, tmp_path)
+    df = pd.read_csv(ds / "labels.csv")
+    df["speed_mps"] = 5.0  # every speed equal: R² is undefined
+    df.to_csv(ds / "labels.csv", index=False)
+    assert main(["evaluate", "--checkpoint", str(tiny_run / "best.pt"), "--data", str(ds), "--split", "all",
+                 "--out", str(tmp_path / "m.json")]) == 0
+    printed = _strict_json(capsys.readouterr().out)
+    written = _strict_json((tmp_path / "m.json").read_text())
+    assert printed["r2"] is None and written["r2"] is None and written["r2_undefined"]
+
+
+# ------------------------------------------------------------------ 8. unclear messages and noise
+
+def test_kitti_whose_oxts_all_fail_says_why(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _kitti(tmp_path / "raw", "0001", n=3, oxts_bad=(0, 1, 2))
+    _refused(tmp_path, capsys, ["import", "kitti", str(tmp_path / "raw"), "--out", "o", "--quiet"], "oxts")
+
+
+def test_predict_with_last_pt_points_to_best_pt(tiny_run, tmp_path, capsys):
+    assert main(["predict", str(_frame(tmp_path / "x.png")), "--checkpoint", str(tiny_run / "last.pt")]) == 0
+    err = capsys.readouterr().err
+    assert "best.pt" in err and "older velnet" not in err
+
+
+def test_a_newline_in_a_file_name_keeps_the_error_on_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a\nb.png").write_bytes(b"not an image")
+    _refused(tmp_path, capsys, ["estimate-blur", str(tmp_path / "a\nb.png")], "readable")
+
+
+def test_flow_speed_refuses_an_absurd_interval(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    a, b = _frame(tmp_path / "a.png"), _frame(tmp_path / "b.png", seed=1)
+    _refused(tmp_path, capsys, ["flow-speed", str(a), str(b), "--dt", "1e308"], "--dt")
+
+
+def test_numpy_warnings_do_not_reach_stderr(tmp_path, capsys):
+    flat = tmp_path / "flat.png"
+    Image.new("RGB", (64, 64), (128, 128, 128)).save(flat)
+    main(["flow-speed", str(flat), str(flat), "--json"])
+    err = capsys.readouterr().err
+    assert "RuntimeWarning" not in err and "divide" not in err
+
+
+def test_formula_cells_are_neutralised_in_csv(tmp_path, capsys, monkeypatch):
+    import pandas as pd
+
+    from data_tools.files import csv_cell
+
+    assert csv_cell("=HYPERLINK(\"x\")") == "'=HYPERLINK(\"x\")" and csv_cell("-1.5") == "-1.5"
+    assert csv_cell("@SUM(A1)") == "'@SUM(A1)" and csv_cell("road") == "road" and csv_cell(3.0) == 3.0
+    monkeypatch.chdir(tmp_path)
+    src, labels = _folder_source(tmp_path, "image,sequence,speed_mps,scene_class\n"
+                                 + "".join(f'f{i}.png,{i},1,"=HYPERLINK(""http://x"")"\n' for i in range(4)))
+    assert main(["import", "folder", str(src), "--labels", str(labels), "--out", "o", "--quiet"]) == 0
+    cells = pd.read_csv(tmp_path / "o" / "labels.csv").scene_class
+    assert all(c == "'=HYPERLINK(\"http://x\")" for c in cells)

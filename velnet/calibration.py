@@ -216,3 +216,77 @@ def interval_report(cal: dict, model, split, coverage: float = 0.9, seed: int = 
         out[method] = {"coverage": float(((y >= lo) & (y <= hi)).mean()) if len(y) else float("nan"),
                        "mean_width_mps": float((hi - lo).mean()) if len(y) else float("nan")}
     return out
+
+
+# ---------------------------------------------------------------- reading it back
+
+CAMERA_KEYS = ("width_px", "height_px", "focal_px", "exposure_s", "exposure_min_s", "exposure_max_s")
+
+
+class CalibrationError(ValueError):
+    """A checkpoint's calibration does not have the schema fit_calibration writes; the message names the key."""
+
+
+def _number(cal: dict, key: str, lo: float = 0.0, allow_inf: bool = False, name: str = "") -> float:
+    """cal[key] as a float >= lo (finite unless allow_inf); CalibrationError naming the key otherwise."""
+    v = cal.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v) or v < lo \
+            or (math.isinf(v) and not allow_inf):
+        raise CalibrationError(f"'{name or key}' must be a number >= {lo}, got {v!r}")
+    return float(v)
+
+
+def _tensor(cal: dict, key: str, ndim: int, name: str = "") -> torch.Tensor:
+    """cal[key] as a finite floating tensor of `ndim` dimensions; CalibrationError naming the key otherwise."""
+    v = cal.get(key)
+    if not isinstance(v, torch.Tensor) or v.ndim != ndim or not v.is_floating_point() or not torch.isfinite(v).all():
+        what = f"a {tuple(v.shape)} {v.dtype} tensor" if isinstance(v, torch.Tensor) else type(v).__name__
+        raise CalibrationError(f"'{name or key}' must be a finite {ndim}-d float tensor, got {what}")
+    return v
+
+
+def _residuals(cal: dict, key: str) -> None:
+    """Sorted, non-negative residuals (what the conformal quantile reads)."""
+    r = _tensor(cal, key, 1)
+    if len(r) and (r.min() < 0 or (r[1:] < r[:-1]).any()):
+        raise CalibrationError(f"'{key}' must be sorted and non-negative (an interval's width is read from it)")
+
+
+def validate_calibration(cal, ood_dim: int) -> dict:
+    """The calibration dict when it has fit_calibration's schema with OOD features of `ood_dim`; else CalibrationError."""
+    if not isinstance(cal, dict):
+        raise CalibrationError(f"is a {type(cal).__name__}, not a table")
+    for key in ("abs_residuals_mps", "normalised_residuals"):
+        _residuals(cal, key)
+    _number(cal, "sigma_floor_mps", lo=1e-12)
+    for key in ("mc_passes", "n_val"):
+        if isinstance(cal.get(key), bool) or not isinstance(cal.get(key), int) or cal[key] < 0:
+            raise CalibrationError(f"'{key}' must be a non-negative integer, got {cal.get(key)!r}")
+    ood = cal.get("ood")
+    if not isinstance(ood, dict):
+        raise CalibrationError(f"'ood' must be a table, got {type(ood).__name__}")
+    vectors = {k: _tensor(ood, k, 1, f"ood.{k}") for k in ("feature_mean", "feature_std", "mean", "variance")}
+    comps = _tensor(ood, "components", 2, "ood.components")
+    k = ood.get("k")
+    if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k == comps.shape[0] == len(vectors["variance"]):
+        raise CalibrationError(f"'ood.k' ({k!r}) must equal the rows of ood.components ({comps.shape[0]}) and "
+                               f"the length of ood.variance ({len(vectors['variance'])})")
+    dims = {name: len(v) for name, v in vectors.items() if name != "variance"} | {"components": comps.shape[1]}
+    if set(dims.values()) != {ood_dim}:
+        raise CalibrationError(f"OOD feature sizes {dims} do not match the model's {ood_dim} block statistics")
+    if (vectors["feature_std"] <= 0).any() or (vectors["variance"] <= 0).any():
+        raise CalibrationError("'ood.feature_std' and 'ood.variance' must be positive")
+    _number(ood, "residual_scale", lo=1e-12, name="ood.residual_scale")
+    _number(ood, "threshold", allow_inf=True, name="ood.threshold")
+    cam = cal.get("camera")
+    if not isinstance(cam, dict):
+        raise CalibrationError(f"'camera' must be a table, got {type(cam).__name__}")
+    for key in CAMERA_KEYS:
+        if cam.get(key) is not None:
+            _number(cam, key, lo=1e-12 if key in ("focal_px", "width_px", "height_px") else 0.0, name=f"camera.{key}")
+    return cal
+
+
+def ood_dim(model, size_hw: tuple[int, int]) -> int:
+    """Length of the model's OOD feature vector (ood_features) at input size (H, W)."""
+    return int(ood_features(model, torch.zeros((1, 3, *size_hw), dtype=torch.uint8)).shape[1])

@@ -9,13 +9,16 @@ from pathlib import Path
 
 import torch
 
-from data_tools.config import atomic_write_bytes
+from data_tools.files import atomic_write_bytes
 
 from . import __version__
 from .config import Config, config_from_dict
 from .errors import VelnetError
 
 FORMAT = "velnet-checkpoint/1"
+# What only last.pt carries: resuming needs it, using a model does not (best.pt leaves it out).
+RESUME_ONLY = ("optimizer", "scheduler", "rng_torch")
+PROGRESS_KEYS = ("epoch", "step", "history", "best_val_mae_mps")
 
 
 def versions() -> dict:
@@ -40,6 +43,7 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         raise VelnetError(f"checkpoint not found: {p}")
     if p.stat().st_size == 0:
         raise VelnetError(f"checkpoint {p}: empty file")
+    _check_archive(p)
     import warnings
 
     try:
@@ -54,6 +58,35 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         if key not in ckpt:
             raise VelnetError(f"checkpoint {p}: missing '{key}'")
     return ckpt
+
+
+def _check_archive(p: Path) -> None:
+    """Refuse an archive whose entries are compressed before torch inflates them (VelnetError).
+
+    torch.save stores every entry uncompressed, so a velnet checkpoint never holds more than its size
+    on disk; a deflated entry (a few MB that inflate to GiB) was not written by velnet and would be
+    inflated in full before any shape could be checked.
+    """
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(p) as z:
+            infos = z.infolist()
+    except (zipfile.BadZipFile, OSError, ValueError):
+        return  # not a zip archive: torch.load says what it is (or refuses it) below
+    packed = [i.filename for i in infos if i.compress_type != zipfile.ZIP_STORED]
+    declared = sum(i.file_size for i in infos)
+    if packed or declared > p.stat().st_size + 1024 * len(infos):
+        raise VelnetError(f"checkpoint {p}: holds compressed entries ({len(packed)}, declaring {declared} bytes in "
+                          f"{p.stat().st_size}); velnet's checkpoints are never compressed, so it is refused unread")
+
+
+def require_resumable(ckpt: dict, path: str | os.PathLike) -> None:
+    """VelnetError unless the checkpoint holds what resuming needs (best.pt and its copies do not)."""
+    missing = [k for k in RESUME_ONLY + PROGRESS_KEYS if k not in ckpt]
+    if missing:
+        raise VelnetError(f"checkpoint {path}: has no {', '.join(missing)} to resume from (is it a copy of best.pt?); "
+                          "resume from the run's own last.pt")
 
 
 def checkpoint_config(ckpt: dict, path: str | os.PathLike = "checkpoint") -> Config:
@@ -78,6 +111,11 @@ def model_from_checkpoint(path: str | os.PathLike, return_checkpoint: bool = Fal
     cfg = checkpoint_config(ckpt, path)
     if not isinstance(ckpt["model"], dict) or not all(isinstance(v, torch.Tensor) for v in ckpt["model"].values()):
         raise VelnetError(f"checkpoint {path}: 'model' is not a state_dict of tensors")
+    bad = [k for k, v in ckpt["model"].items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise VelnetError(f"checkpoint {path}: weights are not finite (NaN or inf in {bad[0]}"
+                          f"{f' and {len(bad) - 1} more' if len(bad) > 1 else ''}); training diverged or the file "
+                          "was altered")
     # Rebuild without re-reading any pretrained file: the checkpoint holds every weight.
     model = VelocityVGG(replace(cfg.model, pretrained=""))
     try:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 
@@ -331,6 +332,27 @@ def _camera(args, image, exposure_s: float = 0.0, frame_interval_s: float | None
     return cam
 
 
+def _working_size(image, camera):
+    """(image, camera) resized so the long side is at most BASELINE_MAX_SIDE_PX; the focal length scales with it.
+
+    The classical baselines cost grows with the pixel count (a 4000x3000 photo took over 300 s); blur and
+    flow in pixels shrink with the image, and the scaled camera keeps the metric speed the same.
+    """
+    import numpy as np
+    from PIL import Image
+
+    from data_tools.limits import BASELINE_MAX_SIDE_PX
+
+    h, w = image.shape[:2]
+    scale = BASELINE_MAX_SIDE_PX / max(h, w)
+    if scale >= 1:
+        return image, camera
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    small = np.stack([np.asarray(Image.fromarray(image[..., c].astype(np.float32), mode="F").resize(size, Image.BOX))
+                      for c in range(image.shape[2])], axis=-1)
+    return small.astype(image.dtype), camera.at_size(*size)
+
+
 def add_blur_speed_parser(sub) -> None:
     """The `velnet blur-speed` subcommand."""
     p = sub.add_parser("blur-speed", help="metric speed from the motion blur of one image's ground plane (no learning)")
@@ -351,7 +373,8 @@ def _cmd_blur_speed(args) -> int:
         raise VelnetError(f"--exposure-s must be in (0, 10] seconds, got {args.exposure_s}")
     _check_camera_flags(args)
     img = _baseline_image(args.image, "ground blur")
-    r = ground_blur_speed(img, _camera(args, img, exposure_s=args.exposure_s))
+    img, cam = _working_size(img, _camera(args, img, exposure_s=args.exposure_s))
+    r = ground_blur_speed(img, cam)
     out = {"path": args.image, "speed_mps": r.speed_mps, "confidence": r.confidence, "n_pixels": r.n_pixels,
            "reason": r.reason, "method": "single_image_ground_blur"}
     if args.json:
@@ -383,14 +406,16 @@ def _cmd_flow_speed(args) -> int:
     from .baselines.flow import flow_speed_mps
     from .data import load_image
 
-    if not math.isfinite(args.dt) or args.dt <= 0:
-        raise VelnetError(f"--dt must be a positive finite number of seconds, got {args.dt}")
+    if not math.isfinite(args.dt) or not 0 < args.dt <= 3600:
+        raise VelnetError(f"--dt must be in (0, 3600] seconds, got {args.dt}")
     _check_camera_flags(args)
     a, b = load_image(args.frame1) * 255.0, load_image(args.frame2) * 255.0
     if a.shape != b.shape:
         raise VelnetError(f"frames differ in size: {a.shape[1]}x{a.shape[0]} vs {b.shape[1]}x{b.shape[0]}")
     _require_size(a, args.frame1, "two-frame speed")
-    out = flow_speed_mps(a, b, _camera(args, a, frame_interval_s=args.dt), args.reverse)
+    cam = _camera(args, a, frame_interval_s=args.dt)
+    (a, _), (b, cam) = _working_size(a, cam), _working_size(b, cam)
+    out = flow_speed_mps(a, b, cam, args.reverse)
     if args.json:
         print(json.dumps(out, allow_nan=False))
     elif out["speed_mps"] is None:
@@ -410,6 +435,28 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _one_line(exc: BaseException) -> str:
+    """An error message on one line: a newline or carriage return inside it (a file's name) is escaped."""
+    return str(exc).replace("\r", "\\r").replace("\n", "\\n")
+
+
+@contextlib.contextmanager
+def _quiet_numerics():
+    """Silence numpy's floating-point warnings and PIL's metadata notes for a command.
+
+    Every number velnet reports is checked for finiteness where it is made, so a divide-by-zero
+    inside a baseline is handled there; the warning itself only adds lines to stderr.
+    """
+    import warnings
+
+    import numpy as np
+
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=RuntimeWarning, module="numpy")
+        warnings.filterwarnings("ignore", category=UserWarning, module="PIL")
+        yield
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run one command; user errors print one line and return 2."""
     parser = build_parser()
@@ -418,12 +465,10 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:
         return int(exc.code or 0)
     try:
-        return int(args.func(args) or 0)
-    except USER_ERRORS as exc:
-        print(f"velnet: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except OSError as exc:  # disk full, permissions, vanished files: say so in one line
-        print(f"velnet: error: {exc}", file=sys.stderr)
+        with _quiet_numerics():
+            return int(args.func(args) or 0)
+    except (*USER_ERRORS, OSError) as exc:  # OSError: disk full, permissions, vanished files
+        print(f"velnet: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("velnet: interrupted", file=sys.stderr)

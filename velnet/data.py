@@ -16,10 +16,11 @@ import torch
 import torch.nn.functional as F
 from PIL import Image
 
+from data_tools.limits import MAX_IMAGE_PIXELS
+
 from .errors import VelnetError
 
 MIN_SIDE_PX = 8
-MAX_PIXELS = 40_000_000
 
 
 @dataclass
@@ -36,16 +37,35 @@ class Split:
 
 
 def read_labels(root: str | os.PathLike) -> pd.DataFrame:  # noqa: F821
-    """labels.csv of a dataset folder, with a clear error for a missing or non-dataset folder."""
+    """labels.csv of a dataset folder, checked: UTF-8, parseable, not empty, image paths confined to the folder."""
     import pandas as pd
 
+    from data_tools.config import ConfigError
+    from data_tools.files import confined
+
     root = Path(root)
-    if not (root / "labels.csv").is_file():
+    path = root / "labels.csv"
+    if not path.is_file():
         raise VelnetError(f"{root} is not a velnet dataset folder (no labels.csv); make one with 'velnet render'")
-    df = pd.read_csv(root / "labels.csv")
+    try:
+        df = pd.read_csv(path, encoding="utf-8", dtype={"image": str, "scene_class": str}, keep_default_na=False,
+                         na_values=[""])
+    except pd.errors.EmptyDataError:
+        raise VelnetError(f"{path}: empty file (no header, no rows)") from None
+    except UnicodeDecodeError as exc:
+        raise VelnetError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except (pd.errors.ParserError, ValueError) as exc:
+        raise VelnetError(f"{path}: not a readable CSV ({' '.join(str(exc).split())[:120]})") from None
     for col in ("image", "sequence", "split"):
         if col not in df.columns:
-            raise VelnetError(f"{root}/labels.csv has no '{col}' column")
+            raise VelnetError(f"{path} has no '{col}' column")
+    if df.empty:
+        raise VelnetError(f"{path}: no rows")
+    for n, rel in enumerate(df.image, 2):
+        try:
+            confined(root, rel if isinstance(rel, str) else "", f"{path}:{n}: image")
+        except ConfigError as exc:
+            raise VelnetError(str(exc)) from None
     return df
 
 
@@ -78,11 +98,12 @@ def load_image(path: str | os.PathLike) -> np.ndarray:
         raise VelnetError(f"{p}: empty file")
     try:
         with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # PIL's notes on odd metadata: the pixels are what count
             warnings.simplefilter("error", Image.DecompressionBombWarning)
             with Image.open(p) as im:
                 w, h = im.size
-                if w * h > MAX_PIXELS:
-                    raise VelnetError(f"{p}: {w}x{h} is too large (over {MAX_PIXELS} pixels)")
+                if w * h > MAX_IMAGE_PIXELS:
+                    raise VelnetError(f"{p}: {w}x{h} is too large (over {MAX_IMAGE_PIXELS} pixels)")
                 im.load()
                 arr = to_rgb_float(im)
     except VelnetError:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from data_tools.config import atomic_write_bytes
+from data_tools.files import atomic_write_bytes
 
 from .data import Split
 from .inference import fc7_features, to_unit

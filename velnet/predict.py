@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from data_tools.files import check_apart
 from data_tools.poses import focal_from_fov_px
 
 from .errors import VelnetError
@@ -67,11 +68,14 @@ class CameraOverride:
 
 def read_exif_camera(path: str | Path, width_px: int) -> dict:
     """Exposure (s) and focal length (px, of the full image width) from EXIF where present."""
+    import warnings
+
     from PIL import Image
 
     out = {"exposure_s": None, "focal_px": None}
     try:
-        with Image.open(path) as im:
+        with warnings.catch_warnings(), Image.open(path) as im:
+            warnings.simplefilter("ignore")  # malformed EXIF (e.g. 'Tag data larger than file') reads as absent
             exif = im.getexif()
             sub = exif.get_ifd(0x8769) if exif else {}
     except Exception:
@@ -138,12 +142,30 @@ def camera_warnings(cal_camera: dict, image_focal_px: float | None, image_exposu
 
 
 def load_predictor(checkpoint: str | Path):
-    """(model, Config, calibration dict or None) from a checkpoint alone."""
-    from .checkpoint import model_from_checkpoint
+    """(model, Config, calibration dict or None, why there is none) from a checkpoint alone; bad calibration refused."""
+    from .calibration import CalibrationError, ood_dim, validate_calibration
+    from .checkpoint import RESUME_ONLY, model_from_checkpoint
 
     model, cfg, ckpt = model_from_checkpoint(checkpoint, return_checkpoint=True)
-    cal = ckpt.get("calibration")
-    return model, cfg, cal if isinstance(cal, dict) else None
+    if "calibration" not in ckpt:
+        why = (f"{Path(checkpoint).name} is a resume checkpoint and carries no calibration; use the run's best.pt"
+               if all(k in ckpt for k in RESUME_ONLY) else "checkpoint has no calibration (trained by an older velnet)")
+        return model, cfg, None, why
+    try:
+        cal = validate_calibration(ckpt["calibration"], ood_dim(model, (cfg.data.image_height, cfg.data.image_width)))
+    except CalibrationError as exc:
+        raise VelnetError(f"checkpoint {checkpoint}: invalid calibration: {exc}") from None
+    return model, cfg, cal, None
+
+
+def explanation_paths(explain: str | None, n_images: int) -> list[Path]:
+    """Where --explain writes each image's saliency: the name itself for one image, NAME_k.png for image k of many."""
+    if not explain:
+        return []
+    base = Path(explain)
+    if n_images == 1:
+        return [base]
+    return [base.with_name(f"{base.stem}_{k}{base.suffix or '.png'}") for k in range(n_images)]
 
 
 def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, method: str = "absolute",
@@ -162,7 +184,9 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
             raise VelnetError(f"{name} must be a positive number, got {v}")
     if camera.fov_deg is not None and not (math.isfinite(camera.fov_deg) and 1 <= camera.fov_deg <= 179):
         raise VelnetError(f"--fov-deg must be in [1, 179], got {camera.fov_deg}")
-    model, cfg, cal = load_predictor(checkpoint)
+    targets = explanation_paths(explain, len(paths))
+    check_apart([("--explain", t) for t in targets], [("checkpoint", checkpoint), *[("input image", p) for p in paths]])
+    model, cfg, cal, no_cal = load_predictor(checkpoint)
     W, H = cfg.data.image_width, cfg.data.image_height
     out = []
     for p in paths:
@@ -175,9 +199,12 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
         x_u8 = (image_to_input(crop, (H, W))[0] * 255.0).round().to(torch.uint8)[None]
         with torch.no_grad():
             speed = float(predict_batches(model, x_u8)[0])
+        if not math.isfinite(speed):
+            out.append(Prediction(str(p), error=f"{p}: the model's output is not finite ({speed})"))
+            continue
         pr = Prediction(str(p), speed_mps=speed, preprocess=how)
         if cal is None:
-            pr.warnings.append("checkpoint has no calibration (trained by an older velnet): no interval, no OOD score")
+            pr.warnings.append(f"{no_cal}: no interval, no OOD score")
         else:
             sigma = mc_dropout(model, x_u8)[1] if method == "mc_dropout" else None
             lo, hi = intervals(cal, np.array([speed]), sigma, coverage, method)
@@ -195,10 +222,8 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
                                         else exif["focal_px"])
             pr.warnings += camera_warnings(cal["camera"], focal, camera.exposure_s or exif["exposure_s"],
                                            crop.shape[1], W)
-        if explain:
-            target = Path(explain) if len(paths) == 1 else Path(explain).with_name(
-                f"{Path(explain).stem}_{len(out)}{Path(explain).suffix or '.png'}")
-            write_explanation(model, x_u8, target)
+        if targets:
+            write_explanation(model, x_u8, targets[len(out)])
         out.append(pr)
     return out
 
@@ -209,7 +234,7 @@ def write_explanation(model, x_u8: torch.Tensor, path: Path) -> None:
 
     from PIL import Image
 
-    from data_tools.config import atomic_write_bytes
+    from data_tools.files import atomic_write_bytes
 
     from .features import input_saliency
 

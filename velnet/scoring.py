@@ -31,9 +31,12 @@ def regression_metrics(y, pred) -> dict:
     """MAE, RMSE (target units, m/s for speed), R² and n of predictions against ground truth."""
     y, pred = np.asarray(y, np.float64), np.asarray(pred, np.float64)
     err = pred - y
-    return {"mae_mps": float(np.abs(err).mean()) if len(y) else float("nan"),
-            "rmse_mps": float(np.sqrt((err ** 2).mean())) if len(y) else float("nan"), "r2": r2(y, pred),
-            "n": int(len(y))}
+    out = {"mae_mps": float(np.abs(err).mean()) if len(y) else float("nan"),
+           "rmse_mps": float(np.sqrt((err ** 2).mean())) if len(y) else float("nan"), "r2": r2(y, pred),
+           "n": int(len(y))}
+    if np.isnan(out["r2"]):  # written as null in JSON: say why beside it
+        out["r2_undefined"] = "no frames" if not len(y) else "every target is the same value"
+    return out
 
 
 def r2_ci(y, pred, sequences, seed: int = 0) -> tuple[float, float, float]:

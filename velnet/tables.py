@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from data_tools.config import atomic_write_bytes, atomic_write_text
+from data_tools.files import atomic_write_bytes, atomic_write_text, csv_text
 
 
 def fmt_cell(v) -> str:
@@ -30,10 +30,8 @@ def md_table(df: pd.DataFrame) -> str:
 
 
 def write_csv(path: Path, df: pd.DataFrame) -> None:
-    """Write a CSV atomically with fixed float formatting."""
-    buf = io.StringIO()
-    df.to_csv(buf, index=False, float_format="%.6g", lineterminator="\n")
-    atomic_write_text(path, buf.getvalue())
+    """Write a CSV atomically with fixed float formatting and formula-safe text cells."""
+    atomic_write_text(path, csv_text(df))
 
 
 def pyplot():

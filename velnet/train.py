@@ -7,8 +7,7 @@ Resumable: last.pt after every epoch holds everything needed to continue; with
 
 from __future__ import annotations
 
-import io
-import json
+import contextlib
 import math
 import os
 import time
@@ -20,20 +19,16 @@ import pandas as pd
 import torch
 import torch.distributed as dist
 
-from data_tools.config import atomic_write_json, atomic_write_text
+from data_tools.files import atomic_write_json, atomic_write_text, check_apart, csv_text, output_lock, strict_json
 
 from .calibration import fit_calibration, interval_report
-from .checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
+from .checkpoint import RESUME_ONLY, load_checkpoint, model_from_checkpoint, require_resumable, save_checkpoint
 from .config import Config, config_to_dict
 from .data import Split, load_split, read_labels
 from .errors import VelnetError
 from .inference import autocast, predict_batches, to_unit
 from .model import build_model, euclidean_loss
 from .scoring import mean_baseline, regression_metrics
-
-# Checkpoint keys only resuming needs; best.pt leaves them out.
-RESUME_ONLY = ("optimizer", "scheduler", "rng_torch")
-
 
 # ---------------------------------------------------------------- distribution
 
@@ -170,9 +165,7 @@ def run_dir(cfg: Config) -> Path:
 
 def _write_metrics_csv(path: Path, history: list[dict]) -> None:
     """metrics.csv from the per-epoch history, atomically."""
-    buf = io.StringIO()
-    pd.DataFrame(history).to_csv(buf, index=False, float_format="%.6g")
-    atomic_write_text(path, buf.getvalue())
+    atomic_write_text(path, csv_text(pd.DataFrame(history)))
 
 
 def _configure_torch(tcfg) -> None:
@@ -232,6 +225,7 @@ def init_or_resume(cfg: Config, out: Path, train_split: Split, world: int, devic
     state = TrainState(model, opt, sched, steps_per_epoch)
     if resume and (out / "last.pt").exists():
         ckpt = load_checkpoint(out / "last.pt")
+        require_resumable(ckpt, out / "last.pt")
         if ckpt["config"] != config_to_dict(cfg):
             raise VelnetError(f"{out}/last.pt was written with another config; resume with the same settings")
         model.load_state_dict(ckpt["model"])
@@ -258,21 +252,38 @@ def save_epoch(out: Path, cfg: Config, state: TrainState, val_mae_mps: float) ->
 
 
 def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
-    """Train on cfg.data.path, write runs/<name>/ (config, metrics, last/best checkpoints, predictions, summary)."""
+    """Train on cfg.data.path, write runs/<name>/ (config, metrics, last/best checkpoints, predictions, summary).
+
+    The data and the batch size are checked (read only) first; then rank 0 takes the run folder's lock
+    for the whole run (a second `train` of the same folder is refused), and nothing is written there
+    until any resumed state has been checked too.
+    """
     rank, world, device = setup_distributed()
     tcfg, dcfg = cfg.train, cfg.data
     _configure_torch(tcfg)
     out = run_dir(cfg)
+    check_apart([("train.out_dir/train.name", out)], [("dataset", dcfg.path)])
     size_hw = (dcfg.image_height, dcfg.image_width)
     check_dataset(cfg)
-    if rank == 0:
-        if out.exists() and (out / "last.pt").exists() and not resume:
-            raise VelnetError(f"{out} already holds a run; use --resume to continue it or pick another train.name")
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "config.json", config_to_dict(cfg))
     train_split = load_split(dcfg.path, "train", size_hw, dcfg.target, progress=progress and rank == 0)
     val_split = load_split(dcfg.path, "val", size_hw, dcfg.target)
+    if len(train_split) // world < max(1, tcfg.batch_size // world):
+        raise VelnetError(f"train.batch_size: {tcfg.batch_size} is more than the {len(train_split)} training frames "
+                          f"({world} process(es)); lower it or render more data")
+    with output_lock(out, wait=False) if rank == 0 else contextlib.nullcontext():
+        return _train_locked(cfg, out, train_split, val_split, resume, progress, rank, world, device)
+
+
+def _train_locked(cfg: Config, out: Path, train_split: Split, val_split: Split, resume: bool, progress: bool,
+                  rank: int, world: int, device: torch.device) -> dict:
+    """train's work, with the run folder's lock held by rank 0."""
+    tcfg = cfg.train
+    if rank == 0 and (out / "last.pt").exists() and not resume:
+        raise VelnetError(f"{out} already holds a run; use --resume to continue it or pick another train.name")
     state = init_or_resume(cfg, out, train_split, world, device, resume)
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "config.json", config_to_dict(cfg))
     net = torch.nn.parallel.DistributedDataParallel(state.model) if world > 1 else state.model
     if tcfg.compile:
         net = torch.compile(net)
@@ -333,9 +344,7 @@ def _final_test(cfg: Config, out: Path, train_split: Split, val_split: Split, de
     df = test_split.labels
     preds = pd.DataFrame({"image": df.image, "sequence": df.sequence, "frame": df.frame,
                           "speed_mps": test_split.targets.numpy(), "pred_mps": pred})
-    buf = io.StringIO()
-    preds.to_csv(buf, index=False, float_format="%.6g")
-    atomic_write_text(out / "predictions.csv", buf.getvalue())
+    atomic_write_text(out / "predictions.csv", csv_text(preds))
     summary = {**metrics, "split": "test", "data": str(cfg.data.path), "baseline_mean": baseline,
                "train_mean_mps": mean, "best_val_mae_mps": ckpt["best_val_mae_mps"],
                "intervals": interval_report(cal, model.cpu(), test_split, 0.9, seed=cfg.train.seed),
@@ -346,9 +355,11 @@ def _final_test(cfg: Config, out: Path, train_split: Split, val_split: Split, de
 
 def evaluate_checkpoint(checkpoint: str, data: str, split: str = "test", out: str | None = None) -> dict:
     """Metrics JSON of a checkpoint on a dataset split; written to `out` (default beside the checkpoint)."""
-    model, cfg = model_from_checkpoint(checkpoint)
     if split not in ("train", "val", "test", "all"):
         raise VelnetError(f"--split must be train, val, test or all, got '{split}'")
+    path = Path(out) if out else Path(checkpoint).with_name(f"eval_{Path(data).name}_{split}.json")
+    check_apart([("--out", path)], [("checkpoint", checkpoint), ("dataset", data)])
+    model, cfg = model_from_checkpoint(checkpoint)
     size_hw = (cfg.data.image_height, cfg.data.image_width)
     s = load_split(data, None if split == "all" else split, size_hw, cfg.data.target)
     if len(s) == 0:
@@ -356,7 +367,6 @@ def evaluate_checkpoint(checkpoint: str, data: str, split: str = "test", out: st
     metrics, _ = evaluate(model, s, replace(cfg, train=replace(cfg.train, channels_last=False)),
                           torch.device("cpu"))
     result = {**metrics, "split": split, "data": str(data), "checkpoint": str(checkpoint)}
-    path = Path(out) if out else Path(checkpoint).with_name(f"eval_{Path(data).name}_{split}.json")
     atomic_write_json(path, result)
     result["written_to"] = str(path)
     return result
@@ -364,4 +374,4 @@ def evaluate_checkpoint(checkpoint: str, data: str, split: str = "test", out: st
 
 def summary_json(summary: dict) -> str:
     """Pretty JSON for printing."""
-    return json.dumps(summary, indent=2, sort_keys=True)
+    return strict_json(summary)

@@ -17,9 +17,10 @@ from ..dataset import (
     check_output_dir,
     finish_dataset,
     open_partial,
-    output_lock,
     split_sequences,
 )
+from ..files import check_apart, output_lock
+from ..limits import MAX_IMAGE_PIXELS
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -29,9 +30,13 @@ class DatasetError(ConfigError):
 
 
 def write_imported(out: str | os.PathLike, rows: list[dict], sources: list[Path], source: str, meta: dict,
-                   seed: int = 0, progress: bool = True) -> dict:
-    """Write rows (label dicts) and their source images as a dataset folder at `out`, atomically."""
+                   inputs: list[tuple[str, str | os.PathLike | None]], seed: int = 0, progress: bool = True) -> dict:
+    """Write rows (label dicts) and their source images as a dataset folder at `out`, atomically.
+
+    `inputs` (what, path) are the files and folders the import read: `out` may be none of them nor inside one.
+    """
     out = Path(out)
+    check_apart([("--out", out)], inputs)
     if not rows:
         raise DatasetError(f"{source}: no labelled images found")
     with output_lock(out, progress=progress):
@@ -61,11 +66,7 @@ def _write_locked(out: Path, rows: list[dict], sources: list[Path], source: str,
             dst = partial / name
             if dst.exists():
                 raise DatasetError(f"{src}: duplicate frame {row['frame']} in sequence {row['sequence']}")
-            try:
-                im = Image.open(src)
-                im.load()
-            except Exception as exc:
-                raise DatasetError(f"{src}: not a readable image ({type(exc).__name__})") from None
+            im = _open_image(src)
             # Writing is outside the read guard: a full disk says so, it does not blame the image.
             with im:
                 sizes.add(im.size)
@@ -85,6 +86,27 @@ def _write_locked(out: Path, rows: list[dict], sources: list[Path], source: str,
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
+
+
+def _open_image(src: Path) -> Image.Image:
+    """A source image, decoded; DatasetError when unreadable or over the pixel bound every command shares."""
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # PIL's notes on odd metadata
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            im = Image.open(src)
+            if im.size[0] * im.size[1] > MAX_IMAGE_PIXELS:
+                im.close()
+                raise DatasetError(f"{src}: {im.size[0]}x{im.size[1]} is too large (over {MAX_IMAGE_PIXELS} pixels, "
+                                   "which training and predict refuse)")
+            im.load()
+    except DatasetError:
+        raise
+    except Exception as exc:
+        raise DatasetError(f"{src}: not a readable image ({type(exc).__name__})") from None
+    return im
 
 
 def empty_row(sequence: int, frame: int, scene_class: str = "") -> dict:

@@ -6,6 +6,9 @@ import math
 import sys
 from pathlib import Path
 
+from ..config import ConfigError
+from ..files import confined
+from ..limits import MAX_SPEED_MPS
 from .common import DatasetError, empty_row, read_csv_rows, write_imported
 
 SPEED_COLUMNS = ("speed_mps", "speed")
@@ -30,13 +33,12 @@ def import_folder(root_dir: str, labels: str, out: str, seed: int = 0, progress:
                         "recording can land in different splits and leak")
         print(f"velnet: warning: {warnings[-1]}", file=sys.stderr)
     rows, sources, seq_ids, frame_in_seq, missing, seen = [], [], {}, {}, 0, {}
-    base = root.resolve()
     for n, r in enumerate(table, 2):
         name = (r.get("image") or "").strip()
-        img = (root / name).resolve()
-        # An image path must stay inside the source folder: no '..', no absolute paths, no links out.
-        if not name or not img.is_relative_to(base):
-            raise DatasetError(f"{labels}:{n}: image '{name}' is not inside {root}")
+        try:  # an image path stays inside the source folder: no '..', no absolute paths, no links out
+            img = confined(root, name, f"{labels}:{n}: image").resolve()
+        except ConfigError as exc:
+            raise DatasetError(str(exc)) from None
         key_row = (r.get("sequence", ""), name)
         if key_row in seen:
             raise DatasetError(f"{labels}:{n}: image '{name}' is listed twice (first at line {seen[key_row]})")
@@ -48,8 +50,8 @@ def import_folder(root_dir: str, labels: str, out: str, seed: int = 0, progress:
             speed = float(r[speed_col])
         except (TypeError, ValueError):
             raise DatasetError(f"{labels}:{n}: speed '{r[speed_col]}' is not a number") from None
-        if not math.isfinite(speed) or speed < 0:
-            raise DatasetError(f"{labels}:{n}: speed must be finite and non-negative, got {speed}")
+        if not math.isfinite(speed) or not 0 <= speed <= MAX_SPEED_MPS:
+            raise DatasetError(f"{labels}:{n}: speed must be in [0, {MAX_SPEED_MPS:g}] m/s, got {speed}")
         key = r["sequence"] if has_seq else f"row{n}"
         seq = seq_ids.setdefault(key, len(seq_ids))
         frame = int(r["frame"]) if r.get("frame", "").strip().lstrip("-").isdigit() else frame_in_seq.get(seq, 0)
@@ -66,4 +68,4 @@ def import_folder(root_dir: str, labels: str, out: str, seed: int = 0, progress:
         warnings.append(f"{unlabelled} files without labels ignored")
     return write_imported(out, rows, sources, "folder", {"importer": "folder", "root": str(root),
                                                          "labels": str(labels), "warnings": warnings},
-                          seed=seed, progress=progress)
+                          [("source", root), ("--labels", labels)], seed=seed, progress=progress)

@@ -80,6 +80,9 @@ def import_kitti(raw_dir: str, out: str, categories: str | None = None, camera: 
             counts["person_drives"] += 1  # no ego-motion: excluded, as in the study
             continue
         img_dir, oxts_dir = drive / camera / "data", drive / "oxts" / "data"
+        for d in (drive, img_dir, oxts_dir):
+            if d.exists() and not d.resolve().is_relative_to(raw.resolve()):
+                raise DatasetError(f"{d}: leads outside {raw} through a link; copy the drive in instead")
         if not img_dir.is_dir():
             raise DatasetError(f"{img_dir}: missing image folder")
         if not oxts_dir.is_dir():
@@ -123,5 +126,9 @@ def import_kitti(raw_dir: str, out: str, categories: str | None = None, camera: 
     if bad_oxts:
         more = f" and {len(bad_oxts) - 3} more" if len(bad_oxts) > 3 else ""
         warnings.append(f"{len(bad_oxts)} unreadable oxts files interpolated over: {', '.join(bad_oxts[:3])}{more}")
+    if not rows and bad_oxts:
+        raise DatasetError(f"{raw}: no labelled images: all {len(bad_oxts)} oxts files are unreadable (missing, empty, "
+                           f"not UTF-8 or fewer than {len(OXTS_FIELDS)} finite numbers), e.g. {bad_oxts[0]}")
     return write_imported(out, rows, sources, "kitti", {"importer": "kitti", "raw_dir": str(raw), "counts": counts,
-                                                        "warnings": warnings}, seed=seed, progress=progress)
+                                                        "warnings": warnings},
+                          [("source", raw), ("--categories", categories)], seed=seed, progress=progress)

@@ -29,4 +29,4 @@ def import_places(root_dir: str, out: str, indoor: str | None = None, seed: int 
     warnings = [f"{len(unmapped)} classes missing from the indoor map (taken as outdoor)"] if unmapped else []
     return write_imported(out, rows, sources, "places", {"importer": "places", "root": str(root),
                                                          "classes": classes, "warnings": warnings},
-                          seed=seed, progress=progress)
+                          [("source", root), ("--indoor", indoor)], seed=seed, progress=progress)

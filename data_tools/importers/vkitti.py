@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..limits import MAX_SPEED_MPS
 from ..poses import positions_from_extrinsics
 from .common import DatasetError, empty_row, read_text_lines, write_imported
 
@@ -49,10 +50,21 @@ def read_extrinsics(path: Path, camera_column: bool) -> dict[int, np.ndarray]:
             raise DatasetError(f"{path}:{n}: frame {frame} appears twice")
         if out and frame < max(out):
             raise DatasetError(f"{path}:{n}: frame {frame} after frame {max(out)} (non-monotonic)")
-        out[frame] = np.array(vals[-16:]).reshape(4, 4)
+        out[frame] = _rigid(np.array(vals[-16:]).reshape(4, 4), f"{path}:{n}")
     if len(out) < 2:
         raise DatasetError(f"{path}: fewer than two frames")
     return out
+
+
+def _rigid(E: np.ndarray, where: str) -> np.ndarray:
+    """E when it is a rigid world-to-camera transform (orthonormal 3x3, bottom row 0 0 0 1); else DatasetError."""
+    R = E[:3, :3]
+    if not np.allclose(E[3], [0, 0, 0, 1], atol=1e-6):
+        raise DatasetError(f"{where}: bottom row {E[3].tolist()} is not 0 0 0 1 (not a rigid transform)")
+    # Orthonormal, not necessarily proper: a y-up world seen by a y-down camera flips handedness.
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-3):
+        raise DatasetError(f"{where}: the rotation part is not orthonormal (R^T R != I: not a camera pose)")
+    return E
 
 
 def _scenes(root: Path, variation: str) -> list[tuple[str, Path, callable, bool]]:
@@ -88,6 +100,11 @@ def import_vkitti(root_dir: str, out: str, variation: str = "clone", seed: int =
         dt = np.diff(np.array(frames)) / FRAME_RATE_HZ
         v_world = np.diff(P, axis=0) / dt[:, None]
         v_world = np.concatenate([v_world, v_world[-1:]])
+        fast = np.flatnonzero(np.linalg.norm(v_world, axis=1) > MAX_SPEED_MPS)
+        if len(fast):
+            raise DatasetError(f"{ext_file}: frame {frames[fast[0]]} moves the camera at "
+                               f"{np.linalg.norm(v_world[fast[0]]):.3g} m/s, over {MAX_SPEED_MPS:g} m/s "
+                               "(a jump in the poses, not motion)")
         for k, f in enumerate(frames):
             img = image_of(f)
             if not img.is_file():
@@ -106,5 +123,5 @@ def import_vkitti(root_dir: str, out: str, variation: str = "clone", seed: int =
     warnings = [f"{missing} extrinsics without an image"] if missing else []
     return write_imported(out, rows, sources, "vkitti", {"importer": "vkitti", "variation": variation,
                                                          "root": str(root), "warnings": warnings},
-                          seed=seed, progress=progress)
+                          [("source", root)], seed=seed, progress=progress)
 

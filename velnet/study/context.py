@@ -40,6 +40,9 @@ class Context:
         unknown = sorted(set(self.s.dataset_paths()) - set(self.domains))
         if unknown:
             raise VelnetError(f"study.datasets: unknown domain '{unknown[0]}' (choose from {', '.join(self.domains)})")
+        for domain, path in self.s.dataset_paths().items():  # checked now, not when the last experiment reads it
+            if not (Path(path) / "labels.csv").is_file():
+                raise VelnetError(f"study.datasets: {path} (for '{domain}') is not a velnet dataset folder")
         self.store = Store(cfg)
         self.timed = timer or StageTimer()
         self.seed, self.saliency_images = self.s.seed, self.s.saliency_images

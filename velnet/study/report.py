@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from data_tools.config import atomic_write_text
+from data_tools.config import ConfigError, check_name
+from data_tools.files import atomic_write_text, nan_for_null
 
 from ..errors import VelnetError
 from ..experiments import EXPERIMENT_NAMES, experiment
@@ -58,15 +59,25 @@ def _calibration(run_root: Path) -> list[str]:
             "`absolute`.", "", md_table(df), ""]
 
 
+def _read_result(path: Path) -> dict:
+    """One experiment's results JSON: a table whose 'meta' is a table (VelnetError naming the file otherwise)."""
+    try:
+        # Results are strict JSON: an undefined number (R² of constant truth) is null there, NaN here.
+        res = nan_for_null(json.loads(path.read_text(encoding="utf-8")), keep=("meta",))
+    except (OSError, ValueError) as exc:
+        raise VelnetError(f"{path}: not readable JSON ({type(exc).__name__}); rerun 'velnet run'") from None
+    if not isinstance(res, dict) or not isinstance(res.get("meta"), dict) or not isinstance(res["meta"].get("study"),
+                                                                                         dict):
+        raise VelnetError(f"{path}: not a velnet result (needs a 'meta' table with 'study'); rerun 'velnet run'")
+    return res
+
+
 def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
     """Write reports_dir/<exp>/ and reports_dir/README.md from run_root/results/*.json; returns files written."""
     run_root, reports_dir = Path(run_root), Path(reports_dir)
 
-    results = {}
-    for exp in EXPERIMENT_NAMES:
-        p = run_root / "results" / f"{exp}.json"
-        if p.is_file():
-            results[exp] = json.loads(p.read_text())
+    results = {exp: _read_result(run_root / "results" / f"{exp}.json") for exp in EXPERIMENT_NAMES
+               if (run_root / "results" / f"{exp}.json").is_file()}
     written = []
     for exp, res in results.items():
         out = reports_dir / exp
@@ -94,13 +105,19 @@ def report(names: list[str], runs_dir: str = "runs", reports_dir: str | None = N
     """`velnet report NAME ...`: regenerate reports of finished studies from their runs alone."""
     out = []
     for name in names:
+        try:
+            check_name("study name", name)  # a name, not a path: reports are read from --runs-dir only
+        except ConfigError as exc:
+            raise VelnetError(str(exc)) from None
         root = Path(runs_dir) / name
         if not (root / "results").is_dir():
             raise VelnetError(f"no results for study '{name}' under {runs_dir}/ (run 'velnet run' first)")
         try:
             cfg = json.loads((root / "config.json").read_text())
             out += write_reports(root, Path(reports_dir or cfg["study"]["reports_dir"]))
-        except (KeyError, ValueError, TypeError) as exc:
+        except VelnetError:
+            raise
+        except (KeyError, ValueError, TypeError, AttributeError) as exc:
             raise VelnetError(f"results of study '{name}' are incomplete or from an older velnet ({exc!r}); "
                               "rerun 'velnet run' for it") from None
     return out

@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 
 from data_tools.config import to_dict
+from data_tools.files import output_lock
 
 from ..config import ExperimentConfig
 from ..experiments import experiment
@@ -69,6 +70,13 @@ def run_experiment(ctx: Context, exp: str) -> None:
 def run_study(cfg: ExperimentConfig, progress: bool = True) -> tuple[dict, list[str]]:
     """Run every listed experiment whose results are missing, then the reports; returns what was built and timings."""
     ctx = Context(cfg, progress)
+    with output_lock(ctx.store.root, wait=False):  # two runs of one study would train the same models twice
+        return _run_locked(ctx)
+
+
+def _run_locked(ctx: Context) -> tuple[dict, list[str]]:
+    """run_study's work, with the study folder's lock held."""
+    cfg = ctx.cfg
     pending = [e for e in ctx.experiments if not ctx.store.result_is_current(e)]
     prepare_models(ctx, pending)
     for exp in pending:

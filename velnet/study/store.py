@@ -15,7 +15,8 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from data_tools.config import atomic_write_json, to_dict
+from data_tools.config import to_dict
+from data_tools.files import atomic_write_json
 from data_tools.presets import RenderConfig, render_config_dict
 from data_tools.render import RENDERER_VERSION
 
