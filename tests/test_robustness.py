@@ -593,20 +593,30 @@ def test_blur_speed_works_on_a_photo_at_a_bounded_size(tmp_path, capsys, monkeyp
 
 
 def test_workers_are_trimmed_to_the_work(tmp_path, monkeypatch):
-    import multiprocessing as mp
-
-    from data_tools.limits import worker_count
+    import data_tools.render as render
     from data_tools.presets import preset_config
-    from data_tools.render import render_dataset
 
-    assert worker_count(24, 1) == 1 and worker_count(24, 100) <= (os.cpu_count() or 1)
+    started = []
 
-    def no_pool(*a, **k):
-        raise AssertionError("a process pool was started for one task")
+    class InProcessPool:
+        """Records the pool size asked for and runs the tasks here."""
 
-    monkeypatch.setattr(mp, "get_context", no_pool)
-    cfg = preset_config("blurred", {"n_sequences": 1, "frames_per_sequence": 2, "width": 16, "height": 16})
-    render_dataset(cfg, tmp_path / "d", workers=24, progress=False)
+        def __init__(self, n, initializer=None):
+            started.append(n)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def imap_unordered(self, fn, tasks):
+            return map(fn, tasks)
+
+    monkeypatch.setattr(render.mp, "get_context", lambda kind: type("Ctx", (), {"Pool": InProcessPool}))
+    cfg = preset_config("blurred", {"n_sequences": 2, "frames_per_sequence": 1, "width": 16, "height": 16})
+    render.render_dataset(cfg, tmp_path / "d", workers=24, progress=False)  # 2 frames, 2 tasks
+    assert started and max(started) <= min(2, os.cpu_count() or 1)
 
 
 def test_study_with_a_bad_dataset_path_fails_before_any_work(tmp_path, capsys, monkeypatch):
@@ -683,11 +693,11 @@ def test_interrupted_render_with_workers_prints_one_line(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     p = subprocess.Popen([sys.executable, "-m", "velnet.cli", "render", "blurred", "--out", str(tmp_path / "d"),
                           "--n-sequences", "8", "--frames-per-sequence", "20", "--size", "64x64", "--workers", "2",
-                          "--quiet"], stderr=subprocess.PIPE, text=True, env=env)
+                          "--quiet"], stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
     deadline = time.time() + 60
     while time.time() < deadline and not list((tmp_path / "d.partial" / "rows").glob("*.json")):
         time.sleep(0.2)
-    p.send_signal(signal.SIGINT)
+    os.killpg(p.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group, workers included
     err = p.communicate(timeout=60)[1]
     assert p.returncode == 130, err
     assert err.strip().splitlines() == ["velnet: interrupted"], err
@@ -776,12 +786,45 @@ def test_flow_speed_refuses_an_absurd_interval(tmp_path, capsys, monkeypatch):
     _refused(tmp_path, capsys, ["flow-speed", str(a), str(b), "--dt", "1e308"], "--dt")
 
 
-def test_numpy_warnings_do_not_reach_stderr(tmp_path, capsys):
-    flat = tmp_path / "flat.png"
-    Image.new("RGB", (64, 64), (128, 128, 128)).save(flat)
-    main(["flow-speed", str(flat), str(flat), "--json"])
-    err = capsys.readouterr().err
-    assert "RuntimeWarning" not in err and "divide" not in err
+def _tiff_with_a_bad_tag(path: Path) -> Path:
+    """A valid TIFF whose ImageDescription claims 10 MB of data: PIL warns 'Tag data larger than file'."""
+    import io
+    import struct
+
+    buf = io.BytesIO()
+    Image.fromarray(np.random.default_rng(0).integers(0, 255, (64, 64, 3), dtype=np.uint8)).save(
+        buf, format="TIFF", description="a description long enough to live outside the IFD")
+    data = bytearray(buf.getvalue())
+    ifd = struct.unpack_from("<I", data, 4)[0]
+    for k in range(struct.unpack_from("<H", data, ifd)[0]):
+        entry = ifd + 2 + 12 * k
+        if struct.unpack_from("<H", data, entry)[0] == 270:
+            struct.pack_into("<I", data, entry + 4, 10_000_000)
+    path.write_bytes(bytes(data))
+    return path
+
+
+def test_library_warnings_do_not_reach_stderr(tiny_run, tmp_path, capsys, monkeypatch):
+    import warnings
+
+    import velnet.baselines.blur as blur
+
+    tif = _tiff_with_a_bad_tag(tmp_path / "bad_tag.tif")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    for argv in (["estimate-blur", str(tif)], ["predict", str(tif), "--checkpoint", str(tiny_run / "best.pt")]):
+        r = subprocess.run([sys.executable, "-m", "velnet.cli", *argv], capture_output=True, text=True, env=env)
+        assert r.returncode == 0 and "Tag data" not in r.stderr and "Warning" not in r.stderr, r.stderr
+    original = blur.estimate_linear_blur
+
+    def with_a_divide_by_zero(img):
+        np.log(np.zeros(3))  # numpy warns 'divide by zero' unless told not to
+        return original(img)
+
+    monkeypatch.setattr(blur, "estimate_linear_blur", with_a_divide_by_zero)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        assert main(["estimate-blur", str(tif)]) == 0
+    assert not [w for w in seen if issubclass(w.category, RuntimeWarning)], [str(w.message) for w in seen]
 
 
 def test_formula_cells_are_neutralised_in_csv(tmp_path, capsys, monkeypatch):

@@ -11,6 +11,7 @@ import multiprocessing as mp
 import numpy as np
 
 from data_tools.camera import Camera
+from data_tools.limits import worker_count
 from data_tools.render import one_thread_worker
 
 from .ground_blur import ground_blur_speed
@@ -34,5 +35,5 @@ def map_frames(fn, tasks: list, workers: int) -> list:
     """[fn(*t) for t in tasks], over `workers` spawned processes when workers > 1 (same results, same order)."""
     if workers <= 1 or len(tasks) < 2:
         return [fn(*t) for t in tasks]
-    with mp.get_context("spawn").Pool(min(workers, len(tasks)), initializer=one_thread_worker) as pool:
+    with mp.get_context("spawn").Pool(worker_count(workers, len(tasks)), initializer=one_thread_worker) as pool:
         return pool.starmap(fn, tasks, chunksize=max(1, len(tasks) // (4 * workers)))
