@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import json
 import sys
+from pathlib import Path
 
 from .errors import USER_ERRORS, VelnetError
 
@@ -135,24 +136,45 @@ def _cmd_evaluate(args) -> int:
 
 def add_predict_parser(sub) -> None:
     """The `velnet predict` subcommand."""
-    p = sub.add_parser("predict", help="predict the speed (m/s) of images")
-    p.add_argument("images", nargs="+")
+    from data_tools import camera
+
+    p = sub.add_parser("predict", help="predict the speed (m/s) of images, or the speed track of a clip or folder")
+    p.add_argument("images", nargs="+", metavar="INPUT",
+                   help="image files; or one video file, folder of frames or quoted glob (a speed track)")
     p.add_argument("--checkpoint", required=True)
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="JSON (for footage: one line per frame, then the summary)")
     p.add_argument("--coverage", type=float, default=0.9, help="coverage of the conformal interval (default 0.9)")
     p.add_argument("--interval", default="absolute", choices=["absolute", "mc_dropout"],
-                    help="interval width: one calibrated half-width, or scaled by the image's MC-dropout spread")
+                   help="interval width: one calibrated half-width, or scaled by the image's MC-dropout spread")
     p.add_argument("--exposure-s", type=float, help="exposure of the images (default: EXIF ExposureTime)")
     p.add_argument("--focal-px", type=float, help="focal length in px of the full image (default: EXIF)")
     p.add_argument("--fov-deg", type=float, help="horizontal field of view, in place of --focal-px")
     p.add_argument("--explain", metavar="OUT.png", help="write input-gradient saliency over the input image")
+    g = p.add_argument_group("footage (a video, a folder of frames, a glob, or images with --out/--plot)")
+    g.add_argument("--out", metavar="TRACK.csv", help="write the speed track as CSV")
+    g.add_argument("--plot", metavar="TRACK.png", help="draw the speed track")
+    g.add_argument("--every", type=int, default=1, help="keep every Nth frame")
+    g.add_argument("--fps", type=float, help="keep at most this many frames per second")
+    g.add_argument("--start", type=float, default=0.0, help="first second to read")
+    g.add_argument("--end", type=float, help="last second to read")
+    g.add_argument("--dt", type=float, default=camera.FRAME_INTERVAL_S,
+                   help="seconds between frames of a folder or glob (a video has its own timestamps)")
+    g.add_argument("--camera-height-m", type=float, default=camera.HEIGHT_M, dest="camera_height_m",
+                   help="the VO camera's height above the ground")
+    g.add_argument("--pitch-deg", type=float, default=camera.PITCH_DEG, dest="pitch_deg", help="its downward pitch")
+    g.add_argument("--reverse", action="store_true", help="VO also searches backward travel")
+    g.add_argument("--no-vo", action="store_true", dest="no_vo", help="skip the two-frame VO column")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_predict)
 
 
 def _cmd_predict(args) -> int:
-    """velnet predict IMAGE ... --checkpoint CKPT [--json]; exit 2 if any image failed."""
+    """velnet predict IMAGE ... --checkpoint CKPT [--json]; exit 2 if any image failed. Footage: a speed track."""
+    from .footage import is_footage
     from .predict import CameraOverride, predict_images
 
+    if is_footage(args.images) or args.out or args.plot:
+        return _predict_footage(args)
     camera = CameraOverride(exposure_s=args.exposure_s, focal_px=args.focal_px, fov_deg=args.fov_deg)
     results = predict_images(args.images, args.checkpoint, coverage=args.coverage, method=args.interval,
                              camera=camera, explain=args.explain)
@@ -166,6 +188,56 @@ def _cmd_predict(args) -> int:
             for w in r.warnings:
                 print(f"velnet: warning: {r.path}: {w}", file=sys.stderr)
     return EXIT_USAGE if any(r.error for r in results) else 0
+
+
+def _predict_footage(args) -> int:
+    """velnet predict CLIP|FOLDER|GLOB --checkpoint CKPT [--out track.csv] [--plot track.png] [--json]."""
+    from data_tools import camera
+
+    from .footage import Selection
+    from .track import (
+        VOCamera,
+        json_lines,
+        plot_track,
+        speed_track,
+        summary_lines,
+        track_outputs_apart,
+        write_track_csv,
+    )
+
+    if args.explain:
+        raise VelnetError("--explain takes single images, not footage")
+    args.fov_deg = camera.FOV_DEG if args.fov_deg is None else args.fov_deg
+    _check_camera_flags(args)
+    track_outputs_apart(args.images, args.checkpoint, [("--out", args.out), ("--plot", args.plot)])
+    vo = None if args.no_vo else VOCamera(args.camera_height_m, args.pitch_deg, args.fov_deg, args.focal_px,
+                                          args.reverse)
+    sel = Selection(args.every, args.fps, args.start, args.end)
+    track = speed_track(args.images, args.checkpoint, sel, dt_s=args.dt, coverage=args.coverage,
+                        method=args.interval, exposure_s=args.exposure_s, vo=vo, progress=not args.quiet)
+    if args.out:
+        write_track_csv(args.out, track)
+    if args.plot:
+        plot_track(args.plot, track, title=Path(args.images[0]).name)
+    if args.json:
+        print(json_lines(track))
+    else:
+        if not args.out:
+            for r in track.rows:
+                if r["speed_mps"] is not None:
+                    band = f"  [{r['lo_mps']:.1f}, {r['hi_mps']:.1f}]" if r["lo_mps"] is not None else ""
+                    vo_txt = f"  vo {r['vo_speed_mps']:.1f}" if r["vo_speed_mps"] is not None else ""
+                    print(f"{r['time_s']:8.3f} s  speed {r['speed_mps']:.1f} m/s{band}{vo_txt}")
+        print("\n".join(summary_lines(track)))
+        for path in (args.out, args.plot):
+            if path:
+                print(f"written: {path}")
+    for r in track.rows:
+        if r["error"]:
+            print(f"velnet: warning: {r['error']}", file=sys.stderr)
+    for w in track.warnings:
+        print(f"velnet: warning: {w}", file=sys.stderr)
+    return 0
 
 
 def add_run_parser(sub) -> None:
@@ -332,27 +404,6 @@ def _camera(args, image, exposure_s: float = 0.0, frame_interval_s: float | None
     return cam
 
 
-def _working_size(image, camera):
-    """(image, camera) resized so the long side is at most BASELINE_MAX_SIDE_PX; the focal length scales with it.
-
-    The classical baselines cost grows with the pixel count (a 4000x3000 photo took over 300 s); blur and
-    flow in pixels shrink with the image, and the scaled camera keeps the metric speed the same.
-    """
-    import numpy as np
-    from PIL import Image
-
-    from data_tools.limits import BASELINE_MAX_SIDE_PX
-
-    h, w = image.shape[:2]
-    scale = BASELINE_MAX_SIDE_PX / max(h, w)
-    if scale >= 1:
-        return image, camera
-    size = (max(1, round(w * scale)), max(1, round(h * scale)))
-    small = np.stack([np.asarray(Image.fromarray(image[..., c].astype(np.float32), mode="F").resize(size, Image.BOX))
-                      for c in range(image.shape[2])], axis=-1)
-    return small.astype(image.dtype), camera.at_size(*size)
-
-
 def add_blur_speed_parser(sub) -> None:
     """The `velnet blur-speed` subcommand."""
     p = sub.add_parser("blur-speed", help="metric speed from the motion blur of one image's ground plane (no learning)")
@@ -367,13 +418,14 @@ def _cmd_blur_speed(args) -> int:
     """velnet blur-speed IMAGE --exposure-s T [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--json]"""
     import math
 
+    from .baselines import working_size
     from .baselines.ground_blur import ground_blur_speed
 
     if not math.isfinite(args.exposure_s) or not 0 < args.exposure_s <= 10:
         raise VelnetError(f"--exposure-s must be in (0, 10] seconds, got {args.exposure_s}")
     _check_camera_flags(args)
     img = _baseline_image(args.image, "ground blur")
-    img, cam = _working_size(img, _camera(args, img, exposure_s=args.exposure_s))
+    img, cam = working_size(img, _camera(args, img, exposure_s=args.exposure_s))
     r = ground_blur_speed(img, cam)
     out = {"path": args.image, "speed_mps": r.speed_mps, "confidence": r.confidence, "n_pixels": r.n_pixels,
            "reason": r.reason, "method": "single_image_ground_blur"}
@@ -403,6 +455,7 @@ def _cmd_flow_speed(args) -> int:
     """velnet flow-speed FRAME1 FRAME2 [--dt 0.1] [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--reverse]"""
     import math
 
+    from .baselines import working_size
     from .baselines.flow import flow_speed_mps
     from .data import load_image
 
@@ -414,7 +467,7 @@ def _cmd_flow_speed(args) -> int:
         raise VelnetError(f"frames differ in size: {a.shape[1]}x{a.shape[0]} vs {b.shape[1]}x{b.shape[0]}")
     _require_size(a, args.frame1, "two-frame speed")
     cam = _camera(args, a, frame_interval_s=args.dt)
-    (a, _), (b, cam) = _working_size(a, cam), _working_size(b, cam)
+    (a, _), (b, cam) = working_size(a, cam), working_size(b, cam)
     out = flow_speed_mps(a, b, cam, args.reverse)
     if args.json:
         print(json.dumps(out, allow_nan=False))

@@ -168,12 +168,9 @@ def explanation_paths(explain: str | None, n_images: int) -> list[Path]:
     return [base.with_name(f"{base.stem}_{k}{base.suffix or '.png'}") for k in range(n_images)]
 
 
-def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, method: str = "absolute",
-                   camera: CameraOverride = CameraOverride(), explain: str | None = None) -> list[Prediction]:
-    """Predict each image's speed with an interval; a bad image gets an error entry, the others are still predicted."""
-    from .calibration import METHODS, intervals, mc_dropout, ood_features, ood_scores
-    from .data import image_to_input, load_image
-    from .inference import predict_batches
+def check_request(coverage: float, method: str, camera: CameraOverride) -> None:
+    """VelnetError for a coverage outside (0, 1), an unknown interval method or unphysical camera values."""
+    from .calibration import METHODS
 
     if not 0 < coverage < 1 or not math.isfinite(coverage):
         raise VelnetError(f"--coverage must be in (0, 1), got {coverage}")
@@ -184,6 +181,54 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
             raise VelnetError(f"{name} must be a positive number, got {v}")
     if camera.fov_deg is not None and not (math.isfinite(camera.fov_deg) and 1 <= camera.fov_deg <= 179):
         raise VelnetError(f"--fov-deg must be in [1, 179], got {camera.fov_deg}")
+
+
+def model_input(arr: np.ndarray, width: int, height: int) -> tuple[torch.Tensor, int, str]:
+    """float RGB (H, W, 3) in [0, 1] -> (uint8 network input (3, height, width), crop width in px, what was done)."""
+    from .data import image_to_input
+
+    crop, how = centre_crop_to_aspect(arr, width, height)
+    return (image_to_input(crop, (height, width))[0] * 255.0).round().to(torch.uint8), crop.shape[1], how
+
+
+@dataclass
+class Qualified:
+    """Speeds (N,) in m/s of a batch with their intervals (lo, hi; NaN-free or None) and OOD scores (or None)."""
+
+    speed_mps: np.ndarray
+    lo_mps: np.ndarray | None = None
+    hi_mps: np.ndarray | None = None
+    ood_score: np.ndarray | None = None
+
+
+def qualify(model, cal: dict | None, x_u8: torch.Tensor, coverage: float, method: str) -> Qualified:
+    """The model's speeds for inputs (N, 3, H, W) uint8, with conformal intervals and OOD scores where calibrated."""
+    from .calibration import intervals, mc_dropout, ood_features, ood_scores
+    from .inference import predict_batches
+
+    with torch.no_grad():
+        speed = np.asarray(predict_batches(model, x_u8), np.float64)
+    if cal is None:
+        return Qualified(speed)
+    sigma = mc_dropout(model, x_u8)[1] if method == "mc_dropout" else None
+    lo, hi = intervals(cal, speed, sigma, coverage, method)
+    return Qualified(speed, lo, hi, ood_scores(cal["ood"], ood_features(model, x_u8)))
+
+
+def ood_warning(score: float, cal: dict) -> str | None:
+    """The warning for an OOD score above the checkpoint's threshold, else None."""
+    if score <= cal["ood"]["threshold"]:
+        return None
+    return (f"out of distribution: feature distance {score:.2f} > {cal['ood']['threshold']:.2f} (99th percentile "
+            "of held-out training-domain images); the speed is a guess")
+
+
+def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, method: str = "absolute",
+                   camera: CameraOverride = CameraOverride(), explain: str | None = None) -> list[Prediction]:
+    """Predict each image's speed with an interval; a bad image gets an error entry, the others are still predicted."""
+    from .data import load_image
+
+    check_request(coverage, method, camera)
     targets = explanation_paths(explain, len(paths))
     check_apart([("--explain", t) for t in targets], [("checkpoint", checkpoint), *[("input image", p) for p in paths]])
     model, cfg, cal, no_cal = load_predictor(checkpoint)
@@ -195,10 +240,9 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
         except VelnetError as exc:
             out.append(Prediction(str(p), error=str(exc)))
             continue
-        crop, how = centre_crop_to_aspect(arr, W, H)
-        x_u8 = (image_to_input(crop, (H, W))[0] * 255.0).round().to(torch.uint8)[None]
-        with torch.no_grad():
-            speed = float(predict_batches(model, x_u8)[0])
+        x, crop_w, how = model_input(arr, W, H)
+        q = qualify(model, cal, x[None], coverage, method)
+        speed = float(q.speed_mps[0])
         if not math.isfinite(speed):
             out.append(Prediction(str(p), error=f"{p}: the model's output is not finite ({speed})"))
             continue
@@ -206,24 +250,18 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
         if cal is None:
             pr.warnings.append(f"{no_cal}: no interval, no OOD score")
         else:
-            sigma = mc_dropout(model, x_u8)[1] if method == "mc_dropout" else None
-            lo, hi = intervals(cal, np.array([speed]), sigma, coverage, method)
-            pr.lo_mps, pr.hi_mps, pr.coverage = float(lo[0]), float(hi[0]), coverage
-            pr.ood_score = float(ood_scores(cal["ood"], ood_features(model, x_u8))[0])
-            if pr.ood_score > cal["ood"]["threshold"]:
-                pr.warnings.append(f"out of distribution: feature distance {pr.ood_score:.2f} > "
-                                   f"{cal['ood']['threshold']:.2f} (99th percentile of held-out training-domain "
-                                   "images); the speed is a guess")
+            pr.lo_mps, pr.hi_mps, pr.coverage = float(q.lo_mps[0]), float(q.hi_mps[0]), coverage
+            pr.ood_score = float(q.ood_score[0])
+            pr.warnings += [w for w in [ood_warning(pr.ood_score, cal)] if w]
             if not math.isfinite(pr.hi_mps):
                 pr.lo_mps = pr.hi_mps = None
                 pr.warnings.append(f"too few validation frames ({cal['n_val']}) for a {coverage:.0%} interval")
             exif = read_exif_camera(p, arr.shape[1])
             focal = camera.focal_px or (focal_from_fov_px(arr.shape[1], camera.fov_deg) if camera.fov_deg
                                         else exif["focal_px"])
-            pr.warnings += camera_warnings(cal["camera"], focal, camera.exposure_s or exif["exposure_s"],
-                                           crop.shape[1], W)
+            pr.warnings += camera_warnings(cal["camera"], focal, camera.exposure_s or exif["exposure_s"], crop_w, W)
         if targets:
-            write_explanation(model, x_u8, targets[len(out)])
+            write_explanation(model, x[None], targets[len(out)])
         out.append(pr)
     return out
 

@@ -1,0 +1,248 @@
+"""The speed of a clip over time: per frame the CNN's speed with its interval and OOD score, per pair the VO speed.
+
+The single-image CNN and the two-frame ground-plane visual odometry (velnet.baselines.ground_vo) are
+independent estimates; on footage without ground truth their agreement is the user's best hint of
+whether the model transfers. Frames stream through (one previous frame kept for VO, CNN inputs
+batched), so memory stays flat with the clip's length; rows are a few numbers each.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from data_tools.camera import FOV_DEG, HEIGHT_M, PITCH_DEG, Camera
+from data_tools.files import atomic_write_text, check_apart, csv_text, strict_json
+
+from .errors import VelnetError
+from .footage import Frame, Selection, frame_files, open_footage
+from .predict import CameraOverride, check_request, load_predictor, model_input, ood_warning, qualify
+
+TRACK_COLUMNS = ("frame", "time_s", "speed_mps", "lo_mps", "hi_mps", "ood_score", "ood", "vo_speed_mps",
+                 "vo_reason", "source", "error")
+# On most frames beyond the CNN's interval: the two estimates disagree, so the model likely does not transfer.
+DISAGREE_FRACTION = 0.5
+MIN_PAIRS_FOR_VERDICT = 5
+
+
+@dataclass(frozen=True)
+class VOCamera:
+    """The camera the two-frame VO assumes: mount height (m), downward pitch (deg), focal length or field of view."""
+
+    height_m: float = HEIGHT_M
+    pitch_deg: float = PITCH_DEG
+    fov_deg: float = FOV_DEG
+    focal_px: float | None = None  # of the full frame; overrides fov_deg
+    reverse: bool = False  # also search backward travel
+
+    def at(self, width_px: int, height_px: int, dt_s: float) -> Camera:
+        """The Camera of a frame pair of this size taken dt_s apart (validated)."""
+        kw = {"height_m": self.height_m, "pitch_deg": self.pitch_deg, "frame_interval_s": dt_s}
+        cam = (Camera(width_px, height_px, self.focal_px, **kw) if self.focal_px is not None
+               else Camera.from_fov(width_px, height_px, self.fov_deg, **kw))
+        cam.validate()
+        return cam
+
+
+@dataclass
+class Track:
+    """Rows (one per frame, TRACK_COLUMNS), the summary (counts, agreement) and warnings said once."""
+
+    rows: list[dict]
+    summary: dict
+    warnings: list[str] = field(default_factory=list)
+
+
+def _vo_speed(prev: Frame | None, fr: Frame, vo: VOCamera) -> tuple[float | None, str | None]:
+    """(VO speed in m/s, None) for the pair (prev, fr), or (None, why it could not be measured)."""
+    from .baselines import MIN_IMAGE_PX, working_size
+    from .baselines.ground_vo import ground_plane_motion
+
+    if prev is None:
+        return None, "no previous decoded frame"
+    dt = fr.time_s - prev.time_s
+    if not math.isfinite(dt) or dt <= 0:
+        return None, f"frame times do not increase ({prev.time_s} -> {fr.time_s} s)"
+    if prev.image.shape != fr.image.shape:
+        return None, "frame size changed"
+    h, w = fr.image.shape[:2]
+    if min(h, w) < MIN_IMAGE_PX:
+        return None, f"frames under {MIN_IMAGE_PX} px"
+    cam = vo.at(w, h, dt)
+    (a, _), (b, cam) = working_size(prev.image * 255.0, cam), working_size(fr.image * 255.0, cam)
+    gm = ground_plane_motion(a, b, cam, vo.reverse)
+    return (gm.speed_mps, None) if gm.speed_mps is not None else (None, gm.reason or "not measured")
+
+
+def _camera_warnings(cal: dict | None, kind: str, exposure_s: float | None, focal_px: float | None, crop_w: int,
+                     input_w: int) -> list[str]:
+    """Warnings said once for the clip: no exposure known for a video, a camera outside the training data."""
+    from .predict import camera_warnings
+
+    if cal is None:
+        return []
+    out = []
+    cam = cal.get("camera") or {}
+    if exposure_s is None and kind == "video" and cam.get("exposure_s") is not None:
+        lo, hi = cam.get("exposure_min_s") or cam["exposure_s"], cam.get("exposure_max_s") or cam["exposure_s"]
+        out.append(f"a video carries no exposure time: the frames are taken to have the training exposure "
+                   f"({lo * 1000:.1f}-{hi * 1000:.1f} ms); blur scales with it, so give --exposure-s")
+    out += camera_warnings(cam, focal_px, exposure_s, crop_w, input_w)
+    return out
+
+
+def speed_track(inputs: list[str], checkpoint: str, sel: Selection | None = None, dt_s: float = 0.1,
+                coverage: float = 0.9, method: str = "absolute", exposure_s: float | None = None,
+                vo: VOCamera | None = VOCamera(), batch_size: int = 32, progress: bool = True) -> Track:
+    """The speed track of a video, folder, glob or image list: CNN speed, interval and OOD per frame, VO per pair.
+
+    `sel` picks frames (default: all); `vo=None` skips the two-frame VO. Frames that cannot be decoded get a
+    row with their error.
+    """
+    from tqdm import tqdm
+
+    sel = sel or Selection()
+    check_request(coverage, method, CameraOverride(exposure_s=exposure_s, focal_px=vo.focal_px if vo else None))
+    if not math.isfinite(dt_s) or not 0 < dt_s <= 3600:
+        raise VelnetError(f"--dt must be in (0, 3600] seconds, got {dt_s}")
+    if not 1 <= batch_size <= 4096:
+        raise VelnetError(f"batch size must be in [1, 4096], got {batch_size}")
+    model, cfg, cal, no_cal = load_predictor(checkpoint)
+    W, H = cfg.data.image_width, cfg.data.image_height
+    frames, kind = open_footage(inputs, sel, dt_s)
+    rows: list[dict] = []
+    warnings = [] if cal is not None else [f"{no_cal}: no interval, no OOD score"]
+    pending: list[tuple[dict, torch.Tensor]] = []
+
+    def flush():
+        if not pending:
+            return
+        q = qualify(model, cal, torch.stack([x for _, x in pending]), coverage, method)
+        for k, (row, _) in enumerate(pending):
+            row["speed_mps"] = float(q.speed_mps[k])
+            if q.lo_mps is not None and math.isfinite(q.hi_mps[k]):
+                row["lo_mps"], row["hi_mps"] = float(q.lo_mps[k]), float(q.hi_mps[k])
+            if q.ood_score is not None:
+                row["ood_score"] = float(q.ood_score[k])
+                row["ood"] = bool(ood_warning(row["ood_score"], cal))
+        pending.clear()
+
+    prev, first = None, True
+    bar = tqdm(desc="track", unit="frame", disable=not progress, dynamic_ncols=True)
+    for fr in frames:
+        row = {c: None for c in TRACK_COLUMNS} | {"frame": fr.index, "time_s": fr.time_s, "source": fr.name}
+        rows.append(row)
+        bar.update(1)
+        if fr.error:
+            row["error"], prev = fr.error, None
+            continue
+        if vo is not None:
+            row["vo_speed_mps"], row["vo_reason"] = _vo_speed(prev, fr, vo)
+        x, crop_w, _ = model_input(fr.image, W, H)
+        if first:  # the camera is the clip's: judged once, on its first readable frame
+            warnings += _camera_warnings(cal, kind, exposure_s, vo.focal_px if vo else None, crop_w, W)
+            first = False
+        pending.append((row, x))
+        prev = fr
+        if len(pending) >= batch_size:
+            flush()
+    flush()
+    bar.close()
+    if not any(r["speed_mps"] is not None for r in rows):
+        raise VelnetError(f"{inputs[0]}: no frame could be read" + (f" ({rows[0]['error']})" if rows else ""))
+    if cal is not None and not any(r["lo_mps"] is not None for r in rows if r["speed_mps"] is not None):
+        warnings.append(f"too few validation frames ({cal['n_val']}) for a {coverage:.0%} interval")
+    summary = summarise(rows)
+    if summary["vo_outside_interval_frac"] is not None and summary["vo_pairs_measured"] >= MIN_PAIRS_FOR_VERDICT \
+            and summary["vo_outside_interval_frac"] > DISAGREE_FRACTION:
+        warnings.append(f"the two-frame VO speed lies outside the CNN's {coverage:.0%} interval on "
+                        f"{summary['vo_outside_interval']} of {summary['vo_with_interval']} frames: the model "
+                        "probably does not transfer to this footage (or the VO camera flags are wrong)")
+    return Track(rows, summary, warnings)
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Counts (frames, predicted, undecodable, OOD, VO measured) and CNN-VO agreement (median |diff|, correlation)."""
+    from .scoring import correlation
+
+    ok = [r for r in rows if r["speed_mps"] is not None]
+    both = [r for r in ok if r["vo_speed_mps"] is not None]
+    cnn, vo = np.array([r["speed_mps"] for r in both]), np.array([r["vo_speed_mps"] for r in both])
+    banded = [r for r in both if r["lo_mps"] is not None]
+    outside = sum(1 for r in banded if not r["lo_mps"] <= r["vo_speed_mps"] <= r["hi_mps"])
+    times = [r["time_s"] for r in rows if r["time_s"] is not None and math.isfinite(r["time_s"])]
+    return {"frames": len(rows), "predicted": len(ok), "undecodable": sum(1 for r in rows if r["error"]),
+            "ood": sum(1 for r in ok if r["ood"]), "vo_pairs_measured": len(both),
+            "duration_s": (max(times) - min(times)) if times else None,
+            "median_abs_cnn_minus_vo_mps": float(np.median(np.abs(cnn - vo))) if len(both) else None,
+            "corr_cnn_vo": correlation(vo, cnn) if len(both) >= 3 else None,
+            "vo_with_interval": len(banded), "vo_outside_interval": outside,
+            "vo_outside_interval_frac": outside / len(banded) if banded else None,
+            "median_speed_mps": float(np.median([r["speed_mps"] for r in ok]))}
+
+
+def summary_lines(track: Track) -> list[str]:
+    """The summary as a few lines of text."""
+    s = track.summary
+    lines = [f"{s['predicted']} of {s['frames']} frames predicted ({s['undecodable']} undecodable, {s['ood']} out of "
+             f"distribution), median speed {s['median_speed_mps']:.2f} m/s",
+             f"two-frame VO measured {s['vo_pairs_measured']} pairs"]
+    if s["median_abs_cnn_minus_vo_mps"] is not None:
+        corr = "n/a" if s["corr_cnn_vo"] is None or not math.isfinite(s["corr_cnn_vo"]) else f"{s['corr_cnn_vo']:.2f}"
+        lines[-1] += (f": median |CNN - VO| {s['median_abs_cnn_minus_vo_mps']:.2f} m/s, correlation {corr}, VO outside "
+                      f"the CNN's interval on {s['vo_outside_interval']} of {s['vo_with_interval']} frames")
+    return lines
+
+
+def write_track_csv(path: str | Path, track: Track) -> None:
+    """The track as CSV (TRACK_COLUMNS; empty cells where a value could not be measured), atomically."""
+    import pandas as pd
+
+    atomic_write_text(path, csv_text(pd.DataFrame(track.rows, columns=list(TRACK_COLUMNS))))
+
+
+def json_lines(track: Track) -> str:
+    """One strict JSON object per frame, then one with the summary and the warnings."""
+    lines = [strict_json(r, indent=None, sort_keys=False) for r in track.rows]
+    lines.append(strict_json({"summary": track.summary, "warnings": track.warnings}, indent=None, sort_keys=False))
+    return "\n".join(lines)
+
+
+def plot_track(path: str | Path, track: Track, title: str = "") -> None:
+    """Speed over time: the CNN with its interval as a band, VO as points, OOD frames marked; a PNG, atomically."""
+    from .tables import pyplot, savefig
+
+    plt = pyplot()
+    ok = [r for r in track.rows if r["speed_mps"] is not None]
+    t = np.array([r["time_s"] for r in ok], np.float64)
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    ax.plot(t, [r["speed_mps"] for r in ok], color="C0", lw=1.4, label="CNN, one frame")
+    banded = [r for r in ok if r["lo_mps"] is not None]
+    if banded:
+        ax.fill_between([r["time_s"] for r in banded], [r["lo_mps"] for r in banded], [r["hi_mps"] for r in banded],
+                        color="C0", alpha=0.2, lw=0, label="CNN interval")
+    vo = [r for r in ok if r["vo_speed_mps"] is not None]
+    if vo:
+        ax.plot([r["time_s"] for r in vo], [r["vo_speed_mps"] for r in vo], "o", color="C1", ms=3,
+                label="VO, two frames")
+    ood = [r for r in ok if r["ood"]]
+    if ood:
+        ax.plot([r["time_s"] for r in ood], [r["speed_mps"] for r in ood], "x", color="C3", ms=6,
+                label="out of distribution")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("speed (m/s)")
+    ax.set_ylim(bottom=0)
+    ax.set_title(title or "speed track", fontsize=10)
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
+    savefig(fig, Path(path))
+
+
+def track_outputs_apart(inputs: list[str], checkpoint: str, outputs: list[tuple[str, str | None]]) -> None:
+    """ConfigError when --out or --plot would overwrite the checkpoint, the clip or a frame (or lie in its folder)."""
+    globbed = frame_files(inputs) if len(inputs) == 1 and not Path(inputs[0]).exists() else []
+    check_apart(outputs, [("checkpoint", checkpoint), *[("input", p) for p in [*inputs, *globbed]]])
