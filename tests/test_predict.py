@@ -71,6 +71,10 @@ def _bad_files(tmp_path):
     (tmp_path / "corrupt.png").write_bytes(good.read_bytes()[:200])
     Image.new("RGB", (1, 1)).save(tmp_path / "tiny.png")
     _png_bomb(tmp_path / "bomb.png")
+    frames = tmp_path / "frames"  # a folder is footage: here every frame of it is unreadable
+    frames.mkdir()
+    (frames / "f1.png").write_bytes(b"")
+    (frames / "f2.png").write_bytes(good.read_bytes()[:200])
     return {
         "missing": (tmp_path / "missing.png", "not found"),
         "empty": (tmp_path / "empty.png", "empty"),
@@ -78,14 +82,14 @@ def _bad_files(tmp_path):
         "corrupt": (tmp_path / "corrupt.png", "not a readable image"),
         "one_pixel": (tmp_path / "tiny.png", "too small"),
         "bomb": (tmp_path / "bomb.png", "too large"),
-        "folder": (tmp_path, "not a file"),
+        "folder": (frames, "no frame could be read"),
     }
 
 
 @pytest.mark.parametrize("case", ["missing", "empty", "not_image", "corrupt", "one_pixel", "bomb", "folder"])
 def test_bad_images(tiny_run, tmp_path, capsys, case):
     path, words = _bad_files(tmp_path)[case]
-    rc = main(["predict", str(path), "--checkpoint", str(tiny_run / "best.pt")])
+    rc = main(["predict", str(path), "--checkpoint", str(tiny_run / "best.pt")] + (["--quiet"] * (case == "folder")))
     err = capsys.readouterr().err.strip()
     assert rc == 2 and words in err and len(err.splitlines()) == 1 and "Traceback" not in err
 

@@ -164,6 +164,8 @@ def add_predict_parser(sub) -> None:
     g.add_argument("--pitch-deg", type=float, default=camera.PITCH_DEG, dest="pitch_deg", help="its downward pitch")
     g.add_argument("--reverse", action="store_true", help="VO also searches backward travel")
     g.add_argument("--no-vo", action="store_true", dest="no_vo", help="skip the two-frame VO column")
+    g.add_argument("--vo-max-side", type=int, default=320, dest="vo_max_side",
+                   help="VO aligns frame pairs resized to at most this long side in px (default 320)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_predict)
 
@@ -210,8 +212,10 @@ def _predict_footage(args) -> int:
     args.fov_deg = camera.FOV_DEG if args.fov_deg is None else args.fov_deg
     _check_camera_flags(args)
     track_outputs_apart(args.images, args.checkpoint, [("--out", args.out), ("--plot", args.plot)])
+    if not 32 <= args.vo_max_side <= 4096:
+        raise VelnetError(f"--vo-max-side must be in [32, 4096] px, got {args.vo_max_side}")
     vo = None if args.no_vo else VOCamera(args.camera_height_m, args.pitch_deg, args.fov_deg, args.focal_px,
-                                          args.reverse)
+                                          args.reverse, args.vo_max_side)
     sel = Selection(args.every, args.fps, args.start, args.end)
     track = speed_track(args.images, args.checkpoint, sel, dt_s=args.dt, coverage=args.coverage,
                         method=args.interval, exposure_s=args.exposure_s, vo=vo, progress=not args.quiet)

@@ -38,6 +38,9 @@ class VOCamera:
     fov_deg: float = FOV_DEG
     focal_px: float | None = None  # of the full frame; overrides fov_deg
     reverse: bool = False  # also search backward travel
+    # Pairs are aligned at most this wide: a 640x360 pair took 3.2 s at full size (benchmarks.track), and the
+    # ground-plane alignment is already within 1.6 % median at 128x96 (benchmarks.ego_speed).
+    max_side_px: int = 320
 
     def at(self, width_px: int, height_px: int, dt_s: float) -> Camera:
         """The Camera of a frame pair of this size taken dt_s apart (validated)."""
@@ -73,7 +76,8 @@ def _vo_speed(prev: Frame | None, fr: Frame, vo: VOCamera) -> tuple[float | None
     if min(h, w) < MIN_IMAGE_PX:
         return None, f"frames under {MIN_IMAGE_PX} px"
     cam = vo.at(w, h, dt)
-    (a, _), (b, cam) = working_size(prev.image * 255.0, cam), working_size(fr.image * 255.0, cam)
+    (a, _), (b, cam) = (working_size(prev.image * 255.0, cam, vo.max_side_px),
+                        working_size(fr.image * 255.0, cam, vo.max_side_px))
     gm = ground_plane_motion(a, b, cam, vo.reverse)
     return (gm.speed_mps, None) if gm.speed_mps is not None else (None, gm.reason or "not measured")
 
@@ -132,26 +136,28 @@ def speed_track(inputs: list[str], checkpoint: str, sel: Selection | None = None
         pending.clear()
 
     prev, first = None, True
-    bar = tqdm(desc="track", unit="frame", disable=not progress, dynamic_ncols=True)
-    for fr in frames:
-        row = {c: None for c in TRACK_COLUMNS} | {"frame": fr.index, "time_s": fr.time_s, "source": fr.name}
-        rows.append(row)
-        bar.update(1)
-        if fr.error:
-            row["error"], prev = fr.error, None
-            continue
-        if vo is not None:
-            row["vo_speed_mps"], row["vo_reason"] = _vo_speed(prev, fr, vo)
-        x, crop_w, _ = model_input(fr.image, W, H)
-        if first:  # the camera is the clip's: judged once, on its first readable frame
-            warnings += _camera_warnings(cal, kind, exposure_s, vo.focal_px if vo else None, crop_w, W)
-            first = False
-        pending.append((row, x))
-        prev = fr
-        if len(pending) >= batch_size:
-            flush()
-    flush()
-    bar.close()
+    bar = tqdm(desc="track", unit="frame", disable=not progress, dynamic_ncols=True, leave=False)
+    try:
+        for fr in frames:
+            row = {c: None for c in TRACK_COLUMNS} | {"frame": fr.index, "time_s": fr.time_s, "source": fr.name}
+            rows.append(row)
+            bar.update(1)
+            if fr.error:
+                row["error"], prev = fr.error, None
+                continue
+            if vo is not None:
+                row["vo_speed_mps"], row["vo_reason"] = _vo_speed(prev, fr, vo)
+            x, crop_w, _ = model_input(fr.image, W, H)
+            if first:  # the camera is the clip's: judged once, on its first readable frame
+                warnings += _camera_warnings(cal, kind, exposure_s, vo.focal_px if vo else None, crop_w, W)
+                first = False
+            pending.append((row, x))
+            prev = fr
+            if len(pending) >= batch_size:
+                flush()
+        flush()
+    finally:
+        bar.close()
     if not any(r["speed_mps"] is not None for r in rows):
         raise VelnetError(f"{inputs[0]}: no frame could be read" + (f" ({rows[0]['error']})" if rows else ""))
     if cal is not None and not any(r["lo_mps"] is not None for r in rows if r["speed_mps"] is not None):
@@ -212,14 +218,19 @@ def json_lines(track: Track) -> str:
     return "\n".join(lines)
 
 
-def plot_track(path: str | Path, track: Track, title: str = "") -> None:
-    """Speed over time: the CNN with its interval as a band, VO as points, OOD frames marked; a PNG, atomically."""
+def plot_track(path: str | Path, track: Track, title: str = "", truth: tuple[list, list] | None = None) -> None:
+    """Speed over time: the CNN with its interval as a band, VO as points, OOD frames marked; a PNG, atomically.
+
+    `truth` (times in s, speeds in m/s), where known (a render), is drawn as a dashed line.
+    """
     from .tables import pyplot, savefig
 
     plt = pyplot()
     ok = [r for r in track.rows if r["speed_mps"] is not None]
     t = np.array([r["time_s"] for r in ok], np.float64)
     fig, ax = plt.subplots(figsize=(8, 3.2))
+    if truth is not None:
+        ax.plot(truth[0], truth[1], "--", color="0.4", lw=1.2, label="true speed")
     ax.plot(t, [r["speed_mps"] for r in ok], color="C0", lw=1.4, label="CNN, one frame")
     banded = [r for r in ok if r["lo_mps"] is not None]
     if banded:

@@ -10,8 +10,8 @@ def check_image_size(width_px: int, height_px: int, what: str) -> None:
                          f"(at least {MIN_IMAGE_PX}x{MIN_IMAGE_PX})")
 
 
-def working_size(image, camera):
-    """(image, camera) resized so the long side is at most BASELINE_MAX_SIDE_PX; the focal length scales with it.
+def working_size(image, camera, max_side_px: int | None = None):
+    """(image, camera) resized so the long side is at most max_side_px (BASELINE_MAX_SIDE_PX); focal length scales.
 
     The classical baselines cost grows with the pixel count (a 4000x3000 photo took over 300 s); blur and
     flow in pixels shrink with the image, and the scaled camera keeps the metric speed the same.
@@ -22,7 +22,7 @@ def working_size(image, camera):
     from data_tools.limits import BASELINE_MAX_SIDE_PX
 
     h, w = image.shape[:2]
-    scale = BASELINE_MAX_SIDE_PX / max(h, w)
+    scale = (max_side_px or BASELINE_MAX_SIDE_PX) / max(h, w)
     if scale >= 1:
         return image, camera
     size = (max(1, round(w * scale)), max(1, round(h * scale)))
