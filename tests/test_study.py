@@ -114,3 +114,16 @@ def test_an_experiment_must_list_the_models_it_reads(study, tmp_path):
     st.running = "exp5"
     with pytest.raises(RuntimeError, match="USES_MODELS"):
         st.model("velocity_blurred")
+
+
+def test_a_study_of_one_experiment_renders_only_its_domains(tmp_path, capsys):
+    """exp5 alone renders the domains of the models it reads, not every domain (calibration rows ask no renders)."""
+    from velnet.experiments import exp5_constrained
+    from velnet.study import registry
+
+    _, models = registry.domains_and_models(("exp5",))
+    needed = {models[t][0] for t in exp5_constrained.USES_MODELS}
+    assert main(_argv(tmp_path) + ["--set", 'study.experiments=["exp5"]', "--set", "study.name=only5"]) == 0
+    built = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("built this time"))
+    assert f"rendered {len(needed)}," in built, built
+    assert len([p for p in (tmp_path / "data").iterdir() if p.is_dir()]) == len(needed)
