@@ -290,25 +290,27 @@ def render_dataset(cfg: RenderConfig, out: str | os.PathLike, workers: int = 1, 
     Work goes to `out.partial/` first; an interrupted render resumes from the frames
     already there, and `out` appears only when every file is written. Writers of the same
     `out` take turns (an OS lock); with `reuse_complete`, one that finds the dataset finished
-    by another returns its manifest instead of refusing the folder.
+    by another returns its manifest instead of refusing the folder. Under `torchrun` the
+    sequences are shared out by rank (render_distributed).
     """
     out = Path(out)
     if workers < 1:
         raise ConfigError(f"--workers must be at least 1, got {workers}")
+    if int(os.environ.get("WORLD_SIZE", 1)) > 1:
+        return render_distributed(cfg, out, workers, progress)
     with output_lock(out, progress=progress):
         if reuse_complete and (out / "manifest.json").is_file():
             return json.loads((out / "manifest.json").read_text())
         check_output_dir(out)
-        return _render_locked(cfg, out, workers, progress)
+        partial = _open_render(cfg, out)
+        _render_shard(cfg, partial, _frames_done(partial), workers, progress)
+        return _finalise(cfg, render_config_dict(cfg), partial, out)
 
 
-def _render_locked(cfg: RenderConfig, out: Path, workers: int, progress: bool) -> dict:
-    """render_dataset's work, with the output lock held."""
-    from tqdm import tqdm
-
+def _open_render(cfg: RenderConfig, out: Path) -> Path:
+    """Make or take over `out.partial/` (resumed only when it holds this config) and stamp it; returns it."""
     partial = out.with_name(out.name + ".partial")
     cfg_dict = render_config_dict(cfg)
-    stamp = partial / "config.json"
 
     def same_config(p: Path) -> bool:
         try:
@@ -319,17 +321,25 @@ def _render_locked(cfg: RenderConfig, out: Path, workers: int, progress: bool) -
     open_partial(partial, same_config)
     (partial / "images").mkdir(parents=True, exist_ok=True)
     (partial / "rows").mkdir(exist_ok=True)
-    atomic_write_json(stamp, cfg_dict)
+    atomic_write_json(partial / "config.json", cfg_dict)
+    return partial
 
-    done = _frames_done(partial)
+
+def _render_shard(cfg: RenderConfig, partial: Path, done: set[str], workers: int, progress: bool,
+                  rank: int = 0, world: int = 1) -> None:
+    """Render the frames not in `done` of the sequences s with s % world == rank into `partial`."""
+    from tqdm import tqdm
+
     tasks = []
     chunk = 5
-    for s in range(cfg.n_sequences):
+    mine = range(rank, cfg.n_sequences, world)
+    for s in mine:
         todo = [f for f in range(cfg.frames_per_sequence) if f"{s:04d}_{f:04d}" not in done]
         for k in range(0, len(todo), chunk):
             tasks.append((cfg, str(partial), s, todo[k:k + chunk]))
-    bar = tqdm(total=cfg.n_frames, initial=len(done), desc=f"render {cfg.preset}", unit="frame",
-               disable=not progress, dynamic_ncols=True)
+    total = len(mine) * cfg.frames_per_sequence
+    bar = tqdm(total=total, initial=total - sum(len(t[3]) for t in tasks), unit="frame", dynamic_ncols=True,
+               desc=f"render {cfg.preset}" + (f" (rank {rank}/{world})" if world > 1 else ""), disable=not progress)
     workers = worker_count(workers, len(tasks))
     if workers == 1:
         for t in tasks:
@@ -341,7 +351,47 @@ def _render_locked(cfg: RenderConfig, out: Path, workers: int, progress: bool) -
             for rows in pool.imap_unordered(_render_task, tasks):
                 bar.update(len(rows))
     bar.close()
-    return _finalise(cfg, cfg_dict, partial, out)
+
+
+def render_distributed(cfg: RenderConfig, out: Path, workers: int = 1, progress: bool = True) -> dict:
+    """A render shared out under `torchrun`: every rank renders its sequences into one `.partial` folder.
+
+    Rank 0 holds the output lock, opens (or resumes) the partial folder and, once every rank has
+    passed the barrier after its shard, writes labels and manifest; the others wait on the barrier
+    and return the manifest. A shared file system holds the folder; gloo carries the barriers. The
+    result is byte-identical to a one-process render: frame i depends only on (seed, i).
+    """
+    import contextlib
+
+    import torch.distributed as dist
+
+    started = not dist.is_initialized()
+    if started:
+        dist.init_process_group("gloo")
+    rank, world = dist.get_rank(), dist.get_world_size()
+    partial = out.with_name(out.name + ".partial")
+    try:
+        with output_lock(out, progress=progress) if rank == 0 else contextlib.nullcontext():
+            error = [None]
+            if rank == 0:
+                try:
+                    check_output_dir(out)
+                    _frames_done(_open_render(cfg, out))  # damaged frames removed before anyone reads the folder
+                except ConfigError as exc:
+                    error = [str(exc)]
+            dist.broadcast_object_list(error, src=0)
+            if error[0]:
+                raise ConfigError(error[0])
+            done = {p.stem for p in (partial / "rows").glob("*.json")}
+            _render_shard(cfg, partial, done, workers, progress and rank == 0, rank, world)
+            dist.barrier()
+            if rank == 0:
+                _finalise(cfg, render_config_dict(cfg), partial, out)
+            dist.barrier()
+        return json.loads((out / "manifest.json").read_text())
+    finally:
+        if started:
+            dist.destroy_process_group()
 
 
 def _frames_done(partial: Path) -> set[str]:

@@ -317,3 +317,24 @@ def test_sample_count_alone_leaves_nothing_in_the_image():
         assert row["n_subframes"] > 8
         np.testing.assert_array_equal(f, a)
         assert np.abs(b.astype(int) - a).mean() > 1.0  # the same frame with its motion does change
+
+
+def test_render_under_torchrun_is_byte_identical(tmp_path):
+    """Two torchrun ranks share the sequences of one render; the folder equals a one-process render's."""
+    import os
+    import subprocess
+    import sys
+
+    args = ["render", "blurred", "--n-sequences", "5", "--frames-per-sequence", "2", "--size", "24x24", "--seed", "4",
+            "--quiet"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    one = subprocess.run([sys.executable, "-m", "velnet.cli", *args, "--out", str(tmp_path / "one")], env=env,
+                         capture_output=True, text=True, timeout=300)
+    two = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29533",
+                          "-m", "velnet.cli", *args, "--out", str(tmp_path / "two")], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert one.returncode == 0 and two.returncode == 0, two.stderr[-2000:]
+    files = sorted(p.relative_to(tmp_path / "one") for p in (tmp_path / "one").rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path / "two") for p in (tmp_path / "two").rglob("*") if p.is_file())
+    assert all((tmp_path / "one" / f).read_bytes() == (tmp_path / "two" / f).read_bytes() for f in files)
+    assert two.stdout.count("dataset written to") == 1 and not (tmp_path / "two.partial").exists()

@@ -97,9 +97,13 @@ def test_models_trained_side_by_side_first(study):
 
     # quickstart.toml sets study.train_jobs = 2: every model the experiments list is trained up front,
     # in two worker processes, before any experiment runs (none is trained lazily afterwards).
-    stages = json.loads((study / "first_timings.json").read_text())["stages_s"]
+    timings = json.loads((study / "first_timings.json").read_text())
+    stages = timings["stages_s"]
     assert "train (2 jobs, 13 models)" in stages
     assert not any(k.startswith("train velocity") or k.startswith("train othertask") for k in stages)
+    # The two training processes' CPU-seconds are counted in the stage that started them: more than its wall time.
+    assert timings["stages_cpu_s"]["train (2 jobs, 13 models)"] > 1.2 * stages["train (2 jobs, 13 models)"]
+    assert timings["total_cpu_s"] == pytest.approx(sum(timings["stages_cpu_s"].values()))
 
 
 def test_an_experiment_must_list_the_models_it_reads(study, tmp_path):
@@ -127,3 +131,27 @@ def test_a_study_of_one_experiment_renders_only_its_domains(tmp_path, capsys):
     built = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("built this time"))
     assert f"rendered {len(needed)}," in built, built
     assert len([p for p in (tmp_path / "data").iterdir() if p.is_dir()]) == len(needed)
+
+
+def test_stage_cpu_seconds_are_exclusive_and_count_children():
+    import subprocess
+    import sys
+    import time
+
+    from velnet.study.timing import StageTimer
+
+    def spin(seconds):
+        end = time.process_time() + seconds
+        while time.process_time() < end:
+            pass
+
+    timer = StageTimer()
+    with timer("outer"):
+        spin(0.3)
+        with timer("inner"):
+            spin(0.6)
+        with timer("child"):
+            subprocess.run([sys.executable, "-c", "import time\nend = time.process_time() + 0.5\n"
+                            "while time.process_time() < end: pass"], check=True)
+    cpu = timer.cpu_seconds
+    assert 0.25 <= cpu["outer"] <= 0.5 and 0.55 <= cpu["inner"] <= 0.8 and cpu["child"] >= 0.45, cpu

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -60,8 +61,9 @@ def _cmd_render(args) -> int:
     overrides = apply_overrides(overrides, args.set or [])
     cfg = preset_config(args.preset, overrides)
     manifest = render_dataset(cfg, args.out, workers=args.workers, progress=not args.quiet)
-    print(f"dataset written to {args.out}")
-    print(summarise(manifest, f"{args.out}/labels.csv"))
+    if int(os.environ.get("RANK", 0)) == 0:  # under torchrun, rank 0 speaks for all
+        print(f"dataset written to {args.out}")
+        print(summarise(manifest, f"{args.out}/labels.csv"))
     return 0
 
 

@@ -1,44 +1,65 @@
-"""Where a study's time went: wall time per stage, exclusive of the stages nested inside it."""
+"""Where a study's time went: wall time and CPU-seconds per stage, exclusive of the stages nested inside it.
+
+CPU-seconds are user + sys of this process and of its children once reaped (os.times), so a stage's
+pool workers and side-by-side training processes count in the stage that started them: on a shared
+host CPU-seconds are the budget, wall time depends on the neighbours.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import os
 import time
 
 
+def cpu_seconds() -> float:
+    """User + sys seconds of this process and its reaped children so far."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 class StageTimer:
-    """Accumulates seconds per stage name; a stage timed inside another is taken out of the outer one."""
+    """Accumulates wall and CPU seconds per stage name; a stage timed inside another is taken out of the outer one."""
 
     def __init__(self):
         self.seconds: dict[str, float] = {}
+        self.cpu_seconds: dict[str, float] = {}
         self._stack: list[list] = []
 
     @contextlib.contextmanager
     def __call__(self, stage: str):
-        """Add the wall time spent inside, minus nested timed stages, to seconds[stage]."""
-        frame = [stage, time.perf_counter(), 0.0]
+        """Add the wall and CPU time spent inside, minus nested timed stages, to the stage's totals."""
+        frame = [stage, time.perf_counter(), 0.0, cpu_seconds(), 0.0]
         self._stack.append(frame)
         try:
             yield
         finally:
             self._stack.pop()
-            spent = time.perf_counter() - frame[1]
+            spent, cpu = time.perf_counter() - frame[1], cpu_seconds() - frame[3]
             self.seconds[stage] = self.seconds.get(stage, 0.0) + spent - frame[2]
+            self.cpu_seconds[stage] = self.cpu_seconds.get(stage, 0.0) + cpu - frame[4]
             if self._stack:
                 self._stack[-1][2] += spent
+                self._stack[-1][4] += cpu
 
     def lines(self) -> list[str]:
-        """The stage breakdown, longest first, with render and train stages summed too."""
-        total = sum(self.seconds.values())
-        lines = [f"stage timings ({total:.0f} s in all):"]
+        """The stage breakdown, longest first, with render and train stages summed too: wall s, CPU-s, CPU share."""
+        total, total_cpu = sum(self.seconds.values()), sum(self.cpu_seconds.values())
+        lines = [f"stage timings ({total:.0f} s wall, {total_cpu:.0f} CPU-s in all):"]
+
+        def line(name, wall, cpu):
+            return f"  {name:<40} {wall:8.1f} s {cpu:9.1f} CPU-s  {cpu / max(total_cpu, 1e-9):6.1%}"
+
         for group in ("render", "train"):
-            t = sum(v for k, v in self.seconds.items() if k.startswith(group + " "))
-            if t:
-                lines.append(f"  {group + ' (all)':<40} {t:8.1f} s  {t / max(total, 1e-9):6.1%}")
-        for k, v in sorted(self.seconds.items(), key=lambda kv: -kv[1]):
-            lines.append(f"  {k:<40} {v:8.1f} s  {v / max(total, 1e-9):6.1%}")
+            keys = [k for k in self.seconds if k.startswith(group + " ")]
+            if keys:
+                lines.append(line(group + " (all)", sum(self.seconds[k] for k in keys),
+                                  sum(self.cpu_seconds.get(k, 0.0) for k in keys)))
+        for k, v in sorted(self.seconds.items(), key=lambda kv: -self.cpu_seconds.get(kv[0], 0.0)):
+            lines.append(line(k, v, self.cpu_seconds.get(k, 0.0)))
         return lines
 
     def as_json(self) -> dict:
-        """timings.json: every stage and the total, in seconds."""
-        return {"stages_s": self.seconds, "total_s": sum(self.seconds.values())}
+        """timings.json: every stage's wall seconds and CPU-seconds, and their totals."""
+        return {"stages_s": self.seconds, "total_s": sum(self.seconds.values()),
+                "stages_cpu_s": self.cpu_seconds, "total_cpu_s": sum(self.cpu_seconds.values())}
