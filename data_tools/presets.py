@@ -22,6 +22,9 @@ class RenderConfig:
     width: int = 128
     height: int = 128
     seed: int = 0
+    # The test sequences' worlds (class, speed, trajectory, scene, noise) from their own seed, so a test split can
+    # be drawn that no recipe was tuned on; None: the dataset's seed. Which sequences are test still follows `seed`.
+    test_seed: int | None = None
     frame_rate_hz: float = 1.0 / FRAME_INTERVAL_S  # KITTI's 10 Hz
     fov_deg: float = FOV_DEG  # horizontal field of view
     camera_height_m: float = HEIGHT_M  # KITTI's camera height
@@ -80,6 +83,8 @@ class RenderConfig:
     def _check_ranges(self) -> None:
         """Physical and numerical ranges of the scalar keys."""
         check_range("seed", self.seed, 0, 2 ** 32 - 1)
+        if self.test_seed is not None:
+            check_range("test_seed", self.test_seed, 0, 2 ** 32 - 1)
         check_range("frame_rate_hz", self.frame_rate_hz, 0.5, 1000.0)
         duration_s = self.frames_per_sequence / self.frame_rate_hz
         if duration_s > MAX_SEQUENCE_S:
@@ -174,6 +179,12 @@ def preset_config(name: str, overrides: dict | None = None) -> RenderConfig:
 
 
 def render_config_dict(cfg: RenderConfig) -> dict:
-    """Plain-dict form of a RenderConfig (for manifests and hashing)."""
-    return to_dict(cfg)
+    """Plain-dict form of a RenderConfig (for manifests and hashing); test_seed only when set.
+
+    Left out when None, so datasets rendered before the key existed keep their cache keys and manifests.
+    """
+    d = to_dict(cfg)
+    if d.get("test_seed") is None:
+        d.pop("test_seed", None)
+    return d
 

@@ -66,11 +66,20 @@ class SequenceContext:
     exposure_s: float
     trajectory: Trajectory
     scene: Scene
+    world_seed: int  # what drew all of the above and the frames' noise: the seed, or test_seed for a test sequence
+
+
+def world_seed(cfg: RenderConfig, seq: int) -> int:
+    """The seed of sequence `seq`'s world: cfg.test_seed where set and the sequence is in the test split, else cfg.seed."""
+    if cfg.test_seed is None or cfg.test_seed == cfg.seed or assign_splits(cfg)[seq] != "test":
+        return cfg.seed
+    return cfg.test_seed
 
 
 def sequence_context(cfg: RenderConfig, seq: int) -> SequenceContext:
-    """Draw sequence `seq`'s class, speed range, exposure, trajectory and scene from (seed, seq)."""
-    rng = np.random.default_rng([cfg.seed, seq, 0])
+    """Draw sequence `seq`'s class, speed range, exposure, trajectory and scene from (world seed, seq)."""
+    seed = world_seed(cfg, seq)
+    rng = np.random.default_rng([seed, seq, 0])
     # Draw in a fixed order whatever the preset, so presets share scenes and poses.
     cls = cfg.scene_classes[int(rng.integers(len(cfg.scene_classes)))]
     coupled = rng.random() < cfg.context_coupling
@@ -78,8 +87,9 @@ def sequence_context(cfg: RenderConfig, seq: int) -> SequenceContext:
     jitter = rng.uniform(-1, 1) * cfg.exposure_jitter
     exposure = cfg.exposure_s * (1 + jitter)
     duration = T0_S + cfg.frames_per_sequence / cfg.frame_rate_hz + 1.0
-    traj_rng = np.random.default_rng([cfg.seed, seq, 1])
-    scene_seed = [cfg.seed, 0, 2] if cfg.fixed_scene else [cfg.seed, seq, 2]
+    traj_rng = np.random.default_rng([seed, seq, 1])
+    # The constrained domain's one scene is the same for every split: only the motion may differ.
+    scene_seed = [cfg.seed, 0, 2] if cfg.fixed_scene else [seed, seq, 2]
     scene_rng = np.random.default_rng(scene_seed)
     lane_x = build_scene(cls, np.random.default_rng(scene_seed), 0.0, 1.0).lane_x_m
     pitch = math.radians(cfg.pitch_deg)
@@ -95,7 +105,7 @@ def sequence_context(cfg: RenderConfig, seq: int) -> SequenceContext:
     if cfg.fixed_scene:
         z_lo, z_hi = -80.0, 80.0
     scene = build_scene(cls, scene_rng, z_lo - 40.0, z_hi + cfg.far_m)
-    return SequenceContext(seq, cls, speed_range, exposure, traj, scene)
+    return SequenceContext(seq, cls, speed_range, exposure, traj, scene, seed)
 
 
 def _sensor(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator) -> np.ndarray:
@@ -187,7 +197,7 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
     """Render frame `frame` of sequence ctx: uint8 image (H, W, 3) and its label row."""
     cam = Camera.from_render_config(cfg)
     dirs = cam.ray_dirs()
-    rng = np.random.default_rng([cfg.seed, ctx.index, frame, 3])
+    rng = np.random.default_rng([ctx.world_seed, ctx.index, frame, 3])
     t_s = T0_S + frame / cfg.frame_rate_hz
     traj = ctx.trajectory
     radiance, stats = _render_linear(ctx, cfg, cam, dirs, t_s, ctx.exposure_s)

@@ -338,3 +338,23 @@ def test_render_under_torchrun_is_byte_identical(tmp_path):
     assert files == sorted(p.relative_to(tmp_path / "two") for p in (tmp_path / "two").rglob("*") if p.is_file())
     assert all((tmp_path / "one" / f).read_bytes() == (tmp_path / "two" / f).read_bytes() for f in files)
     assert two.stdout.count("dataset written to") == 1 and not (tmp_path / "two.partial").exists()
+
+
+def test_test_seed_redraws_the_test_split_only(tmp_path):
+    """test_seed gives the test sequences new worlds; train and val frames and every split stay byte-identical."""
+    import pandas as pd
+
+    over = {"n_sequences": 7, "frames_per_sequence": 2, "width": 24, "height": 24, "seed": 4}
+    a = render_dataset(preset_config("blurred", over), tmp_path / "a", progress=False)
+    render_dataset(preset_config("blurred", {**over, "test_seed": 99}), tmp_path / "b", progress=False)
+    same = render_dataset(preset_config("blurred", {**over, "test_seed": 4}), tmp_path / "c", progress=False)
+    la, lb = (pd.read_csv(tmp_path / d / "labels.csv", keep_default_na=False) for d in ("a", "b"))
+    assert list(la.split) == list(lb.split) and (la.split == "test").any()
+    for (_, ra), (_, rb) in zip(la.iterrows(), lb.iterrows()):
+        img_a, img_b = (tmp_path / "a" / ra.image).read_bytes(), (tmp_path / "b" / rb.image).read_bytes()
+        if ra.split == "test":
+            assert img_a != img_b and ra.speed_mps != rb.speed_mps
+        else:
+            assert img_a == img_b and ra.to_dict() == rb.to_dict()
+    # test_seed equal to the seed is no change at all (and None leaves manifests as before the key existed)
+    assert same["files"] == a["files"] and "test_seed" not in a["config"]

@@ -155,3 +155,14 @@ def test_stage_cpu_seconds_are_exclusive_and_count_children():
                             "while time.process_time() < end: pass"], check=True)
     cpu = timer.cpu_seconds
     assert 0.25 <= cpu["outer"] <= 0.5 and 0.55 <= cpu["inner"] <= 0.8 and cpu["child"] >= 0.45, cpu
+
+
+def test_study_test_seed_reaches_every_domain_render():
+    from velnet.config import load_experiment
+    from velnet.study import registry
+
+    cfg = load_experiment("experiments/quickstart.toml", ["study.test_seed=7"])
+    domains, _ = registry.domains_and_models(cfg.study.experiments)
+    assert {registry.render_config(spec, cfg.study).test_seed for spec in domains.values()} == {7}
+    plain = load_experiment("experiments/quickstart.toml", [])
+    assert {registry.render_config(spec, plain.study).test_seed for spec in domains.values()} == {None}

@@ -145,6 +145,8 @@ class StudyConfig:
     probe_frames: int = 600  # frames of the places dataset
     blur_probe_frames: int = 1500  # frames of the blur_probe dataset (30 % of its sequences are the test split)
     seed: int = 0
+    # The test sequences' worlds from their own seed (a test split no recipe was tuned on); None: `seed`.
+    test_seed: int | None = None
     workers: int = 2
     # Models trained at once, each in its own process on torch's threads // train_jobs (CPU only;
     # with a GPU they train one after another). 1: one at a time in this process. Models left over

@@ -67,6 +67,8 @@ def render_config(spec: tuple[str, dict], s: StudyConfig) -> RenderConfig:
     preset, over = spec
     base = {"width": s.width, "height": s.height, "seed": s.seed, "n_sequences": s.n_sequences,
             "frames_per_sequence": s.frames_per_sequence}
+    if s.test_seed is not None:
+        base["test_seed"] = s.test_seed
     if preset == "places":
         base.update(n_sequences=s.probe_frames, frames_per_sequence=1)
     if preset == "blur_probe":
