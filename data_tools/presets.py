@@ -37,6 +37,12 @@ class RenderConfig:
     # Control: a frame casts the samples its motion would need, all at mid-exposure (no blur), so what
     # the sample count alone leaves in an image (smoother aliasing, texture footprint) can be tested.
     freeze_exposure: bool = False
+    # Causal blur swap (exp7): the camera moves during the exposure at this multiple of the sequence's own
+    # velocity, while the pose, scene and labels follow the sequence (1: the ordinary render; 0: no motion
+    # during the exposure, the sharp twin). With blur_speed_swap each frame's exposure speed is drawn instead,
+    # uniformly from global_speed_mps, in the direction of travel. The label blur_speed_mps says what moved it.
+    blur_speed_scale: float = 1.0
+    blur_speed_swap: bool = False
     texture_lod_bias: float = 0.0  # mip levels added to the footprint's level (1 = textures twice as blurred)
     scene_classes: tuple[str, ...] = ("highway", "rural", "residential", "city", "campus")
     context_coupling: float = 1.0  # 1: speed from the class's range, 0: from the global range
@@ -104,6 +110,7 @@ class RenderConfig:
         check_range("fov_deg", self.fov_deg, 1.0, 150.0)
         check_range("texture_lod_bias", self.texture_lod_bias, -2.0, 6.0)
         check_range("exposure_s", self.exposure_s, 0.0, 0.5)
+        check_range("blur_speed_scale", self.blur_speed_scale, 0.0, 20.0)
         check_range("global_speed_mps[1]", self.global_speed_mps[1], 0.0, 200.0)
         for v in self.psf_lengths_px:
             check_range("psf_lengths_px", v, 0.0, 512.0, lo_open=True)

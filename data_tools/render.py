@@ -41,7 +41,7 @@ from .trajectory import Trajectory, car_trajectory, drone_trajectory, to_and_fro
 
 T0_S = 1.0  # time of frame 0; leaves room for sub-frames before it
 # Bumped whenever the same config would render different pixels or labels; part of dataset cache keys.
-RENDERER_VERSION = 4
+RENDERER_VERSION = 5  # 5: the blur_speed_mps label (pixels of version 4 unchanged)
 SAMPLE_BATCH = 16  # samples cast together (memory grows with it; Python overhead shrinks)
 WHITE_BALANCE = {"day": (1.0, 1.0, 1.0), "dusk": (1.25, 1.0, 0.75)}
 
@@ -200,7 +200,10 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
     rng = np.random.default_rng([ctx.world_seed, ctx.index, frame, 3])
     t_s = T0_S + frame / cfg.frame_rate_hz
     traj = ctx.trajectory
-    radiance, stats = _render_linear(ctx, cfg, cam, dirs, t_s, ctx.exposure_s)
+    scale = _blur_speed_scale(cfg, ctx, frame, t_s)
+    # Moving `scale` times as fast over the exposure crosses the path the sequence covers in scale x the
+    # time: the exposure is integrated over that interval around t_s (exact for constant velocity).
+    radiance, stats = _render_linear(ctx, cfg, cam, dirs, t_s, ctx.exposure_s * scale)
     vel_w = traj.velocity(t_s)
     probe = {"blur_kind": "", "psf_length_px": "", "psf_angle_deg": "", "gauss_sigma_px": ""}
     if cfg.frame_avg:
@@ -223,6 +226,8 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
         "scene_class": ctx.scene_class, "indoor": int(ctx.scene_class in INDOOR_CLASSES),
         "speed_mps": float(speed), "vx_mps": float(v_cam[0]), "vy_mps": float(v_cam[1]), "vz_mps": float(v_cam[2]),
         "yaw_rate_dps": math.degrees(traj.yaw_rate(t_s)), "exposure_s": ctx.exposure_s if not cfg.frame_avg else 0.0,
+        "blur_speed_mps": float(np.linalg.norm(traj.velocity(t_s))) * scale if ctx.exposure_s > 0 and not cfg.frame_avg
+        else 0.0,
         **stats,
     }
     for r in range(3):
@@ -230,6 +235,20 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
             row[f"e{r}{c}"] = float(E[r, c])
     row.update(probe)
     return _quantise(display), row
+
+
+def _blur_speed_scale(cfg: RenderConfig, ctx: SequenceContext, frame: int, t_s: float) -> float:
+    """How many times the sequence's own velocity moves the camera during frame's exposure (blur swap keys).
+
+    The swap draws the exposure speed from its own stream (seed, sequence, frame, 5): the sensor noise and
+    everything else of the frame are drawn as without it.
+    """
+    if not cfg.blur_speed_swap:
+        return cfg.blur_speed_scale
+    speed = float(np.linalg.norm(ctx.trajectory.velocity(t_s)))
+    lo, hi = cfg.global_speed_mps
+    blur_speed = float(np.random.default_rng([ctx.world_seed, ctx.index, frame, 5]).uniform(lo, hi))
+    return blur_speed / speed if speed > 1e-6 else 0.0  # standing still: no direction of travel to move along
 
 
 def _apply_probe_psf(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator):

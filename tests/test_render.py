@@ -358,3 +358,31 @@ def test_test_seed_redraws_the_test_split_only(tmp_path):
             assert img_a == img_b and ra.to_dict() == rb.to_dict()
     # test_seed equal to the seed is no change at all (and None leaves manifests as before the key existed)
     assert same["files"] == a["files"] and "test_seed" not in a["config"]
+
+
+def test_blur_speed_scale_one_is_the_render_and_zero_the_sharp_twin(tmp_path):
+    """The blur swap's identities: scale 1 renders the ordinary frames, scale 0 the sharp twin's pixels."""
+    import pandas as pd
+
+    over = {"n_sequences": 3, "frames_per_sequence": 2, "width": 32, "height": 32, "seed": 8, "context_coupling": 0.0}
+    runs = {"blurred": ("blurred", {}), "scale1": ("blurred", {"blur_speed_scale": 1.0}),
+            "scale0": ("blurred", {"blur_speed_scale": 0.0}), "sharp": ("sharp", {}),
+            "swap": ("blurred", {"blur_speed_swap": True})}
+    labels = {}
+    for name, (preset, extra) in runs.items():
+        render_dataset(preset_config(preset, {**over, **extra}), tmp_path / name, progress=False)
+        labels[name] = pd.read_csv(tmp_path / name / "labels.csv")
+
+    def images(name):
+        return [(tmp_path / name / p).read_bytes() for p in labels[name].image]
+
+    assert images("scale1") == images("blurred") and images("scale0") == images("sharp")
+    assert images("blurred") != images("sharp")
+    b, z, w = labels["blurred"], labels["scale0"], labels["swap"]
+    np.testing.assert_allclose(b.blur_speed_mps, b.speed_mps)
+    assert (z.blur_speed_mps == 0).all() and (z.blur_px_max == 0).all() and (z.exposure_s == b.exposure_s).all()
+    # The swap moves the camera at a drawn speed during the exposure; pose, scene and labels keep their own.
+    np.testing.assert_allclose(w.speed_mps, b.speed_mps)
+    lo, hi = preset_config("blurred", over).global_speed_mps
+    assert w.blur_speed_mps.between(lo, hi).all() and not np.allclose(w.blur_speed_mps, w.speed_mps)
+    np.testing.assert_allclose(w.blur_px_max / b.blur_px_max, w.blur_speed_mps / w.speed_mps, rtol=0.05)
