@@ -222,3 +222,40 @@ def output_lock(out: str | os.PathLike, wait: bool = True, progress: bool = True
         yield
     finally:
         os.close(fd)
+
+
+# ---------------------------------------------------------------- images read by any command
+
+def open_image(path: str | os.PathLike):
+    """An image file decoded by PIL (the caller closes it); ConfigError naming the file when it is missing, empty,
+    not an image, or over the pixel bound every command shares (checked from the header, before decoding)."""
+    import warnings
+
+    from PIL import Image
+
+    from .limits import MAX_IMAGE_PIXELS
+
+    p = Path(path)
+    if not p.exists():
+        raise ConfigError(f"{_quoted(p)}: file not found")
+    if not p.is_file():
+        raise ConfigError(f"{_quoted(p)}: not a file")
+    if p.stat().st_size == 0:
+        raise ConfigError(f"{_quoted(p)}: empty file")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # PIL's notes on odd metadata: the pixels are what count
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            im = Image.open(p)
+            w, h = im.size
+            if w * h > MAX_IMAGE_PIXELS:
+                im.close()
+                raise ConfigError(f"{_quoted(p)}: {w}x{h} is too large (over {MAX_IMAGE_PIXELS} pixels)")
+            im.load()
+    except ConfigError:
+        raise
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning):
+        raise ConfigError(f"{_quoted(p)}: image too large (decompression bomb guard)") from None
+    except Exception as exc:
+        raise ConfigError(f"{_quoted(p)}: not a readable image ({type(exc).__name__})") from None
+    return im

@@ -16,8 +16,6 @@ import torch
 import torch.nn.functional as F
 from PIL import Image
 
-from data_tools.limits import MAX_IMAGE_PIXELS
-
 from .errors import VelnetError
 
 MIN_SIDE_PX = 8
@@ -87,31 +85,15 @@ def to_rgb_float(img: Image.Image) -> np.ndarray:
 
 def load_image(path: str | os.PathLike) -> np.ndarray:
     """Read an image file as float32 RGB (H, W, 3) in [0, 1]; VelnetError names what is wrong."""
-    import warnings
+    from data_tools.config import ConfigError
+    from data_tools.files import open_image
 
     p = Path(path)
-    if not p.exists():
-        raise VelnetError(f"{p}: file not found")
-    if not p.is_file():
-        raise VelnetError(f"{p}: not a file")
-    if p.stat().st_size == 0:
-        raise VelnetError(f"{p}: empty file")
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # PIL's notes on odd metadata: the pixels are what count
-            warnings.simplefilter("error", Image.DecompressionBombWarning)
-            with Image.open(p) as im:
-                w, h = im.size
-                if w * h > MAX_IMAGE_PIXELS:
-                    raise VelnetError(f"{p}: {w}x{h} is too large (over {MAX_IMAGE_PIXELS} pixels)")
-                im.load()
-                arr = to_rgb_float(im)
-    except VelnetError:
-        raise
-    except (Image.DecompressionBombError, Image.DecompressionBombWarning):
-        raise VelnetError(f"{p}: image too large (decompression bomb guard)") from None
-    except Exception as exc:
-        raise VelnetError(f"{p}: not a readable image ({type(exc).__name__})") from None
+        with open_image(p) as im:
+            arr = to_rgb_float(im)
+    except ConfigError as exc:
+        raise VelnetError(str(exc)) from None
     if not np.isfinite(arr).all():
         raise VelnetError(f"{p}: has NaN or infinite pixel values")
     if arr.shape[0] < MIN_SIDE_PX or arr.shape[1] < MIN_SIDE_PX:

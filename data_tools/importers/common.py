@@ -8,8 +8,6 @@ import shutil
 import sys
 from pathlib import Path
 
-from PIL import Image
-
 from ..config import ConfigError
 from ..dataset import (
     LABEL_COLUMNS,
@@ -19,8 +17,7 @@ from ..dataset import (
     open_partial,
     split_sequences,
 )
-from ..files import check_apart, output_lock
-from ..limits import MAX_IMAGE_PIXELS
+from ..files import check_apart, open_image, output_lock
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -66,7 +63,7 @@ def _write_locked(out: Path, rows: list[dict], sources: list[Path], source: str,
             dst = partial / name
             if dst.exists():
                 raise DatasetError(f"{src}: duplicate frame {row['frame']} in sequence {row['sequence']}")
-            im = _open_image(src)
+            im = open_image(src)  # missing, unreadable or over the shared pixel bound: one line
             # Writing is outside the read guard: a full disk says so, it does not blame the image.
             with im:
                 sizes.add(im.size)
@@ -86,27 +83,6 @@ def _write_locked(out: Path, rows: list[dict], sources: list[Path], source: str,
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
-
-
-def _open_image(src: Path) -> Image.Image:
-    """A source image, decoded; DatasetError when unreadable or over the pixel bound every command shares."""
-    import warnings
-
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # PIL's notes on odd metadata
-            warnings.simplefilter("error", Image.DecompressionBombWarning)
-            im = Image.open(src)
-            if im.size[0] * im.size[1] > MAX_IMAGE_PIXELS:
-                im.close()
-                raise DatasetError(f"{src}: {im.size[0]}x{im.size[1]} is too large (over {MAX_IMAGE_PIXELS} pixels, "
-                                   "which training and predict refuse)")
-            im.load()
-    except DatasetError:
-        raise
-    except Exception as exc:
-        raise DatasetError(f"{src}: not a readable image ({type(exc).__name__})") from None
-    return im
 
 
 def empty_row(sequence: int, frame: int, scene_class: str = "") -> dict:
