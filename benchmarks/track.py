@@ -95,7 +95,7 @@ def main(argv=None) -> int:
     """Print frames/s with and without VO at 64 px and 640x360, and peak RSS at two clip lengths."""
     from PIL import Image
 
-    from benchmarks.train import matmul_peak_gflops
+    from velnet.study.timing import matmul_peak_gflops
     from velnet.footage import encode_video
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -19,6 +19,8 @@ import subprocess
 import sys
 import time
 
+from velnet.study.timing import matmul_peak_gflops
+
 SETTINGS = {"paper": dict(width=1.0, size=224, train_batch=8, infer_batch=16, steps=3),
             "quick": dict(width=0.25, size=64, train_batch=32, infer_batch=64, steps=10)}
 VARIANTS = {"fp32": dict(bf16=False, cl=False, compile=False),
@@ -88,21 +90,6 @@ def _worker(setting: str, variant: str, mode: str) -> dict:
     return {"img_s": batch * s["steps"] / dt, "first_step_s": first_s, "flops_per_img": counter.get_total_flops() / batch,
             "threads": torch.get_num_threads(),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
-
-
-def matmul_peak_gflops(dtype_name: str, n: int = 2048, repeats: int = 10) -> float:
-    """Best GFLOP/s of an n x n matmul in this process (its thread count), fp32 or bf16."""
-    import torch
-
-    dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[dtype_name]
-    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
-    torch.matmul(a, b)
-    best = 0.0
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        torch.matmul(a, b)
-        best = max(best, 2 * n ** 3 / (time.perf_counter() - t0) / 1e9)
-    return best
 
 
 def main(argv=None) -> int:

@@ -56,6 +56,9 @@ class RenderConfig:
     read_noise: float = 0.003  # std in linear units at gain 1
     shot_noise: float = 0.004  # variance per unit linear signal at gain 1
     motion: str = "car"
+    # drone: the tilt follows the acceleration of this flight (True), or of the same flight at a peak speed drawn
+    # on its own (False: attitude carries nothing about speed, the `drone_c0` control)
+    attitude_from_speed: bool = True
     frame_avg: bool = False  # average two successive sharp frames, speed averaged
     fixed_scene: bool = False  # every sequence in the same scene (constrained context)
     blur_probe: bool = False  # sharp frames convolved with synthetic PSFs
@@ -186,12 +189,14 @@ def preset_config(name: str, overrides: dict | None = None) -> RenderConfig:
 
 
 def render_config_dict(cfg: RenderConfig) -> dict:
-    """Plain-dict form of a RenderConfig (for manifests and hashing); test_seed only when set.
+    """Plain-dict form of a RenderConfig (for manifests and hashing); test_seed, attitude_from_speed only when set.
 
-    Left out when None, so datasets rendered before the key existed keep their cache keys and manifests.
+    Left out at their defaults, so datasets rendered before the key existed keep their cache keys and manifests.
     """
     d = to_dict(cfg)
     if d.get("test_seed") is None:
         d.pop("test_seed", None)
+    if d.get("attitude_from_speed") is True:
+        d.pop("attitude_from_speed", None)
     return d
 

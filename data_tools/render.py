@@ -94,7 +94,7 @@ def sequence_context(cfg: RenderConfig, seq: int) -> SequenceContext:
     lane_x = build_scene(cls, np.random.default_rng(scene_seed), 0.0, 1.0).lane_x_m
     pitch = math.radians(cfg.pitch_deg)
     if cfg.motion == "drone":
-        traj = drone_trajectory(traj_rng, duration, speed_range)
+        traj = drone_trajectory(traj_rng, duration, speed_range, attitude_from_speed=cfg.attitude_from_speed)
     elif cfg.motion == "to_and_fro":
         traj = to_and_fro_trajectory(traj_rng, duration, speed_range, cfg.camera_height_m, pitch, lane_x)
     else:

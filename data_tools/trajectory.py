@@ -102,8 +102,13 @@ def car_trajectory(rng, duration_s, speed_range, variation, sway_m, sway_wavelen
     return Trajectory(t, pos, vel, yaw, zeros + pitch_rad, zeros, yaw_rate)
 
 
-def drone_trajectory(rng, duration_s, speed_range, height_m=1.5):
-    """3-D flight: a sum of sinusoids per axis scaled to a peak speed; tilt follows acceleration."""
+def drone_trajectory(rng, duration_s, speed_range, height_m=1.5, attitude_from_speed=True):
+    """3-D flight: a sum of sinusoids per axis scaled to a peak speed; tilt follows acceleration.
+
+    The acceleration scales with the peak speed, so the tilt a frame shows tracks speed. With
+    attitude_from_speed False the tilt is that of the same flight flown at a peak drawn on its own
+    from the same range: the same distribution of tilts, carrying nothing about this flight's speed.
+    """
     t = _grid(duration_s)
     vel = np.zeros((len(t), 3))
     for axis, scale in ((0, 1.0), (1, 0.4), (2, 1.0)):
@@ -118,6 +123,8 @@ def drone_trajectory(rng, duration_s, speed_range, height_m=1.5):
     yaw = rng.uniform(0, 2 * np.pi) + 0.4 * np.sin(2 * np.pi / rng.uniform(6.0, 12.0) * t + rng.uniform(0, 6.3))
     yaw_rate = np.gradient(yaw, GRID_DT_S)
     acc = np.gradient(vel, GRID_DT_S, axis=0)
+    if not attitude_from_speed:  # drawn last, so the coupled flight's draws stay as they were
+        acc *= rng.uniform(max(speed_range[0], 0.2), max(speed_range[1], 0.2)) / peak
     # A multirotor tilts into its acceleration: forward acceleration pitches the nose down.
     fwd = acc[:, 0] * np.sin(yaw) + acc[:, 2] * np.cos(yaw)
     lat = acc[:, 0] * np.cos(yaw) - acc[:, 2] * np.sin(yaw)

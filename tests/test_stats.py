@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from velnet.scoring import r2_ci
-from velnet.stats import mae_difference_ci, mae_ratio_ci, sequence_bootstrap
+from velnet.scoring import r2_ci, score
+from velnet.stats import hierarchical_bootstrap, mae_difference_ci, mae_ratio_ci, sequence_bootstrap
 
 
 def test_interval_brackets_estimate_and_widens_with_correlated_frames():
@@ -38,3 +38,47 @@ def test_ratio_difference_and_r2():
     # The mean predictor is no better than itself.
     _, lo, hi = mae_ratio_ci(y, mean, mean, seqs)
     assert lo == hi == 1.0
+
+
+def _synthetic(rng, n_seeds, n_seq, frames, seed_sd, seq_sd, noise_sd, mu):
+    """Errors (n_seeds, N) with known seed and sequence effects around a true mean mu, and sequence ids."""
+    seqs = np.repeat(np.arange(n_seq), frames)
+    e = (mu + seed_sd * rng.standard_normal(n_seeds)[:, None] + seq_sd * rng.standard_normal(n_seq)[seqs][None]
+         + noise_sd * rng.standard_normal((n_seeds, len(seqs))))
+    return e, seqs
+
+
+def test_hierarchical_bootstrap_covers_with_seed_and_sequence_effects():
+    # The truth is mu; a replicate study draws new seeds and new test worlds. Seeds move the result as
+    # much as sequences do, so an interval over sequences alone must under-cover while the two-stage one holds.
+    rng = np.random.default_rng(7)
+    mu, hits_h, hits_s, reps = 1.0, 0, 0, 150
+    for _ in range(reps):
+        e, seqs = _synthetic(rng, 5, 60, 3, seed_sd=0.3, seq_sd=0.6, noise_sd=0.2, mu=mu)
+        _, lo, hi = hierarchical_bootstrap(lambda s, i: e[np.ix_(s, i)].mean(), 5, seqs, n_boot=300)
+        hits_h += lo <= mu <= hi
+        _, lo, hi = sequence_bootstrap(lambda i: e[:, i].mean(), seqs, n_boot=300)
+        hits_s += lo <= mu <= hi
+    assert hits_h / reps >= 0.85, hits_h / reps
+    assert hits_s / reps <= hits_h / reps - 0.1, (hits_s / reps, hits_h / reps)
+
+
+def test_hierarchical_bootstrap_one_seed_is_the_sequence_bootstrap():
+    rng = np.random.default_rng(3)
+    e, seqs = _synthetic(rng, 1, 30, 4, 0.0, 0.5, 0.1, 1.0)
+    a = hierarchical_bootstrap(lambda s, i: e[np.ix_(s, i)].mean(), 1, seqs)
+    b = sequence_bootstrap(lambda i: e[0, i].mean(), seqs)
+    assert a == b
+
+
+def test_score_over_seeds_reports_seed_spread_and_wider_intervals():
+    rng = np.random.default_rng(5)
+    seqs = np.repeat(np.arange(40), 3)
+    y = np.repeat(rng.uniform(0, 30, 40), 3)
+    preds = y[None] + rng.normal(0, 1, (5, 1)) + rng.normal(0, 2, (5, len(y)))  # each seed has its own bias
+    one = score(y, preds[0], y.mean(), seqs)
+    five = score(y, preds, y.mean(), seqs)
+    assert five["n_seeds"] == 5 and one["n_seeds"] == 1 and "mae_seed_sd" not in one
+    per_seed = [np.abs(p - y).mean() for p in preds]
+    assert np.isclose(five["mae_mps"], np.mean(per_seed)) and np.isclose(five["mae_seed_sd"], np.std(per_seed, ddof=1))
+    assert five["ratio_lo"] < five["mae_over_baseline"] < five["ratio_hi"]

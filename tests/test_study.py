@@ -14,10 +14,15 @@ COLUMNS = {
     "exp3/context.csv": ["model", "scene_class", "mean_pred_mps", "std_pred_mps", "true_mean_mps", "n"],
     "exp4/cross_domain.csv": ["train_domain", "test_domain", "mae_mps", "mae_frac_range", "study_mae_mps"],
     "exp4/gradient_metric.csv": ["domain", "gradient_metric"],
-    "exp5/constrained.csv": ["model", "train_domain", "test_domain", "mae_mps", "rmse_mps", "r2",
-                             "baseline_mae_mps", "n"],
+    "exp5/constrained.csv": ["model", "train_domain", "test_domain", "mae_mps", "rmse_mps", "r2", "r2_lo", "r2_hi",
+                             "r2_seed_sd", "baseline_mae_mps", "mae_over_baseline", "ratio_lo", "ratio_hi", "n_seeds",
+                             "n"],
     "exp6/blur_strength.csv": ["domain", "exposure_ms", "median_blur_px_max", "mae_mps", "baseline_mae_mps",
-                               "mae_over_baseline", "ratio_lo", "ratio_hi", "n", "n_sequences"],
+                               "mae_over_baseline", "ratio_lo", "ratio_hi", "ratio_seed_sd", "n_seeds", "n",
+                               "n_sequences"],
+    "exp7/blur_swap.csv": ["model", "context_coupling", "blur_slope", "blur_lo", "blur_hi", "scene_slope", "scene_lo",
+                           "scene_hi", "n_test_sequences", "n_seeds"],
+    "controls.csv": ["control", "measure", "value", "lo", "hi", "target", "met", "n_test_sequences", "n_seeds"],
 }
 
 
@@ -25,7 +30,7 @@ def _argv(root):
     """`velnet run` on the quickstart config shrunk to seconds."""
     sets = ["study.name=tiny", "study.width=32", "study.height=32", "study.n_sequences=4",
             "study.frames_per_sequence=6", "study.probe_frames=30", "study.blur_probe_frames=60", "study.workers=1",
-            "train.epochs=1",
+            "train.epochs=1", "study.seeds=2", "study.ladder_seeds=1",
             "model.width=0.0625", "train.batch_size=8", f'study.data_dir="{root}/data"',
             f'study.runs_dir="{root}/runs"', f'study.reports_dir="{root}/reports"']
     return ["run", "experiments/quickstart.toml", "--quiet"] + sum([["--set", s] for s in sets], [])
@@ -47,15 +52,16 @@ def test_every_csv_has_columns_and_finite_values(study):
         assert list(df.columns) == cols, rel
         assert len(df) > 0
         # Intervals need two test sequences; the tiny study has one in some domains (tests/test_stats.py covers them).
-        num = df[[c for c in cols if c != "study_mae_mps" and not c.endswith(("_lo", "_hi"))]].select_dtypes("number")
+        num = df[[c for c in cols if c not in ("study_mae_mps", "ratio_seed_sd", "r2_seed_sd", "lo", "hi")
+                  and not c.endswith(("_lo", "_hi"))]].select_dtypes("number")
         assert np.isfinite(num.to_numpy(dtype=float)).all(), rel
-    for exp in ("exp1", "exp2", "exp3", "exp4", "exp5", "exp6"):
+    for exp in ("exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp7"):
         text = (study / "reports" / exp / "README.md").read_text()
         assert "git revision" in text and "| " in text
     top = (study / "reports" / "README.md").read_text()
     assert "[exp4](exp4/README.md)" in top and "[exp6](exp6/README.md)" in top
     # The controls table names every control with its target and whether it was met.
-    assert "## Controls" in top and "positive: constrained" in top and "negative: sharp_c0" in top
+    assert "## Controls" in top and "positive: constrained" in top and "negative: no blur, no context (sharp_c0)" in top and "(drone_c0)" in top
     assert (study / "reports" / "exp1" / "predictions.png").stat().st_size > 1000
 
 
@@ -161,8 +167,32 @@ def test_study_test_seed_reaches_every_domain_render():
     from velnet.config import load_experiment
     from velnet.study import registry
 
+    from velnet.experiments.exp7_blur_swap import SWAP_SEED
+
     cfg = load_experiment("experiments/quickstart.toml", ["study.test_seed=7"])
     domains, _ = registry.domains_and_models(cfg.study.experiments)
-    assert {registry.render_config(spec, cfg.study).test_seed for spec in domains.values()} == {7}
+    # exp7's swap sets are test sets alone, drawn from exp7's own seed: no training world reappears in them.
+    swap = {d for d in domains if d.startswith("swap_")}
+    assert len(swap) == 3
+    assert {registry.render_config(domains[d], cfg.study).test_seed for d in domains if d not in swap} == {7}
+    for d in swap:
+        rc = registry.render_config(domains[d], cfg.study)
+        assert rc.seed == rc.test_seed == SWAP_SEED and rc.split_fractions == (0.0, 0.0, 1.0) and rc.blur_speed_swap
     plain = load_experiment("experiments/quickstart.toml", [])
-    assert {registry.render_config(spec, plain.study).test_seed for spec in domains.values()} == {None}
+    assert {registry.render_config(domains[d], plain.study).test_seed for d in domains if d not in swap} == {None}
+
+
+def test_seeds_reach_controls_and_ladder():
+    from velnet.config import load_experiment
+    from velnet.study import registry
+
+    s = load_experiment("experiments/study.toml", []).study
+    exps = registry.experiment_names(s)
+    assert registry.seeds_of("velocity_constrained", exps, s) == 5  # a control
+    assert registry.seeds_of("velocity_blurred_c0", exps, s) == 5  # a control and a ladder end: the larger
+    assert registry.seeds_of("velocity_blurred_c0_x250", exps, s) == 3  # ladder only
+    assert registry.seeds_of("othertask_depth", exps, s) == 1
+    rc = registry.render_config(registry.domains_and_models(exps)[0]["blurred"], s)
+    from data_tools.render import assign_splits
+    parts = list(assign_splits(rc).values())
+    assert (parts.count("test"), parts.count("val"), parts.count("train")) == (200, 60, 340)

@@ -145,6 +145,14 @@ class StudyConfig:
     probe_frames: int = 600  # frames of the places dataset
     blur_probe_frames: int = 1500  # frames of the blur_probe dataset (30 % of its sequences are the test split)
     seed: int = 0
+    # Training seeds of every model an experiment lists in SEEDED_MODELS (the controls, exp6, exp7): a second
+    # seed moves a result as much as an effect does, so those numbers are seed means with a seed-and-sequence
+    # interval. ladder_seeds: the same for exp6's ladder-only rungs (0: `seeds`).
+    seeds: int = 1
+    ladder_seeds: int = 0
+    # Train, val and test shares of every rendered domain's sequences (empty: the renderer's 0.7/0.15/0.15).
+    # Frames of one sequence add little, so a powered study renders many short sequences.
+    split_fractions: tuple[float, ...] = ()
     # The test sequences' worlds from their own seed (a test split no recipe was tuned on); None: `seed`.
     test_seed: int | None = None
     workers: int = 2
@@ -171,6 +179,10 @@ class StudyConfig:
         check_name("study.name", self.name)
         check_range("study.workers", self.workers, 1, 256)
         check_range("study.train_jobs", self.train_jobs, 1, 256)
+        check_range("study.seeds", self.seeds, 1, 100)
+        check_range("study.ladder_seeds", self.ladder_seeds, 0, 100)
+        if self.split_fractions and len(self.split_fractions) != 3:
+            raise ConfigError(f"study.split_fractions: three shares (train, val, test), got {list(self.split_fractions)}")
         if self.exposure_scale <= 0:
             raise ConfigError(f"study.exposure_scale: must be positive, got {self.exposure_scale}")
         for item in self.datasets:

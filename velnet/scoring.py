@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .stats import mae_ci, mae_ratio_ci, sequence_bootstrap
+from .stats import hierarchical_bootstrap, sequence_bootstrap
 
 
 def r2(y, pred) -> float:
@@ -53,19 +53,37 @@ def mean_baseline(train_mean: float, n: int) -> np.ndarray:
 def score(y, pred, train_mean: float, sequences=None, seed: int = 0) -> dict:
     """regression_metrics plus corr, the mean baseline's MAE and the ratio to it, with 95 % intervals over sequences.
 
-    `train_mean` is the training split's mean target (the baseline's one answer); with `sequences`
-    (one id per test frame) the MAE, the ratio and R² get sequence-bootstrap intervals
-    (mae_lo/hi, ratio_lo/hi, r2_lo/hi).
+    `pred` is (N,) for one model or (n_seeds, N) for one model trained with several seeds: each
+    metric is then the mean of the seeds' metrics (a single network's skill, not an ensemble's),
+    with its spread over seeds beside it (`*_seed_sd`). `train_mean` is the training split's mean
+    target (the baseline's one answer); with `sequences` (one id per test frame) the MAE, the ratio
+    and R² get 95 % intervals from resampling test sequences and seeds together (mae_lo/hi,
+    ratio_lo/hi, r2_lo/hi; velnet.stats.hierarchical_bootstrap).
     """
-    y, pred = np.asarray(y, np.float64), np.asarray(pred, np.float64)
+    y = np.asarray(y, np.float64)
+    preds = np.atleast_2d(np.asarray(pred, np.float64))
     base = mean_baseline(train_mean, len(y))
-    m = regression_metrics(y, pred)
     b = regression_metrics(y, base)["mae_mps"]
-    out = {**m, "corr": correlation(y, pred), "baseline_mae_mps": b,
-           "mae_over_baseline": m["mae_mps"] / b if b > 0 else float("nan")}
+    per_seed = [regression_metrics(y, p) for p in preds]
+    m = {k: float(np.mean([r[k] for r in per_seed])) for k in ("mae_mps", "rmse_mps", "r2")}
+    m["n"] = int(len(y))
+    if np.isnan(m["r2"]):  # written as null in JSON: say why beside it
+        m["r2_undefined"] = "no frames" if not len(y) else "every target is the same value"
+    out = {**m, "corr": float(np.mean([correlation(y, p) for p in preds])), "baseline_mae_mps": b,
+           "mae_over_baseline": m["mae_mps"] / b if b > 0 else float("nan"), "n_seeds": int(len(preds))}
+    if len(preds) > 1:
+        out["mae_seed_sd"] = float(np.std([r["mae_mps"] for r in per_seed], ddof=1))
+        out["ratio_seed_sd"] = out["mae_seed_sd"] / b if b > 0 else float("nan")
+        out["r2_seed_sd"] = float(np.std([r["r2"] for r in per_seed], ddof=1))
     if sequences is not None:
         seqs = np.asarray(sequences)
-        _, out["mae_lo"], out["mae_hi"] = mae_ci(y, pred, seqs, seed=seed)
-        out["mae_over_baseline"], out["ratio_lo"], out["ratio_hi"] = mae_ratio_ci(y, pred, base, seqs, seed=seed)
-        _, out["r2_lo"], out["r2_hi"] = r2_ci(y, pred, seqs, seed=seed)
+        err = np.abs(preds - y[None])
+        berr = np.abs(base - y)
+
+        def boot(stat):
+            return hierarchical_bootstrap(stat, len(preds), seqs, seed=seed)
+
+        _, out["mae_lo"], out["mae_hi"] = boot(lambda s, i: err[np.ix_(s, i)].mean())
+        _, out["ratio_lo"], out["ratio_hi"] = boot(lambda s, i: err[np.ix_(s, i)].mean() / max(berr[i].mean(), 1e-12))
+        _, out["r2_lo"], out["r2_hi"] = boot(lambda s, i: float(np.mean([r2(y[i], preds[k, i]) for k in s])))
     return out

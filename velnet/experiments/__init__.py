@@ -3,8 +3,10 @@
 A module holds NAME, TITLE, `run(study) -> dict` (the results JSON), `report(res, out) -> list[str]`
 (tables, figures, README lines), `headline(res) -> list[dict]` (rows of reports/README.md),
 USES_MODELS (the trained model tags `run` reads, so `velnet run` can train them first), and
-optionally `controls(res)` (rows of the controls table) and DOMAINS / MODELS it adds to the
-study's shared ones. A new experiment is a new module and one line here.
+optionally `controls(res)` (rows of the controls table), DOMAINS / MODELS it adds to the
+study's shared ones, and SEEDED_MODELS (tags trained with study.seeds seeds, or with the study key
+named by SEEDS_KEY; `run` reads them with study.predict_seeds). A new experiment is a new module
+and one line here.
 """
 
 from __future__ import annotations
@@ -18,8 +20,14 @@ MODULES = {
     "exp4": "exp4_cross_domain",
     "exp5": "exp5_constrained",
     "exp6": "exp6_blur_strength",
+    "exp7": "exp7_blur_swap",
 }
 EXPERIMENT_NAMES = tuple(MODULES)
+
+
+def uses_models(mod) -> tuple[str, ...]:
+    """Every trained model tag an experiment module reads: USES_MODELS and SEEDED_MODELS."""
+    return tuple(dict.fromkeys((*mod.USES_MODELS, *getattr(mod, "SEEDED_MODELS", ()))))
 
 
 def experiment(name: str):

@@ -33,6 +33,9 @@ class StudyContext(Protocol):
     def predict(self, tag: str, domain: str, part: str | None = "test") -> tuple[Split, np.ndarray]:
         """(split, predictions in m/s) of a model on a domain's split."""
 
+    def predict_seeds(self, tag: str, domain: str, part: str | None = "test") -> tuple[Split, np.ndarray]:
+        """(split, predictions (n_seeds, N) in m/s) of every training seed of a model (SEEDED_MODELS) on a domain."""
+
     def fc7(self, tag: str, domain: str, part: str | None) -> np.ndarray:
         """Post-ReLU fc7 features (N, fc7_dim) of a model on a domain's split (cached)."""
 

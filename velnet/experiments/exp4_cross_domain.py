@@ -9,6 +9,7 @@ import pandas as pd
 
 from data_tools.metrics import gradient_blur_metric
 
+from ..controls import NO_SKILL_RATIO, ratio_control
 from ..features import input_saliency, periphery_fraction
 from ..scoring import score
 from ..stats import mae_difference_ci
@@ -18,8 +19,14 @@ from .context import StudyContext
 NAME = "exp4"
 TITLE = "Experiment 4: cross-domain"
 # The trained models it reads: `velnet run` trains them first (side by side with study.train_jobs).
-USES_MODELS = ("velocity_blurred", "velocity_sharp", "velocity_frame_avg", "velocity_dusk", "velocity_drone",
-                "velocity_blurred_c0", "velocity_sharp_c0")  # trained models it reads (velnet run trains them first)
+USES_MODELS = ("velocity_blurred", "velocity_sharp", "velocity_frame_avg", "velocity_dusk", "velocity_drone")
+# The controls' models: trained with study.seeds seeds, read with every seed.
+SEEDED_MODELS = ("velocity_blurred_c0", "velocity_sharp_c0", "velocity_drone_c0")
+# (domain, control, target op, target): blur alone must beat the mean, the drone without its attitude cue
+# too, and sharp_c0 (no blur, no context) must not (velnet.controls: judged on the whole interval).
+CONTROLS = (("blurred_c0", "positive: blur alone (blurred_c0)", "<=", 0.5),
+            ("drone_c0", "positive: blur alone, indoor drone whose tilt carries no speed (drone_c0)", "<=", 0.7),
+            ("sharp_c0", "negative: no blur, no context (sharp_c0)", ">=", NO_SKILL_RATIO))
 # The study's numbers (seed 001): MAE in m/s.
 STUDY_MAE = {("blurred", "blurred"): 3.15, ("sharp", "sharp"): 4.83, ("blurred", "sharp"): 6.70,
              ("sharp", "blurred"): 6.81, ("dusk", "dusk"): 4.06, ("drone", "drone"): 0.51,
@@ -30,16 +37,19 @@ def run(study: StudyContext) -> dict:
     """Cross-domain grid, validity controls, the gradient blur metric, and saliency."""
     pairs = [("blurred", "blurred"), ("blurred", "sharp"), ("sharp", "sharp"), ("sharp", "blurred"),
              ("frame_avg", "frame_avg"), ("blurred", "dusk"), ("dusk", "dusk"), ("drone", "drone"),
-             ("blurred_c0", "blurred_c0"), ("sharp_c0", "sharp_c0")]
+             ("blurred_c0", "blurred_c0"), ("sharp_c0", "sharp_c0"), ("drone_c0", "drone_c0")]
     rows, frames = [], {}
     for train_d, test_d in pairs:
-        s, pred = study.predict(f"velocity_{train_d}", test_d)
+        tag = f"velocity_{train_d}"
+        s, pred = study.predict_seeds(tag, test_d) if tag in SEEDED_MODELS else study.predict(tag, test_d)
         y, seqs = s.targets.numpy(), s.labels.sequence.to_numpy()
         rng = float(y.max() - y.min()) if len(y) else float("nan")
         m = score(y, pred, study.train_mean(test_d), seqs, seed=study.seed)
         frames[(train_d, test_d)] = (s.labels.image.tolist(), y, pred, seqs)
         rows.append({"train_domain": train_d, "test_domain": test_d, "mae_mps": m["mae_mps"], "corr": m["corr"],
-                     "pred_std_mps": float(np.std(pred)), "true_std_mps": float(np.std(y)),
+                     "pred_std_mps": float(np.mean(np.std(np.atleast_2d(pred), axis=1))),
+                     "true_std_mps": float(np.std(y)), "n_seeds": m["n_seeds"],
+                     "ratio_seed_sd": m.get("ratio_seed_sd", float("nan")),
                      "n_sequences": int(s.labels.sequence.nunique()),
                      "mae_frac_range": m["mae_mps"] / rng if rng > 0 else float("nan"),
                      "study_mae_mps": STUDY_MAE.get((train_d, test_d)), "rmse_mps": m["rmse_mps"], "r2": m["r2"],
@@ -53,6 +63,10 @@ def run(study: StudyContext) -> dict:
             _, y, pa, seqs = frames[a]
             d, lo, hi = mae_difference_ci(y, pa, frames[b][2], seqs, seed=study.seed)
             comparisons.append({"a": f"{a[0]}→{a[1]}", "b": f"{b[0]}→{b[1]}", "mae_difference": d, "lo": lo, "hi": hi})
+    controls = []
+    for d, name, op, target in CONTROLS:
+        r = next(r for r in rows if r["train_domain"] == r["test_domain"] == d)
+        controls.append(ratio_control(name, r, op, target, r["n_sequences"]))
     for d in ("blurred", "sharp", "dusk", "blurred_c0"):
         y = study.split(d, "test").targets.numpy()
         rng = float(y.max() - y.min())
@@ -76,7 +90,9 @@ def run(study: StudyContext) -> dict:
                     "periphery_area_fraction": 1 - 0.25, "n": int(len(idx)),
                     "images": [s.labels.image[i] for i in show], "domain": d,
                     "maps": maps[pick].round(6).tolist()}
-    return {"cross_domain": rows, "comparisons": comparisons, "gradient_metric": grad, "saliency": sal}
+    return {"cross_domain": rows, "comparisons": comparisons, "controls": controls, "gradient_metric": grad,
+            "saliency": sal}
+
 
 
 def report(res: dict, out: Path) -> list[str]:
@@ -120,6 +136,8 @@ def report(res: dict, out: Path) -> list[str]:
         f"{mae('sharp', 'sharp')}; cross: blurred→sharp {cell('blurred', 'sharp', 'mae_mps'):.2f}, "
         f"sharp→blurred {cell('sharp', 'blurred', 'mae_mps'):.2f} m/s.",
         f"- Blur alone (blurred, coupling 0): {mae('blurred_c0', 'blurred_c0')}.",
+        f"- Indoor drone: tilt following its acceleration (drone) {mae('drone', 'drone')}; tilt drawn apart from speed "
+        f"(drone_c0, blur the only cue) {mae('drone_c0', 'drone_c0')}.",
         f"- Validity control (sharp, coupling 0, no cue to speed): {mae('sharp_c0', 'sharp_c0')}, correlation of "
         f"prediction with truth {sharp_c0:.2f} (blur alone: {cell('blurred_c0', 'blurred_c0', 'corr'):.2f}; with "
         f"{int(cell('sharp_c0', 'sharp_c0', 'n_sequences') or 0)} test sequences a correlation under {r_crit:.2f} is "
@@ -134,10 +152,12 @@ def report(res: dict, out: Path) -> list[str]:
         + ", ".join(f"{t} {sal[t]['periphery_fraction_mean']:.2f}" for t in tags) + ".",
     ]
     cols = ["train_domain", "test_domain", "mae_mps", "mae_lo", "mae_hi", "study_mae_mps", "baseline_mae_mps",
-            "mae_over_baseline", "ratio_lo", "ratio_hi", "r2", "corr", "n", "unmeasured_frac"]
+            "mae_over_baseline", "ratio_lo", "ratio_hi", "ratio_seed_sd", "n_seeds", "r2", "corr", "n", "n_sequences",
+            "unmeasured_frac"]
     df = df.reindex(columns=list(dict.fromkeys(cols + list(df.columns))))
     return ["## Train × test domains (test splits)", "", "mae_lo/mae_hi and ratio_lo/ratio_hi: 95 % intervals from "
-            "resampling test sequences. Rows without training are scored on the frames they measured, "
+            "resampling test sequences and, for models trained with several seeds (n_seeds), the seeds too; their "
+            "MAEs are seed means and ratio_seed_sd the spread over seeds. Rows without training are scored on the frames they measured, "
             "against the mean on those same frames; unmeasured_frac is the share they reported as unmeasurable.", "",
             md_table(df[cols]), "", "## Gradient blur metric (Table 1)", "",
             md_table(gm), "", *text, "", "![saliency](saliency.png)"]
@@ -154,7 +174,7 @@ def within_chance(corr: float, r_crit: float) -> bool:
     return bool(np.isnan(corr) or abs(corr) < r_crit)
 
 
-TRAINED = ("blurred", "sharp", "frame_avg", "dusk", "drone", "blurred_c0", "sharp_c0")
+TRAINED = ("blurred", "sharp", "frame_avg", "dusk", "drone", "blurred_c0", "sharp_c0", "drone_c0")
 
 
 def headline(res: dict) -> list[dict]:
@@ -169,20 +189,5 @@ def headline(res: dict) -> list[dict]:
 
 
 def controls(res: dict) -> list[dict]:
-    """Rows of the controls table: blur alone and the drone must beat the mean; sharp_c0 must not."""
-    g = pd.DataFrame(res["cross_domain"]).set_index(["train_domain", "test_domain"])
-    r_crit = chance_correlation(g)
-    out = []
-    for d, kind, target in (("blurred_c0", "blur alone", 0.5), ("drone", "blur alone (indoor drone)", 0.7)):
-        if (d, d) in g.index:
-            r = g.loc[(d, d)]
-            out.append({"control": f"{kind}: {d}", "measure": "MAE / mean baseline (95 % CI)",
-                        "value": f"{r.mae_over_baseline:.2f} ({r.ratio_lo:.2f}-{r.ratio_hi:.2f})",
-                        "target": f"<= {target}", "met": bool(r.mae_over_baseline <= target)})
-    if ("sharp_c0", "sharp_c0") in g.index:
-        r = g.loc[("sharp_c0", "sharp_c0")]
-        out.append({"control": "negative: sharp_c0 (no blur, no context)",
-                    "measure": "correlation with truth; MAE / mean baseline (95 % CI)",
-                    "value": f"{r['corr']:.2f}; {r.mae_over_baseline:.2f} ({r.ratio_lo:.2f}-{r.ratio_hi:.2f})",
-                    "target": f"|corr| < {r_crit:.2f} (chance)", "met": within_chance(r["corr"], r_crit)})
-    return out
+    """Rows of the controls table (computed in `run`, judged on their intervals by velnet.controls)."""
+    return res.get("controls", [])

@@ -19,7 +19,7 @@ from ..checkpoint import model_from_checkpoint
 from ..config import Config, ExperimentConfig
 from ..data import Split, load_split
 from ..errors import VelnetError
-from ..experiments import experiment
+from ..experiments import experiment, uses_models
 from ..features import cached_fc7
 from ..inference import predict_batches
 from ..model import build_model
@@ -108,34 +108,40 @@ class Context:
         """The domain a model tag is trained on."""
         return self.models[tag][0]
 
-    def train_config(self, tag: str) -> Config:
-        """The training Config of a model tag at this study's scale, its run folder keyed by its settings."""
+    def n_seeds(self, tag: str) -> int:
+        """How many training seeds a model tag gets in this study (velnet.study.registry.seeds_of)."""
+        return registry.seeds_of(tag, self.experiments, self.s)
+
+    def train_config(self, tag: str, seed_index: int = 0) -> Config:
+        """The training Config of a model tag's seed `seed_index` at this study's scale, its run folder keyed by it."""
         domain, target = self.models[tag]
-        return self.store.place(tag, registry.train_config(self.cfg, target, str(self.dataset(domain))))
+        cfg = registry.train_config(self.cfg, target, str(self.dataset(domain)), seed_index)
+        return self.store.place(tag if seed_index == 0 else f"{tag}_s{seed_index}", cfg)
 
-    def summary_path(self, tag: str) -> Path:
+    def summary_path(self, tag: str, seed_index: int = 0) -> Path:
         """Where a model's run writes summary.json."""
-        return self.store.run_dir(self.train_config(tag)) / "summary.json"
+        return self.store.run_dir(self.train_config(tag, seed_index)) / "summary.json"
 
-    def model(self, tag: str):
+    def model(self, tag: str, seed_index: int = 0):
         """A trained model (eval mode), training or resuming it when its run is incomplete."""
-        if tag in self._models:
-            return self._models[tag]
+        key = (tag, seed_index)
+        if key in self._models:
+            return self._models[key]
         if tag == "untrained":
             torch.manual_seed(self.cfg.train.seed)
             m = build_model(self.cfg.model).eval()
         else:
-            cfg = self.train_config(tag)
+            cfg = self.train_config(tag, seed_index)
             run = self.store.run_dir(cfg)
             if not (run / "summary.json").is_file():
-                if self.running and tag not in experiment(self.running).USES_MODELS:
+                if self.running and tag not in uses_models(experiment(self.running)):
                     # A programming error, not bad input: the runner trains only what is declared.
                     raise RuntimeError(f"{self.running} uses model '{tag}' without listing it in USES_MODELS")
                 with self.timed(f"train {tag}"):
                     train(cfg, resume=(run / "last.pt").is_file(), progress=self.progress)
-                self.built["trained"].append(tag)
+                self.built["trained"].append(cfg.train.name)
             m, _ = model_from_checkpoint(run / "best.pt")
-        self._models[tag] = m
+        self._models[key] = m
         return m
 
     def intervals(self, tag: str) -> dict:
@@ -143,10 +149,20 @@ class Context:
         self.model(tag)
         return json.loads(self.summary_path(tag).read_text())["intervals"]
 
-    def predict(self, tag: str, domain: str, part: str | None = "test") -> tuple[Split, np.ndarray]:
+    def predict(self, tag: str, domain: str, part: str | None = "test", seed_index: int = 0) -> tuple[Split, np.ndarray]:
         """(split, predictions in the model's target units) of a model on a domain."""
         s = self.split(domain, part)
-        return s, predict_batches(self.model(tag), s.images, batch_size=128, precision="bf16", channels_last=True)
+        return s, predict_batches(self.model(tag, seed_index), s.images, batch_size=128, precision="bf16",
+                                  channels_last=True)
+
+    def predict_seeds(self, tag: str, domain: str, part: str | None = "test") -> tuple[Split, np.ndarray]:
+        """(split, predictions (n_seeds, N)) of every training seed of a model tag on a domain."""
+        s = self.split(domain, part)
+        return s, np.stack([self.predict(tag, domain, part, k)[1] for k in range(self.n_seeds(tag))])
+
+    def model_runs(self, tags) -> list[tuple[str, int]]:
+        """(tag, seed index) of every run the given tags need in this study."""
+        return [(t, k) for t in tags for k in range(1 if t == "untrained" else self.n_seeds(t))]
 
     def fc7(self, tag: str, domain: str, part: str | None) -> np.ndarray:
         """Cached post-ReLU fc7 features of a model on a domain split."""
@@ -177,7 +193,7 @@ class Context:
             # Only models whose dataset exists: asking for a run's path must not render a domain.
             if target != "speed_mps" or not (self.dataset_path(domain) / "labels.csv").is_file():
                 continue
-            path = self.summary_path(tag)
+            path = self.summary_path(tag)  # seed 0: the model `velnet predict` users get
             if not path.is_file():
                 continue
             iv = json.loads(path.read_text()).get("intervals")

@@ -23,6 +23,7 @@ DOMAINS = {
     "frame_avg": ("frame_avg", {}),
     "dusk": ("dusk", {}),
     "drone": ("drone", {}),
+    "drone_c0": ("drone", {"attitude_from_speed": False}),
     "constrained": ("constrained", {}),
     "constrained_sharp": ("constrained", {"exposure_s": 0.0}),
     "places": ("places", {}),
@@ -37,6 +38,7 @@ MODELS = {
     "velocity_frame_avg": ("frame_avg", "speed_mps"),
     "velocity_dusk": ("dusk", "speed_mps"),
     "velocity_drone": ("drone", "speed_mps"),
+    "velocity_drone_c0": ("drone_c0", "speed_mps"),
     "velocity_constrained": ("constrained", "speed_mps"),
     "velocity_constrained_sharp": ("constrained_sharp", "speed_mps"),
     # The study's other-task baseline: the same VGG trained on an unrelated target (median scene depth).
@@ -63,12 +65,23 @@ def domains_and_models(experiments: tuple[str, ...]) -> tuple[dict, dict]:
 
 
 def render_config(spec: tuple[str, dict], s: StudyConfig) -> RenderConfig:
-    """The RenderConfig of a domain spec (preset, overrides) at the study's scale."""
+    """The RenderConfig of a domain spec (preset, overrides) at the study's scale.
+
+    An override `test_only = True` makes a test set alone: as many sequences as the study's test split
+    has, every one of them a test sequence.
+    """
     preset, over = spec
+    over = dict(over)
+    test_only = over.pop("test_only", False)
     base = {"width": s.width, "height": s.height, "seed": s.seed, "n_sequences": s.n_sequences,
             "frames_per_sequence": s.frames_per_sequence}
     if s.test_seed is not None:
         base["test_seed"] = s.test_seed
+    if s.split_fractions:
+        base["split_fractions"] = tuple(s.split_fractions)
+    if test_only:
+        test_share = (s.split_fractions or RenderConfig.split_fractions)[2]
+        base.update(n_sequences=max(3, round(s.n_sequences * test_share)), split_fractions=(0.0, 0.0, 1.0))
     if preset == "places":
         base.update(n_sequences=s.probe_frames, frames_per_sequence=1)
     if preset == "blur_probe":
@@ -81,7 +94,17 @@ def render_config(spec: tuple[str, dict], s: StudyConfig) -> RenderConfig:
     return rc
 
 
-def train_config(cfg: ExperimentConfig, target: str, dataset: str) -> Config:
-    """The training Config of one model (its run folder not yet placed: velnet.study.store.Store.place)."""
+def train_config(cfg: ExperimentConfig, target: str, dataset: str, seed_index: int = 0) -> Config:
+    """The training Config of one model, seed `seed_index` of its seeds (run folder not yet placed: Store.place)."""
     data = replace(cfg.data, path=dataset, image_width=cfg.study.width, image_height=cfg.study.height, target=target)
-    return Config(data=data, model=cfg.model, train=cfg.train)
+    return Config(data=data, model=cfg.model, train=replace(cfg.train, seed=cfg.train.seed + seed_index))
+
+
+def seeds_of(tag: str, experiments: tuple[str, ...], s: StudyConfig) -> int:
+    """How many training seeds a model tag gets: the most any experiment asks of it (1 if none seeds it)."""
+    n = 1
+    for name in experiments:
+        mod = experiment(name)
+        if tag in getattr(mod, "SEEDED_MODELS", ()):
+            n = max(n, getattr(s, getattr(mod, "SEEDS_KEY", "seeds")) or s.seeds)
+    return n

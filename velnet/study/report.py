@@ -15,7 +15,8 @@ from data_tools.files import atomic_write_text, nan_for_null
 
 from ..errors import VelnetError
 from ..experiments import EXPERIMENT_NAMES, experiment
-from ..tables import md_table
+from ..controls import CONTROL_COLUMNS, NO_SKILL_RATIO
+from ..tables import md_table, write_csv
 
 
 def _meta_lines(res: dict) -> list[str]:
@@ -29,18 +30,29 @@ def _meta_lines(res: dict) -> list[str]:
             + (f"its own seed {st['test_seed']})." if st.get("test_seed") is not None else "the same seed).")]
 
 
-def _controls(results: dict) -> list[str]:
-    """The controls table of reports/README.md: every positive and negative control with its target."""
+def _controls(results: dict, reports_dir: Path) -> list[str]:
+    """The controls table of reports/README.md and reports/controls.csv: each control, its interval and verdict."""
     rows = []
     for exp, res in results.items():
         fn = getattr(experiment(exp), "controls", None)
         if fn:
-            rows += [{"experiment": f"[{exp}]({exp}/README.md)", **r} for r in fn(res)]
+            rows += [{"experiment": exp, **r} for r in fn(res)]
     if not rows:
         return []
-    df = pd.DataFrame(rows).assign(met=lambda d: d.met.map({True: "yes", False: "**no**"}))
+    df = pd.DataFrame(rows)
+    write_csv(reports_dir / "controls.csv", df[list(CONTROL_COLUMNS)])
+    show = pd.DataFrame({
+        "experiment": [f"[{e}]({e}/README.md)" for e in df.experiment], "control": df.control, "measure": df.measure,
+        "value (95 % CI)": [f"{v:.2f} ({lo:.2f}-{hi:.2f})" for v, lo, hi in zip(df.value, df.lo, df.hi)],
+        "seed sd": [f"{x:.3f}" if x == x else "–" for x in df.get("seed_sd", pd.Series([float("nan")] * len(df)))],
+        "target": df.target, "met": df.met.map({True: "yes", False: "**no**"}),
+        "test sequences": df.n_test_sequences, "seeds": df.n_seeds})
     return ["## Controls", "", "A result counts only beside its controls: where the effect must appear (positive) "
-            "and where it must not (negative).", "", md_table(df), ""]
+            "and where it must not (negative). A control is met only when its whole 95 % interval (test sequences "
+            "and training seeds resampled together) lies on the right side of its target; a negative control "
+            f"asks the whole interval of MAE / mean baseline to stay above {NO_SKILL_RATIO} (no more than 10 % "
+            "better than the mean anywhere in it). Values of models with several seeds are seed means. "
+            "Machine-readable: [controls.csv](controls.csv).", "", md_table(show), ""]
 
 
 def _calibration(run_root: Path) -> list[str]:
@@ -96,7 +108,7 @@ def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
                  f"`runs/{cfg_name}/results/` by `velnet report` (git revision `{any_meta['git_revision']}`); "
                  "the study's own numbers (seed 001) beside ours where one exists. Resolved config: "
                  f"`runs/{cfg_name}/config.json`; each experiment's README names its scale.", "",
-                 md_table(head), "", *_controls(results), *_calibration(run_root)]
+                 md_table(head), "", *_controls(results, reports_dir), *_calibration(run_root)]
         atomic_write_text(reports_dir / "README.md", "\n".join(lines))
         written.append(reports_dir / "README.md")
     return written

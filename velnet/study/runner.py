@@ -16,10 +16,11 @@ from data_tools.config import to_dict
 from data_tools.files import output_lock
 
 from ..config import ExperimentConfig
-from ..experiments import experiment
+from ..experiments import experiment, uses_models
 from .context import Context
 from .report import write_reports
 from .schedule import train_side_by_side
+from .timing import cpu_ticks, matmul_peak_gflops, steal_share
 
 
 def git_revision() -> str:
@@ -40,15 +41,15 @@ def prepare_models(ctx: Context, experiments: list[str]) -> None:
     With study.train_jobs > 1 on a CPU the models train side by side (velnet.study.schedule); otherwise
     each model is trained on first use, in this process.
     """
-    tags = list(dict.fromkeys(t for e in experiments for t in experiment(e).USES_MODELS))
-    todo = [t for t in tags if not ctx.summary_path(t).is_file()]
+    tags = list(dict.fromkeys(t for e in experiments for t in uses_models(experiment(e))))
+    todo = [(t, k) for t, k in ctx.model_runs(tags) if not ctx.summary_path(t, k).is_file()]
     jobs = min(ctx.s.train_jobs, len(todo))
     if jobs <= 1 or torch.cuda.is_available():
         return
-    cfgs = [ctx.train_config(t) for t in todo]  # renders any missing dataset first
+    cfgs = [ctx.train_config(t, k) for t, k in todo]  # renders any missing dataset first
     with ctx.timed(f"train ({jobs} jobs, {len(todo)} models)"):
         train_side_by_side(cfgs, jobs, progress=ctx.progress)
-    ctx.built["trained"].extend(todo)
+    ctx.built["trained"].extend(c.train.name for c in cfgs)
 
 
 def run_experiment(ctx: Context, exp: str) -> None:
@@ -74,9 +75,18 @@ def run_study(cfg: ExperimentConfig, progress: bool = True) -> tuple[dict, list[
         return _run_locked(ctx)
 
 
+def host_reading() -> dict:
+    """This sitting's machine speed (fp32 2048² matmul GFLOP/s on torch's threads) and the host's CPU ticks."""
+    return {"matmul_fp32_gflops": matmul_peak_gflops("fp32"), "threads": torch.get_num_threads(), "ticks": cpu_ticks()}
+
+
 def _run_locked(ctx: Context) -> tuple[dict, list[str]]:
     """run_study's work, with the study folder's lock held."""
     cfg = ctx.cfg
+    start = host_reading()  # budgets are CPU-seconds at a stated machine speed: measured at both ends
+    if ctx.progress:
+        print(f"[{ctx.s.name}] fp32 matmul {start['matmul_fp32_gflops']:.0f} GFLOP/s on {start['threads']} threads",
+              flush=True)
     pending = [e for e in ctx.experiments if not ctx.store.result_is_current(e)]
     prepare_models(ctx, pending)
     for exp in pending:
@@ -85,5 +95,10 @@ def _run_locked(ctx: Context) -> tuple[dict, list[str]]:
     ctx.store.write("config.json", to_dict(cfg))
     with ctx.timed("reports"):
         write_reports(ctx.store.root, Path(ctx.s.reports_dir))
-    ctx.store.write("timings.json", ctx.timed.as_json())
-    return ctx.built, ctx.timed.lines()
+    end = host_reading()
+    host = {"matmul_fp32_gflops_start": start["matmul_fp32_gflops"], "matmul_fp32_gflops_end": end["matmul_fp32_gflops"],
+            "threads": start["threads"], "steal_share": steal_share(start["ticks"], end["ticks"])}
+    ctx.store.write("timings.json", {**ctx.timed.as_json(), "host": host})
+    return ctx.built, [*ctx.timed.lines(), f"host: fp32 matmul {host['matmul_fp32_gflops_start']:.0f} GFLOP/s at the "
+                       f"start, {host['matmul_fp32_gflops_end']:.0f} at the end ({host['threads']} threads); steal "
+                       f"{100 * host['steal_share']:.1f} % of the host's CPU time over the run"]

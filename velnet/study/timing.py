@@ -10,12 +10,47 @@ from __future__ import annotations
 import contextlib
 import os
 import time
+from pathlib import Path
 
 
 def cpu_seconds() -> float:
     """User + sys seconds of this process and its reaped children so far."""
     t = os.times()
     return t.user + t.system + t.children_user + t.children_system
+
+
+def matmul_peak_gflops(dtype_name: str = "fp32", n: int = 2048, repeats: int = 10) -> float:
+    """Best GFLOP/s of an n x n torch.matmul on this process's threads, fp32 or bf16: the sitting's machine speed."""
+    import torch
+
+    dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[dtype_name]
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+    torch.matmul(a, b)
+    best = 0.0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        torch.matmul(a, b)
+        best = max(best, 2 * n ** 3 / (time.perf_counter() - t0) / 1e9)
+    return best
+
+
+def cpu_ticks(path: str = "/proc/stat") -> tuple[int, int] | None:
+    """(steal ticks, all ticks) of the host's CPUs so far, or None where /proc/stat is not there (not Linux)."""
+    try:
+        fields = Path(path).read_text().split("\n", 1)[0].split()
+    except OSError:
+        return None
+    if len(fields) < 9 or fields[0] != "cpu":
+        return None
+    ticks = [int(x) for x in fields[1:]]
+    return ticks[7], sum(ticks[:8])  # user nice system idle iowait irq softirq steal (guest counted in user)
+
+
+def steal_share(start: tuple[int, int] | None, end: tuple[int, int] | None) -> float:
+    """Share of CPU time the hypervisor took between two cpu_ticks readings (NaN without them)."""
+    if not start or not end or end[1] <= start[1]:
+        return float("nan")
+    return (end[0] - start[0]) / (end[1] - start[1])
 
 
 class StageTimer:
