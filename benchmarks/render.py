@@ -1,56 +1,82 @@
-"""Render benchmark: frames/s of `sharp` and `blurred` at 128x128 and 224x224, and their cost ratio.
+"""Render benchmark: frames/s of `sharp` and `blurred` per size, one worker, today's ray caster against the reference.
 
-    python -m benchmarks.render [--frames N] [--workers K]
+    python -m benchmarks.render [--frames N] [--sizes 64,128] [--repeats R] [--workers K]
 
-Variants are interleaved and repeated because timings on a shared machine swing.
+Each trial renders the same frames with the numba slab kernel (what `velnet render` uses) and with
+the numpy reference kernel (data_tools.raycast._slab_boxes_numpy: the ray caster before numba), in
+one process, interleaved and repeated because timings on a shared machine swing; the ratio is the
+speed-up. Both produce the same pixels (tests/test_render.py). One worker by default, so the figure
+is not a worker count; the texture bank and the kernel's compilation are paid before timing.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from data_tools import raycast
 from data_tools.presets import preset_config
 from data_tools.render import render_dataset
+from data_tools.textures import texture_bank
+
+KERNELS = {"numba": lambda: raycast.slab_kernel(), "numpy reference": lambda: raycast._slab_boxes_numpy}
 
 
-def time_render(preset: str, size: int, frames: int, workers: int, seed: int) -> float:
-    """Frames per second for rendering `frames` frames of a preset at size x size."""
-    cfg = preset_config(preset, {"width": size, "height": size, "n_sequences": max(2, frames // 10),
-                                 "frames_per_sequence": 10, "seed": seed})
+def time_render(preset: str, size: int, frames: int, workers: int, seed: int, frames_per_sequence: int = 3) -> float:
+    """CPU-seconds per frame of rendering `frames` frames of a preset at size x size (this process and workers)."""
+    cfg = preset_config(preset, {"width": size, "height": size, "n_sequences": max(2, frames // frames_per_sequence),
+                                 "frames_per_sequence": frames_per_sequence, "seed": seed})
     tmp = Path(tempfile.mkdtemp())
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu()
         render_dataset(cfg, tmp / "d", workers=workers, progress=False)
-        return cfg.n_frames / (time.perf_counter() - t0)
+        return cfg.n_frames / (time.perf_counter() - t0), (_cpu() - c0) / cfg.n_frames
     finally:
         shutil.rmtree(tmp)
 
 
+def _cpu() -> float:
+    """User + sys seconds of this process and its reaped children."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def main(argv=None) -> int:
-    """Print frames/s per preset and size, and blurred/sharp cost ratios."""
+    """Print frames/s per preset, size and kernel, and the numba / reference speed-up."""
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--frames", type=int, default=60)
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--sizes", default="128,224")
+    ap.add_argument("--sizes", default="64,128")
+    ap.add_argument("--frames-per-sequence", type=int, default=3, help="3: the powered study's short sequences")
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",")]
-    res = {}
+    texture_bank()
+    raycast.slab_kernel()
+    time_render("blurred", 32, 2, 1, seed=99)  # compile (or load) the kernel before timing
+    res: dict = {}
     for r in range(a.repeats):
         for size in sizes:
             for preset in ("sharp", "blurred"):
-                res.setdefault((preset, size), []).append(time_render(preset, size, a.frames, a.workers, seed=r))
-    print(f"render benchmark: {a.frames} frames per trial, {a.workers} workers, best of {a.repeats}")
+                for name, kernel in KERNELS.items():
+                    raycast._KERNEL[:] = [kernel()]
+                    res.setdefault((preset, size, name), []).append(
+                        time_render(preset, size, a.frames, a.workers, seed=r, frames_per_sequence=a.frames_per_sequence))
+    raycast._KERNEL.clear()
+    print(f"render benchmark: {a.frames} frames per trial ({a.frames_per_sequence} per sequence), {a.workers} worker(s), "
+          f"best of {a.repeats}")
     for size in sizes:
-        s, b = max(res[("sharp", size)]), max(res[("blurred", size)])
-        print(f"{size}x{size}  sharp {s:7.1f} frames/s   blurred {b:7.1f} frames/s   blurred/sharp cost {s / b:5.2f}x")
-        if size == 128:
-            print(f"           10,000 blurred {size}x{size} frames: {10000 / b / 60:.1f} min at this rate")
+        for preset in ("sharp", "blurred"):
+            fast = max(res[(preset, size, "numba")])
+            ref = max(res[(preset, size, "numpy reference")])
+            cpu = min(c for _, c in res[(preset, size, "numba")])
+            print(f"{size:4d}x{size:<4d} {preset:8s} numba {fast[0]:7.1f} frames/s ({cpu:.3f} CPU-s/frame)   "
+                  f"reference {ref[0]:7.1f} frames/s   speed-up x{fast[0] / ref[0]:5.2f}")
     return 0
 
 

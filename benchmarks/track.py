@@ -95,8 +95,8 @@ def main(argv=None) -> int:
     """Print frames/s with and without VO at 64 px and 640x360, and peak RSS at two clip lengths."""
     from PIL import Image
 
-    from velnet.study.timing import matmul_peak_gflops
     from velnet.footage import encode_video
+    from velnet.study.timing import matmul_peak_gflops
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--checkpoint")

@@ -108,13 +108,23 @@ def _cast_boxes_stack(scene, cam, d, R_cw, o, far_m, t_best, obj, axis):
     Y0 = np.where(visible, y0s, big).min(axis=0)
     Y1 = np.where(visible, y1s, -1).max(axis=0)
     inv = 1.0 / np.where(np.abs(d) < 1e-12, 1e-12, d)
-    # One contiguous plane per axis: the slab test below works axis by axis, because numpy's
-    # reductions over a trailing axis of length 3 are several times slower than elementwise
-    # maximum/minimum of three planes (the same numbers, so the same hits, bit for bit).
+    boxes = np.nonzero(visible.any(axis=0) & (X0 < X1) & (Y0 < Y1))[0]
+    rects = np.stack([X0[boxes], X1[boxes], Y0[boxes], Y1[boxes]], axis=1).astype(np.int64)
+    slab_kernel()(boxes.astype(np.int64), rects, np.ascontiguousarray(lo, np.float64),
+                  np.ascontiguousarray(hi, np.float64), np.ascontiguousarray(o, np.float64), inv, t_best, obj, axis)
+
+
+def _slab_boxes_numpy(boxes, rects, lo, hi, o, inv, t_best, obj, axis):
+    """Slab test of each box (ascending index) against the rays in its rectangle, nearest hit kept in place.
+
+    The reference arithmetic; _slab_boxes_numba does the same operations in the same order per ray,
+    so the two give the same hits bit for bit (tests/test_render.py).
+    """
+    # One contiguous plane per axis: numpy's reductions over a trailing axis of length 3 are several
+    # times slower than elementwise maximum/minimum of three planes (the same numbers).
     inv_ax = [np.ascontiguousarray(inv[..., k]) for k in range(3)]
     o_ax = [o[:, k, None, None] for k in range(3)]
-    for b in np.nonzero(visible.any(axis=0) & (X0 < X1) & (Y0 < Y1))[0]:
-        x0, x1, y0, y1 = int(X0[b]), int(X1[b]), int(Y0[b]), int(Y1[b])
+    for b, (x0, x1, y0, y1) in zip(boxes, rects):
         tmin, tmax = [], []
         for k in range(3):
             iv = inv_ax[k][:, y0:y1, x0:x1]
@@ -133,6 +143,48 @@ def _cast_boxes_stack(scene, cam, d, R_cw, o, far_m, t_best, obj, axis):
         # The entry face's axis: the first axis whose slab entry is the latest (argmax's tie rule).
         tn = tnear[m]
         axis[:, y0:y1, x0:x1][m] = np.where(tmin[0][m] == tn, 0, np.where(tmin[1][m] == tn, 1, 2))
+
+
+def _slab_boxes_loop(boxes, rects, lo, hi, o, inv, t_best, obj, axis):
+    """_slab_boxes_numpy as explicit loops, compiled by numba: no temporaries, one pass per box and ray."""
+    n = t_best.shape[0]
+    for j in range(len(boxes)):
+        b = boxes[j]
+        x0, x1, y0, y1 = rects[j, 0], rects[j, 1], rects[j, 2], rects[j, 3]
+        for s in range(n):
+            for y in range(y0, y1):
+                for x in range(x0, x1):
+                    t1 = (lo[b, 0] - o[s, 0]) * inv[s, y, x, 0]
+                    t2 = (hi[b, 0] - o[s, 0]) * inv[s, y, x, 0]
+                    tmin0, tmax0 = min(t1, t2), max(t1, t2)
+                    t1 = (lo[b, 1] - o[s, 1]) * inv[s, y, x, 1]
+                    t2 = (hi[b, 1] - o[s, 1]) * inv[s, y, x, 1]
+                    tmin1, tmax1 = min(t1, t2), max(t1, t2)
+                    t1 = (lo[b, 2] - o[s, 2]) * inv[s, y, x, 2]
+                    t2 = (hi[b, 2] - o[s, 2]) * inv[s, y, x, 2]
+                    tmin2, tmax2 = min(t1, t2), max(t1, t2)
+                    tnear = max(max(tmin0, tmin1), tmin2)
+                    tfar = min(min(tmax0, tmax1), tmax2)
+                    if tnear <= tfar and tnear > NEAR_M and tnear < t_best[s, y, x]:
+                        t_best[s, y, x] = tnear
+                        obj[s, y, x] = b
+                        axis[s, y, x] = 0 if tmin0 == tnear else (1 if tmin1 == tnear else 2)
+
+
+_KERNEL: list = []
+
+
+def slab_kernel():
+    """The slab test in use: the numba-compiled loop (compiled on first use, cached on disk), else the numpy one."""
+    if not _KERNEL:
+        try:
+            import numba
+        except ImportError:  # numba is a dependency; a platform without its wheels still renders, slower
+            _KERNEL.append(_slab_boxes_numpy)
+        else:
+            # No fastmath: IEEE operations in the written order, so the hits equal the numpy reference's.
+            _KERNEL.append(numba.njit(cache=True, nogil=True)(_slab_boxes_loop))
+    return _KERNEL[0]
 
 
 @dataclass(frozen=True)

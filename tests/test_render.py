@@ -386,3 +386,32 @@ def test_blur_speed_scale_one_is_the_render_and_zero_the_sharp_twin(tmp_path):
     lo, hi = preset_config("blurred", over).global_speed_mps
     assert w.blur_speed_mps.between(lo, hi).all() and not np.allclose(w.blur_speed_mps, w.speed_mps)
     np.testing.assert_allclose(w.blur_px_max / b.blur_px_max, w.blur_speed_mps / w.speed_mps, rtol=0.05)
+
+
+def test_numba_slab_kernel_gives_the_reference_hits_bit_for_bit():
+    """The compiled slab test and the numpy reference find the same nearest box, face and distance for every ray."""
+    from data_tools import raycast
+    from data_tools.camera import Camera
+    from data_tools.render import sequence_context
+
+    fast = raycast.slab_kernel()
+    assert fast is not raycast._slab_boxes_numpy  # numba is a dependency: the compiled loop is what renders use
+    cfg = preset_config("blurred", {"width": 48, "height": 40, "n_sequences": 6, "frames_per_sequence": 1})
+    cam = Camera.from_render_config(cfg)
+    hits_any = 0
+    try:
+        for seq in range(6):
+            ctx = sequence_context(cfg, seq)
+            R, p = ctx.trajectory.pose(1.0 + 0.1 * seq)
+            dirs = np.stack([cam.ray_dirs((0.3 * k - 0.4, 0.2 - 0.25 * k)) for k in range(3)])
+            poses = (np.stack([R] * 3), np.stack([p + [0.0, 0.0, 0.2 * k] for k in range(3)]))
+            out = []
+            for kernel in (raycast._slab_boxes_numpy, fast):
+                raycast._KERNEL[:] = [kernel]
+                out.append(raycast.cast_stack(ctx.scene, cam, dirs, *poses, cfg.far_m))
+            a, b = out
+            assert np.array_equal(a.t_m, b.t_m) and np.array_equal(a.obj, b.obj) and np.array_equal(a.axis, b.axis)
+            hits_any += int((a.obj >= 0).sum())
+    finally:
+        raycast._KERNEL.clear()
+    assert hits_any > 1000  # the scenes' boxes were hit, so the comparison tested the slab code

@@ -55,9 +55,9 @@ def test_hierarchical_bootstrap_covers_with_seed_and_sequence_effects():
     mu, hits_h, hits_s, reps = 1.0, 0, 0, 150
     for _ in range(reps):
         e, seqs = _synthetic(rng, 5, 60, 3, seed_sd=0.3, seq_sd=0.6, noise_sd=0.2, mu=mu)
-        _, lo, hi = hierarchical_bootstrap(lambda s, i: e[np.ix_(s, i)].mean(), 5, seqs, n_boot=300)
+        _, lo, hi = hierarchical_bootstrap(lambda s, i, e=e: e[np.ix_(s, i)].mean(), 5, seqs, n_boot=300)
         hits_h += lo <= mu <= hi
-        _, lo, hi = sequence_bootstrap(lambda i: e[:, i].mean(), seqs, n_boot=300)
+        _, lo, hi = sequence_bootstrap(lambda i, e=e: e[:, i].mean(), seqs, n_boot=300)
         hits_s += lo <= mu <= hi
     assert hits_h / reps >= 0.85, hits_h / reps
     assert hits_s / reps <= hits_h / reps - 0.1, (hits_s / reps, hits_h / reps)

@@ -61,7 +61,8 @@ def test_every_csv_has_columns_and_finite_values(study):
     top = (study / "reports" / "README.md").read_text()
     assert "[exp4](exp4/README.md)" in top and "[exp6](exp6/README.md)" in top
     # The controls table names every control with its target and whether it was met.
-    assert "## Controls" in top and "positive: constrained" in top and "negative: no blur, no context (sharp_c0)" in top and "(drone_c0)" in top
+    assert "## Controls" in top and "positive: constrained" in top and "(drone_c0)" in top
+    assert "negative: no blur, no context (sharp_c0)" in top
     assert (study / "reports" / "exp1" / "predictions.png").stat().st_size > 1000
 
 
@@ -165,9 +166,8 @@ def test_stage_cpu_seconds_are_exclusive_and_count_children():
 
 def test_study_test_seed_reaches_every_domain_render():
     from velnet.config import load_experiment
-    from velnet.study import registry
-
     from velnet.experiments.exp7_blur_swap import SWAP_SEED
+    from velnet.study import registry
 
     cfg = load_experiment("experiments/quickstart.toml", ["study.test_seed=7"])
     domains, _ = registry.domains_and_models(cfg.study.experiments)

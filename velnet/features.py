@@ -11,17 +11,18 @@ import torch
 from data_tools.files import atomic_write_bytes
 
 from .data import Split
-from .inference import fc7_features, to_unit
+from .inference import layer_features, to_unit
 
 
-def cached_fc7(cache: Path, model, split: Split) -> np.ndarray:
-    """fc7 features of a split, read from `cache` (.npy) when present, else extracted and written atomically."""
+def cached_fc7(cache: Path, model, split: Split, layer: str = "fc7") -> np.ndarray:
+    """A layer's features of a split (fc7 by default), read from `cache` (.npy) when present, else extracted and
+    written atomically."""
     cache = Path(cache)
     if cache.is_file():
         feats = np.load(cache)
         if len(feats) == len(split):
             return feats
-    feats = fc7_features(model, split.images)
+    feats = layer_features(model, split.images, layer)
     buf = io.BytesIO()
     np.save(buf, feats)
     atomic_write_bytes(cache, buf.getvalue())

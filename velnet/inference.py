@@ -65,9 +65,35 @@ def predict_batches(model, images_u8: torch.Tensor, batch_size: int = 64, precis
     return y.numpy() if y is not None else np.zeros(0)
 
 
-def fc7_features(model, images_u8: torch.Tensor, batch_size: int = 128) -> np.ndarray:
-    """Post-ReLU fc7 features (N, fc7_dim) float32 of uint8 images, bf16 with channels_last."""
+LAYERS = ("fc7", "conv3", "conv4", "conv5")
+
+
+def layer_fn(model, layer: str) -> Callable[[torch.Tensor], torch.Tensor]:
+    """(N, 3, H, W) -> (N, D) features of a layer: post-ReLU fc7, or a conv block's output averaged over space.
+
+    Pooling a block keeps what its channels respond to anywhere in the image (blur streaks), not where:
+    fc7 of a 64 px input sees a 2x2 map, a pooled block 3 an 8x8 one.
+    """
+    if layer == "fc7":
+        return model.fc7
+    if layer not in LAYERS:
+        raise ValueError(f"feature layer: one of {', '.join(LAYERS)}, got '{layer}'")
+    block = int(layer[-1]) - 1
+    return lambda x: model.block_outputs(x)[block].mean(dim=(2, 3))
+
+
+def layer_features(model, images_u8: torch.Tensor, layer: str = "fc7", batch_size: int = 128) -> np.ndarray:
+    """Features (N, D) float32 of a layer (layer_fn) for uint8 images, bf16 with channels_last."""
     prepare(model, channels_last=True)
     with torch.inference_mode():
-        y = batched_forward(model.fc7, images_u8, batch_size, "bf16", channels_last=True)
-    return y.numpy() if y is not None else np.zeros((0, model.fc7_dim), np.float32)
+        y = batched_forward(layer_fn(model, layer), images_u8, batch_size, "bf16", channels_last=True)
+    if y is None:
+        with torch.inference_mode():
+            dim = layer_fn(model, layer)(torch.zeros(1, 3, 32, 32)).shape[1]
+        return np.zeros((0, dim), np.float32)
+    return y.numpy()
+
+
+def fc7_features(model, images_u8: torch.Tensor, batch_size: int = 128) -> np.ndarray:
+    """Post-ReLU fc7 features (N, fc7_dim) float32 of uint8 images, bf16 with channels_last."""
+    return layer_features(model, images_u8, "fc7", batch_size)

@@ -36,8 +36,9 @@ class StudyContext(Protocol):
     def predict_seeds(self, tag: str, domain: str, part: str | None = "test") -> tuple[Split, np.ndarray]:
         """(split, predictions (n_seeds, N) in m/s) of every training seed of a model (SEEDED_MODELS) on a domain."""
 
-    def fc7(self, tag: str, domain: str, part: str | None) -> np.ndarray:
-        """Post-ReLU fc7 features (N, fc7_dim) of a model on a domain's split (cached)."""
+    def fc7(self, tag: str, domain: str, part: str | None, layer: str = "fc7") -> np.ndarray:
+        """Features (N, D) of a model on a domain's split (cached): post-ReLU fc7, or a pooled conv block
+        ('conv3', 'conv4', 'conv5')."""
 
     def intervals(self, tag: str) -> dict:
         """Test coverage and width of a model's calibrated prediction intervals (its summary.json)."""

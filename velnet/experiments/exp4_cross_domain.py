@@ -157,7 +157,8 @@ def report(res: dict, out: Path) -> list[str]:
     df = df.reindex(columns=list(dict.fromkeys(cols + list(df.columns))))
     return ["## Train × test domains (test splits)", "", "mae_lo/mae_hi and ratio_lo/ratio_hi: 95 % intervals from "
             "resampling test sequences and, for models trained with several seeds (n_seeds), the seeds too; their "
-            "MAEs are seed means and ratio_seed_sd the spread over seeds. Rows without training are scored on the frames they measured, "
+            "MAEs are seed means and ratio_seed_sd the spread over seeds. Rows without training are scored on the "
+            "frames they measured, "
             "against the mean on those same frames; unmeasured_frac is the share they reported as unmeasurable.", "",
             md_table(df[cols]), "", "## Gradient blur metric (Table 1)", "",
             md_table(gm), "", *text, "", "![saliency](saliency.png)"]

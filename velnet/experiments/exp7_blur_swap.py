@@ -60,7 +60,8 @@ def run(study: StudyContext) -> dict:
                "corr_blur_scene": float(np.corrcoef(blur, speed)[0, 1])}
         for k, name in enumerate(("blur", "scene")):
             est, lo, hi = hierarchical_bootstrap(
-                lambda si, i, k=k: slopes(preds[si][:, i].mean(axis=0), blur[i], speed[i])[k], len(preds), seqs,
+                lambda si, i, k=k, p=preds, b=blur, v=speed: slopes(p[si][:, i].mean(axis=0), b[i], v[i])[k], len(preds),
+                seqs,
                 seed=study.seed)
             per_seed = [slopes(p, blur, speed)[k] for p in preds]
             out.update({f"{name}_slope": est, f"{name}_lo": lo, f"{name}_hi": hi,

@@ -164,15 +164,15 @@ class Context:
         """(tag, seed index) of every run the given tags need in this study."""
         return [(t, k) for t in tags for k in range(1 if t == "untrained" else self.n_seeds(t))]
 
-    def fc7(self, tag: str, domain: str, part: str | None) -> np.ndarray:
-        """Cached post-ReLU fc7 features of a model on a domain split."""
+    def fc7(self, tag: str, domain: str, part: str | None, layer: str = "fc7") -> np.ndarray:
+        """Cached features of a model on a domain split: post-ReLU fc7, or a pooled conv block (inference.LAYERS)."""
         # Keyed by the exact model run and dataset, so a retrained model or re-rendered data never reuses features.
         name = self.store.untrained_name() if tag == "untrained" else self.train_config(tag).train.name
-        path = self.store.features_path(name, self.dataset(domain), part)
+        path = self.store.features_path(name, self.dataset(domain), part, layer)
         existed = path.is_file()
         model, data = self.model(tag), self.split(domain, part)
         with self.timed("features"):
-            feats = cached_fc7(path, model, data)
+            feats = cached_fc7(path, model, data, layer)
         if not existed:
             self.built["features"].append(path.name)
         return feats

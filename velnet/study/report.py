@@ -13,9 +13,9 @@ import pandas as pd
 from data_tools.config import ConfigError, check_name
 from data_tools.files import atomic_write_text, nan_for_null
 
+from ..controls import CONTROL_COLUMNS, NO_SKILL_RATIO
 from ..errors import VelnetError
 from ..experiments import EXPERIMENT_NAMES, experiment
-from ..controls import CONTROL_COLUMNS, NO_SKILL_RATIO
 from ..tables import md_table, write_csv
 
 

@@ -61,9 +61,10 @@ class Store:
         """The features key of the untrained network: its model config and seed."""
         return "untrained-" + cache_key([to_dict(self.cfg.model), self.cfg.train.seed], 8)
 
-    def features_path(self, model_name: str, dataset: Path, split: str | None) -> Path:
-        """Cache file of a model's fc7 features on one split of a dataset."""
-        return self.root / "features" / f"{model_name}__{dataset.name}__{split or 'all'}.npy"
+    def features_path(self, model_name: str, dataset: Path, split: str | None, layer: str = "fc7") -> Path:
+        """Cache file of a model's features of a layer (fc7: no suffix, as before layers) on one split of a dataset."""
+        suffix = "" if layer == "fc7" else f"__{layer}"
+        return self.root / "features" / f"{model_name}__{dataset.name}__{split or 'all'}{suffix}.npy"
 
     def result_path(self, experiment: str) -> Path:
         """An experiment's results JSON."""
