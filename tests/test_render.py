@@ -415,3 +415,21 @@ def test_numba_slab_kernel_gives_the_reference_hits_bit_for_bit():
     finally:
         raycast._KERNEL.clear()
     assert hits_any > 1000  # the scenes' boxes were hit, so the comparison tested the slab code
+
+
+def test_drone_attitude_from_speed_off_keeps_tilts_but_not_their_tie_to_speed():
+    """drone_c0's tilt: the same distribution as the drone's, no longer tracking the flight's speed."""
+    from data_tools.trajectory import drone_trajectory
+
+    peaks, tilt_on, tilt_off = [], [], []
+    for k in range(300):
+        on = drone_trajectory(np.random.default_rng([k, 1]), 4.0, (0.0, 2.0))
+        off = drone_trajectory(np.random.default_rng([k, 1]), 4.0, (0.0, 2.0), attitude_from_speed=False)
+        # The flight itself (positions, velocities) is drawn exactly as before; only the tilt changes.
+        np.testing.assert_array_equal(on.position_m, off.position_m)
+        peaks.append(np.linalg.norm(on.velocity_mps, axis=1).max())
+        tilt_on.append(np.abs(on.pitch_rad).max())
+        tilt_off.append(np.abs(off.pitch_rad).max())
+    assert np.corrcoef(peaks, tilt_on)[0, 1] > 0.6
+    assert abs(np.corrcoef(peaks, tilt_off)[0, 1]) < 0.15  # 300 flights: chance |r| < ~0.12
+    assert 0.7 < np.mean(tilt_off) / np.mean(tilt_on) < 1.4

@@ -1,6 +1,7 @@
 """Sequence bootstrap: intervals cover the truth, resample sequences (not frames), and compare fairly."""
 
 import numpy as np
+import pytest
 
 from velnet.scoring import r2_ci, score
 from velnet.stats import hierarchical_bootstrap, mae_difference_ci, mae_ratio_ci, sequence_bootstrap
@@ -82,3 +83,15 @@ def test_score_over_seeds_reports_seed_spread_and_wider_intervals():
     per_seed = [np.abs(p - y).mean() for p in preds]
     assert np.isclose(five["mae_mps"], np.mean(per_seed)) and np.isclose(five["mae_seed_sd"], np.std(per_seed, ddof=1))
     assert five["ratio_lo"] < five["mae_over_baseline"] < five["ratio_hi"]
+
+
+def test_controls_are_judged_on_the_whole_interval():
+    from velnet.controls import NO_SKILL_RATIO, control_row, judged
+
+    assert judged(0.31, 0.49, "<=", 0.5) and not judged(0.31, 0.67, "<=", 0.5)  # a point estimate of 0.45 is not enough
+    assert judged(0.92, 0.97, ">=", 0.9) and not judged(0.88, 0.97, ">=", 0.9)
+    assert not judged(float("nan"), float("nan"), "<=", 0.5)  # no interval, nothing established
+    row = control_row("negative: x", "MAE / mean baseline", 1.02, 0.95, 1.09, ">=", NO_SKILL_RATIO, 200, 5)
+    assert row["met"] and row["target"] == ">= 0.9" and row["n_seeds"] == 5
+    with pytest.raises(ValueError):
+        judged(0.1, 0.2, "<", 0.5)
