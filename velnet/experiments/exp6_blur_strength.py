@@ -47,6 +47,7 @@ USES_MODELS = ()
 # Every rung with study.ladder_seeds seeds (the ends get the controls' study.seeds where those are more).
 SEEDED_MODELS = tuple(tag for _, _, tag in LADDER)
 SEEDS_KEY = "ladder_seeds"
+HALF_WIDTH_TARGET = 0.08  # what a rung's ratio interval must reach to tell rungs 0.1 apart
 SPEED_BINS_MPS = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0)
 BLUR_BINS_PX = (0.0, 0.5, 1.0, 2.0, 3.0, 4.5, 6.0, 9.0, 13.0, 20.0, 1e9)
 
@@ -102,6 +103,7 @@ def report(res: dict, out: Path) -> list[str]:
                                                       "baseline_mae_mps", "mae_over_baseline", "ratio_lo", "ratio_hi",
                                                       "ratio_seed_sd", "n_seeds", "n", "n_sequences"])
     write_csv(out / "blur_strength.csv", df)
+    df = df.assign(half_width=(df.ratio_hi - df.ratio_lo) / 2)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     err = [df.mae_over_baseline - df.ratio_lo, df.ratio_hi - df.mae_over_baseline]
     for ax, x, label in ((axes[0], df.exposure_ms, "exposure [ms]"),
@@ -138,7 +140,10 @@ def report(res: dict, out: Path) -> list[str]:
     ctrl = df.iloc[0]
     lines = ["## Speed from blur alone against blur strength", "", md_table(df), "",
              f"- Control at zero exposure (sharp_c0): {ctrl.mae_over_baseline:.2f}x the baseline "
-             f"(CI {ctrl.ratio_lo:.2f}-{ctrl.ratio_hi:.2f}).", f"- {verdict}", "",
+             f"(CI {ctrl.ratio_lo:.2f}-{ctrl.ratio_hi:.2f}).", f"- {verdict}",
+             f"- Interval half-widths of MAE / mean baseline: {df.half_width.min():.3f}-{df.half_width.max():.3f} "
+             f"({int((df.half_width <= HALF_WIDTH_TARGET).sum())} of {len(df)} rungs within "
+             f"{HALF_WIDTH_TARGET}); seeds per rung: {', '.join(str(int(n)) for n in df.n_seeds)}.", "",
              "![blur strength](blur_strength.png)"]
     if len(law):
         lines += ["", "## Readability law: relative error against the blur the near ground has", "",

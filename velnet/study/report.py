@@ -45,6 +45,7 @@ def _controls(results: dict, reports_dir: Path) -> list[str]:
         "experiment": [f"[{e}]({e}/README.md)" for e in df.experiment], "control": df.control, "measure": df.measure,
         "value (95 % CI)": [f"{v:.2f} ({lo:.2f}-{hi:.2f})" for v, lo, hi in zip(df.value, df.lo, df.hi)],
         "seed sd": [f"{x:.3f}" if x == x else "–" for x in df.get("seed_sd", pd.Series([float("nan")] * len(df)))],
+        "half-width": [f"{(hi - lo) / 2:.3f}" for lo, hi in zip(df.lo, df.hi)],
         "target": df.target, "met": df.met.map({True: "yes", False: "**no**"}),
         "test sequences": df.n_test_sequences, "seeds": df.n_seeds})
     return ["## Controls", "", "A result counts only beside its controls: where the effect must appear (positive) "
@@ -52,7 +53,21 @@ def _controls(results: dict, reports_dir: Path) -> list[str]:
             "and training seeds resampled together) lies on the right side of its target; a negative control "
             f"asks the whole interval of MAE / mean baseline to stay above {NO_SKILL_RATIO} (no more than 10 % "
             "better than the mean anywhere in it). Values of models with several seeds are seed means. "
-            "Machine-readable: [controls.csv](controls.csv).", "", md_table(show), ""]
+            "Machine-readable: [controls.csv](controls.csv).", "", md_table(show), "", *_power_line(df)]
+
+
+POWERED_TEST_SEQUENCES, POWERED_SEEDS = 200, 5  # what experiments/study.toml gives every control
+
+
+def _power_line(df: pd.DataFrame) -> list[str]:
+    """A warning when the controls rest on fewer test sequences or seeds than the powered study gives them."""
+    n_seq, n_seeds = int(df.n_test_sequences.min()), int(df.n_seeds.min())
+    if n_seq >= POWERED_TEST_SEQUENCES and n_seeds >= POWERED_SEEDS:
+        return []
+    return [f"**Not a finding:** these controls rest on as few as {n_seq} test sequences and {n_seeds} training "
+            f"seed(s), fewer than the {POWERED_TEST_SEQUENCES} and {POWERED_SEEDS} of the powered study "
+            "(`experiments/study.toml`); a seed alone moves these ratios as much as the effects. This run shows "
+            "that every experiment works; its verdicts carry no weight.", ""]
 
 
 def _calibration(run_root: Path) -> list[str]:
