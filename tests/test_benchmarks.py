@@ -37,3 +37,20 @@ def test_lens_blur_lowers_the_gradient_metric():
     out = lens_blurred(img, 1.0)
     assert out.dtype == np.uint8 and out.shape == img.shape
     assert gradient_blur_metric(out) < 0.8 * gradient_blur_metric(img)
+
+
+def test_study_cost_counts_frames_and_sums_stages(tmp_path):
+    import json
+
+    from benchmarks.study_cost import measured_stages, split_counts
+    from velnet.config import load_experiment
+    from velnet.study import registry
+
+    s = load_experiment("experiments/study.toml", []).study
+    domains, _ = registry.domains_and_models(registry.experiment_names(s))
+    assert split_counts(registry.render_config(domains["blurred"], s)) == {"train": 1020, "val": 180, "test": 600}
+    assert split_counts(registry.render_config(domains["swap_c0"], s)) == {"train": 0, "val": 0, "test": 600}
+    p = tmp_path / "timings.json"
+    p.write_text(json.dumps({"stages_cpu_s": {"render blurred": 10.0, "render sharp": 5.0, "train (2 jobs, 3 models)": 30.0,
+                                              "baselines (flow, blur physics)": 4.0, "exp4 (probes, metrics)": 1.0}}))
+    assert measured_stages(p) == {"render": 15.0, "train": 30.0, "baselines": 4.0, "other": 1.0}

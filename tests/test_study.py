@@ -106,10 +106,14 @@ def test_models_trained_side_by_side_first(study):
     # in two worker processes, before any experiment runs (none is trained lazily afterwards).
     timings = json.loads((study / "first_timings.json").read_text())
     stages = timings["stages_s"]
-    assert "train (2 jobs, 13 models)" in stages
+    # 18 tags; the tiny study's study.seeds = 2 trains the controls' and exp7's 7 seeded tags twice (exp6's
+    # ladder-only rungs once: study.ladder_seeds = 1): 25 runs.
+    stage = "train (2 jobs, 25 models)"
+    assert stage in stages, sorted(stages)
     assert not any(k.startswith("train velocity") or k.startswith("train othertask") for k in stages)
     # The two training processes' CPU-seconds are counted in the stage that started them: more than its wall time.
-    assert timings["stages_cpu_s"]["train (2 jobs, 13 models)"] > 1.2 * stages["train (2 jobs, 13 models)"]
+    assert timings["stages_cpu_s"][stage] > 1.2 * stages[stage]
+    assert timings["host"]["matmul_fp32_gflops_start"] > 0 and 0 <= timings["host"]["steal_share"] < 1
     assert timings["total_cpu_s"] == pytest.approx(sum(timings["stages_cpu_s"].values()))
 
 
@@ -129,11 +133,11 @@ def test_an_experiment_must_list_the_models_it_reads(study, tmp_path):
 
 def test_a_study_of_one_experiment_renders_only_its_domains(tmp_path, capsys):
     """exp5 alone renders the domains of the models it reads, not every domain (calibration rows ask no renders)."""
-    from velnet.experiments import exp5_constrained
+    from velnet.experiments import exp5_constrained, uses_models
     from velnet.study import registry
 
     _, models = registry.domains_and_models(("exp5",))
-    needed = {models[t][0] for t in exp5_constrained.USES_MODELS}
+    needed = {models[t][0] for t in uses_models(exp5_constrained)}
     assert main(_argv(tmp_path) + ["--set", 'study.experiments=["exp5"]', "--set", "study.name=only5"]) == 0
     built = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("built this time"))
     assert f"rendered {len(needed)}," in built, built
