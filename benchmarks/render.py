@@ -2,11 +2,13 @@
 
     python -m benchmarks.render [--frames N] [--sizes 64,128] [--repeats R] [--workers K]
 
-Each trial renders the same frames with the numba slab kernel (what `velnet render` uses) and with
-the numpy reference kernel (data_tools.raycast._slab_boxes_numpy: the ray caster before numba), in
-one process, interleaved and repeated because timings on a shared machine swing; the ratio is the
-speed-up. Both produce the same pixels (tests/test_render.py). One worker by default, so the figure
-is not a worker count; the texture bank and the kernel's compilation are paid before timing.
+Each trial renders the same frames with the numba loops of data_tools.kernels (what `velnet render`
+uses: the slab test, the rotation of the rays and the shading) and with their numpy references
+(data_tools.raycast with REFERENCE = True: the ray caster before numba), in one process, interleaved
+and repeated because timings on a shared machine swing; the ratio is the speed-up. Both produce the
+same pixels (tests/test_render.py). One worker by default, so the figure is not a worker count; the
+texture bank and the kernels' compilation are paid before timing. The reference path keeps today's
+other savings (ray directions computed once per camera), so the ratio is the kernels' share alone.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from data_tools.presets import preset_config
 from data_tools.render import render_dataset
 from data_tools.textures import texture_bank
 
-KERNELS = {"numba": lambda: raycast.slab_kernel(), "numpy reference": lambda: raycast._slab_boxes_numpy}
+KERNELS = {"numba": False, "numpy reference": True}  # raycast.REFERENCE
 
 
 def time_render(preset: str, size: int, frames: int, workers: int, seed: int, frames_per_sequence: int = 3) -> float:
@@ -57,17 +59,16 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",")]
     texture_bank()
-    raycast.slab_kernel()
-    time_render("blurred", 32, 2, 1, seed=99)  # compile (or load) the kernel before timing
+    time_render("blurred", 32, 2, 1, seed=99)  # compile (or load) the kernels before timing
     res: dict = {}
     for r in range(a.repeats):
         for size in sizes:
             for preset in ("sharp", "blurred"):
                 for name, kernel in KERNELS.items():
-                    raycast._KERNEL[:] = [kernel()]
+                    raycast.REFERENCE = kernel
                     res.setdefault((preset, size, name), []).append(
                         time_render(preset, size, a.frames, a.workers, seed=r, frames_per_sequence=a.frames_per_sequence))
-    raycast._KERNEL.clear()
+    raycast.REFERENCE = False
     print(f"render benchmark: {a.frames} frames per trial ({a.frames_per_sequence} per sequence), {a.workers} worker(s), "
           f"best of {a.repeats}")
     for size in sizes:

@@ -10,11 +10,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
 from .camera import Camera
 from .scene import MAT, MATERIAL_PATTERNS, MATERIALS, Scene
 from .textures import MIP_LEVELS, TEXTURE_SIZE, texture_bank, texture_index
 
 SKY, GROUND, CEILING = -1, -2, -3
+# True: cast and shade with the numpy references instead of data_tools.kernels (benchmarks.render, tests).
+REFERENCE = False
 NEAR_M = 0.05
 _FAR_POINT_M = 1.0e4
 
@@ -59,7 +62,12 @@ def cast_stack(scene: Scene, cam: Camera, dirs_cam: np.ndarray, R_cw: np.ndarray
     whose arrays are (n*H, W) and whose origin is per ray.
     """
     n, H, W = dirs_cam.shape[:3]
-    d = np.einsum("nhwj,nkj->nhwk", dirs_cam, R_cw)  # world directions
+    rotate = None if REFERENCE else kernels.compiled("rotate")
+    if rotate is None:
+        d = np.einsum("nhwj,nkj->nhwk", dirs_cam, R_cw)  # world directions
+    else:
+        d = np.empty(np.shape(dirs_cam), np.float64)
+        rotate(np.ascontiguousarray(dirs_cam, np.float64), np.ascontiguousarray(R_cw, np.float64), d)
     o = np.asarray(origins, dtype=np.float64)
     on = o[:, None, None, :]
     t_best = np.full((n, H, W), far_m)
@@ -117,8 +125,8 @@ def _cast_boxes_stack(scene, cam, d, R_cw, o, far_m, t_best, obj, axis):
 def _slab_boxes_numpy(boxes, rects, lo, hi, o, inv, t_best, obj, axis):
     """Slab test of each box (ascending index) against the rays in its rectangle, nearest hit kept in place.
 
-    The reference arithmetic; _slab_boxes_numba does the same operations in the same order per ray,
-    so the two give the same hits bit for bit (tests/test_render.py).
+    The reference arithmetic; data_tools.kernels.slab_boxes does the same operations in the same order
+    per ray, so the two give the same hits bit for bit (tests/test_render.py).
     """
     # One contiguous plane per axis: numpy's reductions over a trailing axis of length 3 are several
     # times slower than elementwise maximum/minimum of three planes (the same numbers).
@@ -145,46 +153,9 @@ def _slab_boxes_numpy(boxes, rects, lo, hi, o, inv, t_best, obj, axis):
         axis[:, y0:y1, x0:x1][m] = np.where(tmin[0][m] == tn, 0, np.where(tmin[1][m] == tn, 1, 2))
 
 
-def _slab_boxes_loop(boxes, rects, lo, hi, o, inv, t_best, obj, axis):
-    """_slab_boxes_numpy as explicit loops, compiled by numba: no temporaries, one pass per box and ray."""
-    n = t_best.shape[0]
-    for j in range(len(boxes)):
-        b = boxes[j]
-        x0, x1, y0, y1 = rects[j, 0], rects[j, 1], rects[j, 2], rects[j, 3]
-        for s in range(n):
-            for y in range(y0, y1):
-                for x in range(x0, x1):
-                    t1 = (lo[b, 0] - o[s, 0]) * inv[s, y, x, 0]
-                    t2 = (hi[b, 0] - o[s, 0]) * inv[s, y, x, 0]
-                    tmin0, tmax0 = min(t1, t2), max(t1, t2)
-                    t1 = (lo[b, 1] - o[s, 1]) * inv[s, y, x, 1]
-                    t2 = (hi[b, 1] - o[s, 1]) * inv[s, y, x, 1]
-                    tmin1, tmax1 = min(t1, t2), max(t1, t2)
-                    t1 = (lo[b, 2] - o[s, 2]) * inv[s, y, x, 2]
-                    t2 = (hi[b, 2] - o[s, 2]) * inv[s, y, x, 2]
-                    tmin2, tmax2 = min(t1, t2), max(t1, t2)
-                    tnear = max(max(tmin0, tmin1), tmin2)
-                    tfar = min(min(tmax0, tmax1), tmax2)
-                    if tnear <= tfar and tnear > NEAR_M and tnear < t_best[s, y, x]:
-                        t_best[s, y, x] = tnear
-                        obj[s, y, x] = b
-                        axis[s, y, x] = 0 if tmin0 == tnear else (1 if tmin1 == tnear else 2)
-
-
-_KERNEL: list = []
-
-
 def slab_kernel():
-    """The slab test in use: the numba-compiled loop (compiled on first use, cached on disk), else the numpy one."""
-    if not _KERNEL:
-        try:
-            import numba
-        except ImportError:  # numba is a dependency; a platform without its wheels still renders, slower
-            _KERNEL.append(_slab_boxes_numpy)
-        else:
-            # No fastmath: IEEE operations in the written order, so the hits equal the numpy reference's.
-            _KERNEL.append(numba.njit(cache=True, nogil=True)(_slab_boxes_loop))
-    return _KERNEL[0]
+    """The slab test in use: the numba-compiled loop (data_tools.kernels), else (or with REFERENCE) numpy's."""
+    return (None if REFERENCE else kernels.compiled("slab_boxes")) or _slab_boxes_numpy
 
 
 @dataclass(frozen=True)
@@ -263,6 +234,11 @@ PATTERNS = {
     "pickets": {"period_m": 0.16, "joint_m": 0.08, "joint_albedo": 0.15, "vary": 0.0, "grid": False},
     "rail_posts": {"period_m": 2.0, "joint_m": 0.18, "joint_albedo": 0.35, "vary": 0.0, "grid": False},
 }
+# The patterns as tables for the compiled shading loop: (period, joint, joint albedo, vary, second period), grid.
+_PAT_F = np.array([[PATTERNS[k]["period_m"], PATTERNS[k]["joint_m"], PATTERNS[k]["joint_albedo"], PATTERNS[k]["vary"],
+                    PATTERNS[k].get("period2_m", PATTERNS[k]["period_m"])] for k in PATTERN_NAMES], np.float64)
+_PAT_GRID = np.array([PATTERNS[k]["grid"] for k in PATTERN_NAMES], np.bool_)
+_FACADE_MATS = np.array([MAT["brick"], MAT["plaster"], MAT["concrete"]], np.int64)
 
 
 def shade(scene: Scene, hit: Hit, cam: Camera, illumination: str, samples_per_px: int = 1,
@@ -270,7 +246,59 @@ def shade(scene: Scene, hit: Hit, cam: Camera, illumination: str, samples_per_px
     """Linear-light radiance (H, W, 3) float32 of a cast: textured albedo x (ambient + sun), haze, sky.
 
     Textures are filtered at each sample's footprint (a pixel's footprint over sqrt(samples_per_px)).
+    Shaded by the numba loops of data_tools.kernels where numba is installed, else by _shade_numpy:
+    the same pixels bit for bit (tests/test_render.py).
     """
+    geometry, radiance = kernels.compiled("surface_geometry"), kernels.compiled("surface_radiance")
+    if geometry is None or radiance is None or REFERENCE:
+        return _shade_numpy(scene, hit, cam, illumination, samples_per_px, lod_bias)
+    light = LIGHTS[illumination]
+    H, W = hit.t_m.shape
+    obj = hit.obj.ravel()
+    t = hit.t_m.ravel()
+    d = hit.dirs_world.reshape(-1, 3)
+    out = np.empty((H * W, 3), dtype=np.float32)
+    sky = obj == SKY
+    _shade_sky(out, sky, d, light, scene.ceiling_m is not None)
+    idx = np.nonzero(~sky)[0]
+    if not len(idx):
+        return out.reshape(H, W, 3)
+    ax = hit.axis.ravel().astype(np.int64)
+    org = hit.origin[None] if hit.origin.ndim == 1 else hit.origin.reshape(-1, 3)
+    org_div = H * W if hit.origin.ndim == 1 else 1
+    g = scene.ground
+    n = len(idx)
+    mat, tint, X = np.empty(n, np.int64), np.empty((n, 3)), np.empty((n, 3))
+    uu, vv, off, footprint = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    geometry(idx, obj, t, d, ax, np.ascontiguousarray(org, np.float64), org_div, scene.box_material,
+             np.ascontiguousarray(scene.box_tint, np.float64),
+             np.array([g.road, g.sidewalk, g.verge, MAT["marking"], MAT["ceiling"]], np.int64),
+             np.array([g.road_half_m, g.sidewalk_m], np.float64), np.array(g.lane_x, np.float64).reshape(-1),
+             np.array(g.dashed, np.bool_).reshape(-1), float(cam.focal_px), float(np.sqrt(max(samples_per_px, 1))),
+             mat, tint, X, uu, vv, off, footprint)
+    # numpy's log2 and exp, as the reference computes them (numba's round differently in the last bit).
+    level = np.clip(np.floor(np.log2(np.maximum(footprint * _MAT_TPM[mat], 1e-6)) + lod_bias), 0,
+                    MIP_LEVELS - 1).astype(np.int64)
+    fog = 1.0 - np.exp(-t[idx] / light.haze_m)
+    sun = np.array(light.sun_dir) / np.linalg.norm(light.sun_dir)
+    light_f = np.array([light.ambient_rgb, light.sun_rgb, sun, light.horizon_rgb, light.indoor_rgb], np.float64)
+    radiance(idx, obj, ax, d, level, mat, tint, X, uu, vv, off, footprint, fog, texture_bank(), _MAT_TEX, _MAT_RGB,
+             _MAT_TPM, _MAT_PATTERN, _PAT_F, _PAT_GRID, _FACADE_MATS, _MAT_RGB[MAT["glass"]], MAT["glass"], light_f,
+             scene.ceiling_m is not None, out)
+    return out.reshape(H, W, 3)
+
+
+
+def _shade_sky(out: np.ndarray, sky: np.ndarray, d: np.ndarray, light: Light, indoor: bool) -> None:
+    """Sky radiance into out[sky]: horizon to zenith by elevation outdoors, near black indoors."""
+    e = np.clip(d[sky, 1], 0, 1) ** 0.6
+    hz, zn = np.array(light.horizon_rgb), np.array(light.zenith_rgb)
+    out[sky] = (hz[None] * (1 - e[:, None]) + zn[None] * e[:, None]) if not indoor else 0.02
+
+
+def _shade_numpy(scene: Scene, hit: Hit, cam: Camera, illumination: str, samples_per_px: int = 1,
+                 lod_bias: float = 0.0) -> np.ndarray:
+    """shade() in numpy: the reference arithmetic of data_tools.kernels' shading loops."""
     light = LIGHTS[illumination]
     bank = texture_bank()
     H, W = hit.t_m.shape

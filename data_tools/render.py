@@ -8,6 +8,7 @@ frames are kept) and renamed to OUT only when complete.
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import math
@@ -145,6 +146,14 @@ def sample_offsets_px(n: int) -> list[tuple[float, float]]:
     return [((0.5 + k / g) % 1.0, (0.5 + k / g ** 2) % 1.0) for k in range(n)]
 
 
+@functools.lru_cache(maxsize=64)
+def _ray_dirs(cam: Camera, offset_px: tuple[float, float]) -> np.ndarray:
+    """cam.ray_dirs(offset_px), computed once per camera and in-pixel position (read-only): every frame casts them."""
+    d = cam.ray_dirs(offset_px)
+    d.flags.writeable = False
+    return d
+
+
 def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np.ndarray, t_s: float,
                    exposure_s: float) -> tuple[np.ndarray, dict]:
     """Render linear radiance at time t_s integrated over the exposure and the pixel area; blur/depth statistics.
@@ -184,7 +193,7 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
         ks = range(k0, min(n, k0 + SAMPLE_BATCH))
         poses = [ctx.trajectory.pose(t_s - exposure_s / 2 + (k + 0.5) / n * exposure_s if spread else t_s)
                  for k in ks]
-        dirs_k = np.stack([cam.ray_dirs(offsets[k % aa]) for k in ks])
+        dirs_k = np.stack([_ray_dirs(cam, offsets[k % aa]) for k in ks])
         hit = cast_stack(ctx.scene, cam, dirs_k, np.stack([R for R, _ in poses]), np.stack([p for _, p in poses]),
                          cfg.far_m)
         rad = shade(ctx.scene, hit, cam, illum, aa, cfg.texture_lod_bias)  # footprint of one pattern position
@@ -196,7 +205,7 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
 def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[np.ndarray, dict]:
     """Render frame `frame` of sequence ctx: uint8 image (H, W, 3) and its label row."""
     cam = Camera.from_render_config(cfg)
-    dirs = cam.ray_dirs()
+    dirs = _ray_dirs(cam, (0.5, 0.5))
     rng = np.random.default_rng([ctx.world_seed, ctx.index, frame, 3])
     t_s = T0_S + frame / cfg.frame_rate_hz
     traj = ctx.trajectory

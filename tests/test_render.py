@@ -388,14 +388,13 @@ def test_blur_speed_scale_one_is_the_render_and_zero_the_sharp_twin(tmp_path):
     np.testing.assert_allclose(w.blur_px_max / b.blur_px_max, w.blur_speed_mps / w.speed_mps, rtol=0.05)
 
 
-def test_numba_slab_kernel_gives_the_reference_hits_bit_for_bit():
-    """The compiled slab test and the numpy reference find the same nearest box, face and distance for every ray."""
-    from data_tools import raycast
+def test_numba_kernels_give_the_reference_hits_and_pixels_bit_for_bit(tmp_path):
+    """The compiled slab test and shading equal their numpy references: the same hits, the same PNG bytes."""
+    from data_tools import kernels, raycast
     from data_tools.camera import Camera
     from data_tools.render import sequence_context
 
-    fast = raycast.slab_kernel()
-    assert fast is not raycast._slab_boxes_numpy  # numba is a dependency: the compiled loop is what renders use
+    assert kernels.compiled("slab_boxes") is not None  # numba is a dependency: the compiled loops are what renders use
     cfg = preset_config("blurred", {"width": 48, "height": 40, "n_sequences": 6, "frames_per_sequence": 1})
     cam = Camera.from_render_config(cfg)
     hits_any = 0
@@ -406,14 +405,25 @@ def test_numba_slab_kernel_gives_the_reference_hits_bit_for_bit():
             dirs = np.stack([cam.ray_dirs((0.3 * k - 0.4, 0.2 - 0.25 * k)) for k in range(3)])
             poses = (np.stack([R] * 3), np.stack([p + [0.0, 0.0, 0.2 * k] for k in range(3)]))
             out = []
-            for kernel in (raycast._slab_boxes_numpy, fast):
-                raycast._KERNEL[:] = [kernel]
+            for reference in (True, False):
+                raycast.REFERENCE = reference
                 out.append(raycast.cast_stack(ctx.scene, cam, dirs, *poses, cfg.far_m))
             a, b = out
             assert np.array_equal(a.t_m, b.t_m) and np.array_equal(a.obj, b.obj) and np.array_equal(a.axis, b.axis)
             hits_any += int((a.obj >= 0).sum())
+        # Whole renders of every kind of scene and light: outdoor day and dusk, indoor, the drone's arena, one scene.
+        for preset, extra in (("blurred", {}), ("sharp", {}), ("dusk", {}), ("drone", {}), ("constrained", {}),
+                              ("places", {"n_sequences": 12})):
+            over = {"n_sequences": 5, "frames_per_sequence": 2, "width": 40, "height": 32, "seed": 3, **extra}
+            files = []
+            for reference in (True, False):
+                raycast.REFERENCE = reference
+                out_dir = tmp_path / f"{preset}_{reference}"
+                render_dataset(preset_config(preset, over), out_dir, progress=False)
+                files.append([p.read_bytes() for p in sorted((out_dir / "images").iterdir())])
+            assert files[0] == files[1], preset
     finally:
-        raycast._KERNEL.clear()
+        raycast.REFERENCE = False
     assert hits_any > 1000  # the scenes' boxes were hit, so the comparison tested the slab code
 
 
