@@ -179,7 +179,13 @@ def main(argv=None) -> int:
     ap.add_argument("config")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--measured", type=Path, help="a run's timings.json to compare with")
+    ap.add_argument("--reference-renderer", action="store_true",
+                    help="time renders with the numpy references (data_tools.raycast.REFERENCE), as before numba")
     a = ap.parse_args(argv)
+    if a.reference_renderer:
+        from data_tools import raycast
+
+        raycast.REFERENCE = True
     cfg = load_experiment(a.config, a.set)
     t0, c0 = time.perf_counter(), cpu_seconds()
     gflops = matmul_peak_gflops("fp32")
