@@ -54,8 +54,9 @@ def train_cost_per_image(cfg, threads: int, steps: int = 6) -> tuple[float, floa
     """(CPU-s per training image, CPU-s per inference image) of the study's network at its size and batch."""
     import torch
 
-    from velnet.inference import autocast, predict_batches
-    from velnet.model import build_model, euclidean_loss
+    from velnet.inference import CPU, predict_batches
+    from velnet.model import build_model
+    from velnet.train import train_step
 
     old = torch.get_num_threads()
     torch.set_num_threads(threads)
@@ -63,20 +64,13 @@ def train_cost_per_image(cfg, threads: int, steps: int = 6) -> tuple[float, floa
         torch.manual_seed(0)
         model = build_model(cfg.model)
         b, h, w = cfg.train.batch_size, cfg.study.height, cfg.study.width
-        x = torch.rand(b, 3, h, w)
+        x, y = torch.rand(b, 3, h, w), torch.zeros(b)
         if cfg.train.channels_last:
             model = model.to(memory_format=torch.channels_last)
-            x = x.contiguous(memory_format=torch.channels_last)
         opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
-        y = torch.zeros(b)
 
         def step():
-            with autocast(cfg.train.precision):
-                pred = model(x)
-            loss = euclidean_loss(pred.float(), y)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
+            train_step(model, opt, x, y, cfg.train, CPU)
 
         model.train()
         step()

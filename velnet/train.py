@@ -108,6 +108,19 @@ def make_scheduler(opt, tcfg, steps_per_epoch: int):
     return torch.optim.lr_scheduler.LambdaLR(opt, factor)
 
 
+def train_step(model, opt, x: torch.Tensor, y: torch.Tensor, tcfg, device: torch.device) -> torch.Tensor:
+    """One optimiser step on a batch x (n, 3, H, W) in [0, 1] with normalised targets y (n,); returns the loss."""
+    if tcfg.channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
+    with autocast(tcfg.precision, device):
+        pred = model(x)
+    loss = euclidean_loss(pred.float(), y)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    return loss
+
+
 def train_one_epoch(model, opt, sched, split: Split, cfg: Config, epoch: int, rank: int, world: int,
                     device: torch.device, progress: bool = True) -> float:
     """One pass over this rank's shard; returns the mean Euclidean loss (normalised targets)."""
@@ -133,14 +146,7 @@ def train_one_epoch(model, opt, sched, split: Split, cfg: Config, epoch: int, ra
         b = idx[s * per_rank_batch:(s + 1) * per_rank_batch]
         x = augment(split.images[b], gen, dcfg).to(device)
         y = ((split.targets[b] - mean) / std).to(device)
-        if tcfg.channels_last:
-            x = x.contiguous(memory_format=torch.channels_last)
-        with autocast(tcfg.precision, device):
-            pred = model(x)
-        loss = euclidean_loss(pred.float(), y)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
+        loss = train_step(model, opt, x, y, tcfg, device)
         sched.step()
         total += loss.item() * len(b)
         count += len(b)
