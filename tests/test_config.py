@@ -32,3 +32,19 @@ def test_overrides():
     with pytest.raises(ConfigError):
         apply_overrides({}, ["novalue"])
     assert preset_config("dusk").illumination == "dusk"
+
+
+@pytest.mark.parametrize("override, key", [
+    ("study.seeds=0", "study.seeds"),
+    ("study.ladder_seeds=-1", "study.ladder_seeds"),
+    ("study.split_fractions=[0.5, 0.5]", "study.split_fractions"),
+    ("study.split_fractions=[0.5, 0.5, 0.5]", "split_fractions"),
+])
+def test_study_power_keys_are_checked(override, key):
+    from velnet.config import load_experiment
+    from velnet.study import registry
+
+    with pytest.raises(ConfigError, match=key):
+        cfg = load_experiment("experiments/study.toml", [override])
+        domains, _ = registry.domains_and_models(registry.experiment_names(cfg.study))
+        registry.render_config(domains["blurred"], cfg.study)  # the shares are the renderer's to check
