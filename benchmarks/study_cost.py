@@ -31,6 +31,9 @@ from velnet.study import registry
 from velnet.study.timing import cpu_seconds, matmul_peak_gflops
 
 BASELINE_DOMAINS = ("blurred", "sharp", "dusk", "blurred_c0")  # the test splits exp4 runs the baselines on
+# Domains an experiment reads beyond its models' training domains (velnet/experiments/expN_*.py).
+READS = {"exp1": ("blurred",), "exp2": ("blur_probe", "blurred_c0"), "exp3": ("places",),
+         "exp4": (*BASELINE_DOMAINS, "frame_avg", "drone")}
 EVAL_PASSES_AFTER_TRAINING = 3.5  # best.pt on test, OOD features of train and val, MC dropout on val and test
 WORKER_START_CPU_S = 2.5  # a spawned render worker: imports and its texture bank (measured once below)
 
@@ -127,7 +130,8 @@ def project(cfg) -> dict:
     used = {models[t][0] for t in tags}
     for e in exps:  # the domains experiments read directly (test sets, probes)
         used |= {d for d in getattr(experiment(e), "DOMAINS", {})}
-    used |= {"places", "blur_probe", *BASELINE_DOMAINS, "frame_avg", "dusk", "sharp"} & set(domains)
+    for e in exps:
+        used |= set(READS.get(e, ())) & set(domains)
     render, per_frame = {}, {}
     render_cost_per_frame(preset_config("blurred", {"width": 32, "height": 32}), frames=2)  # textures, kernel
     for d in sorted(used):
