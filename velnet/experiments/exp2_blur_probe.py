@@ -124,8 +124,9 @@ def report(res: dict, out: Path) -> list[str]:
             for other in CONTROLS:
                 c = comp.get((target, layer, feats, other))
                 if c:
-                    verdict = ("better" if c["hi"] < 0 else "worse" if c["lo"] > 0 else "not distinguishable")
-                    verdicts.append(f"{verdict} than {other} ({c['mae_difference']:+.2f}, 95 % CI {c['lo']:+.2f} to "
+                    verdict = ("better than" if c["hi"] < 0 else "worse than" if c["lo"] > 0
+                               else "not distinguishable from")
+                    verdicts.append(f"{verdict} {other} ({c['mae_difference']:+.2f}, 95 % CI {c['lo']:+.2f} to "
                                     f"{c['hi']:+.2f})")
             if verdicts:
                 line += f" {feats}: " + "; ".join(verdicts) + "."

@@ -117,6 +117,9 @@ def report(res: dict, out: Path) -> list[str]:
     axes[0].set_title("speed from blur alone (coupling 0)")
     law = pd.DataFrame(res.get("law", []))
     if len(law):
+        law = law[["blur_lo_px", "blur_hi_px", "n", "n_sequences", "median_rel_err", "lo", "hi"]].astype(
+            {"n": int, "n_sequences": int})
+    if len(law):
         mid = [(lo + min(hi, 2 * max(lo, 1.0))) / 2 for lo, hi in zip(law.blur_lo_px, law.blur_hi_px)]
         axes[2].errorbar(mid, law.median_rel_err, yerr=[law.median_rel_err - law.lo, law.hi - law.median_rel_err],
                          fmt="o-", capsize=3)
@@ -126,6 +129,8 @@ def report(res: dict, out: Path) -> list[str]:
         axes[2].set_title("readability law, all rungs pooled")
         write_csv(out / "readability_law.csv", law)
     bins = pd.DataFrame(res.get("speed_bins", []))
+    if len(bins):
+        bins = bins[["exposure_ms", "speed_lo_mps", "speed_hi_mps", "n", "mae_mps", "median_blur_px_max"]]
     if len(bins):
         write_csv(out / "speed_bins.csv", bins)
     savefig(fig, out / "blur_strength.png")
