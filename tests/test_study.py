@@ -111,8 +111,10 @@ def test_models_trained_side_by_side_first(study):
     stage = "train (2 jobs, 25 models)"
     assert stage in stages, sorted(stages)
     assert not any(k.startswith("train velocity") or k.startswith("train othertask") for k in stages)
-    # The two training processes' CPU-seconds are counted in the stage that started them: more than its wall time.
-    assert timings["stages_cpu_s"][stage] > 1.2 * stages[stage]
+    # The two training processes' CPU-seconds are counted in the stage that started them. The parent only waits
+    # on the pool (its own CPU there is a few per cent of the wall time), so half the wall time proves it even on
+    # a host busy with other work, where two one-thread jobs get less than two cores.
+    assert timings["stages_cpu_s"][stage] > 0.5 * stages[stage]
     assert timings["host"]["matmul_fp32_gflops_start"] > 0 and 0 <= timings["host"]["steal_share"] < 1
     assert timings["total_cpu_s"] == pytest.approx(sum(timings["stages_cpu_s"].values()))
 
