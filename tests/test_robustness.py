@@ -692,11 +692,12 @@ def test_interrupted_render_with_workers_prints_one_line(tmp_path):
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     p = subprocess.Popen([sys.executable, "-m", "velnet.cli", "render", "blurred", "--out", str(tmp_path / "d"),
-                          "--n-sequences", "8", "--frames-per-sequence", "20", "--size", "64x64", "--workers", "2",
+                          "--n-sequences", "80", "--frames-per-sequence", "20", "--size", "64x64", "--workers", "2",
                           "--quiet"], stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
     deadline = time.time() + 60
     while time.time() < deadline and not list((tmp_path / "d.partial" / "rows").glob("*.json")):
         time.sleep(0.2)
+    # 1,600 frames: tens of seconds at the numba kernels' speed, so the interrupt lands mid-render
     os.killpg(p.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group, workers included
     err = p.communicate(timeout=60)[1]
     assert p.returncode == 130, err
