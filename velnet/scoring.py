@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .stats import hierarchical_bootstrap, sequence_bootstrap
+from .stats import hierarchical_bootstrap, mae_ci, mae_ratio_ci, sequence_bootstrap
 
 
 def r2(y, pred) -> float:
@@ -77,13 +77,8 @@ def score(y, pred, train_mean: float, sequences=None, seed: int = 0) -> dict:
         out["r2_seed_sd"] = float(np.std([r["r2"] for r in per_seed], ddof=1))
     if sequences is not None:
         seqs = np.asarray(sequences)
-        err = np.abs(preds - y[None])
-        berr = np.abs(base - y)
-
-        def boot(stat):
-            return hierarchical_bootstrap(stat, len(preds), seqs, seed=seed)
-
-        _, out["mae_lo"], out["mae_hi"] = boot(lambda s, i: err[np.ix_(s, i)].mean())
-        _, out["ratio_lo"], out["ratio_hi"] = boot(lambda s, i: err[np.ix_(s, i)].mean() / max(berr[i].mean(), 1e-12))
-        _, out["r2_lo"], out["r2_hi"] = boot(lambda s, i: float(np.mean([r2(y[i], preds[k, i]) for k in s])))
+        _, out["mae_lo"], out["mae_hi"] = mae_ci(y, preds, seqs, seed=seed)
+        _, out["ratio_lo"], out["ratio_hi"] = mae_ratio_ci(y, preds, base, seqs, seed=seed)
+        _, out["r2_lo"], out["r2_hi"] = hierarchical_bootstrap(
+            lambda s, i: float(np.mean([r2(y[i], preds[k, i]) for k in s])), len(preds), seqs, seed=seed)
     return out

@@ -21,17 +21,22 @@ def sequence_bootstrap(stat: Callable[[np.ndarray], float], sequences, n_boot: i
     return hierarchical_bootstrap(lambda _s, i: stat(i), 1, sequences, n_boot=n_boot, seed=seed, level=level)
 
 
+def _errors(y, pred) -> np.ndarray:
+    """|pred - y| as (n_seeds, N) for predictions (N,) or (n_seeds, N)."""
+    return np.abs(np.atleast_2d(np.asarray(pred, float)) - np.asarray(y, float)[None])
+
+
 def mae_ci(y, pred, sequences, seed: int = 0) -> tuple[float, float, float]:
-    """MAE with its sequence-bootstrap 95 % interval."""
-    err = np.abs(np.asarray(pred, float) - np.asarray(y, float))
-    return sequence_bootstrap(lambda i: err[i].mean(), sequences, seed=seed)
+    """(Seed-mean) MAE with its 95 % interval over test sequences (and seeds, for preds (n_seeds, N))."""
+    e = _errors(y, pred)
+    return hierarchical_bootstrap(lambda s, i: e[np.ix_(s, i)].mean(), len(e), sequences, seed=seed)
 
 
 def mae_ratio_ci(y, pred, baseline_pred, sequences, seed: int = 0) -> tuple[float, float, float]:
-    """MAE(pred) / MAE(baseline) with its sequence-bootstrap 95 % interval (< 1: better than the baseline)."""
-    e = np.abs(np.asarray(pred, float) - np.asarray(y, float))
-    b = np.abs(np.asarray(baseline_pred, float) - np.asarray(y, float))
-    return sequence_bootstrap(lambda i: e[i].mean() / max(b[i].mean(), 1e-12), sequences, seed=seed)
+    """(Seed-mean) MAE(pred) / MAE(baseline) with its 95 % interval (< 1: better than the baseline)."""
+    e, b = _errors(y, pred), _errors(y, baseline_pred)[0]
+    return hierarchical_bootstrap(lambda s, i: e[np.ix_(s, i)].mean() / max(b[i].mean(), 1e-12), len(e), sequences,
+                                  seed=seed)
 
 
 def mae_difference_ci(y, pred_a, pred_b, sequences, seed: int = 0) -> tuple[float, float, float]:
@@ -39,9 +44,7 @@ def mae_difference_ci(y, pred_a, pred_b, sequences, seed: int = 0) -> tuple[floa
 
     Predictions are (N,) or (n_seeds, N): seed-mean MAEs, seed k of a resampled with seed k of b.
     """
-    y = np.asarray(y, float)
-    ea = np.abs(np.atleast_2d(np.asarray(pred_a, float)) - y[None])
-    eb = np.abs(np.atleast_2d(np.asarray(pred_b, float)) - y[None])
+    ea, eb = _errors(y, pred_a), _errors(y, pred_b)
     n = min(len(ea), len(eb))
     ea, eb = ea[:n], eb[:n]
     return hierarchical_bootstrap(lambda s, i: ea[np.ix_(s, i)].mean() - eb[np.ix_(s, i)].mean(), n, sequences,
