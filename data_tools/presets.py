@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from .camera import FOV_DEG, FRAME_INTERVAL_S, HEIGHT_M, PITCH_DEG
 from .config import ConfigError, check_range, from_dict, to_dict
+from .imaging import CFAS, DEMOSAICS, SENSORS, TONES
 from .limits import MAX_FRAMES, MAX_RENDER_PIXELS, MAX_SEQUENCE_S
 
 MOTIONS = ("car", "drone", "to_and_fro")
@@ -43,6 +44,9 @@ class RenderConfig:
     # uniformly from global_speed_mps, in the direction of travel. The label blur_speed_mps says what moved it.
     blur_speed_scale: float = 1.0
     blur_speed_swap: bool = False
+    # Spread the aa_samples over the exposure also when no pixel moves max_subframe_px (sub-pixel blur, as at
+    # KITTI's 2 ms); off: such a frame renders as its still twin (the presets before the camera stage).
+    subpixel_blur: bool = False
     texture_lod_bias: float = 0.0  # mip levels added to the footprint's level (1 = textures twice as blurred)
     scene_classes: tuple[str, ...] = ("highway", "rural", "residential", "city", "campus")
     context_coupling: float = 1.0  # 1: speed from the class's range, 0: from the global range
@@ -55,6 +59,26 @@ class RenderConfig:
     gain: float = 1.0
     read_noise: float = 0.003  # std in linear units at gain 1
     shot_noise: float = 0.004  # variance per unit linear signal at gain 1
+    # The camera after the lens opening (data_tools.imaging), every part off in the clean presets:
+    lens_sigma_px: float = 0.0  # Gaussian lens-and-pixel PSF, in render pixels
+    cfa: str = "none"  # "bayer_rggb": one colour per pixel, then demosaiced
+    demosaic: str = "bilinear"  # or "edge_aware" (OpenCV's)
+    # "simple": noise in signal units whatever the exposure (read_noise, shot_noise, gain above);
+    # "photon": electrons collected over the exposure, Poisson shot and Gaussian read noise, a full well.
+    sensor: str = "simple"
+    light_per_s: float = 1000.0  # photon sensor: signal (1 = full well) a rendered signal of 1 gives per second
+    full_well_e: float = 10000.0
+    read_noise_e: float = 10.0
+    adc_bits: int = 12
+    # Auto exposure: each frame's exposure (and the gain a dark scene needs) chosen from the scene's mean
+    # level at mid-exposure, as a camera meters; `exposure_s` is then unused and the label says what was used.
+    auto_exposure: bool = False
+    exposure_min_s: float = 0.0001
+    exposure_max_s: float = 0.002
+    ae_target: float = 0.18  # mean linear signal auto exposure aims for
+    max_gain: float = 8.0
+    tone: str = "gamma"  # "gamma": x ** (1 / 2.2); "srgb": the sRGB curve
+    jpeg_quality: int = 0  # 0: none; 1-95: every frame JPEG-compressed and decoded before it is stored
     motion: str = "car"
     # drone: the tilt follows the acceleration of this flight (True), or of the same flight at a peak speed drawn
     # on its own (False: attitude carries nothing about speed, the `drone_c0` control)
@@ -114,6 +138,7 @@ class RenderConfig:
         check_range("texture_lod_bias", self.texture_lod_bias, -2.0, 6.0)
         check_range("exposure_s", self.exposure_s, 0.0, 0.5)
         check_range("blur_speed_scale", self.blur_speed_scale, 0.0, 20.0)
+        self._check_camera()
         check_range("global_speed_mps[1]", self.global_speed_mps[1], 0.0, 200.0)
         for v in self.psf_lengths_px:
             check_range("psf_lengths_px", v, 0.0, 512.0, lo_open=True)
@@ -129,6 +154,28 @@ class RenderConfig:
             raise ConfigError(f"global_speed_mps: need 0 <= min <= max, got {self.global_speed_mps}")
         if not 0 < self.sway_wavelength_m[0] <= self.sway_wavelength_m[1]:
             raise ConfigError(f"sway_wavelength_m: need 0 < min <= max, got {self.sway_wavelength_m}")
+
+    def _check_camera(self) -> None:
+        """The camera stage's ranges, and the sensor and exposure keys that only work together."""
+        check_range("lens_sigma_px", self.lens_sigma_px, 0.0, 20.0)
+        check_range("light_per_s", self.light_per_s, 0.0, 1e7, lo_open=True)
+        check_range("full_well_e", self.full_well_e, 10.0, 1e7)
+        check_range("read_noise_e", self.read_noise_e, 0.0, 1e4)
+        check_range("adc_bits", self.adc_bits, 8, 16)
+        check_range("exposure_min_s", self.exposure_min_s, 0.0, 0.5, lo_open=True)
+        check_range("exposure_max_s", self.exposure_max_s, self.exposure_min_s, 0.5)
+        check_range("ae_target", self.ae_target, 0.0, 1.0, lo_open=True)
+        check_range("max_gain", self.max_gain, 1.0, 256.0)
+        if self.jpeg_quality != 0:
+            check_range("jpeg_quality", self.jpeg_quality, 1, 95)
+        for key, choices in (("cfa", CFAS), ("demosaic", DEMOSAICS), ("sensor", SENSORS), ("tone", TONES)):
+            if getattr(self, key) not in choices:
+                raise ConfigError(f"{key}: must be one of {', '.join(choices)}, got '{getattr(self, key)}'")
+        if self.sensor == "photon" and self.exposure_s <= 0 and not self.auto_exposure:
+            raise ConfigError("sensor: 'photon' collects light over the exposure; set exposure_s > 0 or "
+                              "auto_exposure = true (blur_speed_scale = 0 gives a still exposure)")
+        if self.sensor == "photon" and self.frame_avg:
+            raise ConfigError("sensor: 'photon' cannot average frames of an instantaneous shutter (frame_avg)")
 
     def _check_choices(self) -> None:
         """Named choices and the fractions that must sum to one."""
@@ -172,6 +219,17 @@ PRESETS: dict[str, dict] = {
                "scene_classes": ("highway", "rural", "residential", "city", "campus", "indoor")},
     # the study's blur probe: sharp frames convolved with linear-motion and Gaussian PSFs.
     "blur_probe": {"exposure_s": 0.0, "blur_probe": True},
+    # KITTI's colour camera as a camera, not a renderer: the field of view of its rectified frames (focal
+    # 721.5 px at 1242 px wide: 81.45 deg), a global shutter whose exposure auto exposure sets per frame up to
+    # KITTI's 2 ms limit, a Bayer filter demosaiced bilinearly, Poisson-Gaussian sensor noise and the sRGB
+    # curve; stored losslessly as KITTI's PNGs are. Assumed, not measured from KITTI: lens sigma 0.5 px (the
+    # figure benchmarks.blur_visibility uses), full well 10,000 e-, read noise 10 e-, gain up to 8x, and the
+    # light level (a median day scene of this renderer meters at about 1 ms).
+    "kitti_camera": {"fov_deg": 81.45, "lens_sigma_px": 0.5, "cfa": "bayer_rggb", "sensor": "photon",
+                     "light_per_s": 400.0, "auto_exposure": True, "exposure_min_s": 0.0001, "exposure_max_s": 0.002,
+                     "exposure_s": 0.002, "tone": "srgb", "subpixel_blur": True},
+    # virtual KITTI beside it: the same scenes and field of view through an instantaneous shutter, clean.
+    "vkitti_like": {"fov_deg": 81.45, "exposure_s": 0.0},
     # the study's proposed future work: one fixed scene, to-and-fro motion, only speed varies.
     "constrained": {"motion": "to_and_fro", "fixed_scene": True, "scene_classes": ("residential",),
                     "global_speed_mps": (0.0, 20.0), "context_coupling": 0.0},
@@ -188,15 +246,21 @@ def preset_config(name: str, overrides: dict | None = None) -> RenderConfig:
     return from_dict(RenderConfig, data)
 
 
+# Keys added after datasets were cached: written only when they differ from their defaults.
+OMITTED_AT_DEFAULT = ("test_seed", "attitude_from_speed", "subpixel_blur", "lens_sigma_px", "cfa", "demosaic", "sensor",
+                      "light_per_s", "full_well_e", "read_noise_e", "adc_bits", "auto_exposure", "exposure_min_s",
+                      "exposure_max_s", "ae_target", "max_gain", "tone", "jpeg_quality")
+
+
 def render_config_dict(cfg: RenderConfig) -> dict:
-    """Plain-dict form of a RenderConfig (for manifests and hashing); test_seed, attitude_from_speed only when set.
+    """Plain-dict form of a RenderConfig (for manifests and hashing); keys of OMITTED_AT_DEFAULT only when set.
 
     Left out at their defaults, so datasets rendered before the key existed keep their cache keys and manifests.
     """
     d = to_dict(cfg)
-    if d.get("test_seed") is None:
-        d.pop("test_seed", None)
-    if d.get("attitude_from_speed") is True:
-        d.pop("attitude_from_speed", None)
+    defaults = to_dict(RenderConfig())
+    for key in OMITTED_AT_DEFAULT:
+        if key in d and d[key] == defaults[key]:
+            d.pop(key)
     return d
 

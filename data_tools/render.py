@@ -32,6 +32,17 @@ from .dataset import (
     split_sequences,
 )
 from .files import atomic_write_bytes, atomic_write_json, output_lock
+from .imaging import (
+    SIGNAL_SCALE,
+    auto_exposure,
+    demosaic_rggb,
+    jpeg_roundtrip,
+    lens_mtf,
+    mosaic_rggb,
+    photon_sensor,
+    simple_sensor,
+    tone_curve,
+)
 from .limits import worker_count
 from .poses import extrinsic_from_pose
 from .presets import RenderConfig, render_config_dict
@@ -109,13 +120,47 @@ def sequence_context(cfg: RenderConfig, seq: int) -> SequenceContext:
     return SequenceContext(seq, cls, speed_range, exposure, traj, scene, seed)
 
 
-def _sensor(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator) -> np.ndarray:
-    """Linear radiance (H, W, 3) -> display-referred float in [0, 1]: gain, white balance, noise, gamma."""
+def _sensor(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator, exposure_s: float = 0.0,
+            gain: float | None = None) -> np.ndarray:
+    """Linear radiance (H, W, 3) -> display-referred float (H, W, 3) in [0, 1] through the camera stage.
+
+    White balance and lens, then the colour filter, the sensor (`simple`: noise in signal units;
+    `photon`: electrons collected over exposure_s at analog `gain`), demosaicing and the tone curve.
+    With every camera key at its default this is the clean presets' sensor, operation for operation.
+    """
     wb = np.array(WHITE_BALANCE[cfg.illumination])
-    signal = np.clip(radiance.astype(np.float64) * 1.6 * cfg.gain * wb, 0, None)
-    sigma = cfg.gain * np.sqrt(cfg.read_noise ** 2 + cfg.shot_noise * signal / cfg.gain)
-    noisy = np.clip(signal + sigma * rng.standard_normal(signal.shape), 0, 1)
-    return noisy ** (1 / 2.2)
+    if cfg.sensor == "simple":
+        x = np.clip(radiance.astype(np.float64) * SIGNAL_SCALE * cfg.gain * wb, 0, None)
+    else:
+        x = np.clip(radiance.astype(np.float64) * SIGNAL_SCALE * wb * cfg.light_per_s, 0, None)
+    x = lens_mtf(x, cfg.lens_sigma_px)
+    if cfg.cfa == "bayer_rggb":
+        x = mosaic_rggb(x)
+    if cfg.sensor == "simple":
+        x = simple_sensor(x, cfg.gain, cfg.read_noise, cfg.shot_noise, rng)
+    else:
+        x = photon_sensor(x, exposure_s, cfg.gain if gain is None else gain, cfg.full_well_e, cfg.read_noise_e,
+                          cfg.adc_bits, rng)
+    if cfg.cfa == "bayer_rggb":
+        x = demosaic_rggb(x, cfg.demosaic)
+    return tone_curve(x, cfg.tone)
+
+
+def _exposure_and_gain(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np.ndarray,
+                       t_s: float) -> tuple[float, float]:
+    """(exposure_s, analog gain) of a frame: the sequence's own, or auto exposure's from a metering cast at t_s.
+
+    Metering shades one ray per pixel at mid-exposure and takes the mean signal per second the sensor
+    would collect (the photon sensor's light_per_s scale, before the lens: a lens keeps the mean).
+    """
+    if not cfg.auto_exposure:
+        return ctx.exposure_s, cfg.gain
+    R, p = ctx.trajectory.pose(t_s)
+    rad = shade(ctx.scene, cast(ctx.scene, cam, dirs, R, p, cfg.far_m), cam, cfg.illumination, 1,
+                cfg.texture_lod_bias)
+    wb = np.array(WHITE_BALANCE[cfg.illumination])
+    level = float(np.clip(rad.astype(np.float64) * SIGNAL_SCALE * wb * cfg.light_per_s, 0, None).mean())
+    return auto_exposure(level, cfg.ae_target, cfg.exposure_min_s, cfg.exposure_max_s, cfg.max_gain)
 
 
 def _quantise(display: np.ndarray) -> np.ndarray:
@@ -175,7 +220,7 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
     solid = centre.obj != SKY
     median_depth = float(np.median(zc[solid])) if solid.any() else float("inf")
     stats = {"median_depth_m": median_depth, "blur_px_max": 0.0, "n_subframes": 1}
-    n_time = 1
+    n_time, blur = 1, 0.0
     if exposure_s > 0:
         disp = _blur_extent_px(centre, cam, ctx.trajectory, t_s - exposure_s / 2, t_s + exposure_s / 2)
         blur = float(disp.max())
@@ -183,7 +228,9 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
         stats.update(blur_px_max=blur, n_subframes=n_time)
     aa = cfg.aa_samples
     n = aa * math.ceil(n_time / aa) if n_time > aa else aa
-    spread = n_time > 1 and not cfg.freeze_exposure  # samples spread over the exposure (motion blur)
+    # Samples spread over the exposure (motion blur): with subpixel_blur also motion under max_subframe_px,
+    # which otherwise renders as the still frame (the clean presets' renders, kept byte for byte).
+    spread = (n_time > 1 or (cfg.subpixel_blur and blur > 0)) and not cfg.freeze_exposure
     if n == 1:
         return shade(ctx.scene, centre, cam, illum, 1, cfg.texture_lod_bias), stats
     acc = np.zeros((cam.height_px, cam.width_px, 3), dtype=np.float64)
@@ -210,9 +257,11 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
     t_s = T0_S + frame / cfg.frame_rate_hz
     traj = ctx.trajectory
     scale = _blur_speed_scale(cfg, ctx, frame, t_s)
+    exposure_s, gain = _exposure_and_gain(ctx, cfg, cam, dirs, t_s)
     # Moving `scale` times as fast over the exposure crosses the path the sequence covers in scale x the
     # time: the exposure is integrated over that interval around t_s (exact for constant velocity).
-    radiance, stats = _render_linear(ctx, cfg, cam, dirs, t_s, ctx.exposure_s * scale)
+    # The shutter stays open exposure_s whatever the scale: the sensor collects that much light.
+    radiance, stats = _render_linear(ctx, cfg, cam, dirs, t_s, exposure_s * scale)
     vel_w = traj.velocity(t_s)
     probe = {"blur_kind": "", "psf_length_px": "", "psf_angle_deg": "", "gauss_sigma_px": ""}
     if cfg.frame_avg:
@@ -225,7 +274,7 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
     else:
         if cfg.blur_probe:
             radiance, probe = _apply_probe_psf(radiance, cfg, rng)
-        display = _sensor(radiance, cfg, rng)
+        display = _sensor(radiance, cfg, rng, exposure_s, gain)
         speed = float(np.linalg.norm(vel_w))
     R, p = traj.pose(t_s)
     E = extrinsic_from_pose(R, p)
@@ -234,8 +283,8 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
         "image": f"images/{ctx.index:04d}_{frame:04d}.png", "sequence": ctx.index, "frame": frame,
         "scene_class": ctx.scene_class, "indoor": int(ctx.scene_class in INDOOR_CLASSES),
         "speed_mps": float(speed), "vx_mps": float(v_cam[0]), "vy_mps": float(v_cam[1]), "vz_mps": float(v_cam[2]),
-        "yaw_rate_dps": math.degrees(traj.yaw_rate(t_s)), "exposure_s": ctx.exposure_s if not cfg.frame_avg else 0.0,
-        "blur_speed_mps": float(np.linalg.norm(traj.velocity(t_s))) * scale if ctx.exposure_s > 0 and not cfg.frame_avg
+        "yaw_rate_dps": math.degrees(traj.yaw_rate(t_s)), "exposure_s": exposure_s if not cfg.frame_avg else 0.0,
+        "blur_speed_mps": float(np.linalg.norm(traj.velocity(t_s))) * scale if exposure_s > 0 and not cfg.frame_avg
         else 0.0,
         **stats,
     }
@@ -243,7 +292,8 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
         for c in range(4):
             row[f"e{r}{c}"] = float(E[r, c])
     row.update(probe)
-    return _quantise(display), row
+    image = _quantise(display)
+    return (jpeg_roundtrip(image, cfg.jpeg_quality) if cfg.jpeg_quality else image), row
 
 
 def _blur_speed_scale(cfg: RenderConfig, ctx: SequenceContext, frame: int, t_s: float) -> float:

@@ -20,6 +20,14 @@ COLUMNS = {
     "exp6/blur_strength.csv": ["domain", "exposure_ms", "median_blur_px_max", "mae_mps", "baseline_mae_mps",
                                "mae_over_baseline", "ratio_lo", "ratio_hi", "ratio_seed_sd", "n_seeds", "n",
                                "n_sequences"],
+    "exp6_size/training_size.csv": ["train_scale", "n_train_sequences", "model", "mae_mps", "baseline_mae_mps",
+                                    "mae_over_baseline", "ratio_lo", "ratio_hi", "ratio_seed_sd", "mae_minus_1x_mps",
+                                    "diff_lo", "diff_hi", "n_seeds", "n", "n_test_sequences"],
+    "exp9/table1_gradient.csv": ["motion_blur", "camera", "test_set", "what", "gradient_metric", "clean_over_cell", "lo", "hi",
+                                 "study_vkitti_over_kitti", "n", "n_sequences"],
+    "exp9/table2_camera.csv": ["model", "home", "test_set", "what", "mae_mps", "mae_lo", "mae_hi", "over_in_domain",
+                               "lo", "hi", "study_mae_mps", "mean_exposure_ms", "median_blur_px_max", "n_seeds", "n",
+                               "n_test_sequences"],
     "exp7/blur_swap.csv": ["model", "context_coupling", "blur_slope", "blur_lo", "blur_hi", "scene_slope", "scene_lo",
                            "scene_hi", "n_test_sequences", "n_seeds"],
     "controls.csv": ["control", "measure", "value", "lo", "hi", "target", "met", "n_test_sequences", "n_seeds"],
@@ -31,7 +39,8 @@ def _argv(root):
     sets = ["study.name=tiny", "study.width=32", "study.height=32", "study.n_sequences=4",
             "study.frames_per_sequence=6", "study.probe_frames=30", "study.blur_probe_frames=60", "study.workers=1",
             "train.epochs=1", "study.seeds=2", "study.ladder_seeds=1",
-            "model.width=0.0625", "train.batch_size=8", f'study.data_dir="{root}/data"',
+            'study.experiments=["exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp9"]',
+            "model.width=0.0625", "train.batch_size=6", f'study.data_dir="{root}/data"',
             f'study.runs_dir="{root}/runs"', f'study.reports_dir="{root}/reports"']
     return ["run", "experiments/quickstart.toml", "--quiet"] + sum([["--set", s] for s in sets], [])
 
@@ -55,7 +64,7 @@ def test_every_csv_has_columns_and_finite_values(study):
         num = df[[c for c in cols if c not in ("study_mae_mps", "ratio_seed_sd", "r2_seed_sd", "lo", "hi")
                   and not c.endswith(("_lo", "_hi"))]].select_dtypes("number")
         assert np.isfinite(num.to_numpy(dtype=float)).all(), rel
-    for exp in ("exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp7"):
+    for exp in ("exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp9"):
         text = (study / "reports" / exp / "README.md").read_text()
         assert "git revision" in text and "| " in text
     top = (study / "reports" / "README.md").read_text()
@@ -106,9 +115,9 @@ def test_models_trained_side_by_side_first(study):
     # in two worker processes, before any experiment runs (none is trained lazily afterwards).
     timings = json.loads((study / "first_timings.json").read_text())
     stages = timings["stages_s"]
-    # 18 tags; the tiny study's study.seeds = 2 trains the controls' and exp7's 7 seeded tags twice (exp6's
-    # ladder-only rungs once: study.ladder_seeds = 1): 25 runs.
-    stage = "train (2 jobs, 25 models)"
+    # 22 tags; the tiny study's study.seeds = 2 trains the controls', exp7's and exp9's 9 seeded tags twice
+    # (exp6's ladder-only rungs and exp6_size's sizes once: study.ladder_seeds = 1): 31 runs.
+    stage = "train (2 jobs, 31 models)"
     assert stage in stages, sorted(stages)
     assert not any(k.startswith("train velocity") or k.startswith("train othertask") for k in stages)
     # The two training processes' CPU-seconds are counted in the stage that started them. The parent only waits
@@ -202,3 +211,8 @@ def test_seeds_reach_controls_and_ladder():
     from data_tools.render import assign_splits
     parts = list(assign_splits(rc).values())
     assert (parts.count("test"), parts.count("val"), parts.count("train")) == (200, 60, 340)
+    # exp6's training-size rung: 0.5x and 2x the training sequences, validation and test as large as validation.
+    for d, n_train in (("blurred_c0_n050", 170), ("blurred_c0_n200", 680)):
+        parts = list(assign_splits(registry.render_config(registry.domains_and_models(exps)[0][d], s)).values())
+        assert (parts.count("test"), parts.count("val"), parts.count("train")) == (60, 60, n_train)
+    assert registry.seeds_of("velocity_blurred_c0_n200", exps, s) == 3

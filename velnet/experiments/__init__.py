@@ -20,7 +20,9 @@ MODULES = {
     "exp4": "exp4_cross_domain",
     "exp5": "exp5_constrained",
     "exp6": "exp6_blur_strength",
+    "exp6_size": "exp6_training_size",
     "exp7": "exp7_blur_swap",
+    "exp9": "exp9_camera",
 }
 EXPERIMENT_NAMES = tuple(MODULES)
 

@@ -68,11 +68,14 @@ def render_config(spec: tuple[str, dict], s: StudyConfig) -> RenderConfig:
     """The RenderConfig of a domain spec (preset, overrides) at the study's scale.
 
     An override `test_only = True` makes a test set alone: as many sequences as the study's test split
-    has, every one of them a test sequence.
+    has, every one of them a test sequence. `train_scale = f` makes a training set alone: f times the
+    study's training sequences, and validation and test splits as large as the study's validation split
+    (training needs a test split to finish; the experiment that reads such a model tests it elsewhere).
     """
     preset, over = spec
     over = dict(over)
     test_only = over.pop("test_only", False)
+    train_scale = over.pop("train_scale", None)
     base = {"width": s.width, "height": s.height, "seed": s.seed, "n_sequences": s.n_sequences,
             "frames_per_sequence": s.frames_per_sequence}
     if s.test_seed is not None:
@@ -82,6 +85,12 @@ def render_config(spec: tuple[str, dict], s: StudyConfig) -> RenderConfig:
     if test_only:
         test_share = (s.split_fractions or RenderConfig.split_fractions)[2]
         base.update(n_sequences=max(3, round(s.n_sequences * test_share)), split_fractions=(0.0, 0.0, 1.0))
+    if train_scale is not None:
+        shares = s.split_fractions or RenderConfig.split_fractions
+        n_val = round(shares[1] * s.n_sequences)
+        n_train = max(1, round(train_scale * (s.n_sequences - n_val - round(shares[2] * s.n_sequences))))
+        n = n_train + 2 * n_val
+        base.update(n_sequences=n, split_fractions=(n_train / n, n_val / n, n_val / n))
     if preset == "places":
         base.update(n_sequences=s.probe_frames, frames_per_sequence=1)
     if preset == "blur_probe":
@@ -90,7 +99,11 @@ def render_config(spec: tuple[str, dict], s: StudyConfig) -> RenderConfig:
                     split_fractions=(0.6, 0.1, 0.3))
     rc = preset_config(preset, {**base, **over})
     if s.exposure_scale != 1.0 and rc.exposure_s > 0:
-        rc = preset_config(preset, {**base, **over, "exposure_s": rc.exposure_s * s.exposure_scale})
+        scaled = {"exposure_s": rc.exposure_s * s.exposure_scale}
+        if rc.auto_exposure:  # the range auto exposure chooses in scales with it
+            scaled.update(exposure_min_s=rc.exposure_min_s * s.exposure_scale,
+                          exposure_max_s=rc.exposure_max_s * s.exposure_scale)
+        rc = preset_config(preset, {**base, **over, **scaled})
     return rc
 
 
