@@ -72,6 +72,7 @@ def test_every_csv_has_columns_and_finite_values(study):
     # The controls table names every control with its target and whether it was met.
     assert "## Controls" in top and "positive: constrained" in top and "(drone_c0)" in top
     assert "negative: no blur, no context (sharp_c0)" in top
+    assert "positive: blur alone through the KITTI-like camera (kitti_camera_c0)" in top
     assert (study / "reports" / "exp1" / "predictions.png").stat().st_size > 1000
 
 
@@ -115,9 +116,9 @@ def test_models_trained_side_by_side_first(study):
     # in two worker processes, before any experiment runs (none is trained lazily afterwards).
     timings = json.loads((study / "first_timings.json").read_text())
     stages = timings["stages_s"]
-    # 22 tags; the tiny study's study.seeds = 2 trains the controls', exp7's and exp9's 9 seeded tags twice
-    # (exp6's ladder-only rungs and exp6_size's sizes once: study.ladder_seeds = 1): 31 runs.
-    stage = "train (2 jobs, 31 models)"
+    # 26 tags; the tiny study's study.seeds = 2 trains the controls', exp7's and exp9's 13 seeded tags twice
+    # (exp6's ladder-only rungs and exp6_size's sizes once: study.ladder_seeds = 1): 39 runs.
+    stage = "train (2 jobs, 39 models)"
     assert stage in stages, sorted(stages)
     assert not any(k.startswith("train velocity") or k.startswith("train othertask") for k in stages)
     # The two training processes' CPU-seconds are counted in the stage that started them. The parent only waits

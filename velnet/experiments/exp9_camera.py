@@ -9,7 +9,9 @@ an intervention, not a correlation:
 - Table 1 decomposed: the study's gradient metric in a 2 x 2 of motion blur (off/on) x camera (off/on),
   as the ratio clean-sharp / cell beside the study's vKITTI / KITTI 1.127;
 - Table 2 decomposed: a model trained on each domain tested in domain, across, and on every
-  one-factor-removed test set; the MAE change says which factor the model's error follows.
+  one-factor-removed test set; the MAE change says which factor the model's error follows;
+- the study's controls through the camera: blur alone (coupling 0) and the one-scene positive control,
+  each against its still-exposure twin.
 Intervals resample test sequences (paired: the same scenes in every test set) and training seeds.
 """
 
@@ -21,7 +23,10 @@ import numpy as np
 import pandas as pd
 
 from data_tools.metrics import gradient_blur_metric
+from data_tools.presets import PRESETS
 
+from ..controls import NO_SKILL_RATIO, r2_control, ratio_control
+from ..scoring import score
 from ..stats import hierarchical_bootstrap, sequence_bootstrap
 from ..tables import md_table, write_csv
 from .context import StudyContext
@@ -51,16 +56,38 @@ DOMAINS = {
     **{f"cam9_{v}": ("vkitti_like", dict(TEST_ONLY)) if over is None else ("kitti_camera", {**over, **TEST_ONLY})
        for v, (_, over) in VARIANTS.items()},
 }
-MODELS = {"velocity_kitti_camera": ("kitti_camera", "speed_mps"), "velocity_vkitti_like": ("vkitti_like", "speed_mps")}
+# The study's controls again through the KITTI-like camera: blur alone (coupling 0) and the one-scene positive
+# control, each beside its still-exposure twin (same light and noise, no motion during the exposure).
+CAMERA_KEYS = {k: v for k, v in PRESETS["kitti_camera"].items() if k not in ("fov_deg", "exposure_s")}
+CONTROL_DOMAINS = {
+    "kitti_camera_c0": ("kitti_camera", {"context_coupling": 0.0}),
+    "kitti_camera_c0_still": ("kitti_camera", {"context_coupling": 0.0, "blur_speed_scale": 0.0}),
+    "constrained_camera": ("constrained", dict(CAMERA_KEYS)),
+    "constrained_camera_still": ("constrained", {**CAMERA_KEYS, "blur_speed_scale": 0.0}),
+}
+DOMAINS.update(CONTROL_DOMAINS)
+MODELS = {"velocity_kitti_camera": ("kitti_camera", "speed_mps"), "velocity_vkitti_like": ("vkitti_like", "speed_mps"),
+          **{f"velocity_{d}": (d, "speed_mps") for d in CONTROL_DOMAINS}}
 TRAINED = (("kitti_camera", "velocity_kitti_camera", "kitti"), ("vkitti_like", "velocity_vkitti_like", "vkitti"))
+# (domain, control, measure, target op, target)
+CONTROLS = (("kitti_camera_c0", "positive: blur alone through the KITTI-like camera (kitti_camera_c0)", "ratio", "<=",
+             0.5),
+            ("kitti_camera_c0_still", "negative: the same, still exposure (kitti_camera_c0_still)", "ratio", ">=",
+             NO_SKILL_RATIO),
+            ("constrained_camera", "positive: constrained through the KITTI-like camera (constrained_camera)", "r2",
+             ">=", 0.9),
+            ("constrained_camera_still", "negative: the same, still exposure (constrained_camera_still)", "ratio",
+             ">=", NO_SKILL_RATIO))
 USES_MODELS = ()
-SEEDED_MODELS = tuple(tag for _, tag, _ in TRAINED)
+SEEDED_MODELS = (*(tag for _, tag, _ in TRAINED), *(f"velocity_{d}" for d in CONTROL_DOMAINS))
 # 2 x 2 of Table 1: (blur, camera) -> test set
 CELLS = {("off", "off"): "vkitti", ("on", "off"): "kitti_clean", ("off", "on"): "kitti_still", ("on", "on"): "kitti"}
 TABLE1_COLUMNS = ("motion_blur", "camera", "test_set", "what", "gradient_metric", "clean_over_cell", "lo", "hi",
                   "study_vkitti_over_kitti", "n", "n_sequences")
 TABLE2_COLUMNS = ("model", "home", "test_set", "what", "mae_mps", "mae_lo", "mae_hi", "over_in_domain", "lo", "hi",
                   "study_mae_mps", "mean_exposure_ms", "median_blur_px_max", "n_seeds", "n", "n_test_sequences")
+CONTROL_SCORE_KEYS = ("mae_mps", "baseline_mae_mps", "mae_over_baseline", "ratio_lo", "ratio_hi", "ratio_seed_sd", "r2",
+                      "r2_lo", "r2_hi", "r2_seed_sd", "n_seeds", "n")
 STUDY_GRADIENT_RATIO = 892.0 / 791.6  # vKITTI / KITTI, the study's Table 1
 STUDY_MAE = {("kitti", "kitti"): 3.15, ("vkitti", "vkitti"): 4.83, ("kitti", "vkitti"): 6.70,
              ("vkitti", "kitti"): 6.81}
@@ -122,9 +149,31 @@ def table2(study: StudyContext) -> list[dict]:
     return rows
 
 
+def camera_controls(study: StudyContext) -> tuple[list[dict], list[dict]]:
+    """(score rows, control rows) of the controls through the camera, each on its own domain's test split."""
+    rows, controls = [], []
+    for d, name, measure, op, target in CONTROLS:
+        s, preds = study.predict_seeds(f"velocity_{d}", d)
+        y, seqs = s.targets.numpy(), s.labels.sequence.to_numpy()
+        m = score(y, preds, study.train_mean(d), seqs, seed=study.seed)
+        n_seq = int(len(np.unique(seqs)))
+        rows.append({"domain": d, **{k: m.get(k, float("nan")) for k in CONTROL_SCORE_KEYS}, "n_test_sequences": n_seq,
+                     "mean_exposure_ms": 1000.0 * float(s.labels.exposure_s.mean()),
+                     "median_blur_px_max": float(s.labels.blur_px_max.median())})
+        judge = r2_control if measure == "r2" else ratio_control
+        controls.append(judge(name, m, op, target, n_seq))
+    return rows, controls
+
+
 def run(study: StudyContext) -> dict:
-    """Table 1's 2 x 2 and Table 2's grid with the one-factor-removed test sets."""
-    return {"table1": table1(study), "table2": table2(study)}
+    """Table 1's 2 x 2, Table 2's grid with the one-factor-removed test sets, the controls through the camera."""
+    rows, controls = camera_controls(study)
+    return {"table1": table1(study), "table2": table2(study), "camera_controls": rows, "controls": controls}
+
+
+def controls(res: dict) -> list[dict]:
+    """Rows of the controls table (computed in `run`, judged on their intervals by velnet.controls)."""
+    return res.get("controls", [])
 
 
 def _factor_lines(t2: pd.DataFrame) -> list[str]:
@@ -161,6 +210,13 @@ def report(res: dict, out: Path) -> list[str]:
               "Seed-mean MAE with 95 % intervals over test sequences and training seeds; `over_in_domain` is the "
               "MAE over the model's own test set's on the same scenes.", "",
               md_table(t2.drop(columns=["what"])), "", *_factor_lines(t2)]
+    if res.get("camera_controls"):
+        cc = pd.DataFrame(res["camera_controls"]).reindex(columns=["domain", *CONTROL_SCORE_KEYS, "n_test_sequences",
+                                                                   "mean_exposure_ms", "median_blur_px_max"])
+        write_csv(out / "camera_controls.csv", cc)
+        lines += ["", "## The controls through the KITTI-like camera", "",
+                  "Each model on its own domain's test split (seed means, 95 % intervals over test sequences and "
+                  "seeds); the verdicts are in the controls table of this study's README.", "", md_table(cc)]
     return lines
 
 
