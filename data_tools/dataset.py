@@ -21,7 +21,8 @@ from .files import atomic_write_json, atomic_write_text, check_out_name, csv_cel
 
 LABEL_COLUMNS = (
     ["image", "sequence", "frame", "split", "scene_class", "indoor", "speed_mps", "vx_mps", "vy_mps", "vz_mps",
-     "yaw_rate_dps", "exposure_s", "blur_speed_mps", "blur_px_max", "n_subframes", "median_depth_m"]
+     "yaw_rate_dps", "wx_dps", "wy_dps", "wz_dps", "exposure_s", "blur_speed_mps", "blur_px_max", "n_subframes",
+     "median_depth_m"]
     + [f"e{r}{c}" for r in range(3) for c in range(4)]
     + ["blur_kind", "psf_length_px", "psf_angle_deg", "gauss_sigma_px"]
 )

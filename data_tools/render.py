@@ -53,7 +53,9 @@ from .trajectory import Trajectory, car_trajectory, drone_trajectory, to_and_fro
 
 T0_S = 1.0  # time of frame 0; leaves room for sub-frames before it
 # Bumped whenever the same config would render different pixels or labels; part of dataset cache keys.
-RENDERER_VERSION = 5  # 5: the blur_speed_mps label (pixels of version 4 unchanged)
+# 5: the blur_speed_mps label (pixels of version 4 unchanged); 6: the camera-frame angular velocity labels
+# wx_dps, wy_dps, wz_dps (pixels unchanged)
+RENDERER_VERSION = 6
 SAMPLE_BATCH = 16  # samples cast together (memory grows with it; Python overhead shrinks)
 WHITE_BALANCE = {"day": (1.0, 1.0, 1.0), "dusk": (1.25, 1.0, 0.75)}
 
@@ -283,7 +285,9 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
         "image": f"images/{ctx.index:04d}_{frame:04d}.png", "sequence": ctx.index, "frame": frame,
         "scene_class": ctx.scene_class, "indoor": int(ctx.scene_class in INDOOR_CLASSES),
         "speed_mps": float(speed), "vx_mps": float(v_cam[0]), "vy_mps": float(v_cam[1]), "vz_mps": float(v_cam[2]),
-        "yaw_rate_dps": math.degrees(traj.yaw_rate(t_s)), "exposure_s": exposure_s if not cfg.frame_avg else 0.0,
+        "yaw_rate_dps": math.degrees(traj.yaw_rate(t_s)),
+        **dict(zip(("wx_dps", "wy_dps", "wz_dps"), map(math.degrees, traj.angular_velocity_cam(t_s)))),
+        "exposure_s": exposure_s if not cfg.frame_avg else 0.0,
         "blur_speed_mps": float(np.linalg.norm(traj.velocity(t_s))) * scale if exposure_s > 0 and not cfg.frame_avg
         else 0.0,
         **stats,

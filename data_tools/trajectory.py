@@ -56,6 +56,17 @@ class Trajectory:
         """Yaw rate in rad/s at time t."""
         return float(self._interp(self.yaw_rate_rps, t))
 
+    def angular_velocity_cam(self, t: float, h_s: float = 1e-4) -> np.ndarray:
+        """Angular velocity (3,) in rad/s about the camera's own x (right), y (down), z (forward) axes at time t.
+
+        The body-frame rate of the camera-to-world rotation R: the skew matrix R^T dR/dt, with dR/dt a
+        central difference over +-h_s (the attitude angles are piecewise linear on the 1 ms grid).
+        """
+        (Ra, _), (Rb, _), (R, _) = self.pose(t - h_s), self.pose(t + h_s), self.pose(t)
+        W = R.T @ (Rb - Ra) / (2 * h_s)
+        W = 0.5 * (W - W.T)  # the skew part: what is left is second-order in h_s
+        return np.array([W[2, 1], W[0, 2], W[1, 0]])
+
     @property
     def z_extent_m(self) -> tuple[float, float]:
         """Smallest and largest world z visited."""

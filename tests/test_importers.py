@@ -26,7 +26,8 @@ def _img(path, seed=0, size=(40, 24), fmt=None):
 def _oxts_line(vf, vl, vu, wu):
     """A 30-field oxts line with the given velocities (m/s) and yaw rate (rad/s)."""
     vals = dict.fromkeys(OXTS_FIELDS, 0.0)
-    vals.update(lat=49.0, lon=8.4, alt=110.0, vf=vf, vl=vl, vu=vu, wu=wu, navstat=4, numsats=8, posmode=5,
+    vals.update(lat=49.0, lon=8.4, alt=110.0, vf=vf, vl=vl, vu=vu, wf=0.01, wl=-0.03, wu=wu, navstat=4, numsats=8,
+                posmode=5,
                 velmode=5, orimode=6)
     return " ".join(f"{vals[k]:.10g}" for k in OXTS_FIELDS)
 
@@ -65,6 +66,8 @@ def test_kitti_import(tmp_path):
     assert d1.interpolated.tolist() == [0, 0, 0, 1, 0, 0]
     assert (df.groupby("sequence").split.nunique() == 1).all() and set(df.split) == {"train", "val", "test"}
     np.testing.assert_allclose(df.yaw_rate_dps, np.degrees(0.02))
+    # IMU rates (forward, left, up) in the camera's axes (right, down, forward).
+    np.testing.assert_allclose(df[["wx_dps", "wy_dps", "wz_dps"]].to_numpy(), np.degrees([[0.03, -0.02, 0.01]] * len(df)))
     for name in m["files"]:
         assert (tmp_path / "out" / name).is_file()
 

@@ -443,3 +443,32 @@ def test_drone_attitude_from_speed_off_keeps_tilts_but_not_their_tie_to_speed():
     assert np.corrcoef(peaks, tilt_on)[0, 1] > 0.6
     assert abs(np.corrcoef(peaks, tilt_off)[0, 1]) < 0.15  # 300 flights: chance |r| < ~0.12
     assert 0.7 < np.mean(tilt_off) / np.mean(tilt_on) < 1.4
+
+
+def test_angular_velocity_labels_are_the_camera_frame_rates_of_the_trajectory():
+    # A car at constant pitch turns about the world's vertical axis (world y, down as the camera's): in the
+    # camera frame (x right, y down, z forward, pitched down) that is yaw_rate * cos(pitch) about y and
+    # yaw_rate * sin(pitch) about z.
+    cfg = preset_config("blurred", {**SMALL, "n_sequences": 3, "frames_per_sequence": 4, "seed": 2})
+    pitch = np.radians(cfg.pitch_deg)
+    turned = 0
+    for s in range(3):
+        _, row = render_frame(cfg, sequence_context(cfg, s), 2)
+        assert row["wx_dps"] == pytest.approx(0.0, abs=1e-6)
+        assert row["wy_dps"] == pytest.approx(row["yaw_rate_dps"] * np.cos(pitch), rel=1e-3, abs=1e-6)
+        assert row["wz_dps"] == pytest.approx(row["yaw_rate_dps"] * np.sin(pitch), rel=1e-3, abs=1e-6)
+        turned += abs(row["yaw_rate_dps"]) > 0.1
+    assert turned >= 1  # the check above saw a turn, not only straight driving
+    # The drone tilts and turns about every axis: the rates integrate to the attitude change over 2 ms.
+    cfg = preset_config("drone", {**SMALL, "n_sequences": 2, "frames_per_sequence": 4, "seed": 2})
+    for s in range(2):
+        ctx = sequence_context(cfg, s)
+        t, dt = 1.0, 0.002
+        w = ctx.trajectory.angular_velocity_cam(t)
+        (R0, _), (R1, _) = ctx.trajectory.pose(t - dt / 2), ctx.trajectory.pose(t + dt / 2)
+        d = R0.T @ R1  # the rotation over dt in the camera frame: I + skew(w) dt to first order
+        step = np.array([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]]) / (2 * dt)
+        assert np.linalg.norm(w) > np.radians(1.0)
+        np.testing.assert_allclose(step, w, rtol=0.02, atol=np.radians(0.05))
+        _, row = render_frame(cfg, ctx, 1)
+        assert all(np.isfinite(row[k]) for k in ("wx_dps", "wy_dps", "wz_dps"))

@@ -107,7 +107,7 @@ def import_kitti(raw_dir: str, out: str, categories: str | None = None, camera: 
             counts["unlabelled_images"] += len(frames)
             continue
         tv = np.array([t[f] for f in valid])
-        series = {k: np.array([data[f][k] for f in valid]) for k in ("vf", "vl", "vu", "wu")}
+        series = {k: np.array([data[f][k] for f in valid]) for k in ("vf", "vl", "vu", "wf", "wl", "wu")}
         for f in frames:
             if not (t[f] >= tv[0] - 1e-9 and t[f] <= tv[-1] + 1e-9):
                 counts["unlabelled_images"] += 1  # outside the oxts coverage: cannot interpolate
@@ -118,7 +118,10 @@ def import_kitti(raw_dir: str, out: str, categories: str | None = None, camera: 
             row = empty_row(seq, f, cat)
             # IMU axes (x forward, y left, z up) to camera axes (x right, y down, z forward).
             row.update(speed_mps=math.sqrt(v["vf"] ** 2 + v["vl"] ** 2 + v["vu"] ** 2), vx_mps=-v["vl"],
-                       vy_mps=-v["vu"], vz_mps=v["vf"], yaw_rate_dps=math.degrees(v["wu"]), drive=drive.name,
+                       vy_mps=-v["vu"], vz_mps=v["vf"], yaw_rate_dps=math.degrees(v["wu"]),
+                       # Angular rates the same way (the cameras are mounted about level with the IMU).
+                       wx_dps=-math.degrees(v["wl"]), wy_dps=-math.degrees(v["wu"]), wz_dps=math.degrees(v["wf"]),
+                       drive=drive.name,
                        interpolated=int(data[f] is None))
             rows.append(row)
             sources.append(images[f])
