@@ -691,9 +691,12 @@ def test_interrupted_render_with_workers_prints_one_line(tmp_path):
     import time
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    # A test run launched in the background of a non-interactive shell inherits SIGINT ignored (POSIX), and
+    # so would the render: give it the default disposition a terminal's foreground job has.
     p = subprocess.Popen([sys.executable, "-m", "velnet.cli", "render", "blurred", "--out", str(tmp_path / "d"),
                           "--n-sequences", "80", "--frames-per-sequence", "20", "--size", "64x64", "--workers", "2",
-                          "--quiet"], stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+                          "--quiet"], stderr=subprocess.PIPE, text=True, env=env, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 60
     while time.time() < deadline and not list((tmp_path / "d.partial" / "rows").glob("*.json")):
         time.sleep(0.2)
