@@ -168,9 +168,6 @@ class RenderConfig:
         check_range("max_gain", self.max_gain, 1.0, 256.0)
         if self.jpeg_quality != 0:
             check_range("jpeg_quality", self.jpeg_quality, 1, 95)
-        for key, choices in (("cfa", CFAS), ("demosaic", DEMOSAICS), ("sensor", SENSORS), ("tone", TONES)):
-            if getattr(self, key) not in choices:
-                raise ConfigError(f"{key}: must be one of {', '.join(choices)}, got '{getattr(self, key)}'")
         if self.sensor == "photon" and self.exposure_s <= 0 and not self.auto_exposure:
             raise ConfigError("sensor: 'photon' collects light over the exposure; set exposure_s > 0 or "
                               "auto_exposure = true (blur_speed_scale = 0 gives a still exposure)")
@@ -181,10 +178,10 @@ class RenderConfig:
         """Named choices and the fractions that must sum to one."""
         from .scene import SCENE_CLASSES
 
-        if self.motion not in MOTIONS:
-            raise ConfigError(f"motion: must be one of {', '.join(MOTIONS)}, got '{self.motion}'")
-        if self.illumination not in ILLUMINATIONS:
-            raise ConfigError(f"illumination: must be one of {', '.join(ILLUMINATIONS)}, got '{self.illumination}'")
+        for key, choices in (("motion", MOTIONS), ("illumination", ILLUMINATIONS), ("cfa", CFAS),
+                             ("demosaic", DEMOSAICS), ("sensor", SENSORS), ("tone", TONES)):
+            if getattr(self, key) not in choices:
+                raise ConfigError(f"{key}: must be one of {', '.join(choices)}, got '{getattr(self, key)}'")
         if not self.scene_classes:
             raise ConfigError("scene_classes: must not be empty")
         for c in self.scene_classes:

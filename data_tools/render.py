@@ -130,11 +130,11 @@ def _sensor(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator, e
     `photon`: electrons collected over exposure_s at analog `gain`), demosaicing and the tone curve.
     With every camera key at its default this is the clean presets' sensor, operation for operation.
     """
-    wb = np.array(WHITE_BALANCE[cfg.illumination])
     if cfg.sensor == "simple":
+        wb = np.array(WHITE_BALANCE[cfg.illumination])
         x = np.clip(radiance.astype(np.float64) * SIGNAL_SCALE * cfg.gain * wb, 0, None)
     else:
-        x = np.clip(radiance.astype(np.float64) * SIGNAL_SCALE * wb * cfg.light_per_s, 0, None)
+        x = _signal_per_s(radiance, cfg)
     x = lens_mtf(x, cfg.lens_sigma_px)
     if cfg.cfa == "bayer_rggb":
         x = mosaic_rggb(x)
@@ -148,20 +148,23 @@ def _sensor(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator, e
     return tone_curve(x, cfg.tone)
 
 
-def _exposure_and_gain(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np.ndarray,
-                       t_s: float) -> tuple[float, float]:
-    """(exposure_s, analog gain) of a frame: the sequence's own, or auto exposure's from a metering cast at t_s.
+def _signal_per_s(radiance: np.ndarray, cfg: RenderConfig) -> np.ndarray:
+    """Linear radiance (H, W, 3) -> the signal per second (1 = full well) the photon sensor collects, white-balanced."""
+    wb = np.array(WHITE_BALANCE[cfg.illumination])
+    return np.clip(radiance.astype(np.float64) * SIGNAL_SCALE * wb * cfg.light_per_s, 0, None)
 
-    Metering shades one ray per pixel at mid-exposure and takes the mean signal per second the sensor
-    would collect (the photon sensor's light_per_s scale, before the lens: a lens keeps the mean).
+
+def _exposure_and_gain(ctx: SequenceContext, cfg: RenderConfig, cam: Camera,
+                       centre: Hit | None) -> tuple[float, float]:
+    """(exposure_s, analog gain) of a frame: the sequence's own, or auto exposure's from the mid-exposure cast.
+
+    Metering shades the frame's one-ray-per-pixel cast at mid-exposure (`centre`) and takes the mean
+    signal per second the sensor would collect (before the lens: a lens keeps the mean).
     """
     if not cfg.auto_exposure:
         return ctx.exposure_s, cfg.gain
-    R, p = ctx.trajectory.pose(t_s)
-    rad = shade(ctx.scene, cast(ctx.scene, cam, dirs, R, p, cfg.far_m), cam, cfg.illumination, 1,
-                cfg.texture_lod_bias)
-    wb = np.array(WHITE_BALANCE[cfg.illumination])
-    level = float(np.clip(rad.astype(np.float64) * SIGNAL_SCALE * wb * cfg.light_per_s, 0, None).mean())
+    rad = shade(ctx.scene, centre, cam, cfg.illumination, 1, cfg.texture_lod_bias)
+    level = float(_signal_per_s(rad, cfg).mean())
     return auto_exposure(level, cfg.ae_target, cfg.exposure_min_s, cfg.exposure_max_s, cfg.max_gain)
 
 
@@ -201,8 +204,14 @@ def _ray_dirs(cam: Camera, offset_px: tuple[float, float]) -> np.ndarray:
     return d
 
 
+def _centre_cast(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np.ndarray, t_s: float) -> Hit:
+    """One ray per pixel through `dirs` from the camera's pose at t_s."""
+    R, p = ctx.trajectory.pose(t_s)
+    return cast(ctx.scene, cam, dirs, R, p, cfg.far_m)
+
+
 def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np.ndarray, t_s: float,
-                   exposure_s: float) -> tuple[np.ndarray, dict]:
+                   exposure_s: float, centre: Hit | None = None) -> tuple[np.ndarray, dict]:
     """Render linear radiance at time t_s integrated over the exposure and the pixel area; blur/depth statistics.
 
     Distribution ray tracing: sample k of n is cast at the centre of the k-th of n equal slices of
@@ -214,10 +223,11 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
     slow: what does not move during the exposure renders as in the sharp twin, so the number of
     samples (which grows with speed) leaves nothing but the blur itself in the image (docs/renderer.md
     says what a position per sample did). A frame at zero speed equals its sharp twin exactly.
+    `centre` is the one-ray-per-pixel cast at t_s through `dirs` where the caller has it already.
     """
     illum = cfg.illumination
-    R, p = ctx.trajectory.pose(t_s)
-    centre = cast(ctx.scene, cam, dirs, R, p, cfg.far_m)
+    if centre is None:
+        centre = _centre_cast(ctx, cfg, cam, dirs, t_s)
     zc = centre.t_m * (dirs[..., 2])
     solid = centre.obj != SKY
     median_depth = float(np.median(zc[solid])) if solid.any() else float("inf")
@@ -259,11 +269,13 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
     t_s = T0_S + frame / cfg.frame_rate_hz
     traj = ctx.trajectory
     scale = _blur_speed_scale(cfg, ctx, frame, t_s)
-    exposure_s, gain = _exposure_and_gain(ctx, cfg, cam, dirs, t_s)
+    # Auto exposure meters on the mid-exposure cast, which the exposure integral then reuses.
+    centre = _centre_cast(ctx, cfg, cam, dirs, t_s) if cfg.auto_exposure else None
+    exposure_s, gain = _exposure_and_gain(ctx, cfg, cam, centre)
     # Moving `scale` times as fast over the exposure crosses the path the sequence covers in scale x the
     # time: the exposure is integrated over that interval around t_s (exact for constant velocity).
     # The shutter stays open exposure_s whatever the scale: the sensor collects that much light.
-    radiance, stats = _render_linear(ctx, cfg, cam, dirs, t_s, exposure_s * scale)
+    radiance, stats = _render_linear(ctx, cfg, cam, dirs, t_s, exposure_s * scale, centre)
     vel_w = traj.velocity(t_s)
     probe = {"blur_kind": "", "psf_length_px": "", "psf_angle_deg": "", "gauss_sigma_px": ""}
     if cfg.frame_avg:

@@ -27,7 +27,7 @@ from data_tools.presets import PRESETS
 
 from ..controls import NO_SKILL_RATIO, r2_control, ratio_control
 from ..scoring import score
-from ..stats import hierarchical_bootstrap, sequence_bootstrap
+from ..stats import hierarchical_bootstrap, mae_ci, sequence_bootstrap
 from ..tables import md_table, write_csv
 from .context import StudyContext
 
@@ -135,8 +135,7 @@ def table2(study: StudyContext) -> list[dict]:
             if not (np.array_equal(s.labels.sequence.to_numpy(), seqs) and np.allclose(y, y_home)):
                 raise RuntimeError(f"exp9: cam9_{v} does not hold the scenes and speeds of cam9_{home}")
             e = np.abs(p - y[None])
-            mae, mae_lo, mae_hi = hierarchical_bootstrap(lambda k, i, e=e: e[np.ix_(k, i)].mean(), len(e), seqs,
-                                                         seed=study.seed)
+            mae, mae_lo, mae_hi = mae_ci(y, p, seqs, seed=study.seed)
             ratio, lo, hi = hierarchical_bootstrap(
                 lambda k, i, e=e, h=e_home: e[np.ix_(k, i)].mean() / max(h[np.ix_(k, i)].mean(), 1e-12), len(e), seqs,
                 seed=study.seed)
