@@ -67,6 +67,9 @@ class RenderConfig:
     # "photon": electrons collected over the exposure, Poisson shot and Gaussian read noise, a full well.
     sensor: str = "simple"
     light_per_s: float = 1000.0  # photon sensor: signal (1 = full well) a rendered signal of 1 gives per second
+    # Scene light per sequence: light_per_s x light_spread ** u, u uniform in [-1, 1] (dusk to noon under auto
+    # exposure); 1: every sequence under the same light. Drawn from its own stream: the other draws stay.
+    light_spread: float = 1.0
     full_well_e: float = 10000.0
     read_noise_e: float = 10.0
     adc_bits: int = 12
@@ -159,6 +162,9 @@ class RenderConfig:
         """The camera stage's ranges, and the sensor and exposure keys that only work together."""
         check_range("lens_sigma_px", self.lens_sigma_px, 0.0, 20.0)
         check_range("light_per_s", self.light_per_s, 0.0, 1e7, lo_open=True)
+        check_range("light_spread", self.light_spread, 1.0, 1000.0)
+        if self.light_spread != 1.0 and self.sensor != "photon":
+            raise ConfigError("light_spread: only the 'photon' sensor collects light; set sensor = 'photon'")
         check_range("full_well_e", self.full_well_e, 10.0, 1e7)
         check_range("read_noise_e", self.read_noise_e, 0.0, 1e4)
         check_range("adc_bits", self.adc_bits, 8, 16)
@@ -245,7 +251,7 @@ def preset_config(name: str, overrides: dict | None = None) -> RenderConfig:
 
 # Keys added after datasets were cached: written only when they differ from their defaults.
 OMITTED_AT_DEFAULT = ("test_seed", "attitude_from_speed", "subpixel_blur", "lens_sigma_px", "cfa", "demosaic", "sensor",
-                      "light_per_s", "full_well_e", "read_noise_e", "adc_bits", "auto_exposure", "exposure_min_s",
+                      "light_per_s", "light_spread", "full_well_e", "read_noise_e", "adc_bits", "auto_exposure", "exposure_min_s",
                       "exposure_max_s", "ae_target", "max_gain", "tone", "jpeg_quality")
 
 

@@ -81,6 +81,7 @@ class SequenceContext:
     trajectory: Trajectory
     scene: Scene
     world_seed: int  # what drew all of the above and the frames' noise: the seed, or test_seed for a test sequence
+    light_per_s: float  # the photon sensor's light this sequence (light_per_s x light_spread ** u)
 
 
 def world_seed(cfg: RenderConfig, seq: int) -> int:
@@ -119,11 +120,14 @@ def sequence_context(cfg: RenderConfig, seq: int) -> SequenceContext:
     if cfg.fixed_scene:
         z_lo, z_hi = -80.0, 80.0
     scene = build_scene(cls, scene_rng, z_lo - 40.0, z_hi + cfg.far_m)
-    return SequenceContext(seq, cls, speed_range, exposure, traj, scene, seed)
+    light = cfg.light_per_s
+    if cfg.light_spread != 1.0:
+        light *= cfg.light_spread ** np.random.default_rng([seed, seq, 6]).uniform(-1.0, 1.0)
+    return SequenceContext(seq, cls, speed_range, exposure, traj, scene, seed, float(light))
 
 
 def _sensor(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator, exposure_s: float = 0.0,
-            gain: float | None = None) -> np.ndarray:
+            gain: float | None = None, light_per_s: float | None = None) -> np.ndarray:
     """Linear radiance (H, W, 3) -> display-referred float (H, W, 3) in [0, 1] through the camera stage.
 
     White balance and lens, then the colour filter, the sensor (`simple`: noise in signal units;
@@ -134,7 +138,7 @@ def _sensor(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator, e
         wb = np.array(WHITE_BALANCE[cfg.illumination])
         x = np.clip(radiance.astype(np.float64) * SIGNAL_SCALE * cfg.gain * wb, 0, None)
     else:
-        x = _signal_per_s(radiance, cfg)
+        x = _signal_per_s(radiance, cfg, cfg.light_per_s if light_per_s is None else light_per_s)
     x = lens_mtf(x, cfg.lens_sigma_px)
     if cfg.cfa == "bayer_rggb":
         x = mosaic_rggb(x)
@@ -148,10 +152,10 @@ def _sensor(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator, e
     return tone_curve(x, cfg.tone)
 
 
-def _signal_per_s(radiance: np.ndarray, cfg: RenderConfig) -> np.ndarray:
+def _signal_per_s(radiance: np.ndarray, cfg: RenderConfig, light_per_s: float) -> np.ndarray:
     """Linear radiance (H, W, 3) -> the signal per second (1 = full well) the photon sensor collects, white-balanced."""
     wb = np.array(WHITE_BALANCE[cfg.illumination])
-    return np.clip(radiance.astype(np.float64) * SIGNAL_SCALE * wb * cfg.light_per_s, 0, None)
+    return np.clip(radiance.astype(np.float64) * SIGNAL_SCALE * wb * light_per_s, 0, None)
 
 
 def _exposure_and_gain(ctx: SequenceContext, cfg: RenderConfig, cam: Camera,
@@ -164,7 +168,7 @@ def _exposure_and_gain(ctx: SequenceContext, cfg: RenderConfig, cam: Camera,
     if not cfg.auto_exposure:
         return ctx.exposure_s, cfg.gain
     rad = shade(ctx.scene, centre, cam, cfg.illumination, 1, cfg.texture_lod_bias)
-    level = float(_signal_per_s(rad, cfg).mean())
+    level = float(_signal_per_s(rad, cfg, ctx.light_per_s).mean())
     return auto_exposure(level, cfg.ae_target, cfg.exposure_min_s, cfg.exposure_max_s, cfg.max_gain)
 
 
@@ -282,13 +286,14 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
         # Two successive sharp frames averaged after the camera pipeline, labels averaged (as the study).
         t2 = t_s + 1.0 / cfg.frame_rate_hz
         radiance2, _ = _render_linear(ctx, cfg, cam, dirs, t2, 0.0)
-        display = 0.5 * (_sensor(radiance, cfg, rng) + _sensor(radiance2, cfg, rng))
+        display = 0.5 * (_sensor(radiance, cfg, rng, light_per_s=ctx.light_per_s)
+                         + _sensor(radiance2, cfg, rng, light_per_s=ctx.light_per_s))
         vel_w = 0.5 * (vel_w + traj.velocity(t2))
         speed = 0.5 * (np.linalg.norm(traj.velocity(t_s)) + np.linalg.norm(traj.velocity(t2)))
     else:
         if cfg.blur_probe:
             radiance, probe = _apply_probe_psf(radiance, cfg, rng)
-        display = _sensor(radiance, cfg, rng, exposure_s, gain)
+        display = _sensor(radiance, cfg, rng, exposure_s, gain, ctx.light_per_s)
         speed = float(np.linalg.norm(vel_w))
     R, p = traj.pose(t_s)
     E = extrinsic_from_pose(R, p)
@@ -304,6 +309,8 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
         else 0.0,
         **stats,
     }
+    if cfg.light_spread != 1.0:
+        row["light_per_s"] = ctx.light_per_s
     for r in range(3):
         for c in range(4):
             row[f"e{r}{c}"] = float(E[r, c])

@@ -26,7 +26,7 @@ import torch
 
 from data_tools.poses import focal_from_fov_px
 
-from .inference import batched_forward, batches, predict_batches
+from .inference import batched_forward, batches, exposure_side, predict_batches
 
 MC_PASSES = 8
 OOD_COMPONENTS = 32
@@ -43,7 +43,7 @@ def conformal_halfwidth(sorted_scores: np.ndarray, coverage: float) -> float:
 
 @torch.no_grad()
 def mc_dropout(model, images_u8: torch.Tensor, passes: int = MC_PASSES, seed: int = 0,
-               batch_size: int = 128) -> tuple[np.ndarray, np.ndarray]:
+               batch_size: int = 128, exposure_s=None) -> tuple[np.ndarray, np.ndarray]:
     """(mean, std) in m/s (N,) over `passes` forward passes with only the dropout layers in training mode.
 
     Dropout lives in the classifier only, so the convolutional trunk is the same in every pass: it runs
@@ -54,7 +54,9 @@ def mc_dropout(model, images_u8: torch.Tensor, passes: int = MC_PASSES, seed: in
     drops = [m for m in model.modules() if isinstance(m, torch.nn.Dropout)]
     if any(not any(m is d for d in model.vgg.classifier.modules()) for m in drops):
         raise RuntimeError("mc_dropout expects dropout in the classifier only")
+    side = exposure_side(model, exposure_s)
     trunks = [model.trunk(x) for x in batches(images_u8, batch_size)]
+    sides = [None if side is None else side[i * batch_size:(i + 1) * batch_size] for i in range(len(trunks))]
     gen_state = torch.get_rng_state()
     torch.manual_seed(seed)
     try:
@@ -62,7 +64,7 @@ def mc_dropout(model, images_u8: torch.Tensor, passes: int = MC_PASSES, seed: in
             m.train()
         runs = []
         for _ in range(passes):
-            out = [model.to_mps(model.head(t).float()) for t in trunks]
+            out = [model.to_mps(model.head(t, e).float()) for t, e in zip(trunks, sides)]
             runs.append(torch.cat(out).numpy() if out else np.zeros(0))
     finally:
         for m in drops:
@@ -178,8 +180,8 @@ def training_camera(data_path: str | Path, labels) -> dict:
 def fit_calibration(model, val_split, train_split, data_path: str | Path, seed: int = 0) -> dict:
     """Everything `predict` needs to qualify an answer, fitted on the validation split."""
     y = val_split.targets.numpy().astype(np.float64)
-    pred = predict_batches(model, val_split.images, batch_size=128)
-    _, sigma = mc_dropout(model, val_split.images, seed=seed)
+    pred = predict_batches(model, val_split.images, batch_size=128, exposure_s=val_split.exposure_s)
+    _, sigma = mc_dropout(model, val_split.images, seed=seed, exposure_s=val_split.exposure_s)
     abs_res = np.abs(pred - y)
     sigma_floor = float(max(np.median(sigma), 1e-6)) * 0.1
     norm = abs_res / np.maximum(sigma, sigma_floor)
@@ -208,8 +210,8 @@ def intervals(cal: dict, pred: np.ndarray, sigma: np.ndarray | None, coverage: f
 def interval_report(cal: dict, model, split, coverage: float = 0.9, seed: int = 0) -> dict:
     """Empirical coverage and mean width of both interval methods on a labelled split (the test split)."""
     y = split.targets.numpy().astype(np.float64)
-    pred = predict_batches(model, split.images, batch_size=128)
-    _, sigma = mc_dropout(model, split.images, seed=seed)
+    pred = predict_batches(model, split.images, batch_size=128, exposure_s=split.exposure_s)
+    _, sigma = mc_dropout(model, split.images, seed=seed, exposure_s=split.exposure_s)
     out = {"coverage_target": coverage, "n": int(len(y))}
     for method in METHODS:
         lo, hi = intervals(cal, pred, sigma, coverage, method)

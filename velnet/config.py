@@ -53,6 +53,9 @@ class ModelConfig:
     # 0.90 vs 1.43 m/s (constrained), 2.16 vs 2.71 (blurred_c0) at quickstart scale; 0.0 and 0.2 alike.
     dropout: float = 0.1
     pretrained: str = ""  # path to a torchvision-format ImageNet VGG16 state_dict; never downloaded
+    # The frame's exposure time as a second input (labels' exposure_s; predict: EXIF or --exposure-s). Blur is
+    # speed x exposure x f / Z: under auto exposure one blur length stands for many speeds without it.
+    exposure_input: bool = False
 
     def validate(self) -> None:
         """Check the width multiplier and dropout."""

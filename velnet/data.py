@@ -23,11 +23,12 @@ MIN_SIDE_PX = 8
 
 @dataclass
 class Split:
-    """One split in memory: images (N, 3, H, W) uint8, targets (N,) float32, label rows."""
+    """One split in memory: images (N, 3, H, W) uint8, targets (N,) float32, label rows, exposures (N,) s or None."""
 
     images: torch.Tensor
     targets: torch.Tensor
     labels: pd.DataFrame  # noqa: F821 (pandas loads on first use: predict does not need it)
+    exposure_s: torch.Tensor | None = None  # labels' exposure_s where the dataset has it (models with exposure input)
 
     def __len__(self) -> int:
         """Number of frames."""
@@ -132,4 +133,5 @@ def load_split(root: str | os.PathLike, split: str | None, size_hw: tuple[int, i
         imgs.append((x[0] * 255.0).round().to(torch.uint8))
     images = torch.stack(imgs) if imgs else torch.zeros((0, 3, *size_hw), dtype=torch.uint8)
     targets = torch.tensor(df[target].to_numpy(dtype=np.float32))
-    return Split(images, targets, df)
+    exposure = torch.tensor(df.exposure_s.to_numpy(dtype=np.float32)) if "exposure_s" in df.columns else None
+    return Split(images, targets, df, exposure)

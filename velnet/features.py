@@ -11,7 +11,7 @@ import torch
 from data_tools.files import atomic_write_bytes
 
 from .data import Split
-from .inference import layer_features, to_unit
+from .inference import exposure_side, layer_features, to_unit
 
 
 def cached_fc7(cache: Path, model, split: Split, layer: str = "fc7") -> np.ndarray:
@@ -29,11 +29,12 @@ def cached_fc7(cache: Path, model, split: Split, layer: str = "fc7") -> np.ndarr
     return feats
 
 
-def input_saliency(model, images_u8: torch.Tensor) -> np.ndarray:
+def input_saliency(model, images_u8: torch.Tensor, exposure_s=None) -> np.ndarray:
     """|d prediction / d input| summed over colour channels, (N, H, W), each map normalised to sum 1."""
     model.eval()
+    side = exposure_side(model, exposure_s)
     x = to_unit(images_u8).requires_grad_(True)
-    model(x).sum().backward()
+    model(x, side).sum().backward()
     s = x.grad.abs().sum(dim=1).numpy()
     return s / s.sum(axis=(1, 2), keepdims=True).clip(1e-12)
 

@@ -13,6 +13,8 @@ from collections.abc import Callable, Iterator
 import numpy as np
 import torch
 
+from .errors import VelnetError
+
 CPU = torch.device("cpu")
 
 
@@ -36,15 +38,29 @@ def batches(images_u8: torch.Tensor, batch_size: int, device: torch.device = CPU
         yield x.contiguous(memory_format=torch.channels_last) if channels_last else x
 
 
-def batched_forward(fn: Callable[[torch.Tensor], torch.Tensor], images_u8: torch.Tensor, batch_size: int = 128,
-                    precision: str = "fp32", channels_last: bool = False,
-                    device: torch.device = CPU) -> torch.Tensor | None:
-    """fn over input batches under autocast, outputs float32 on the CPU concatenated (None for no images)."""
+def batched_forward(fn: Callable[..., torch.Tensor], images_u8: torch.Tensor, batch_size: int = 128,
+                    precision: str = "fp32", channels_last: bool = False, device: torch.device = CPU,
+                    side: torch.Tensor | None = None) -> torch.Tensor | None:
+    """fn over input batches under autocast, outputs float32 on the CPU concatenated (None for no images).
+
+    With `side` (N,) (a model's second input, the exposure time), fn gets each batch's slice of it too.
+    """
     out = []
-    for x in batches(images_u8, batch_size, device, channels_last):
+    for i, x in enumerate(batches(images_u8, batch_size, device, channels_last)):
         with autocast(precision, device):
-            out.append(fn(x).float().cpu())
+            y = fn(x) if side is None else fn(x, side[i * batch_size:(i + 1) * batch_size].to(device))
+            out.append(y.float().cpu())
     return torch.cat(out) if out else None
+
+
+def exposure_side(model, exposure_s) -> torch.Tensor | None:
+    """The exposure times (N,) in s a model takes beside its images; None for a model without that input."""
+    if not model.cfg.exposure_input:
+        return None
+    if exposure_s is None:
+        raise VelnetError("this model takes each frame's exposure time as a second input (model.exposure_input); "
+                          "the data has no exposure_s (predict: give --exposure-s or an image with EXIF ExposureTime)")
+    return torch.as_tensor(np.asarray(exposure_s, np.float32)).reshape(-1)
 
 
 def prepare(model: torch.nn.Module, channels_last: bool = False) -> torch.nn.Module:
@@ -56,12 +72,16 @@ def prepare(model: torch.nn.Module, channels_last: bool = False) -> torch.nn.Mod
 
 
 def predict_batches(model, images_u8: torch.Tensor, batch_size: int = 64, precision: str = "fp32",
-                    channels_last: bool = False, device: torch.device = CPU) -> np.ndarray:
-    """Predictions (N,) in the model's target units (m/s for speed) of uint8 images (N, 3, H, W)."""
+                    channels_last: bool = False, device: torch.device = CPU, exposure_s=None) -> np.ndarray:
+    """Predictions (N,) in the model's target units (m/s for speed) of uint8 images (N, 3, H, W).
+
+    exposure_s (N,) in s: each frame's exposure time, read only by a model with the exposure input.
+    """
+    side = exposure_side(model, exposure_s)
     prepare(model, channels_last)
     with torch.inference_mode():
-        y = batched_forward(lambda x: model.to_mps(model(x).float()), images_u8, batch_size, precision,
-                            channels_last, device)
+        y = batched_forward(lambda x, *e: model.to_mps(model(x, *e).float()), images_u8, batch_size, precision,
+                            channels_last, device, side)
     return y.numpy() if y is not None else np.zeros(0)
 
 

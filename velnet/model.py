@@ -4,6 +4,11 @@ width = 1.0 is `torchvision.models.vgg16` (or `vgg16_bn`) with classifier[6] = L
 width < 1 scales every conv channel count and the FC size, built with torchvision's own
 `make_layers` and `VGG`, so the topology is the same. Inputs are RGB in [0, 1], (N, 3, H, W);
 ImageNet normalisation happens inside the model. The output is the (normalised) target.
+
+With `exposure_input`, the frame's exposure time (N,) in seconds is a second input: its standardised
+log joins fc6's output as one more input of fc7, so two layers (fc7, the output) can combine it with
+what the image shows (speed = blur / (exposure x f / Z) is a product, which one linear layer cannot
+make). Every other layer is unchanged.
 """
 
 from __future__ import annotations
@@ -53,6 +58,14 @@ class VelocityVGG(nn.Module):
         # torchvision's in-place ReLUs would overwrite fc6/fc7 outputs; keep them so probes can read them.
         for i in (1, 4):
             self.vgg.classifier[i].inplace = False
+        if cfg.exposure_input:
+            fc7 = self.vgg.classifier[3]
+            self.vgg.classifier[3] = nn.Linear(fc7.in_features + 1, fc7.out_features)
+            nn.init.normal_(self.vgg.classifier[3].weight, 0, 0.01)  # torchvision's VGG initialisation
+            nn.init.zeros_(self.vgg.classifier[3].bias)
+            # log-exposure standardisation, set from the training split like the target's (train.init_or_resume)
+            self.register_buffer("exposure_log_mean", torch.zeros(()))
+            self.register_buffer("exposure_log_std", torch.ones(()))
         self.register_buffer("pixel_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("pixel_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("target_mean", torch.zeros(()))
@@ -81,19 +94,39 @@ class VelocityVGG(nn.Module):
         x = self.vgg.avgpool(self.vgg.features(self.normalize(x)))
         return torch.flatten(x, 1)
 
-    def head(self, features: torch.Tensor) -> torch.Tensor:
-        """The classifier (fc6, fc7, the one-output layer) on trunk features -> (N,) normalised prediction."""
-        return self.vgg.classifier(features).squeeze(1)
+    def exposure_code(self, exposure_s: torch.Tensor | None, like: torch.Tensor) -> torch.Tensor:
+        """Exposure times (N,) in s -> the standardised log exposure (N, 1) in `like`'s dtype and device."""
+        if exposure_s is None:
+            raise VelnetError("this model takes the frame's exposure time as a second input (model.exposure_input); "
+                              "give exposure_s")
+        e = torch.as_tensor(exposure_s, dtype=torch.float32, device=like.device).reshape(-1, 1)
+        if e.shape[0] != like.shape[0]:
+            raise VelnetError(f"exposure_s: {e.shape[0]} values for {like.shape[0]} images")
+        if not bool(torch.isfinite(e).all()) or not bool((e > 0).all()):
+            raise VelnetError("exposure_s: every exposure time must be a positive number of seconds")
+        return ((e.log() - self.exposure_log_mean) / self.exposure_log_std).to(like.dtype)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(N, 3, H, W) in [0, 1] -> (N,) normalised prediction."""
-        return self.head(self.trunk(x))
-
-    def fc7(self, x: torch.Tensor, pre_relu: bool = False) -> torch.Tensor:
-        """fc7 features (N, fc7_dim): post-ReLU by default (what the probes use), or pre-ReLU."""
-        h = self.trunk(x)
+    def _fc7_input(self, features: torch.Tensor, exposure_s: torch.Tensor | None) -> torch.Tensor:
+        """fc6 (with its ReLU and dropout) on trunk features, joined by the exposure code where the model takes it."""
         c = self.vgg.classifier
-        h = c[3](c[2](c[1](c[0](h))))
+        h = c[2](c[1](c[0](features)))
+        return torch.cat([h, self.exposure_code(exposure_s, h)], dim=1) if self.cfg.exposure_input else h
+
+    def head(self, features: torch.Tensor, exposure_s: torch.Tensor | None = None) -> torch.Tensor:
+        """The classifier (fc6, fc7, the output layer) on trunk features (and exposure_s (N,) in s) -> (N,)."""
+        if not self.cfg.exposure_input:
+            return self.vgg.classifier(features).squeeze(1)
+        c = self.vgg.classifier
+        return c[6](c[5](c[4](c[3](self._fc7_input(features, exposure_s))))).squeeze(1)
+
+    def forward(self, x: torch.Tensor, exposure_s: torch.Tensor | None = None) -> torch.Tensor:
+        """(N, 3, H, W) in [0, 1] (and exposure_s (N,) in s where the model takes it) -> (N,) normalised prediction."""
+        return self.head(self.trunk(x), exposure_s)
+
+    def fc7(self, x: torch.Tensor, pre_relu: bool = False, exposure_s: torch.Tensor | None = None) -> torch.Tensor:
+        """fc7 features (N, fc7_dim): post-ReLU by default (what the probes use), or pre-ReLU."""
+        c = self.vgg.classifier
+        h = c[3](self._fc7_input(self.trunk(x), exposure_s))
         return h if pre_relu else c[4](h)
 
     def to_mps(self, y: torch.Tensor) -> torch.Tensor:
@@ -130,11 +163,17 @@ def load_imagenet_weights(model: VelocityVGG, path: str | os.PathLike) -> list[s
         kind = "vgg16_bn" if model.cfg.batch_norm else "vgg16"
         raise VelnetError(f"pretrained weights {path}: not a torchvision {kind} state_dict "
                           f"(missing {len(missing)} keys, e.g. '{missing[0]}')")
+    # With the exposure input fc7 has one more input column: ImageNet's fc7 fills the others.
+    widened = {"classifier.3.weight"} if model.cfg.exposure_input else set()
     for k in wanted:
-        if state[k].shape != target[k].shape:
+        shape = target[k][:, :-1].shape if k in widened else target[k].shape
+        if state[k].shape != shape:
             raise VelnetError(f"pretrained weights {path}: '{k}' has shape {tuple(state[k].shape)}, "
-                              f"expected {tuple(target[k].shape)}")
-    model.vgg.load_state_dict({k: state[k] for k in wanted}, strict=False)
+                              f"expected {tuple(shape)}")
+    load = {k: state[k] for k in wanted - widened}
+    for k in widened:
+        load[k] = torch.cat([state[k], target[k][:, -1:]], dim=1)
+    model.vgg.load_state_dict(load, strict=False)
     return sorted(wanted)
 
 

@@ -37,6 +37,7 @@ class Prediction:
     warnings: list[str] = field(default_factory=list)
     error: str | None = None
     preprocess: str | None = None
+    exposure_s: float | None = None  # the exposure the model was given (models with the exposure input)
 
     def as_json(self) -> dict:
         """The --json record (finite numbers or null only)."""
@@ -45,13 +46,16 @@ class Prediction:
 
         return {"path": self.path, "speed_mps": num(self.speed_mps), "lo_mps": num(self.lo_mps),
                 "hi_mps": num(self.hi_mps), "coverage": self.coverage, "ood_score": num(self.ood_score),
-                "warnings": list(self.warnings), "error": self.error, "preprocess": self.preprocess}
+                "warnings": list(self.warnings), "error": self.error, "preprocess": self.preprocess,
+                "exposure_s": num(self.exposure_s)}
 
     def as_text(self) -> str:
         """One line: path, speed, interval, warnings."""
         line = f"{self.path}  speed {self.speed_mps:.1f} m/s"
         if self.lo_mps is not None:
             line += f"  [{self.lo_mps:.1f}, {self.hi_mps:.1f}] {self.coverage * 100:.0f}%"
+        if self.exposure_s is not None:
+            line += f"  at exposure {self.exposure_s * 1000:.2f} ms"
         if self.warnings:
             line += "  (" + "; ".join(self.warnings) + ")"
         return line
@@ -201,16 +205,20 @@ class Qualified:
     ood_score: np.ndarray | None = None
 
 
-def qualify(model, cal: dict | None, x_u8: torch.Tensor, coverage: float, method: str) -> Qualified:
-    """The model's speeds for inputs (N, 3, H, W) uint8, with conformal intervals and OOD scores where calibrated."""
+def qualify(model, cal: dict | None, x_u8: torch.Tensor, coverage: float, method: str,
+            exposure_s=None) -> Qualified:
+    """The model's speeds for inputs (N, 3, H, W) uint8, with conformal intervals and OOD scores where calibrated.
+
+    exposure_s (N,) in s: read only by a model with the exposure input.
+    """
     from .calibration import intervals, mc_dropout, ood_features, ood_scores
     from .inference import predict_batches
 
     with torch.no_grad():
-        speed = np.asarray(predict_batches(model, x_u8), np.float64)
+        speed = np.asarray(predict_batches(model, x_u8, exposure_s=exposure_s), np.float64)
     if cal is None:
         return Qualified(speed)
-    sigma = mc_dropout(model, x_u8)[1] if method == "mc_dropout" else None
+    sigma = mc_dropout(model, x_u8, exposure_s=exposure_s)[1] if method == "mc_dropout" else None
     lo, hi = intervals(cal, speed, sigma, coverage, method)
     return Qualified(speed, lo, hi, ood_scores(cal["ood"], ood_features(model, x_u8)))
 
@@ -241,12 +249,19 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
             out.append(Prediction(str(p), error=str(exc)))
             continue
         x, crop_w, how = model_input(arr, W, H)
-        q = qualify(model, cal, x[None], coverage, method)
+        exif = read_exif_camera(p, arr.shape[1])
+        exposure = camera.exposure_s or exif["exposure_s"]
+        if cfg.model.exposure_input and exposure is None:
+            out.append(Prediction(str(p), error=f"{p}: the model takes the exposure time as an input and the image "
+                                                 "has no EXIF ExposureTime; give --exposure-s"))
+            continue
+        q = qualify(model, cal, x[None], coverage, method, [exposure] if cfg.model.exposure_input else None)
         speed = float(q.speed_mps[0])
         if not math.isfinite(speed):
             out.append(Prediction(str(p), error=f"{p}: the model's output is not finite ({speed})"))
             continue
-        pr = Prediction(str(p), speed_mps=speed, preprocess=how)
+        pr = Prediction(str(p), speed_mps=speed, preprocess=how,
+                        exposure_s=exposure if cfg.model.exposure_input else None)
         if cal is None:
             pr.warnings.append(f"{no_cal}: no interval, no OOD score")
         else:
@@ -256,17 +271,16 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
             if not math.isfinite(pr.hi_mps):
                 pr.lo_mps = pr.hi_mps = None
                 pr.warnings.append(f"too few validation frames ({cal['n_val']}) for a {coverage:.0%} interval")
-            exif = read_exif_camera(p, arr.shape[1])
             focal = camera.focal_px or (focal_from_fov_px(arr.shape[1], camera.fov_deg) if camera.fov_deg
                                         else exif["focal_px"])
-            pr.warnings += camera_warnings(cal["camera"], focal, camera.exposure_s or exif["exposure_s"], crop_w, W)
+            pr.warnings += camera_warnings(cal["camera"], focal, exposure, crop_w, W)
         if targets:
-            write_explanation(model, x[None], targets[len(out)])
+            write_explanation(model, x[None], targets[len(out)], pr.exposure_s)
         out.append(pr)
     return out
 
 
-def write_explanation(model, x_u8: torch.Tensor, path: Path) -> None:
+def write_explanation(model, x_u8: torch.Tensor, path: Path, exposure_s: float | None = None) -> None:
     """Input-gradient saliency of one input (1, 3, H, W) overlaid on it, written as a PNG atomically."""
     import io
 
@@ -276,7 +290,7 @@ def write_explanation(model, x_u8: torch.Tensor, path: Path) -> None:
 
     from .features import input_saliency
 
-    sal = input_saliency(model, x_u8)[0]
+    sal = input_saliency(model, x_u8, None if exposure_s is None else [exposure_s])[0]
     sal = sal / max(float(sal.max()), 1e-12)
     img = x_u8[0].permute(1, 2, 0).numpy().astype(np.float64)
     heat = np.stack([sal, sal ** 2, np.zeros_like(sal)], axis=-1) * 255.0

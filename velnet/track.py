@@ -116,6 +116,8 @@ def speed_track(inputs: list[str], checkpoint: str, sel: Selection | None = None
     if not 1 <= batch_size <= 4096:
         raise VelnetError(f"batch size must be in [1, 4096], got {batch_size}")
     model, cfg, cal, no_cal = load_predictor(checkpoint)
+    if cfg.model.exposure_input and exposure_s is None:
+        raise VelnetError("the model takes the exposure time as an input: give the footage's --exposure-s")
     W, H = cfg.data.image_width, cfg.data.image_height
     frames, kind = open_footage(inputs, sel, dt_s)
     rows: list[dict] = []
@@ -125,7 +127,8 @@ def speed_track(inputs: list[str], checkpoint: str, sel: Selection | None = None
     def flush():
         if not pending:
             return
-        q = qualify(model, cal, torch.stack([x for _, x in pending]), coverage, method)
+        side = [exposure_s] * len(pending) if cfg.model.exposure_input else None
+        q = qualify(model, cal, torch.stack([x for _, x in pending]), coverage, method, side)
         for k, (row, _) in enumerate(pending):
             row["speed_mps"] = float(q.speed_mps[k])
             if q.lo_mps is not None and math.isfinite(q.hi_mps[k]):

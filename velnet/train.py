@@ -26,7 +26,7 @@ from .checkpoint import RESUME_ONLY, load_checkpoint, model_from_checkpoint, req
 from .config import Config, config_to_dict
 from .data import Split, load_split, read_labels
 from .errors import VelnetError
-from .inference import autocast, predict_batches, to_unit
+from .inference import autocast, exposure_side, predict_batches, to_unit
 from .model import build_model, euclidean_loss
 from .scoring import mean_baseline, regression_metrics
 
@@ -108,12 +108,16 @@ def make_scheduler(opt, tcfg, steps_per_epoch: int):
     return torch.optim.lr_scheduler.LambdaLR(opt, factor)
 
 
-def train_step(model, opt, x: torch.Tensor, y: torch.Tensor, tcfg, device: torch.device) -> torch.Tensor:
-    """One optimiser step on a batch x (n, 3, H, W) in [0, 1] with normalised targets y (n,); returns the loss."""
+def train_step(model, opt, x: torch.Tensor, y: torch.Tensor, tcfg, device: torch.device,
+               exposure_s: torch.Tensor | None = None) -> torch.Tensor:
+    """One optimiser step on a batch x (n, 3, H, W) in [0, 1] with normalised targets y (n,); returns the loss.
+
+    exposure_s (n,) in s goes to a model with the exposure input (None otherwise).
+    """
     if tcfg.channels_last:
         x = x.contiguous(memory_format=torch.channels_last)
     with autocast(tcfg.precision, device):
-        pred = model(x)
+        pred = model(x) if exposure_s is None else model(x, exposure_s)
     loss = euclidean_loss(pred.float(), y)
     opt.zero_grad(set_to_none=True)
     loss.backward()
@@ -139,6 +143,7 @@ def train_one_epoch(model, opt, sched, split: Split, cfg: Config, epoch: int, ra
     torch.manual_seed(tcfg.seed * 104_729 + epoch * 131 + rank)  # dropout masks
     raw = model.module if hasattr(model, "module") else model
     mean, std = raw.target_mean.item(), raw.target_std.item()
+    side = exposure_side(raw, split.exposure_s)
     total, count = 0.0, 0
     bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{tcfg.epochs}", disable=not progress or rank != 0,
                leave=False, dynamic_ncols=True)
@@ -146,7 +151,7 @@ def train_one_epoch(model, opt, sched, split: Split, cfg: Config, epoch: int, ra
         b = idx[s * per_rank_batch:(s + 1) * per_rank_batch]
         x = augment(split.images[b], gen, dcfg).to(device)
         y = ((split.targets[b] - mean) / std).to(device)
-        loss = train_step(model, opt, x, y, tcfg, device)
+        loss = train_step(model, opt, x, y, tcfg, device, None if side is None else side[b].to(device))
         sched.step()
         total += loss.item() * len(b)
         count += len(b)
@@ -158,7 +163,8 @@ def evaluate(model, split: Split, cfg: Config, device: torch.device) -> tuple[di
     """Metrics dict and predictions (m/s) of `model` on a loaded split."""
     raw = model.module if hasattr(model, "module") else model
     pred = predict_batches(raw, split.images, batch_size=max(cfg.train.batch_size, 32),
-                           precision=cfg.train.precision, channels_last=cfg.train.channels_last, device=device)
+                           precision=cfg.train.precision, channels_last=cfg.train.channels_last, device=device,
+                           exposure_s=split.exposure_s)
     return regression_metrics(split.targets.numpy(), pred), pred
 
 
@@ -191,6 +197,11 @@ def check_dataset(cfg: Config) -> None:
         raise VelnetError(f"data.target: {dcfg.path}/labels.csv has no column '{dcfg.target}'")
     if not pd.api.types.is_numeric_dtype(labels[dcfg.target]) or not np.isfinite(labels[dcfg.target]).all():
         raise VelnetError(f"data.target: column '{dcfg.target}' of {dcfg.path}/labels.csv is not all finite numbers")
+    if cfg.model.exposure_input:
+        e = labels["exposure_s"] if "exposure_s" in labels.columns else None
+        if e is None or not pd.api.types.is_numeric_dtype(e) or not (np.isfinite(e) & (e > 0)).all():
+            raise VelnetError(f"model.exposure_input: {dcfg.path}/labels.csv needs an exposure_s column of positive "
+                              "seconds on every row (a dataset rendered with exposure_s > 0 or auto_exposure)")
     for s in ("train", "val", "test"):
         if not (labels.split == s).any():
             raise VelnetError(f"{dcfg.path}: no '{s}' sequences; render more sequences (at least 3)")
@@ -219,6 +230,11 @@ def init_or_resume(cfg: Config, out: Path, train_split: Split, world: int, devic
     if tcfg.normalize_targets:
         model.target_mean.fill_(float(train_split.targets.mean()))
         model.target_std.fill_(float(train_split.targets.std().clamp_min(1e-3)))
+    if cfg.model.exposure_input:
+        # A fixed exposure (std 0) gives a code of 0 for every frame: the input then carries nothing, as it should.
+        log_e = exposure_side(model, train_split.exposure_s).double().log()
+        model.exposure_log_mean.fill_(float(log_e.mean()))
+        model.exposure_log_std.fill_(float(log_e.std().clamp_min(1e-3)) if len(log_e) > 1 else 1.0)
     model.to(device)
     if tcfg.channels_last:
         model = model.to(memory_format=torch.channels_last)

@@ -23,6 +23,7 @@ MODULES = {
     "exp6_size": "exp6_training_size",
     "exp7": "exp7_blur_swap",
     "exp9": "exp9_camera",
+    "exp9_exposure": "exp9_exposure_input",
 }
 EXPERIMENT_NAMES = tuple(MODULES)
 

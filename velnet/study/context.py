@@ -114,8 +114,8 @@ class Context:
 
     def train_config(self, tag: str, seed_index: int = 0) -> Config:
         """The training Config of a model tag's seed `seed_index` at this study's scale, its run folder keyed by it."""
-        domain, target = self.models[tag]
-        cfg = registry.train_config(self.cfg, target, str(self.dataset(domain)), seed_index)
+        domain, target, *model_overrides = self.models[tag]
+        cfg = registry.train_config(self.cfg, target, str(self.dataset(domain)), seed_index, *model_overrides)
         return self.store.place(tag if seed_index == 0 else f"{tag}_s{seed_index}", cfg)
 
     def summary_path(self, tag: str, seed_index: int = 0) -> Path:
@@ -153,7 +153,7 @@ class Context:
         """(split, predictions in the model's target units) of a model on a domain."""
         s = self.split(domain, part)
         return s, predict_batches(self.model(tag, seed_index), s.images, batch_size=128, precision="bf16",
-                                  channels_last=True)
+                                  channels_last=True, exposure_s=s.exposure_s)
 
     def predict_seeds(self, tag: str, domain: str, part: str | None = "test") -> tuple[Split, np.ndarray]:
         """(split, predictions (n_seeds, N)) of every training seed of a model tag on a domain."""
@@ -189,7 +189,7 @@ class Context:
     def calibration_rows(self) -> list[dict]:
         """Test coverage and mean width of the 90 % intervals of every finished velocity model of this study."""
         rows = []
-        for tag, (domain, target) in self.models.items():
+        for tag, (domain, target, *_) in self.models.items():
             # Only models whose dataset exists: asking for a run's path must not render a domain.
             if target != "speed_mps" or not (self.dataset_path(domain) / "labels.csv").is_file():
                 continue

@@ -29,7 +29,7 @@ DOMAINS = {
     "places": ("places", {}),
     "blur_probe": ("blur_probe", {}),
 }
-# model tag -> (training domain, target)
+# model tag -> (training domain, target) or (training domain, target, {ModelConfig key: value})
 MODELS = {
     "velocity_blurred": ("blurred", "speed_mps"),
     "velocity_blurred_c0": ("blurred_c0", "speed_mps"),
@@ -107,10 +107,15 @@ def render_config(spec: tuple[str, dict], s: StudyConfig) -> RenderConfig:
     return rc
 
 
-def train_config(cfg: ExperimentConfig, target: str, dataset: str, seed_index: int = 0) -> Config:
-    """The training Config of one model, seed `seed_index` of its seeds (run folder not yet placed: Store.place)."""
+def train_config(cfg: ExperimentConfig, target: str, dataset: str, seed_index: int = 0,
+                 model_overrides: dict | None = None) -> Config:
+    """The training Config of one model, seed `seed_index` of its seeds (run folder not yet placed: Store.place).
+
+    model_overrides: ModelConfig keys a model tag changes from the study's model (e.g. exposure_input).
+    """
     data = replace(cfg.data, path=dataset, image_width=cfg.study.width, image_height=cfg.study.height, target=target)
-    return Config(data=data, model=cfg.model, train=replace(cfg.train, seed=cfg.train.seed + seed_index))
+    return Config(data=data, model=replace(cfg.model, **(model_overrides or {})),
+                  train=replace(cfg.train, seed=cfg.train.seed + seed_index))
 
 
 def seeds_of(tag: str, experiments: tuple[str, ...], s: StudyConfig) -> int:
