@@ -1,6 +1,6 @@
 """Blur-visibility benchmark: how much the motion blur of a `blurred` render changes its pixels.
 
-    python -m benchmarks.blur_visibility [--sequences N] [--frames F] [--seed S]
+    python -m benchmarks.blur_visibility [--sequences N] [--frames F] [--seed S] [--camera]
 
 Renders paired `sharp` / `blurred` frames (same seed, so the same scene, pose and sensor
 noise; context_coupling 0 so speeds cover 0.5-30 m/s in every class) at the quickstart's
@@ -16,6 +16,11 @@ The instrument's scale: the same ratio for the sharp frames against themselves t
 lens PSF (`--optics-sigma`, px; no motion at all). A real camera's lens, focus and demosaicing blur
 by about that much, and a renderer does not, so a ratio of a real frame to a rendered one (the
 study's 1.127) measures optics as well as motion.
+
+`--camera` measures every setting twice: clean, and through the KITTI-like camera at the same fixed
+exposure (lens, Bayer filter, photon noise, sRGB; `data_tools.presets.camera_at_exposure`), the sharp
+twin then being the same camera with no motion during the exposure (the same noise). It adds the
+camera alone: the clean sharp frame's metric over the camera's still frame's.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ import sys
 import numpy as np
 
 from data_tools.metrics import gradient_blur_metric, to_gray_255
-from data_tools.presets import preset_config
+from data_tools.presets import camera_at_exposure, preset_config
 from data_tools.psf import convolve_image, gaussian_psf
 from data_tools.render import render_frame, sequence_context
 
@@ -36,12 +41,20 @@ CHANGED_TARGET = 0.25
 CHANGED_GREY = 3.0
 
 
-def paired_frames(size: tuple[int, int], exposure_s: float, n_sequences: int, frames: int, seed: int):
-    """Yield (speed_mps, sharp uint8 (H, W, 3), blurred uint8 (H, W, 3)) pairs of the same scene and pose."""
+def paired_frames(size: tuple[int, int], exposure_s: float, n_sequences: int, frames: int, seed: int,
+                  camera: bool = False):
+    """Yield (speed_mps, sharp uint8 (H, W, 3), blurred uint8 (H, W, 3)) pairs of the same scene and pose.
+
+    With `camera` both go through the KITTI-like camera at exposure_s, the sharp one a still exposure.
+    """
     common = {"width": size[0], "height": size[1], "seed": seed, "n_sequences": n_sequences,
               "frames_per_sequence": frames, "context_coupling": 0.0}
-    cfg_b = preset_config("blurred", {**common, "exposure_s": exposure_s})
-    cfg_s = preset_config("sharp", common)
+    if camera:
+        cam = {**common, **camera_at_exposure(exposure_s)}
+        cfg_b, cfg_s = preset_config("blurred", cam), preset_config("blurred", {**cam, "blur_speed_scale": 0.0})
+    else:
+        cfg_b = preset_config("blurred", {**common, "exposure_s": exposure_s})
+        cfg_s = preset_config("sharp", common)
     for s in range(n_sequences):
         ctx_b, ctx_s = sequence_context(cfg_b, s), sequence_context(cfg_s, s)
         for f in range(frames):
@@ -56,11 +69,11 @@ def lens_blurred(img: np.ndarray, sigma_px: float) -> np.ndarray:
 
 
 def measure(size: tuple[int, int], exposure_s: float, n_sequences: int, frames: int, seed: int,
-            optics_sigma_px: tuple[float, ...] = ()) -> dict:
+            optics_sigma_px: tuple[float, ...] = (), camera: bool = False) -> dict:
     """Per-pair gradient metrics, mean absolute difference, changed-pixel fraction, lens-blurred references."""
     out = {"speed": [], "g_sharp": [], "g_blur": [], "mad": [], "changed": []}
     out.update({("g_lens", s): [] for s in optics_sigma_px})
-    for speed, a, b in paired_frames(size, exposure_s, n_sequences, frames, seed):
+    for speed, a, b in paired_frames(size, exposure_s, n_sequences, frames, seed, camera):
         for s in optics_sigma_px:
             out[("g_lens", s)].append(gradient_blur_metric(lens_blurred(a, s)))
         diff = np.abs(to_gray_255(a) - to_gray_255(b))
@@ -81,6 +94,15 @@ def summarise(m: dict, lo: float, hi: float) -> dict:
             "mad": float(m["mad"][sel].mean()), "changed": float(m["changed"][sel].mean())}
 
 
+def _print_table(m: dict) -> None:
+    """Rows of the gradient ratio, mean difference and changed pixels, overall and per speed bin."""
+    print(f"  {'speed m/s':>10} {'n':>4} {'grad sharp/blurred':>19} {'mean |diff| grey':>17} {'pixels > 3 grey':>16}")
+    for lo, hi in ((0.0, 99.0),) + SPEED_BINS_MPS:
+        r = summarise(m, lo, hi)
+        name = "all" if hi == 99.0 else f"{lo:.0f}-{hi:.0f}"
+        print(f"  {name:>10} {r['n']:4d} {r['ratio']:19.3f} {r['mad']:17.2f} {r['changed']:16.1%}")
+
+
 def main(argv=None) -> int:
     """Print the blur-visibility table at the quickstart's scale and at 128x128, with the targets."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -89,6 +111,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--optics-sigma", default="0.5,1.0",
                     help="comma list of Gaussian lens PSF sigmas (px) for the metric's reference rows ('' for none)")
+    ap.add_argument("--camera", action="store_true", help="measure each setting through the KITTI-like camera too")
     ap.add_argument("--settings", default="64:0.036,128:0.012",
                     help="comma list of SIZE:exposure_s, SIZE being N (square) or WxH (default: the quickstart's "
                          "scale, and 128 px at 12 ms; KITTI's frame is 1242x375:0.012)")
@@ -107,12 +130,14 @@ def main(argv=None) -> int:
         size = tuple(int(v) for v in dims.split("x")) if "x" in dims else (int(dims), int(dims))
         m = measure(size, exposure, a.sequences, a.frames, a.seed, sigmas)
         print(f"\n{size[0]}x{size[1]}, exposure {exposure * 1000:.0f} ms")
-        print(f"  {'speed m/s':>10} {'n':>4} {'grad sharp/blurred':>19} {'mean |diff| grey':>17} "
-              f"{'pixels > 3 grey':>16}")
-        for lo, hi in ((0.0, 99.0),) + SPEED_BINS_MPS:
-            r = summarise(m, lo, hi)
-            name = "all" if hi == 99.0 else f"{lo:.0f}-{hi:.0f}"
-            print(f"  {name:>10} {r['n']:4d} {r['ratio']:19.3f} {r['mad']:17.2f} {r['changed']:16.1%}")
+        _print_table(m)
+        if a.camera:
+            mc = measure(size, exposure, a.sequences, a.frames, a.seed, camera=True)
+            print("  through the KITTI-like camera at the same exposure (sharp twin: a still exposure, same noise)")
+            _print_table(mc)
+            print(f"  the camera alone, no motion: clean sharp / camera still = "
+                  f"{m['g_sharp'].mean() / mc['g_sharp'].mean():.3f}; clean sharp / camera blurred = "
+                  f"{m['g_sharp'].mean() / mc['g_blur'].mean():.3f}")
         for sg in sigmas:
             print(f"  optics reference, no motion: sharp / (sharp through a Gaussian lens PSF, sigma {sg:.1f} px) "
                   f"= {m['g_sharp'].mean() / m[('g_lens', sg)].mean():.3f}")

@@ -1,6 +1,6 @@
 """Render benchmark: frames/s of `sharp` and `blurred` per size, one worker, today's ray caster against the reference.
 
-    python -m benchmarks.render [--frames N] [--sizes 64,128] [--repeats R] [--workers K]
+    python -m benchmarks.render [--frames N] [--sizes 64,128] [--repeats R] [--workers K] [--camera]
 
 Each trial renders the same frames with the numba loops of data_tools.kernels (what `velnet render`
 uses: the slab test, the rotation of the rays and the shading) and with their numpy references
@@ -9,6 +9,10 @@ and repeated because timings on a shared machine swing; the ratio is the speed-u
 same pixels (tests/test_render.py). One worker by default, so the figure is not a worker count; the
 texture bank and the kernels' compilation are paid before timing. The reference path keeps today's
 other savings (ray directions computed once per camera), so the ratio is the kernels' share alone.
+
+`--camera` instead times the camera stage: `sharp` and `blurred` with numba, clean and through the
+KITTI-like camera at the preset's exposure (`data_tools.presets.camera_at_exposure`: lens, Bayer filter
+and demosaicing, photon noise, auto exposure's metering, sRGB), interleaved the same way.
 """
 
 from __future__ import annotations
@@ -22,17 +26,18 @@ import time
 from pathlib import Path
 
 from data_tools import raycast
-from data_tools.presets import preset_config
+from data_tools.presets import camera_at_exposure, preset_config
 from data_tools.render import render_dataset
 from data_tools.textures import texture_bank
 
 KERNELS = {"numba": False, "numpy reference": True}  # raycast.REFERENCE
 
 
-def time_render(preset: str, size: int, frames: int, workers: int, seed: int, frames_per_sequence: int = 3) -> float:
-    """CPU-seconds per frame of rendering `frames` frames of a preset at size x size (this process and workers)."""
+def time_render(preset: str, size: int, frames: int, workers: int, seed: int, frames_per_sequence: int = 3,
+                overrides: dict | None = None) -> tuple[float, float]:
+    """(frames/s, CPU-seconds per frame) of rendering `frames` frames of a preset at size x size (with workers)."""
     cfg = preset_config(preset, {"width": size, "height": size, "n_sequences": max(2, frames // frames_per_sequence),
-                                 "frames_per_sequence": frames_per_sequence, "seed": seed})
+                                 "frames_per_sequence": frames_per_sequence, "seed": seed, **(overrides or {})})
     tmp = Path(tempfile.mkdtemp())
     try:
         t0, c0 = time.perf_counter(), _cpu()
@@ -56,10 +61,13 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--sizes", default="64,128")
     ap.add_argument("--frames-per-sequence", type=int, default=3, help="3: the powered study's short sequences")
+    ap.add_argument("--camera", action="store_true", help="time the camera stage (clean against camera) instead")
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",")]
     texture_bank()
     time_render("blurred", 32, 2, 1, seed=99)  # compile (or load) the kernels before timing
+    if a.camera:
+        return camera_cost(sizes, a)
     res: dict = {}
     for r in range(a.repeats):
         for size in sizes:
@@ -78,6 +86,32 @@ def main(argv=None) -> int:
             cpu = min(c for _, c in res[(preset, size, "numba")])
             print(f"{size:4d}x{size:<4d} {preset:8s} numba {fast[0]:7.1f} frames/s ({cpu:.3f} CPU-s/frame)   "
                   f"reference {ref[0]:7.1f} frames/s   speed-up x{fast[0] / ref[0]:5.2f}")
+    return 0
+
+
+def camera_cost(sizes: list[int], a) -> int:
+    """Print frames/s of sharp and blurred renders, clean and through the KITTI-like camera, and their ratio."""
+    # The sharp preset exposes for 0 s; through the camera it is the blurred preset's still exposure.
+    variants = {("sharp", "clean"): ("sharp", {}),
+                ("sharp", "camera"): ("blurred", {"blur_speed_scale": 0.0,
+                                                  **camera_at_exposure(preset_config("blurred").exposure_s)}),
+                ("blurred", "clean"): ("blurred", {}),
+                ("blurred", "camera"): ("blurred", camera_at_exposure(preset_config("blurred").exposure_s))}
+    res: dict = {}
+    for r in range(a.repeats):
+        for size in sizes:
+            for key, (preset, over) in variants.items():
+                res.setdefault((size, *key), []).append(
+                    time_render(preset, size, a.frames, a.workers, seed=r, frames_per_sequence=a.frames_per_sequence,
+                                overrides=over))
+    print(f"camera-stage benchmark: {a.frames} frames per trial ({a.frames_per_sequence} per sequence), "
+          f"{a.workers} worker(s), best of {a.repeats}, numba kernels")
+    for size in sizes:
+        for kind in ("sharp", "blurred"):
+            clean, cam = max(res[(size, kind, "clean")]), max(res[(size, kind, "camera")])
+            print(f"{size:4d}x{size:<4d} {kind:8s} clean {clean[0]:7.1f} frames/s ({clean[1]:.3f} CPU-s/frame)   "
+                  f"camera {cam[0]:7.1f} frames/s ({cam[1]:.3f} CPU-s/frame)   camera / clean time x"
+                  f"{clean[0] / cam[0]:5.2f}")
     return 0
 
 

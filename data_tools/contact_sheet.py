@@ -7,7 +7,7 @@ import sys
 import numpy as np
 from PIL import Image, ImageDraw
 
-from .presets import PRESETS, preset_config
+from .presets import PRESETS, camera_at_exposure, preset_config
 from .render import render_frame, sequence_context
 
 
@@ -37,8 +37,24 @@ def blur_pairs_row(size: int = 96, seed: int = 1, speeds_mps=(3.0, 12.0, 25.0)) 
     return np.concatenate(tiles, axis=1)
 
 
+def camera_row(size: int = 96, seed: int = 1, speeds_mps=(3.0, 12.0, 25.0)) -> np.ndarray:
+    """Clean blurred (36 ms) / the same through the KITTI-like camera at 36 ms / 4x absolute difference."""
+    tiles = []
+    for k, v in enumerate(speeds_mps):
+        common = {"width": size, "height": size, "seed": seed + k, "n_sequences": 1, "frames_per_sequence": 2,
+                  "context_coupling": 0.0, "global_speed_mps": (v, v), "speed_variation": 0.0,
+                  "scene_classes": ("residential",), "exposure_s": 0.036}
+        clean = preset_config("blurred", common)
+        cam = preset_config("blurred", {**common, **camera_at_exposure(0.036)})
+        a, _ = render_frame(clean, sequence_context(clean, 0), 1)
+        b, _ = render_frame(cam, sequence_context(cam, 0), 1)
+        diff = np.clip(4 * np.abs(a.astype(int) - b.astype(int)), 0, 255).astype(np.uint8)
+        tiles += [_label(a, f"clean {v:.0f}m/s", size), _label(b, "camera 36ms", size), _label(diff, "4x |diff|", size)]
+    return np.concatenate(tiles, axis=1)
+
+
 def contact_sheet(size: int = 96, per_row: int = 9, seed: int = 1) -> Image.Image:
-    """One row per preset, `per_row` frames from different sequences, then a row of sharp/blurred/difference pairs."""
+    """One row per preset, `per_row` frames from different sequences, then sharp/blurred and clean/camera pairs."""
     rows = []
     for preset in PRESETS:
         over = {"width": size, "height": size, "seed": seed, "n_sequences": per_row, "frames_per_sequence": 3}
@@ -51,7 +67,7 @@ def contact_sheet(size: int = 96, per_row: int = 9, seed: int = 1) -> Image.Imag
             tiles.append(_label(img, f"{preset} {row['scene_class']} {row['speed_mps']:.1f}m/s", size))
         rows.append(np.concatenate(tiles, axis=1))
     if per_row == 9:
-        rows.append(blur_pairs_row(size, seed))
+        rows += [blur_pairs_row(size, seed), camera_row(size, seed)]
     return Image.fromarray(np.concatenate(rows, axis=0))
 
 

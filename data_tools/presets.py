@@ -239,6 +239,21 @@ PRESETS: dict[str, dict] = {
 }
 
 
+# kitti_camera's light_per_s meters the renderer's median day scene at about this exposure (docs/renderer.md).
+KITTI_CAMERA_METERED_S = 0.001
+
+
+def camera_at_exposure(exposure_s: float) -> dict:
+    """kitti_camera's camera keys (not its field of view) with the exposure fixed at exposure_s.
+
+    The light is scaled so the median day scene meters at exposure_s with gain about 1: the same blur as a
+    clean render at that exposure, through a camera's lens, filter, noise and tone curve.
+    """
+    keys = {k: v for k, v in PRESETS["kitti_camera"].items() if k not in ("fov_deg", "exposure_s")}
+    return {**keys, "exposure_s": exposure_s, "exposure_min_s": exposure_s, "exposure_max_s": exposure_s,
+            "light_per_s": keys["light_per_s"] * KITTI_CAMERA_METERED_S / exposure_s}
+
+
 def preset_config(name: str, overrides: dict | None = None) -> RenderConfig:
     """RenderConfig of preset `name` with `overrides` (a flat dict of RenderConfig keys) applied."""
     if name not in PRESETS:

@@ -33,3 +33,21 @@ def tiny_run(tiny_dataset, tmp_path_factory):
                                           f'train.out_dir="{out}"', 'train.name="tiny"'])
     train(cfg, progress=False)
     return out / "tiny"
+
+
+@pytest.fixture(scope="session")
+def exposure_run(tmp_path_factory):
+    """A 2-epoch model given the exposure time, on a tiny auto-exposure dataset under each sequence's own light."""
+    from velnet.config import load_config
+    from velnet.train import train
+
+    data = tmp_path_factory.mktemp("data") / "ae"
+    cfg = preset_config("kitti_camera", {"n_sequences": 6, "frames_per_sequence": 4, "width": 48, "height": 48,
+                                         "seed": 3, "exposure_min_s": 0.004, "exposure_max_s": 0.036,
+                                         "light_per_s": 18.6, "light_spread": 3.0})
+    render_dataset(cfg, data, workers=1, progress=False)
+    out = tmp_path_factory.mktemp("runs")
+    cfg = load_config(None, [*TINY_TRAIN, "train.batch_size=4", "model.exposure_input=true", f'data.path="{data}"',
+                             f'train.out_dir="{out}"', 'train.name="ae"'])
+    train(cfg, progress=False)
+    return out / "ae"

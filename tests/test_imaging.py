@@ -96,6 +96,35 @@ def test_kitti_camera_frames_meter_day_and_dusk_to_the_target_level():
         assert level == pytest.approx(0.18, rel=0.10), (ill, levels)
 
 
+def test_light_spread_moves_auto_exposure_and_no_other_draw():
+    """Each sequence's light is its own draw: exposures spread, the level stays, speeds and poses do not move."""
+    base = {**SMALL, "n_sequences": 8, "scene_classes": ("residential", "highway"), "light_per_s": 18.6,
+            "exposure_min_s": 0.004, "exposure_max_s": 0.036}
+    rows = {}
+    for spread in (1.0, 3.0):
+        cfg = preset_config("kitti_camera", {**base, "light_spread": spread})
+        rows[spread] = []
+        for seq in range(8):
+            ctx = sequence_context(cfg, seq)
+            img, row = render_frame(cfg, ctx, 1)
+            display = img.astype(float) / 255.0
+            linear = np.where(display <= 0.04045, display / 12.92, ((display + 0.055) / 1.055) ** 2.4)
+            rows[spread].append((row, ctx.light_per_s, float(linear.mean())))
+    for (a, light_a, _), (b, light_b, level) in zip(rows[1.0], rows[3.0]):
+        assert light_a == 18.6 and 18.6 / 3 <= light_b <= 18.6 * 3 and "light_per_s" not in a
+        assert b["light_per_s"] == light_b
+        for k in ("speed_mps", "vx_mps", "vz_mps", "e03", "e23", "scene_class"):
+            assert a[k] == b[k], k
+        # auto exposure answers the light: exposure x light is the same where neither end of the range binds
+        if 0.004 < b["exposure_s"] < 0.036 and 0.004 < a["exposure_s"] < 0.036:
+            assert b["exposure_s"] * light_b == pytest.approx(a["exposure_s"] * light_a, rel=0.15)
+            assert level == pytest.approx(0.18, rel=0.10)
+    exposures = [r["exposure_s"] for r, _, _ in rows[3.0]]
+    assert max(exposures) / min(exposures) > 2.0
+    with pytest.raises(ConfigError, match="light_spread"):
+        preset_config("blurred", {"light_spread": 2.0})
+
+
 def test_a_still_exposure_through_the_camera_pairs_with_its_moving_twin():
     still = {"global_speed_mps": (0.0, 0.0), "context_coupling": 0.0}
     a, ra = render_frame(*_ctx("kitti_camera", **still))

@@ -55,6 +55,11 @@ def test_pretrained_weights_load_from_local_file(tmp_path):
         if not k.startswith("classifier.6."):
             assert torch.equal(sd[k], v), k
     assert sd["classifier.6.weight"].shape == (1, 4096)
+    # With the exposure input, ImageNet's fc7 fills every column of the widened fc7 but the exposure's.
+    widened = build_model(ModelConfig(width=1.0, batch_norm=False, pretrained=str(path), exposure_input=True))
+    w = widened.vgg.state_dict()["classifier.3.weight"]
+    assert w.shape == (4096, 4097) and torch.equal(w[:, :4096], ref.state_dict()["classifier.3.weight"])
+    del widened, w
     with pytest.raises(VelnetError, match="vgg16_bn"):
         build_model(ModelConfig(width=1.0, batch_norm=True, pretrained=str(path)))
     bad = tmp_path / "bad.pth"
@@ -87,3 +92,30 @@ def test_euclidean_loss_formula():
     assert euclidean_loss(pred, y).item() == pytest.approx(((pred - y) ** 2).sum().item() / (2 * 7), rel=1e-6)
     p2, y2 = torch.randn(5, 3), torch.randn(5, 3)
     assert euclidean_loss(p2, y2).item() == pytest.approx(((p2 - y2) ** 2).sum().item() / 10, rel=1e-6)
+
+
+@pytest.mark.parametrize("width", [0.0625, 0.125])
+def test_exposure_input_variant(width):
+    """With the exposure input: fc7 takes one more column, every parameter learns, the output depends on it."""
+    torch.manual_seed(0)
+    model = build_model(ModelConfig(width=width, batch_norm=False, exposure_input=True))
+    x, e = torch.rand(3, 3, 32, 32), torch.tensor([0.004, 0.012, 0.036])
+    fc7 = model.vgg.classifier[3]
+    assert fc7.in_features == model.vgg.classifier[0].out_features + 1
+    y = model(x, e)
+    assert y.shape == (3,) and torch.isfinite(y).all()
+    euclidean_loss(y, torch.randn(3)).backward()
+    for name, p in model.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+    assert fc7.weight.grad[:, -1].abs().sum() > 0  # the exposure column itself gets a gradient
+    model.eval()
+    with torch.no_grad():
+        assert not torch.equal(model(x, e), model(x, e * 3))
+        assert model.fc7(x, exposure_s=e).shape == (3, model.fc7_dim)
+    with pytest.raises(VelnetError, match="exposure time as a second input"):
+        model(x)
+    with pytest.raises(VelnetError, match="positive"):
+        model(x, torch.tensor([0.01, 0.0, 0.01]))
+    with pytest.raises(VelnetError, match="2 values for 3 images"):
+        model(x, e[:2])
+

@@ -253,3 +253,27 @@ def test_conformal_coverage_bound_on_the_tiny_model(tiny_run, tiny_dataset):
     res = np.sort(np.abs(pred - y))
     k = int(np.ceil((len(y) + 1) * 0.5))
     assert conformal_halfwidth(cal["abs_residuals_mps"].numpy(), 0.5) == pytest.approx(res[k - 1], abs=1e-4)
+
+
+def test_exposure_model_takes_the_exposure_and_refuses_without_it(exposure_run, tmp_path, capsys):
+    """--exposure-s or EXIF ExposureTime reaches the model; without either: one line, non-zero exit."""
+    ckpt = str(exposure_run / "best.pt")
+    frame = sorted((Path(json.loads((exposure_run / "config.json").read_text())["data"]["path"]) / "images")
+                   .glob("*.png"))[0]
+    rc = main(["predict", str(frame), "--checkpoint", ckpt, "--json", "--exposure-s", "0.004"])
+    short = json.loads(capsys.readouterr().out)[0]
+    rc2 = main(["predict", str(frame), "--checkpoint", ckpt, "--json", "--exposure-s", "0.036"])
+    long = json.loads(capsys.readouterr().out)[0]
+    assert rc == rc2 == 0 and short["exposure_s"] == 0.004 and long["exposure_s"] == 0.036
+    assert short["speed_mps"] != long["speed_mps"]  # the exposure is an input, not a label
+    exif = Image.Exif()
+    exif.get_ifd(0x8769)[0x829A] = 0.036  # ExposureTime
+    Image.open(frame).convert("RGB").save(jpg := tmp_path / "with_exif.jpg", exif=exif, quality=95)
+    assert main(["predict", str(jpg), "--checkpoint", ckpt, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)[0]["exposure_s"] == pytest.approx(0.036)
+    rc = main(["predict", str(frame), "--checkpoint", ckpt])
+    err = capsys.readouterr().err.strip()
+    assert rc != 0 and err.count("\n") == 0 and "--exposure-s" in err and "ExposureTime" in err, err
+    rc = main(["predict", str(frame.parent), "--checkpoint", ckpt, "--quiet", "--no-vo"])
+    err = capsys.readouterr().err.strip()
+    assert rc != 0 and err.count("\n") == 0 and "--exposure-s" in err, err

@@ -125,8 +125,10 @@ def test_near_ground_texture_detail_survives_in_sharp_frames():
     assert at_footprint > 8.0, at_footprint
 
 
-def test_determinism_across_workers_and_manifest(tmp_path):
-    cfg = preset_config("blurred", {"width": 32, "height": 32, "n_sequences": 3, "frames_per_sequence": 6})
+@pytest.mark.parametrize("preset, over", [("blurred", {}), ("kitti_camera", {"light_spread": 3.0})])
+def test_determinism_across_workers_and_manifest(tmp_path, preset, over):
+    """Byte-identical datasets on 1 and 2 workers, also through the camera (photon noise, Bayer, auto exposure)."""
+    cfg = preset_config(preset, {"width": 32, "height": 32, "n_sequences": 3, "frames_per_sequence": 6, **over})
     render_dataset(cfg, tmp_path / "a", workers=1, progress=False)
     render_dataset(cfg, tmp_path / "b", workers=2, progress=False)
     ma = json.loads((tmp_path / "a" / "manifest.json").read_text())

@@ -25,6 +25,14 @@ COLUMNS = {
                                     "diff_lo", "diff_hi", "n_seeds", "n", "n_test_sequences"],
     "exp9/table1_gradient.csv": ["motion_blur", "camera", "test_set", "what", "gradient_metric", "clean_over_cell", "lo", "hi",
                                  "study_vkitti_over_kitti", "n", "n_sequences"],
+    "exp9/camera_2x2.csv": ["motion_blur", "camera", "gradient_metric", "clean_over_cell", "lo", "hi", "test_set", "n",
+                            "n_sequences"],
+    "exp9_exposure/exposure_input.csv": ["model", "exposure_input", "test_set", "mae_mps", "baseline_mae_mps",
+                                         "mae_over_baseline", "ratio_lo", "ratio_hi", "ratio_seed_sd", "r2", "n_seeds",
+                                         "n", "n_test_sequences"],
+    "exp9_exposure/signed_error_by_exposure.csv": ["model", "exposure_input", "tercile", "exposure_ms_lo",
+                                                   "exposure_ms_hi", "signed_error_mps", "lo", "hi", "n",
+                                                   "n_sequences"],
     "exp9/table2_camera.csv": ["model", "home", "test_set", "what", "mae_mps", "mae_lo", "mae_hi", "over_in_domain",
                                "lo", "hi", "study_mae_mps", "mean_exposure_ms", "median_blur_px_max", "n_seeds", "n",
                                "n_test_sequences"],
@@ -39,7 +47,8 @@ def _argv(root):
     sets = ["study.name=tiny", "study.width=32", "study.height=32", "study.n_sequences=4",
             "study.frames_per_sequence=6", "study.probe_frames=30", "study.blur_probe_frames=60", "study.workers=1",
             "train.epochs=1", "study.seeds=2", "study.ladder_seeds=1",
-            'study.experiments=["exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp9"]',
+            'study.experiments=["exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp9", '
+            '"exp9_exposure"]',
             "model.width=0.0625", "train.batch_size=6", f'study.data_dir="{root}/data"',
             f'study.runs_dir="{root}/runs"', f'study.reports_dir="{root}/reports"']
     return ["run", "experiments/quickstart.toml", "--quiet"] + sum([["--set", s] for s in sets], [])
@@ -64,7 +73,10 @@ def test_every_csv_has_columns_and_finite_values(study):
         num = df[[c for c in cols if c not in ("study_mae_mps", "ratio_seed_sd", "r2_seed_sd", "lo", "hi")
                   and not c.endswith(("_lo", "_hi"))]].select_dtypes("number")
         assert np.isfinite(num.to_numpy(dtype=float)).all(), rel
-    for exp in ("exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp9"):
+    c22 = pd.read_csv(study / "reports" / "exp9" / "camera_2x2.csv")
+    assert c22.motion_blur.dtype == bool and c22.camera.dtype == bool
+    assert set(zip(c22.motion_blur, c22.camera)) == {(False, False), (True, False), (False, True), (True, True)}
+    for exp in ("exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp9", "exp9_exposure"):
         text = (study / "reports" / exp / "README.md").read_text()
         assert "git revision" in text and "| " in text
     top = (study / "reports" / "README.md").read_text()
@@ -73,6 +85,7 @@ def test_every_csv_has_columns_and_finite_values(study):
     assert "## Controls" in top and "positive: constrained" in top and "(drone_c0)" in top
     assert "negative: no blur, no context (sharp_c0)" in top
     assert "positive: blur alone through the KITTI-like camera (kitti_camera_c0)" in top
+    assert "positive: the exposure input under auto exposure (camera_ae_c0)" in top
     assert (study / "reports" / "exp1" / "predictions.png").stat().st_size > 1000
 
 
@@ -116,9 +129,9 @@ def test_models_trained_side_by_side_first(study):
     # in two worker processes, before any experiment runs (none is trained lazily afterwards).
     timings = json.loads((study / "first_timings.json").read_text())
     stages = timings["stages_s"]
-    # 26 tags; the tiny study's study.seeds = 2 trains the controls', exp7's and exp9's 13 seeded tags twice
-    # (exp6's ladder-only rungs and exp6_size's sizes once: study.ladder_seeds = 1): 39 runs.
-    stage = "train (2 jobs, 39 models)"
+    # 29 tags; the tiny study's study.seeds = 2 trains the controls', exp7's, exp9's and exp9_exposure's 16 seeded
+    # tags twice (exp6's ladder-only rungs and exp6_size's sizes once: study.ladder_seeds = 1): 45 runs.
+    stage = "train (2 jobs, 45 models)"
     assert stage in stages, sorted(stages)
     assert not any(k.startswith("train velocity") or k.startswith("train othertask") for k in stages)
     # The two training processes' CPU-seconds are counted in the stage that started them. The parent only waits

@@ -2,10 +2,12 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -142,3 +144,24 @@ def test_every_precision_layout_and_thread_count_trains_and_predicts(tiny_datase
     s = load_split(tiny_dataset, "test", (48, 48))
     pred = predict_batches(model, s.images, precision=precision, channels_last=channels_last)
     assert pred.shape == (len(s),) and np.isfinite(pred).all()
+
+
+def test_exposure_input_trains_on_its_dataset_and_refuses_one_without_exposures(exposure_run, tiny_dataset, tmp_path,
+                                                                                 capsys):
+    """The exposure model's run is complete and its checkpoint says so; a dataset without exposure_s is refused."""
+    from velnet.checkpoint import model_from_checkpoint
+
+    model, cfg = model_from_checkpoint(exposure_run / "best.pt")
+    assert cfg.model.exposure_input and model.cfg.exposure_input
+    labels = pd.read_csv(Path(cfg.data.path) / "labels.csv")
+    log_e = np.log(labels[labels.split == "train"].exposure_s.to_numpy())
+    assert float(model.exposure_log_mean) == pytest.approx(log_e.mean(), rel=1e-5)
+    assert float(model.exposure_log_std) == pytest.approx(log_e.std(ddof=1), rel=1e-4)
+    assert (exposure_run / "predictions.csv").is_file() and (exposure_run / "summary.json").is_file()
+    bare = tmp_path / "bare"
+    shutil.copytree(tiny_dataset, bare)
+    df = pd.read_csv(bare / "labels.csv").drop(columns=["exposure_s"])
+    df.to_csv(bare / "labels.csv", index=False)
+    rc = main(_args(bare, tmp_path / "runs", "bare", ["model.exposure_input=true"]))
+    err = capsys.readouterr().err.strip()
+    assert rc != 0 and err.count("\n") == 0 and "model.exposure_input" in err and "exposure_s" in err, err

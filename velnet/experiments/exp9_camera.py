@@ -196,11 +196,17 @@ def report(res: dict, out: Path) -> list[str]:
     write_csv(out / "table1_gradient.csv", t1)
     write_csv(out / "table2_camera.csv", t2)
     cell = t1.head(len(CELLS)).set_index(["motion_blur", "camera"])
+    # The 2 x 2 alone, machine-readable, with booleans for its two factors.
+    c22 = t1.head(len(CELLS)).assign(motion_blur=t1.motion_blur.head(len(CELLS)) == "on",
+                                     camera=t1.camera.head(len(CELLS)) == "on")
+    write_csv(out / "camera_2x2.csv", c22[["motion_blur", "camera", "gradient_metric", "clean_over_cell", "lo", "hi",
+                                          "test_set", "n", "n_sequences"]])
     lines = ["## Table 1 through a camera: the gradient metric in a 2 x 2", "",
              "Median of the top 0.1 % Sobel magnitudes per frame (the study's metric), on the same scenes and poses "
              "in every cell; `clean_over_cell` is the clean sharp render's over the cell's (the study's "
              f"vKITTI / KITTI is {STUDY_GRADIENT_RATIO:.3f}), 95 % intervals over test sequences. The first four rows "
-             "are the 2 x 2; the rest are the full camera with one part removed.", "", md_table(t1), ""]
+             "are the 2 x 2 (alone in [camera_2x2.csv](camera_2x2.csv)); the rest are the full camera with one part "
+             "removed.", "", md_table(t1), ""]
     for key, what in ((("on", "off"), "motion blur alone"), (("off", "on"), "the camera alone"),
                       (("on", "on"), "camera and blur")):
         r = cell.loc[key]
