@@ -53,13 +53,15 @@ def cast(scene: Scene, cam: Camera, dirs_cam: np.ndarray, R_cw: np.ndarray, orig
 
 
 def cast_stack(scene: Scene, cam: Camera, dirs_cam: np.ndarray, R_cw: np.ndarray, origins: np.ndarray,
-               far_m: float) -> Hit:
+               far_m: float, row0: np.ndarray | None = None) -> Hit:
     """Cast n whole images of rays at once: dirs_cam (n, H, W, 3), R_cw (n, 3, 3), origins (n, 3).
 
     The samples of one frame (sub-frames of the exposure, positions in the pixel) are tested
     against each box together, inside the union of the box's screen rectangles over the samples,
     so Python loops once per box per frame rather than once per box per sample. Returns a Hit
-    whose arrays are (n*H, W) and whose origin is per ray.
+    whose arrays are (n*H, W) and whose origin is per ray. With `row0` (n,) each sample is a band
+    of H rows of the camera's image starting at row row0[k] (a rolling shutter's rows, each with its
+    own pose), and the screen rectangles are placed accordingly.
     """
     n, H, W = dirs_cam.shape[:3]
     rotate = None if REFERENCE else kernels.compiled("rotate")
@@ -84,12 +86,12 @@ def cast_stack(scene: Scene, cam: Camera, dirs_cam: np.ndarray, R_cw: np.ndarray
         m = tc < t_best
         t_best[m], obj[m] = tc[m], CEILING
     if len(scene.box_material):
-        _cast_boxes_stack(scene, cam, d, R_cw, o, far_m, t_best, obj, axis)
+        _cast_boxes_stack(scene, cam, d, R_cw, o, far_m, t_best, obj, axis, row0)
     return Hit(t_best.reshape(n * H, W), obj.reshape(n * H, W), axis.reshape(n * H, W), d.reshape(n * H, W, 3),
                np.broadcast_to(on, (n, H, W, 3)).reshape(n * H, W, 3))
 
 
-def _cast_boxes_stack(scene, cam, d, R_cw, o, far_m, t_best, obj, axis):
+def _cast_boxes_stack(scene, cam, d, R_cw, o, far_m, t_best, obj, axis, row0=None):
     """Slab tests of every box visible in any sample against all samples' rays in the union rectangle."""
     n, H, W = t_best.shape
     lo, hi = scene.boxes_min, scene.boxes_max
@@ -103,7 +105,8 @@ def _cast_boxes_stack(scene, cam, d, R_cw, o, far_m, t_best, obj, axis):
     with np.errstate(divide="ignore", invalid="ignore"):
         f = cam.focal_px
         u = f * Xc[..., 0] / z + W / 2
-        v = f * Xc[..., 1] / z + H / 2
+        # a band's rows start at row0 of the whole image, whose centre row is cam.height_px / 2
+        v = f * Xc[..., 1] / z + (H / 2 if row0 is None else cam.height_px / 2 - np.asarray(row0)[:, None, None])
     all_front = in_front.all(axis=2)
     with np.errstate(invalid="ignore"):
         x0s = np.where(all_front, np.clip(np.floor(u.min(axis=2)), 0, W), 0)

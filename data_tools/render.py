@@ -215,7 +215,7 @@ def _centre_cast(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np.
 
 
 def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np.ndarray, t_s: float,
-                   exposure_s: float, centre: Hit | None = None) -> tuple[np.ndarray, dict]:
+                   exposure_s: float, centre: Hit | None = None, readout_s: float = 0.0) -> tuple[np.ndarray, dict]:
     """Render linear radiance at time t_s integrated over the exposure and the pixel area; blur/depth statistics.
 
     Distribution ray tracing: sample k of n is cast at the centre of the k-th of n equal slices of
@@ -228,6 +228,8 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
     samples (which grows with speed) leaves nothing but the blur itself in the image (docs/renderer.md
     says what a position per sample did). A frame at zero speed equals its sharp twin exactly.
     `centre` is the one-ray-per-pixel cast at t_s through `dirs` where the caller has it already.
+    With `readout_s` > 0 (a rolling shutter) row r's samples are cast from the poses of its own window,
+    offset by its row time; the statistics stay those of the frame time's exposure window.
     """
     illum = cfg.illumination
     if centre is None:
@@ -247,6 +249,8 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
     # Samples spread over the exposure (motion blur): with subpixel_blur also motion under max_subframe_px,
     # which otherwise renders as the still frame (the clean presets' renders, kept byte for byte).
     spread = (n_time > 1 or (cfg.subpixel_blur and blur > 0)) and not cfg.freeze_exposure
+    if readout_s > 0:
+        return _render_rolling(ctx, cfg, cam, t_s, exposure_s if spread else 0.0, readout_s, n), stats
     if n == 1:
         return shade(ctx.scene, centre, cam, illum, 1, cfg.texture_lod_bias), stats
     acc = np.zeros((cam.height_px, cam.width_px, 3), dtype=np.float64)
@@ -265,6 +269,36 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
     return (acc / n).astype(np.float32), stats
 
 
+def row_times_s(height_px: int, readout_s: float) -> np.ndarray:
+    """Each row's exposure centre (H,) in s relative to the frame time: a rolling shutter reads top to bottom."""
+    return ((np.arange(height_px) + 0.5) / height_px - 0.5) * readout_s
+
+
+def _render_rolling(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, t_s: float, exposure_s: float,
+                    readout_s: float, n: int) -> np.ndarray:
+    """Linear radiance (H, W, 3) through a rolling shutter: sample k of row r cast from the pose at row r's time.
+
+    The samples are those of _render_linear (slice k of the exposure, pattern position k mod aa_samples),
+    every row its own one-row band of the ray caster, so the arithmetic of a ray is a global shutter's
+    at that ray's time (at zero speed the frame is the global shutter's, pixel for pixel).
+    """
+    H, W, aa = cam.height_px, cam.width_px, cfg.aa_samples
+    rows = row_times_s(H, readout_s)
+    offsets = sample_offsets_px(aa)
+    acc = np.zeros((H, W, 3), dtype=np.float64)
+    for k0 in range(0, n, SAMPLE_BATCH):
+        ks = range(k0, min(n, k0 + SAMPLE_BATCH))
+        poses = [ctx.trajectory.pose(t_s + rows[r] - exposure_s / 2 + (k + 0.5) / n * exposure_s)
+                 for k in ks for r in range(H)]
+        dirs_k = np.stack([_ray_dirs(cam, offsets[k % aa])[r:r + 1] for k in ks for r in range(H)])
+        hit = cast_stack(ctx.scene, cam, dirs_k, np.stack([R for R, _ in poses]), np.stack([p for _, p in poses]),
+                         cfg.far_m, row0=np.tile(np.arange(H), len(ks)))
+        rad = shade(ctx.scene, hit, cam, cfg.illumination, aa, cfg.texture_lod_bias)
+        for r in rad.reshape(len(ks), H, W, 3):
+            acc += r
+    return (acc / n).astype(np.float32)
+
+
 def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[np.ndarray, dict]:
     """Render frame `frame` of sequence ctx: uint8 image (H, W, 3) and its label row."""
     cam = Camera.from_render_config(cfg)
@@ -279,13 +313,14 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
     # Moving `scale` times as fast over the exposure crosses the path the sequence covers in scale x the
     # time: the exposure is integrated over that interval around t_s (exact for constant velocity).
     # The shutter stays open exposure_s whatever the scale: the sensor collects that much light.
-    radiance, stats = _render_linear(ctx, cfg, cam, dirs, t_s, exposure_s * scale, centre)
+    # The rows' readout is path time too: scaled with the exposure (a still exposure reads every row at t_s).
+    radiance, stats = _render_linear(ctx, cfg, cam, dirs, t_s, exposure_s * scale, centre, cfg.readout_s * scale)
     vel_w = traj.velocity(t_s)
     probe = {"blur_kind": "", "psf_length_px": "", "psf_angle_deg": "", "gauss_sigma_px": ""}
     if cfg.frame_avg:
         # Two successive sharp frames averaged after the camera pipeline, labels averaged (as the study).
         t2 = t_s + 1.0 / cfg.frame_rate_hz
-        radiance2, _ = _render_linear(ctx, cfg, cam, dirs, t2, 0.0)
+        radiance2, _ = _render_linear(ctx, cfg, cam, dirs, t2, 0.0, readout_s=cfg.readout_s)
         display = 0.5 * (_sensor(radiance, cfg, rng, light_per_s=ctx.light_per_s)
                          + _sensor(radiance2, cfg, rng, light_per_s=ctx.light_per_s))
         vel_w = 0.5 * (vel_w + traj.velocity(t2))
@@ -311,6 +346,8 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
     }
     if cfg.light_spread != 1.0:
         row["light_per_s"] = ctx.light_per_s
+    if cfg.readout_s > 0:
+        row["readout_s"] = cfg.readout_s
     for r in range(3):
         for c in range(4):
             row[f"e{r}{c}"] = float(E[r, c])

@@ -474,3 +474,79 @@ def test_angular_velocity_labels_are_the_camera_frame_rates_of_the_trajectory():
         np.testing.assert_allclose(step, w, rtol=0.02, atol=np.radians(0.05))
         _, row = render_frame(cfg, ctx, 1)
         assert all(np.isfinite(row[k]) for k in ("wx_dps", "wy_dps", "wz_dps"))
+
+
+def _pure_yaw(traj, t_s, rate_rps):
+    """A camera standing at traj's pose at t_s, turning about the vertical at rate_rps (rad/s)."""
+    from data_tools.trajectory import GRID_DT_S, Trajectory
+
+    t = traj.t_s
+    i, n = int(round((t_s - t[0]) / GRID_DT_S)), len(traj.t_s)
+    return Trajectory(t, np.repeat(traj.position_m[i:i + 1], n, 0), np.zeros((n, 3)),
+                      traj.yaw_rad[i] + rate_rps * (t - t_s), np.full(n, traj.pitch_rad[i]),
+                      np.full(n, traj.roll_rad[i]), np.full(n, rate_rps))
+
+
+def _row_shifts(a, b, max_shift=10):
+    """Per-row horizontal shift s (px) with a[r, u] ~ b[r, u + s]: SSD over the central columns, subpixel."""
+    H, W = a.shape
+    cols = np.arange(W // 4, 3 * W // 4)
+    out = []
+    for r in range(H):
+        ssd = np.array([((a[r, cols] - b[r, cols + s]) ** 2).sum() for s in range(-max_shift, max_shift + 1)])
+        k = int(np.argmin(ssd))
+        den = ssd[k - 1] - 2 * ssd[k] + ssd[k + 1] if 0 < k < len(ssd) - 1 else 0.0
+        out.append(k - max_shift + (0.5 * (ssd[k - 1] - ssd[k + 1]) / den if den > 0 else 0.0))
+    return np.array(out)
+
+
+def test_rolling_shutter_rows_are_global_frames_at_their_own_times():
+    """Row r of a rolling-shutter frame is row r of a global frame at its row time; zero speed changes nothing."""
+    from data_tools.camera import Camera
+    from data_tools.render import T0_S, _ray_dirs, _render_linear, row_times_s
+
+    base = {"width": 48, "height": 40, "n_sequences": 2, "frames_per_sequence": 3, "seed": 5, "context_coupling": 0.0}
+    still = {**base, "global_speed_mps": (0.0, 0.0), "speed_variation": 0.0}
+    g = preset_config("blurred", still)
+    r = preset_config("blurred", {**still, "readout_s": 0.03})
+    a, row_a = render_frame(g, sequence_context(g, 0), 1)
+    b, row_b = render_frame(r, sequence_context(r, 0), 1)
+    assert np.array_equal(a, b) and row_b["readout_s"] == 0.03 and "readout_s" not in row_a
+    cfg = preset_config("sharp", {**base, "readout_s": 0.05})
+    ctx, cam = sequence_context(cfg, 0), Camera.from_render_config(cfg)
+    dirs, t = _ray_dirs(cam, (0.5, 0.5)), T0_S + 1 / cfg.frame_rate_hz
+    rolling, _ = _render_linear(ctx, cfg, cam, dirs, t, 0.0, None, cfg.readout_s)
+    rows = row_times_s(cam.height_px, cfg.readout_s)
+    for k in (0, 7, 19, cam.height_px - 1):
+        frame, _ = _render_linear(ctx, cfg, cam, dirs, t + rows[k], 0.0)
+        assert np.array_equal(frame[k], rolling[k]), k
+    glob, _ = _render_linear(ctx, cfg, cam, dirs, t, 0.0)
+    assert np.abs(glob - rolling).max() > 0.05  # the camera moves 12 m/s: the rows do differ
+    assert rows[0] < 0 < rows[-1] and rows[-1] - rows[0] == pytest.approx(0.05 * (1 - 1 / cam.height_px))
+
+
+def test_rolling_shutter_shears_a_pure_yaw_by_f_omega_readout_per_row():
+    """A camera turning at 3 rad/s: each row is shifted by f x rate x its row time (slope f w readout / H px per row)."""
+    from dataclasses import replace
+
+    from data_tools.camera import Camera
+    from data_tools.render import T0_S, _ray_dirs, _render_linear
+
+    cfg = preset_config("sharp", {"width": 128, "height": 96, "n_sequences": 1, "frames_per_sequence": 2, "seed": 4,
+                                  "scene_classes": ("city",), "readout_s": 0.03})
+    t, rate = T0_S + 1 / cfg.frame_rate_hz, 3.0
+    ctx = sequence_context(cfg, 0)
+    ctx = replace(ctx, trajectory=_pure_yaw(ctx.trajectory, t, rate))
+    cam = Camera.from_render_config(cfg)
+    dirs = _ray_dirs(cam, (0.5, 0.5))
+    glob, _ = _render_linear(ctx, cfg, cam, dirs, t, 0.0)
+    rolling, _ = _render_linear(ctx, cfg, cam, dirs, t, 0.0, None, cfg.readout_s)
+    shifts = _row_shifts(rolling.mean(axis=2), glob.mean(axis=2))
+    slope = np.polyfit(np.arange(cam.height_px), shifts, 1)[0]
+    expected = cam.focal_px * rate * cfg.readout_s / cam.height_px  # 0.072 px per row here
+    assert slope == pytest.approx(expected, rel=0.10)
+    # the opposite turn shears the other way: the shutter writes the sign of the motion into the frame
+    ctx = replace(ctx, trajectory=_pure_yaw(ctx.trajectory, t, -rate))
+    rolling, _ = _render_linear(ctx, cfg, cam, dirs, t, 0.0, None, cfg.readout_s)
+    assert np.polyfit(np.arange(cam.height_px), _row_shifts(rolling.mean(axis=2), glob.mean(axis=2)), 1)[0] \
+        == pytest.approx(-expected, rel=0.10)
