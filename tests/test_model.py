@@ -119,3 +119,19 @@ def test_exposure_input_variant(width):
     with pytest.raises(VelnetError, match="2 values for 3 images"):
         model(x, e[:2])
 
+
+
+@pytest.mark.parametrize("width", [0.0625, 1.0])
+def test_one_output_per_target(width):
+    """Six targets: a (N, 6) output, per-target normalisation buffers, every parameter learns."""
+    torch.manual_seed(0)
+    model = build_model(ModelConfig(width=width, batch_norm=False), n_outputs=6)
+    assert model.vgg.classifier[6].out_features == 6 and model.target_mean.shape == (6,)
+    x = torch.rand(2, 3, 32, 32)
+    y = model(x)
+    assert y.shape == (2, 6) and torch.isfinite(y).all()
+    euclidean_loss(y, torch.randn(2, 6)).backward()
+    if width < 1:
+        for name, p in model.named_parameters():
+            assert p.grad is not None and torch.isfinite(p.grad).all(), name
+    assert model.to_mps(torch.zeros(2, 6)).shape == (2, 6)

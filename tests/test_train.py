@@ -165,3 +165,51 @@ def test_exposure_input_trains_on_its_dataset_and_refuses_one_without_exposures(
     rc = main(_args(bare, tmp_path / "runs", "bare", ["model.exposure_input=true"]))
     err = capsys.readouterr().err.strip()
     assert rc != 0 and err.count("\n") == 0 and "model.exposure_input" in err and "exposure_s" in err, err
+
+
+def test_mirrored_frames_mirror_the_lateral_targets():
+    """hflip negates vx and the y, z rotation rates of a mirrored frame, and nothing else."""
+    from velnet.train import mirror_targets
+
+    y = torch.tensor([[1.0, 2.0, 3.0, 4.0], [1.0, 2.0, 3.0, 4.0]])
+    out = mirror_targets(y, torch.tensor([True, False]), ("vx_mps", "vz_mps", "wx_dps", "wy_dps"))
+    assert out.tolist() == [[-1.0, 2.0, 3.0, -4.0], [1.0, 2.0, 3.0, 4.0]]
+    speed = torch.tensor([5.0, 6.0])
+    assert mirror_targets(speed, torch.tensor([True, True]), ("speed_mps",)) is speed
+    assert mirror_targets(speed, torch.tensor([True, False]), ("vx_mps",)).tolist() == [-5.0, 6.0]
+
+
+def test_several_targets_train_evaluate_and_predict(tiny_dataset, tmp_path, capsys):
+    """data.target as a list: one output each, per-target metrics, predictions, intervals; predict --json per target."""
+    targets = ["vx_mps", "vz_mps", "wy_dps"]
+    argv = _args(tiny_dataset, tmp_path, "multi", ['data.target=["vx_mps", "vz_mps", "wy_dps"]'])
+    assert main(argv) == 0
+    run = tmp_path / "multi"
+    summary = json.loads((run / "summary.json").read_text())
+    assert set(summary["targets"]) == set(targets) and np.isfinite(summary["nmae"])
+    assert set(summary["baseline_mean"]) == set(targets) and set(summary["intervals"]["targets"]) == set(targets)
+    preds = pd.read_csv(run / "predictions.csv")
+    for t in targets:
+        assert t in preds.columns and f"pred_{t}" in preds.columns
+    assert "val_nmae" in pd.read_csv(run / "metrics.csv").columns
+    ckpt = load_checkpoint(run / "best.pt")
+    assert ckpt["calibration"]["abs_residuals_mps"].shape[1] == 3
+    frame = sorted((tiny_dataset / "images").glob("*.png"))[0]
+    capsys.readouterr()
+    # the tiny validation split has 8 frames: enough for a 50 % interval, not a 90 % one
+    assert main(["predict", str(frame), "--checkpoint", str(run / "best.pt"), "--json", "--coverage", "0.5"]) == 0
+    rec = json.loads(capsys.readouterr().out)[0]
+    for t in targets:
+        assert np.isfinite(rec[t]) and rec[f"{t}_lo"] <= rec[t] <= rec[f"{t}_hi"], (t, rec)
+    # a signed target's interval is symmetric (not cut at 0 as a speed's is)
+    assert rec["vx_mps"] - rec["vx_mps_lo"] == pytest.approx(rec["vx_mps_hi"] - rec["vx_mps"])
+    assert main(["predict", str(frame), "--checkpoint", str(run / "best.pt")]) == 0
+    line = capsys.readouterr().out.strip()
+    assert all(f"{t} " in line for t in targets), line
+    # read as a single-target (speed) model, it is refused in one line
+    assert main(["predict", str(frame.parent), "--checkpoint", str(run / "best.pt"), "--quiet", "--no-vo"]) != 0
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "predicts 3 targets" in err, err
+    rc = main(["evaluate", "--checkpoint", str(run / "best.pt"), "--data", str(tiny_dataset), "--out",
+               str(tmp_path / "eval.json")])
+    assert rc == 0 and set(json.loads(capsys.readouterr().out)["targets"]) == set(targets)

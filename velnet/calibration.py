@@ -34,10 +34,20 @@ OOD_PERCENTILE = 99.0
 METHODS = ("absolute", "mc_dropout")
 
 
-def conformal_halfwidth(sorted_scores: np.ndarray, coverage: float) -> float:
-    """The split-conformal quantile of calibration scores for `coverage` (inf when too few scores)."""
+# Targets that are never negative: their intervals are cut at 0. A signed target (vx_mps, wy_dps) is not cut.
+NONNEGATIVE_TARGETS = frozenset({"speed_mps", "blur_speed_mps", "median_depth_m", "blur_px_max"})
+
+
+def conformal_halfwidth(sorted_scores: np.ndarray, coverage: float):
+    """The split-conformal quantile of calibration scores for `coverage` (inf when too few scores).
+
+    Scores (n,) give one half-width; scores (n, D), each column sorted, one per target (D,).
+    """
     n = len(sorted_scores)
     k = math.ceil((n + 1) * coverage)
+    if np.ndim(sorted_scores) == 2:
+        width = np.shape(sorted_scores)[1]
+        return np.asarray(sorted_scores[k - 1], np.float64) if 1 <= k <= n else np.full(width, np.inf)
     return float(sorted_scores[k - 1]) if 1 <= k <= n else float("inf")
 
 
@@ -178,16 +188,23 @@ def training_camera(data_path: str | Path, labels) -> dict:
 
 
 def fit_calibration(model, val_split, train_split, data_path: str | Path, seed: int = 0) -> dict:
-    """Everything `predict` needs to qualify an answer, fitted on the validation split."""
+    """Everything `predict` needs to qualify an answer, fitted on the validation split.
+
+    Several targets: residuals (n, D), each column sorted, and one sigma floor per target: every target
+    gets its own conformal interval.
+    """
     y = val_split.targets.numpy().astype(np.float64)
     pred = predict_batches(model, val_split.images, batch_size=128, exposure_s=val_split.exposure_s)
     _, sigma = mc_dropout(model, val_split.images, seed=seed, exposure_s=val_split.exposure_s)
     abs_res = np.abs(pred - y)
-    sigma_floor = float(max(np.median(sigma), 1e-6)) * 0.1
-    norm = abs_res / np.maximum(sigma, sigma_floor)
+    if abs_res.ndim == 1:
+        sigma_floor = float(max(np.median(sigma), 1e-6)) * 0.1
+    else:
+        sigma_floor = torch.tensor(np.maximum(np.median(sigma, axis=0), 1e-6) * 0.1, dtype=torch.float64)
+    norm = abs_res / np.maximum(sigma, np.asarray(sigma_floor))
     return {
-        "abs_residuals_mps": torch.tensor(np.sort(abs_res), dtype=torch.float64),
-        "normalised_residuals": torch.tensor(np.sort(norm), dtype=torch.float64),
+        "abs_residuals_mps": torch.tensor(np.sort(abs_res, axis=0), dtype=torch.float64),
+        "normalised_residuals": torch.tensor(np.sort(norm, axis=0), dtype=torch.float64),
         "sigma_floor_mps": sigma_floor, "mc_passes": MC_PASSES, "n_val": int(len(y)),
         "ood": fit_ood(ood_features(model, train_split.images), ood_features(model, val_split.images),
                        train_split.labels.sequence.to_numpy()),
@@ -196,27 +213,47 @@ def fit_calibration(model, val_split, train_split, data_path: str | Path, seed: 
 
 
 def intervals(cal: dict, pred: np.ndarray, sigma: np.ndarray | None, coverage: float,
-              method: str = "absolute") -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi) in m/s of conformal intervals at `coverage`; speeds are never negative."""
+              method: str = "absolute", targets: tuple[str, ...] = ("speed_mps",)) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) in the targets' units of conformal intervals at `coverage`, (N,) or (N, D) as `pred`.
+
+    Targets that are never negative (NONNEGATIVE_TARGETS: speed, depth) are cut at 0; signed ones are not.
+    """
     pred = np.asarray(pred, np.float64)
+    floor = cal["sigma_floor_mps"]
+    floor = floor.numpy() if isinstance(floor, torch.Tensor) else floor
     if method == "mc_dropout":
         q = conformal_halfwidth(cal["normalised_residuals"].numpy(), coverage)
-        half = q * np.maximum(np.asarray(sigma, np.float64), cal["sigma_floor_mps"])
+        half = q * np.maximum(np.asarray(sigma, np.float64), floor)
     else:
-        half = np.full_like(pred, conformal_halfwidth(cal["abs_residuals_mps"].numpy(), coverage))
-    return np.maximum(pred - half, 0.0), pred + half
+        half = np.broadcast_to(conformal_halfwidth(cal["abs_residuals_mps"].numpy(), coverage), pred.shape)
+    cut = np.array([t in NONNEGATIVE_TARGETS for t in targets])
+    lo = pred - half
+    lo = np.where(cut if pred.ndim == 2 else cut[0], np.maximum(lo, 0.0), lo)
+    return lo, pred + half
 
 
-def interval_report(cal: dict, model, split, coverage: float = 0.9, seed: int = 0) -> dict:
-    """Empirical coverage and mean width of both interval methods on a labelled split (the test split)."""
+def interval_report(cal: dict, model, split, coverage: float = 0.9, seed: int = 0,
+                    targets: tuple[str, ...] = ("speed_mps",)) -> dict:
+    """Empirical coverage and mean width of both interval methods on a labelled split (the test split).
+
+    Several targets: the same per target under "targets".
+    """
     y = split.targets.numpy().astype(np.float64)
     pred = predict_batches(model, split.images, batch_size=128, exposure_s=split.exposure_s)
     _, sigma = mc_dropout(model, split.images, seed=seed, exposure_s=split.exposure_s)
     out = {"coverage_target": coverage, "n": int(len(y))}
+
+    def rates(yk, lo, hi):
+        return {"coverage": float(((yk >= lo) & (yk <= hi)).mean()) if len(yk) else float("nan"),
+                "mean_width_mps": float((hi - lo).mean()) if len(yk) else float("nan")}
+
     for method in METHODS:
-        lo, hi = intervals(cal, pred, sigma, coverage, method)
-        out[method] = {"coverage": float(((y >= lo) & (y <= hi)).mean()) if len(y) else float("nan"),
-                       "mean_width_mps": float((hi - lo).mean()) if len(y) else float("nan")}
+        lo, hi = intervals(cal, pred, sigma, coverage, method, targets)
+        if y.ndim == 1:
+            out[method] = rates(y, lo, hi)
+        else:
+            for k, t in enumerate(targets):
+                out.setdefault("targets", {}).setdefault(t, {})[method] = rates(y[:, k], lo[:, k], hi[:, k])
     return out
 
 
@@ -247,20 +284,27 @@ def _tensor(cal: dict, key: str, ndim: int, name: str = "") -> torch.Tensor:
     return v
 
 
-def _residuals(cal: dict, key: str) -> None:
-    """Sorted, non-negative residuals (what the conformal quantile reads)."""
-    r = _tensor(cal, key, 1)
+def _residuals(cal: dict, key: str, n_outputs: int = 1) -> None:
+    """Sorted, non-negative residuals (what the conformal quantile reads): (n,), or (n, D) sorted per column."""
+    r = _tensor(cal, key, 1 if n_outputs == 1 else 2)
+    if n_outputs > 1 and r.shape[1] != n_outputs:
+        raise CalibrationError(f"'{key}' has {r.shape[1]} columns for the model's {n_outputs} targets")
     if len(r) and (r.min() < 0 or (r[1:] < r[:-1]).any()):
         raise CalibrationError(f"'{key}' must be sorted and non-negative (an interval's width is read from it)")
 
 
-def validate_calibration(cal, ood_dim: int) -> dict:
+def validate_calibration(cal, ood_dim: int, n_outputs: int = 1) -> dict:
     """The calibration dict when it has fit_calibration's schema with OOD features of `ood_dim`; else CalibrationError."""
     if not isinstance(cal, dict):
         raise CalibrationError(f"is a {type(cal).__name__}, not a table")
     for key in ("abs_residuals_mps", "normalised_residuals"):
-        _residuals(cal, key)
-    _number(cal, "sigma_floor_mps", lo=1e-12)
+        _residuals(cal, key, n_outputs)
+    if n_outputs == 1:
+        _number(cal, "sigma_floor_mps", lo=1e-12)
+    else:
+        floor = _tensor(cal, "sigma_floor_mps", 1)
+        if len(floor) != n_outputs or (floor <= 0).any():
+            raise CalibrationError(f"'sigma_floor_mps' must hold {n_outputs} positive numbers")
     for key in ("mc_passes", "n_val"):
         if isinstance(cal.get(key), bool) or not isinstance(cal.get(key), int) or cal[key] < 0:
             raise CalibrationError(f"'{key}' must be a non-negative integer, got {cal.get(key)!r}")

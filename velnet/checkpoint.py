@@ -89,6 +89,13 @@ def require_resumable(ckpt: dict, path: str | os.PathLike) -> None:
                           "resume from the run's own last.pt")
 
 
+def require_single_target(cfg: Config, path: str | os.PathLike, what: str) -> None:
+    """VelnetError (one line) when a checkpoint predicts several targets and `what` reads one (the speed)."""
+    if len(cfg.data.targets) > 1:
+        raise VelnetError(f"checkpoint {path} predicts {len(cfg.data.targets)} targets ({', '.join(cfg.data.targets)}); "
+                          f"{what} reads a model of one target")
+
+
 def checkpoint_config(ckpt: dict, path: str | os.PathLike = "checkpoint") -> Config:
     """The resolved run config stored in a checkpoint; VelnetError when it is not a valid config."""
     from data_tools.config import ConfigError
@@ -117,7 +124,7 @@ def model_from_checkpoint(path: str | os.PathLike, return_checkpoint: bool = Fal
                           f"{f' and {len(bad) - 1} more' if len(bad) > 1 else ''}); training diverged or the file "
                           "was altered")
     # Rebuild without re-reading any pretrained file: the checkpoint holds every weight.
-    model = VelocityVGG(replace(cfg.model, pretrained=""))
+    model = VelocityVGG(replace(cfg.model, pretrained=""), len(cfg.data.targets))
     try:
         model.load_state_dict(ckpt["model"])
     except RuntimeError as exc:

@@ -26,13 +26,22 @@ class DataConfig:
     path: str = "data/blurred"
     image_width: int = 64
     image_height: int = 64
-    target: str = "speed_mps"
+    # One label column, or a list of them (e.g. ["vx_mps", "vy_mps", "vz_mps", "wx_dps", "wy_dps", "wz_dps"]):
+    # one output each, each normalised, the Euclidean loss over the vector.
+    target: str | tuple[str, ...] = "speed_mps"
     hflip: bool = True  # safe: a mirrored scene has the same speed and mirrored, still physical, blur
     brightness: float = 0.1  # safe: photometric jitter leaves blur geometry alone
     contrast: float = 0.1
 
+    @property
+    def targets(self) -> tuple[str, ...]:
+        """The target column(s) as a tuple: one output of the model each."""
+        return (self.target,) if isinstance(self.target, str) else tuple(self.target)
+
     def validate(self) -> None:
-        """Check sizes and jitter amounts."""
+        """Check sizes, jitter amounts and the target names."""
+        if not self.targets or len(set(self.targets)) != len(self.targets) or not all(self.targets):
+            raise ConfigError(f"data.target: a column name or a list of distinct ones, got {self.target!r}")
         if self.image_width < MIN_INPUT_PX or self.image_height < MIN_INPUT_PX:
             raise ConfigError(f"data.image_width/height: VGG16's five poolings need at least {MIN_INPUT_PX}x"
                               f"{MIN_INPUT_PX} px, got {self.image_width}x{self.image_height}")

@@ -23,7 +23,8 @@ MIN_SIDE_PX = 8
 
 @dataclass
 class Split:
-    """One split in memory: images (N, 3, H, W) uint8, targets (N,) float32, label rows, exposures (N,) s or None."""
+    """One split in memory: images (N, 3, H, W) uint8, targets (N,) float32 ((N, D) for D target columns), label rows,
+    exposures (N,) s or None."""
 
     images: torch.Tensor
     targets: torch.Tensor
@@ -116,14 +117,18 @@ def image_to_input(arr: np.ndarray, size_hw: tuple[int, int]) -> torch.Tensor:
 
 
 def load_split(root: str | os.PathLike, split: str | None, size_hw: tuple[int, int],
-               target: str = "speed_mps", progress: bool = False) -> Split:
-    """Load one split ('train', 'val', 'test', or None for all) into memory at the input size."""
+               target: str | tuple[str, ...] = "speed_mps", progress: bool = False) -> Split:
+    """Load one split ('train', 'val', 'test', or None for all) into memory at the input size.
+
+    `target` is one label column (targets (N,)) or a list of them (targets (N, D)).
+    """
     from tqdm import tqdm
 
     root = Path(root)
     df = read_labels(root)
-    if target not in df.columns:
-        raise VelnetError(f"{root}/labels.csv has no target column '{target}'")
+    for t in (target,) if isinstance(target, str) else target:
+        if t not in df.columns:
+            raise VelnetError(f"{root}/labels.csv has no target column '{t}'")
     if split is not None:
         df = df[df.split == split].reset_index(drop=True)
     imgs = []
@@ -132,6 +137,9 @@ def load_split(root: str | os.PathLike, split: str | None, size_hw: tuple[int, i
         x = image_to_input(arr, size_hw)
         imgs.append((x[0] * 255.0).round().to(torch.uint8))
     images = torch.stack(imgs) if imgs else torch.zeros((0, 3, *size_hw), dtype=torch.uint8)
-    targets = torch.tensor(df[target].to_numpy(dtype=np.float32))
+    cols = target if isinstance(target, str) else list(target)
+    targets = torch.tensor(df[cols].to_numpy(dtype=np.float32))
+    if targets.ndim == 2 and targets.shape[1] == 1:
+        targets = targets[:, 0]  # a list of one is the one target
     exposure = torch.tensor(df.exposure_s.to_numpy(dtype=np.float32)) if "exposure_s" in df.columns else None
     return Split(images, targets, df, exposure)

@@ -1,4 +1,4 @@
-"""The study's model: torchvision VGG16 (13 conv + 3 FC), last layer replaced by one output.
+"""The study's model: torchvision VGG16 (13 conv + 3 FC), last layer replaced by one output per target.
 
 width = 1.0 is `torchvision.models.vgg16` (or `vgg16_bn`) with classifier[6] = Linear(4096, 1).
 width < 1 scales every conv channel count and the FC size, built with torchvision's own
@@ -33,15 +33,16 @@ def _scaled_cfg(width: float) -> list:
 
 
 class VelocityVGG(nn.Module):
-    """VGG16 regressor; forward(x (N, 3, H, W) in [0, 1]) -> (N,) normalised target."""
+    """VGG16 regressor; forward(x (N, 3, H, W) in [0, 1]) -> (N,) normalised target, or (N, D) for D targets."""
 
-    def __init__(self, cfg: ModelConfig):
+    def __init__(self, cfg: ModelConfig, n_outputs: int = 1):
         super().__init__()
         self.cfg = cfg
+        self.n_outputs = int(n_outputs)
         if cfg.width == 1.0:
             ctor = tv_vgg.vgg16_bn if cfg.batch_norm else tv_vgg.vgg16
             self.vgg = ctor(weights=None, dropout=cfg.dropout)
-            self.vgg.classifier[6] = nn.Linear(4096, 1)
+            self.vgg.classifier[6] = nn.Linear(4096, self.n_outputs)
         else:
             layers = _scaled_cfg(cfg.width)
             fc = max(64, int(round(4096 * cfg.width)))
@@ -50,7 +51,7 @@ class VelocityVGG(nn.Module):
             c = [v for v in layers if v != "M"][-1]
             self.vgg.classifier = nn.Sequential(
                 nn.Linear(c * 7 * 7, fc), nn.ReLU(True), nn.Dropout(cfg.dropout),
-                nn.Linear(fc, fc), nn.ReLU(True), nn.Dropout(cfg.dropout), nn.Linear(fc, 1))
+                nn.Linear(fc, fc), nn.ReLU(True), nn.Dropout(cfg.dropout), nn.Linear(fc, self.n_outputs))
             for m in self.vgg.classifier:
                 if isinstance(m, nn.Linear):
                     nn.init.normal_(m.weight, 0, 0.01)
@@ -68,8 +69,10 @@ class VelocityVGG(nn.Module):
             self.register_buffer("exposure_log_std", torch.ones(()))
         self.register_buffer("pixel_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("pixel_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("target_mean", torch.zeros(()))
-        self.register_buffer("target_std", torch.ones(()))
+        # One number for one target (the study's checkpoints), one per target otherwise.
+        shape = () if self.n_outputs == 1 else (self.n_outputs,)
+        self.register_buffer("target_mean", torch.zeros(shape))
+        self.register_buffer("target_std", torch.ones(shape))
 
     @property
     def fc7_dim(self) -> int:
@@ -115,12 +118,14 @@ class VelocityVGG(nn.Module):
     def head(self, features: torch.Tensor, exposure_s: torch.Tensor | None = None) -> torch.Tensor:
         """The classifier (fc6, fc7, the output layer) on trunk features (and exposure_s (N,) in s) -> (N,)."""
         if not self.cfg.exposure_input:
-            return self.vgg.classifier(features).squeeze(1)
-        c = self.vgg.classifier
-        return c[6](c[5](c[4](c[3](self._fc7_input(features, exposure_s))))).squeeze(1)
+            y = self.vgg.classifier(features)
+        else:
+            c = self.vgg.classifier
+            y = c[6](c[5](c[4](c[3](self._fc7_input(features, exposure_s)))))
+        return y.squeeze(1) if self.n_outputs == 1 else y
 
     def forward(self, x: torch.Tensor, exposure_s: torch.Tensor | None = None) -> torch.Tensor:
-        """(N, 3, H, W) in [0, 1] (and exposure_s (N,) in s where the model takes it) -> (N,) normalised prediction."""
+        """(N, 3, H, W) in [0, 1] (and exposure_s (N,) in s where the model takes it) -> (N,) or (N, D), normalised."""
         return self.head(self.trunk(x), exposure_s)
 
     def fc7(self, x: torch.Tensor, pre_relu: bool = False, exposure_s: torch.Tensor | None = None) -> torch.Tensor:
@@ -130,13 +135,13 @@ class VelocityVGG(nn.Module):
         return h if pre_relu else c[4](h)
 
     def to_mps(self, y: torch.Tensor) -> torch.Tensor:
-        """Undo target normalisation: normalised prediction -> m/s."""
+        """Undo target normalisation: normalised prediction (N,) or (N, D) -> each target's units (m/s for speed)."""
         return y * self.target_std + self.target_mean
 
 
-def build_model(cfg: ModelConfig) -> VelocityVGG:
-    """Build the regressor; loads local ImageNet weights when `cfg.pretrained` names a file."""
-    model = VelocityVGG(cfg)
+def build_model(cfg: ModelConfig, n_outputs: int = 1) -> VelocityVGG:
+    """Build the regressor (one output per target); loads local ImageNet weights when `cfg.pretrained` names a file."""
+    model = VelocityVGG(cfg, n_outputs)
     if cfg.pretrained:
         load_imagenet_weights(model, cfg.pretrained)
     return model

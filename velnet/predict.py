@@ -38,21 +38,32 @@ class Prediction:
     error: str | None = None
     preprocess: str | None = None
     exposure_s: float | None = None  # the exposure the model was given (models with the exposure input)
+    # A model of several targets: each target's value and interval (target -> (value, lo, hi); lo, hi may be None).
+    values: dict[str, tuple[float, float | None, float | None]] | None = None
 
     def as_json(self) -> dict:
         """The --json record (finite numbers or null only)."""
         def num(v):
             return None if v is None or not math.isfinite(v) else float(v)
 
-        return {"path": self.path, "speed_mps": num(self.speed_mps), "lo_mps": num(self.lo_mps),
-                "hi_mps": num(self.hi_mps), "coverage": self.coverage, "ood_score": num(self.ood_score),
-                "warnings": list(self.warnings), "error": self.error, "preprocess": self.preprocess,
-                "exposure_s": num(self.exposure_s)}
+        out = {"path": self.path, "speed_mps": num(self.speed_mps), "lo_mps": num(self.lo_mps),
+               "hi_mps": num(self.hi_mps), "coverage": self.coverage, "ood_score": num(self.ood_score),
+               "warnings": list(self.warnings), "error": self.error, "preprocess": self.preprocess,
+               "exposure_s": num(self.exposure_s)}
+        for t, (v, lo, hi) in (self.values or {}).items():
+            out.update({t: num(v), f"{t}_lo": num(lo), f"{t}_hi": num(hi)})
+        return out
 
     def as_text(self) -> str:
-        """One line: path, speed, interval, warnings."""
-        line = f"{self.path}  speed {self.speed_mps:.1f} m/s"
-        if self.lo_mps is not None:
+        """One line: path, speed (or every target), interval, warnings."""
+        if self.values:
+            line = self.path + "".join(f"  {t} {v:.2f}" + (f" [{lo:.2f}, {hi:.2f}]" if lo is not None else "")
+                                       for t, (v, lo, hi) in self.values.items())
+            if self.coverage is not None:
+                line += f"  ({self.coverage * 100:.0f}% intervals)"
+        else:
+            line = f"{self.path}  speed {self.speed_mps:.1f} m/s"
+        if self.lo_mps is not None and not self.values:
             line += f"  [{self.lo_mps:.1f}, {self.hi_mps:.1f}] {self.coverage * 100:.0f}%"
         if self.exposure_s is not None:
             line += f"  at exposure {self.exposure_s * 1000:.2f} ms"
@@ -156,7 +167,8 @@ def load_predictor(checkpoint: str | Path):
                if all(k in ckpt for k in RESUME_ONLY) else "checkpoint has no calibration (trained by an older velnet)")
         return model, cfg, None, why
     try:
-        cal = validate_calibration(ckpt["calibration"], ood_dim(model, (cfg.data.image_height, cfg.data.image_width)))
+        cal = validate_calibration(ckpt["calibration"], ood_dim(model, (cfg.data.image_height, cfg.data.image_width)),
+                                   model.n_outputs)
     except CalibrationError as exc:
         raise VelnetError(f"checkpoint {checkpoint}: invalid calibration: {exc}") from None
     return model, cfg, cal, None
@@ -197,7 +209,7 @@ def model_input(arr: np.ndarray, width: int, height: int) -> tuple[torch.Tensor,
 
 @dataclass
 class Qualified:
-    """Speeds (N,) in m/s of a batch with their intervals (lo, hi; NaN-free or None) and OOD scores (or None)."""
+    """Speeds (N,) in m/s of a batch ((N, D) for D targets) with intervals (lo, hi, or None) and OOD scores (or None)."""
 
     speed_mps: np.ndarray
     lo_mps: np.ndarray | None = None
@@ -206,7 +218,7 @@ class Qualified:
 
 
 def qualify(model, cal: dict | None, x_u8: torch.Tensor, coverage: float, method: str,
-            exposure_s=None) -> Qualified:
+            exposure_s=None, targets: tuple[str, ...] = ("speed_mps",)) -> Qualified:
     """The model's speeds for inputs (N, 3, H, W) uint8, with conformal intervals and OOD scores where calibrated.
 
     exposure_s (N,) in s: read only by a model with the exposure input.
@@ -219,7 +231,7 @@ def qualify(model, cal: dict | None, x_u8: torch.Tensor, coverage: float, method
     if cal is None:
         return Qualified(speed)
     sigma = mc_dropout(model, x_u8, exposure_s=exposure_s)[1] if method == "mc_dropout" else None
-    lo, hi = intervals(cal, speed, sigma, coverage, method)
+    lo, hi = intervals(cal, speed, sigma, coverage, method, targets)
     return Qualified(speed, lo, hi, ood_scores(cal["ood"], ood_features(model, x_u8)))
 
 
@@ -255,25 +267,36 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
             out.append(Prediction(str(p), error=f"{p}: the model takes the exposure time as an input and the image "
                                                  "has no EXIF ExposureTime; give --exposure-s"))
             continue
-        q = qualify(model, cal, x[None], coverage, method, [exposure] if cfg.model.exposure_input else None)
-        speed = float(q.speed_mps[0])
-        if not math.isfinite(speed):
-            out.append(Prediction(str(p), error=f"{p}: the model's output is not finite ({speed})"))
+        names = cfg.data.targets
+        q = qualify(model, cal, x[None], coverage, method, [exposure] if cfg.model.exposure_input else None, names)
+        vals = np.atleast_1d(q.speed_mps[0]).astype(float)
+        if not np.isfinite(vals).all():
+            out.append(Prediction(str(p), error=f"{p}: the model's output is not finite ({vals.tolist()})"))
             continue
-        pr = Prediction(str(p), speed_mps=speed, preprocess=how,
+        pr = Prediction(str(p), speed_mps=float(vals[0]) if len(names) == 1 else None, preprocess=how,
                         exposure_s=exposure if cfg.model.exposure_input else None)
+        lo = hi = [None] * len(names)
         if cal is None:
             pr.warnings.append(f"{no_cal}: no interval, no OOD score")
         else:
-            pr.lo_mps, pr.hi_mps, pr.coverage = float(q.lo_mps[0]), float(q.hi_mps[0]), coverage
-            pr.ood_score = float(q.ood_score[0])
+            lo, hi = np.atleast_1d(q.lo_mps[0]).astype(float), np.atleast_1d(q.hi_mps[0]).astype(float)
+            pr.coverage, pr.ood_score = coverage, float(q.ood_score[0])
             pr.warnings += [w for w in [ood_warning(pr.ood_score, cal)] if w]
-            if not math.isfinite(pr.hi_mps):
-                pr.lo_mps = pr.hi_mps = None
+            if not np.isfinite(hi).all():
+                lo = hi = [None] * len(names)
                 pr.warnings.append(f"too few validation frames ({cal['n_val']}) for a {coverage:.0%} interval")
+            lo = [None if v is None else float(v) for v in lo]
+            hi = [None if v is None else float(v) for v in hi]
             focal = camera.focal_px or (focal_from_fov_px(arr.shape[1], camera.fov_deg) if camera.fov_deg
                                         else exif["focal_px"])
             pr.warnings += camera_warnings(cal["camera"], focal, exposure, crop_w, W)
+        if len(names) == 1:
+            pr.lo_mps, pr.hi_mps = lo[0], hi[0]
+        else:
+            pr.values = {t: (float(v), lo[k], hi[k]) for k, (t, v) in enumerate(zip(names, vals))}
+            if "speed_mps" in names:
+                k = names.index("speed_mps")
+                pr.speed_mps, pr.lo_mps, pr.hi_mps = float(vals[k]), lo[k], hi[k]
         if targets:
             write_explanation(model, x[None], targets[len(out)], pr.exposure_s)
         out.append(pr)

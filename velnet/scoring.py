@@ -39,6 +39,18 @@ def regression_metrics(y, pred) -> dict:
     return out
 
 
+def target_metrics(y, pred, names: tuple[str, ...], scale) -> dict:
+    """regression_metrics per target of (N, D) predictions, and `nmae`: the mean over targets of MAE / scale.
+
+    `scale` (D,) is each target's training standard deviation: MAEs of targets in different units (m/s,
+    deg/s) become comparable, and their mean is what a several-target run selects its best epoch by.
+    """
+    y, pred = np.asarray(y, np.float64).reshape(len(y), -1), np.asarray(pred, np.float64).reshape(len(pred), -1)
+    per = {t: regression_metrics(y[:, k], pred[:, k]) for k, t in enumerate(names)}
+    nmae = float(np.mean([per[t]["mae_mps"] / max(float(s), 1e-12) for t, s in zip(names, np.ravel(scale))]))
+    return {"targets": per, "nmae": nmae, "n": int(len(y))}
+
+
 def r2_ci(y, pred, sequences, seed: int = 0) -> tuple[float, float, float]:
     """R² with its sequence-bootstrap 95 % interval."""
     y, pred = np.asarray(y, np.float64), np.asarray(pred, np.float64)

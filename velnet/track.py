@@ -18,6 +18,7 @@ import torch
 from data_tools.camera import FOV_DEG, HEIGHT_M, PITCH_DEG, Camera
 from data_tools.files import atomic_write_text, check_apart, csv_text, strict_json
 
+from .checkpoint import require_single_target
 from .errors import VelnetError
 from .footage import Frame, Selection, frame_files, open_footage
 from .predict import CameraOverride, check_request, load_predictor, model_input, ood_warning, qualify
@@ -116,6 +117,7 @@ def speed_track(inputs: list[str], checkpoint: str, sel: Selection | None = None
     if not 1 <= batch_size <= 4096:
         raise VelnetError(f"batch size must be in [1, 4096], got {batch_size}")
     model, cfg, cal, no_cal = load_predictor(checkpoint)
+    require_single_target(cfg, checkpoint, "the speed track")
     if cfg.model.exposure_input and exposure_s is None:
         raise VelnetError("the model takes the exposure time as an input: give the footage's --exposure-s")
     W, H = cfg.data.image_width, cfg.data.image_height

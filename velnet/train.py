@@ -28,7 +28,7 @@ from .data import Split, load_split, read_labels
 from .errors import VelnetError
 from .inference import autocast, exposure_side, predict_batches, to_unit
 from .model import build_model, euclidean_loss
-from .scoring import mean_baseline, regression_metrics
+from .scoring import mean_baseline, regression_metrics, target_metrics
 
 # ---------------------------------------------------------------- distribution
 
@@ -60,14 +60,29 @@ def shard_indices(n: int, epoch: int, seed: int, rank: int, world: int) -> torch
 
 # ---------------------------------------------------------------- pieces
 
-def augment(x_u8: torch.Tensor, gen: torch.Generator, data_cfg) -> torch.Tensor:
-    """uint8 (N, 3, H, W) -> float [0, 1] with blur-safe augmentation: mirror and photometric jitter only.
+# What a mirror image (x -> -x in the camera frame) does to a label: the x component of a velocity changes
+# sign, and of an angular velocity (a pseudovector) the y and z components do. Every other label keeps its value.
+MIRROR_SIGN = {"vx_mps": -1.0, "wy_dps": -1.0, "wz_dps": -1.0, "yaw_rate_dps": -1.0}
 
-    Never resizes, crops with rescale, rotates or blurs: each would change blur length or
-    direction without changing the label.
+
+def mirror_targets(y: torch.Tensor, flip: torch.Tensor, targets: tuple[str, ...]) -> torch.Tensor:
+    """Targets (n,) or (n, D) of a batch with the mirrored frames' (flip (n,) bool) lateral components negated."""
+    sign = torch.tensor([MIRROR_SIGN.get(t, 1.0) for t in targets], dtype=y.dtype)
+    if not (sign < 0).any() or not flip.any():
+        return y
+    return torch.where(flip.view(-1, *([1] * (y.ndim - 1))), y * (sign if y.ndim > 1 else sign[0]), y)
+
+
+def augment(x_u8: torch.Tensor, gen: torch.Generator, data_cfg) -> tuple[torch.Tensor, torch.Tensor]:
+    """uint8 (N, 3, H, W) -> (float [0, 1] with blur-safe augmentation, which frames were mirrored (N,) bool).
+
+    Mirror and photometric jitter only. Never resizes, crops with rescale, rotates or blurs: each would
+    change blur length or direction without changing the label (a mirror changes the labels MIRROR_SIGN
+    names, and train_one_epoch changes them with it).
     """
     x = to_unit(x_u8)
     n = x.shape[0]
+    flip = torch.zeros(n, dtype=torch.bool)
     if data_cfg.hflip:
         flip = torch.rand(n, generator=gen) < 0.5
         x = torch.where(flip.view(n, 1, 1, 1), x.flip(-1), x)
@@ -76,7 +91,7 @@ def augment(x_u8: torch.Tensor, gen: torch.Generator, data_cfg) -> torch.Tensor:
         c = 1 + (torch.rand(n, 1, 1, 1, generator=gen) * 2 - 1) * data_cfg.contrast
         mean = x.mean(dim=(1, 2, 3), keepdim=True)
         x = ((x - mean) * c + mean) * b
-    return x.clamp(0, 1)
+    return x.clamp(0, 1), flip
 
 
 def make_optimizer(model: torch.nn.Module, tcfg) -> torch.optim.Optimizer:
@@ -142,15 +157,18 @@ def train_one_epoch(model, opt, sched, split: Split, cfg: Config, epoch: int, ra
     gen = torch.Generator().manual_seed(tcfg.seed * 7919 + epoch * 31 + rank)
     torch.manual_seed(tcfg.seed * 104_729 + epoch * 131 + rank)  # dropout masks
     raw = model.module if hasattr(model, "module") else model
-    mean, std = raw.target_mean.item(), raw.target_std.item()
+    mean, std = raw.target_mean.cpu(), raw.target_std.cpu()
+    if mean.ndim == 0:
+        mean, std = mean.item(), std.item()
     side = exposure_side(raw, split.exposure_s)
     total, count = 0.0, 0
     bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{tcfg.epochs}", disable=not progress or rank != 0,
                leave=False, dynamic_ncols=True)
     for s in bar:
         b = idx[s * per_rank_batch:(s + 1) * per_rank_batch]
-        x = augment(split.images[b], gen, dcfg).to(device)
-        y = ((split.targets[b] - mean) / std).to(device)
+        x, flip = augment(split.images[b], gen, dcfg)
+        y = mirror_targets(split.targets[b], flip, dcfg.targets)  # a mirrored frame's lateral motion is mirrored
+        x, y = x.to(device), ((y - mean) / std).to(device)
         loss = train_step(model, opt, x, y, tcfg, device, None if side is None else side[b].to(device))
         sched.step()
         total += loss.item() * len(b)
@@ -160,12 +178,29 @@ def train_one_epoch(model, opt, sched, split: Split, cfg: Config, epoch: int, ra
 
 
 def evaluate(model, split: Split, cfg: Config, device: torch.device) -> tuple[dict, np.ndarray]:
-    """Metrics dict and predictions (m/s) of `model` on a loaded split."""
+    """Metrics dict and predictions (target units, (N,) or (N, D)) of `model` on a loaded split.
+
+    Several targets: per-target metrics under "targets" and their normalised mean "nmae" (target_metrics).
+    """
     raw = model.module if hasattr(model, "module") else model
     pred = predict_batches(raw, split.images, batch_size=max(cfg.train.batch_size, 32),
                            precision=cfg.train.precision, channels_last=cfg.train.channels_last, device=device,
                            exposure_s=split.exposure_s)
-    return regression_metrics(split.targets.numpy(), pred), pred
+    if raw.n_outputs == 1:
+        return regression_metrics(split.targets.numpy(), pred), pred
+    return target_metrics(split.targets.numpy(), pred, cfg.data.targets, raw.target_std.cpu().numpy()), pred
+
+
+def selection_score(metrics: dict) -> float:
+    """What the best epoch is chosen by: validation MAE (one target), the mean normalised MAE (several)."""
+    return metrics["nmae"] if "nmae" in metrics else metrics["mae_mps"]
+
+
+def history_row(metrics: dict) -> dict:
+    """The validation columns of metrics.csv: MAE and RMSE (one target), nmae and each target's MAE (several)."""
+    if "nmae" not in metrics:
+        return {"val_mae_mps": metrics["mae_mps"], "val_rmse_mps": metrics["rmse_mps"]}
+    return {"val_nmae": metrics["nmae"], **{f"val_mae_{t}": m["mae_mps"] for t, m in metrics["targets"].items()}}
 
 
 # ---------------------------------------------------------------- the run
@@ -193,10 +228,11 @@ def check_dataset(cfg: Config) -> None:
     """Refuse a dataset whose target column is missing or not finite, or that lacks a split."""
     dcfg = cfg.data
     labels = read_labels(dcfg.path)
-    if dcfg.target not in labels.columns:
-        raise VelnetError(f"data.target: {dcfg.path}/labels.csv has no column '{dcfg.target}'")
-    if not pd.api.types.is_numeric_dtype(labels[dcfg.target]) or not np.isfinite(labels[dcfg.target]).all():
-        raise VelnetError(f"data.target: column '{dcfg.target}' of {dcfg.path}/labels.csv is not all finite numbers")
+    for t in dcfg.targets:
+        if t not in labels.columns:
+            raise VelnetError(f"data.target: {dcfg.path}/labels.csv has no column '{t}'")
+        if not pd.api.types.is_numeric_dtype(labels[t]) or not np.isfinite(labels[t]).all():
+            raise VelnetError(f"data.target: column '{t}' of {dcfg.path}/labels.csv is not all finite numbers")
     if cfg.model.exposure_input:
         e = labels["exposure_s"] if "exposure_s" in labels.columns else None
         if e is None or not pd.api.types.is_numeric_dtype(e) or not (np.isfinite(e) & (e > 0)).all():
@@ -226,10 +262,15 @@ def init_or_resume(cfg: Config, out: Path, train_split: Split, world: int, devic
     """A fresh model (seeded, targets normalised on the training split), or the state in out/last.pt."""
     tcfg = cfg.train
     torch.manual_seed(tcfg.seed)
-    model = build_model(cfg.model)
+    model = build_model(cfg.model, len(cfg.data.targets))
     if tcfg.normalize_targets:
-        model.target_mean.fill_(float(train_split.targets.mean()))
-        model.target_std.fill_(float(train_split.targets.std().clamp_min(1e-3)))
+        y = train_split.targets
+        if y.ndim == 1:
+            model.target_mean.fill_(float(y.mean()))
+            model.target_std.fill_(float(y.std().clamp_min(1e-3)))
+        else:
+            model.target_mean.copy_(y.mean(dim=0))
+            model.target_std.copy_(y.std(dim=0).clamp_min(1e-3))
     if cfg.model.exposure_input:
         # A fixed exposure (std 0) gives a code of 0 for every frame: the input then carries nothing, as it should.
         log_e = exposure_side(model, train_split.exposure_s).double().log()
@@ -287,8 +328,8 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
     check_apart([("train.out_dir/train.name", out)], [("dataset", dcfg.path)])
     size_hw = (dcfg.image_height, dcfg.image_width)
     check_dataset(cfg)
-    train_split = load_split(dcfg.path, "train", size_hw, dcfg.target, progress=progress and rank == 0)
-    val_split = load_split(dcfg.path, "val", size_hw, dcfg.target)
+    train_split = load_split(dcfg.path, "train", size_hw, dcfg.targets, progress=progress and rank == 0)
+    val_split = load_split(dcfg.path, "val", size_hw, dcfg.targets)
     if len(train_split) // world < max(1, tcfg.batch_size // world):
         raise VelnetError(f"train.batch_size: {tcfg.batch_size} is more than the {len(train_split)} training frames "
                           f"({world} process(es)); lower it or render more data")
@@ -315,14 +356,15 @@ def _train_locked(cfg: Config, out: Path, train_split: Split, val_split: Split, 
         state.epoch, state.step = epoch + 1, state.step + state.steps_per_epoch
         if rank == 0:
             metrics, _ = evaluate(state.model, val_split, cfg, device)
-            row = {"epoch": epoch + 1, "train_loss": loss, "val_mae_mps": metrics["mae_mps"],
-                   "val_rmse_mps": metrics["rmse_mps"], "lr": state.opt.param_groups[0]["lr"],
-                   "epoch_time_s": time.time() - t0}
+            row = {"epoch": epoch + 1, "train_loss": loss, **history_row(metrics),
+                   "lr": state.opt.param_groups[0]["lr"], "epoch_time_s": time.time() - t0}
             state.history.append(row)
-            save_epoch(out, cfg, state, metrics["mae_mps"])
+            save_epoch(out, cfg, state, selection_score(metrics))
             if progress:
-                print(f"epoch {epoch + 1}/{tcfg.epochs}  train_loss {loss:.4f}  val_mae {metrics['mae_mps']:.3f} m/s"
-                      f"  ({row['epoch_time_s']:.0f} s)", flush=True)
+                val = (f"val_mae {metrics['mae_mps']:.3f} m/s" if "nmae" not in metrics
+                       else f"val_nmae {metrics['nmae']:.3f}")
+                print(f"epoch {epoch + 1}/{tcfg.epochs}  train_loss {loss:.4f}  {val}  ({row['epoch_time_s']:.0f} s)",
+                      flush=True)
         if world > 1:
             dist.barrier()
     if world > 1:
@@ -356,20 +398,29 @@ def calibrate_checkpoint(path: Path, ckpt: dict, model, train_split: Split, val_
 def _final_test(cfg: Config, out: Path, train_split: Split, val_split: Split, device) -> dict:
     """Calibrate and test the best checkpoint: predictions.csv and summary.json (baseline, interval coverage)."""
     size_hw = (cfg.data.image_height, cfg.data.image_width)
-    test_split = load_split(cfg.data.path, "test", size_hw, cfg.data.target)
+    test_split = load_split(cfg.data.path, "test", size_hw, cfg.data.targets)
     model, _, ckpt = model_from_checkpoint(out / "best.pt", return_checkpoint=True)
     cal = calibrate_checkpoint(out / "best.pt", ckpt, model, train_split, val_split, cfg)
     model.to(device)
     metrics, pred = evaluate(model, test_split, cfg, device)
-    mean = float(train_split.targets.mean())
-    baseline = regression_metrics(test_split.targets.numpy(), mean_baseline(mean, len(test_split)))
-    df = test_split.labels
-    preds = pd.DataFrame({"image": df.image, "sequence": df.sequence, "frame": df.frame,
-                          "speed_mps": test_split.targets.numpy(), "pred_mps": pred})
+    df, y = test_split.labels, test_split.targets.numpy()
+    ids = {"image": df.image, "sequence": df.sequence, "frame": df.frame}
+    if model.n_outputs == 1:
+        mean = float(train_split.targets.mean())
+        extra = {"baseline_mean": regression_metrics(y, mean_baseline(mean, len(test_split))), "train_mean_mps": mean}
+        preds = pd.DataFrame({**ids, "speed_mps": y, "pred_mps": pred})
+    else:  # each target beside its prediction, and each target's own training-mean baseline
+        means = train_split.targets.numpy().mean(axis=0)
+        extra = {"baseline_mean": {t: regression_metrics(y[:, k], mean_baseline(means[k], len(y)))
+                                   for k, t in enumerate(cfg.data.targets)},
+                 "train_mean": dict(zip(cfg.data.targets, map(float, means)))}
+        preds = pd.DataFrame({**ids, **{c: v for k, t in enumerate(cfg.data.targets)
+                                        for c, v in ((t, y[:, k]), (f"pred_{t}", pred[:, k]))}})
     atomic_write_text(out / "predictions.csv", csv_text(preds))
-    summary = {**metrics, "split": "test", "data": str(cfg.data.path), "baseline_mean": baseline,
-               "train_mean_mps": mean, "best_val_mae_mps": ckpt["best_val_mae_mps"],
-               "intervals": interval_report(cal, model.cpu(), test_split, 0.9, seed=cfg.train.seed),
+    summary = {**metrics, "split": "test", "data": str(cfg.data.path), **extra,
+               "best_val_mae_mps" if model.n_outputs == 1 else "best_val_nmae": ckpt["best_val_mae_mps"],
+               "intervals": interval_report(cal, model.cpu(), test_split, 0.9, seed=cfg.train.seed,
+                                            targets=cfg.data.targets),
                "ood_threshold": cal["ood"]["threshold"]}
     atomic_write_json(out / "summary.json", summary)
     return summary
@@ -383,7 +434,7 @@ def evaluate_checkpoint(checkpoint: str, data: str, split: str = "test", out: st
     check_apart([("--out", path)], [("checkpoint", checkpoint), ("dataset", data)])
     model, cfg = model_from_checkpoint(checkpoint)
     size_hw = (cfg.data.image_height, cfg.data.image_width)
-    s = load_split(data, None if split == "all" else split, size_hw, cfg.data.target)
+    s = load_split(data, None if split == "all" else split, size_hw, cfg.data.targets)
     if len(s) == 0:
         raise VelnetError(f"{data}: split '{split}' is empty")
     metrics, _ = evaluate(model, s, replace(cfg, train=replace(cfg.train, channels_last=False)),
