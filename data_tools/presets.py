@@ -35,6 +35,9 @@ class RenderConfig:
     # Rolling shutter: seconds between the first and the last row's exposure (0: a global shutter). Row r
     # (of H, top first) is exposed over its own window, centred (r + 0.5) / H - 0.5 readouts from the frame time.
     readout_s: float = 0.0
+    # The chance that a sequence is travelled backwards (the same path and poses, time reversed: a car
+    # reversing, a drone flying tail first), drawn from its own stream; 0: every sequence forwards.
+    reverse_fraction: float = 0.0
     max_subframe_px: float = 1.0  # no pixel moves more than this between sub-frames
     max_subframes: int = 64
     aa_samples: int = 4  # rays per pixel at least (stratified), so sharp frames keep pixel-scale detail
@@ -145,6 +148,7 @@ class RenderConfig:
         check_range("exposure_s", self.exposure_s, 0.0, 0.5)
         check_range("blur_speed_scale", self.blur_speed_scale, 0.0, 20.0)
         check_range("readout_s", self.readout_s, 0.0, 1.0)
+        check_range("reverse_fraction", self.reverse_fraction, 0.0, 1.0)
         self._check_camera()
         check_range("global_speed_mps[1]", self.global_speed_mps[1], 0.0, 200.0)
         for v in self.psf_lengths_px:
@@ -269,10 +273,10 @@ def preset_config(name: str, overrides: dict | None = None) -> RenderConfig:
 
 
 # Keys added after datasets were cached: written only when they differ from their defaults.
-OMITTED_AT_DEFAULT = ("test_seed", "readout_s", "attitude_from_speed", "subpixel_blur", "lens_sigma_px", "cfa",
-                      "demosaic", "sensor", "light_per_s", "light_spread", "full_well_e", "read_noise_e", "adc_bits",
-                      "auto_exposure", "exposure_min_s", "exposure_max_s", "ae_target", "max_gain", "tone",
-                      "jpeg_quality")
+OMITTED_AT_DEFAULT = ("test_seed", "readout_s", "reverse_fraction", "attitude_from_speed", "subpixel_blur",
+                      "lens_sigma_px", "cfa", "demosaic", "sensor", "light_per_s", "light_spread", "full_well_e",
+                      "read_noise_e", "adc_bits", "auto_exposure", "exposure_min_s", "exposure_max_s", "ae_target",
+                      "max_gain", "tone", "jpeg_quality")
 
 
 def render_config_dict(cfg: RenderConfig) -> dict:

@@ -82,6 +82,7 @@ class SequenceContext:
     scene: Scene
     world_seed: int  # what drew all of the above and the frames' noise: the seed, or test_seed for a test sequence
     light_per_s: float  # the photon sensor's light this sequence (light_per_s x light_spread ** u)
+    trajectory_reversed: bool = False  # travelled backwards (reverse_fraction)
 
 
 def world_seed(cfg: RenderConfig, seq: int) -> int:
@@ -116,6 +117,9 @@ def sequence_context(cfg: RenderConfig, seq: int) -> SequenceContext:
         height = min(cfg.camera_height_m, 1.6) if cls == "indoor" else cfg.camera_height_m
         traj = car_trajectory(traj_rng, duration, speed_range, cfg.speed_variation, cfg.lateral_sway_m,
                               cfg.sway_wavelength_m, height, pitch, lane_x)
+    backwards = cfg.reverse_fraction > 0 and np.random.default_rng([seed, seq, 7]).random() < cfg.reverse_fraction
+    if backwards:
+        traj = traj.reversed()
     z_lo, z_hi = traj.z_extent_m
     if cfg.fixed_scene:
         z_lo, z_hi = -80.0, 80.0
@@ -123,7 +127,7 @@ def sequence_context(cfg: RenderConfig, seq: int) -> SequenceContext:
     light = cfg.light_per_s
     if cfg.light_spread != 1.0:
         light *= cfg.light_spread ** np.random.default_rng([seed, seq, 6]).uniform(-1.0, 1.0)
-    return SequenceContext(seq, cls, speed_range, exposure, traj, scene, seed, float(light))
+    return SequenceContext(seq, cls, speed_range, exposure, traj, scene, seed, float(light), bool(backwards))
 
 
 def _sensor(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator, exposure_s: float = 0.0,
@@ -348,6 +352,8 @@ def render_frame(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> tuple[n
         row["light_per_s"] = ctx.light_per_s
     if cfg.readout_s > 0:
         row["readout_s"] = cfg.readout_s
+    if cfg.reverse_fraction > 0:
+        row["reversed"] = int(ctx.trajectory_reversed)
     for r in range(3):
         for c in range(4):
             row[f"e{r}{c}"] = float(E[r, c])

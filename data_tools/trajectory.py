@@ -67,6 +67,11 @@ class Trajectory:
         W = 0.5 * (W - W.T)  # the skew part: what is left is second-order in h_s
         return np.array([W[2, 1], W[0, 2], W[1, 0]])
 
+    def reversed(self) -> Trajectory:
+        """The same path and poses travelled backwards in time: position(t) = P(T - t), velocity and rates negated."""
+        return Trajectory(self.t_s, self.position_m[::-1].copy(), -self.velocity_mps[::-1], self.yaw_rad[::-1].copy(),
+                          self.pitch_rad[::-1].copy(), self.roll_rad[::-1].copy(), -self.yaw_rate_rps[::-1])
+
     @property
     def z_extent_m(self) -> tuple[float, float]:
         """Smallest and largest world z visited."""

@@ -33,6 +33,11 @@ COLUMNS = {
     "exp9_exposure/signed_error_by_exposure.csv": ["model", "exposure_input", "tercile", "exposure_ms_lo",
                                                    "exposure_ms_hi", "signed_error_mps", "lo", "hi", "n",
                                                    "n_sequences"],
+    "exp8/ego_motion.csv": ["domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo", "hi",
+                            "over_zero_velocity", "ratio_lo", "ratio_hi", "mae", "n_seeds", "n", "n_test_sequences",
+                            "test_set"],
+    "exp8/sign.csv": ["domain", "shutter", "sign_accuracy", "lo", "hi", "n", "min_blur_px", "n_test_sequences",
+                      "n_seeds", "test_set"],
     "exp9/table2_camera.csv": ["model", "home", "test_set", "what", "mae_mps", "mae_lo", "mae_hi", "over_in_domain",
                                "lo", "hi", "study_mae_mps", "mean_exposure_ms", "median_blur_px_max", "n_seeds", "n",
                                "n_test_sequences"],
@@ -47,8 +52,8 @@ def _argv(root):
     sets = ["study.name=tiny", "study.width=32", "study.height=32", "study.n_sequences=4",
             "study.frames_per_sequence=6", "study.probe_frames=30", "study.blur_probe_frames=60", "study.workers=1",
             "train.epochs=1", "study.seeds=2", "study.ladder_seeds=1",
-            'study.experiments=["exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp9", '
-            '"exp9_exposure"]',
+            'study.experiments=["exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp8", '
+            '"exp9", "exp9_exposure"]',
             "model.width=0.0625", "train.batch_size=6", f'study.data_dir="{root}/data"',
             f'study.runs_dir="{root}/runs"', f'study.reports_dir="{root}/reports"']
     return ["run", "experiments/quickstart.toml", "--quiet"] + sum([["--set", s] for s in sets], [])
@@ -70,13 +75,15 @@ def test_every_csv_has_columns_and_finite_values(study):
         assert list(df.columns) == cols, rel
         assert len(df) > 0
         # Intervals need two test sequences; the tiny study has one in some domains (tests/test_stats.py covers them).
-        num = df[[c for c in cols if c not in ("study_mae_mps", "ratio_seed_sd", "r2_seed_sd", "lo", "hi")
+        # exp8: an axis the tiny renders do not move has no ratio, a set without 3 px of blur no sign share.
+        num = df[[c for c in cols if c not in ("study_mae_mps", "ratio_seed_sd", "r2_seed_sd", "lo", "hi",
+                                                "over_zero_velocity", "sign_accuracy")
                   and not c.endswith(("_lo", "_hi"))]].select_dtypes("number")
         assert np.isfinite(num.to_numpy(dtype=float)).all(), rel
     c22 = pd.read_csv(study / "reports" / "exp9" / "camera_2x2.csv")
     assert c22.motion_blur.dtype == bool and c22.camera.dtype == bool
     assert set(zip(c22.motion_blur, c22.camera)) == {(False, False), (True, False), (False, True), (True, True)}
-    for exp in ("exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp9", "exp9_exposure"):
+    for exp in ("exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp8", "exp9", "exp9_exposure"):
         text = (study / "reports" / exp / "README.md").read_text()
         assert "git revision" in text and "| " in text
     top = (study / "reports" / "README.md").read_text()
@@ -129,9 +136,9 @@ def test_models_trained_side_by_side_first(study):
     # in two worker processes, before any experiment runs (none is trained lazily afterwards).
     timings = json.loads((study / "first_timings.json").read_text())
     stages = timings["stages_s"]
-    # 29 tags; the tiny study's study.seeds = 2 trains the controls', exp7's, exp9's and exp9_exposure's 16 seeded
-    # tags twice (exp6's ladder-only rungs and exp6_size's sizes once: study.ladder_seeds = 1): 45 runs.
-    stage = "train (2 jobs, 45 models)"
+    # 34 tags; the tiny study's study.seeds = 2 trains the controls', exp7's, exp8's, exp9's and exp9_exposure's 21
+    # seeded tags twice (exp6's ladder-only rungs and exp6_size's sizes once: study.ladder_seeds = 1): 55 runs.
+    stage = "train (2 jobs, 55 models)"
     assert stage in stages, sorted(stages)
     assert not any(k.startswith("train velocity") or k.startswith("train othertask") for k in stages)
     # The two training processes' CPU-seconds are counted in the stage that started them. The parent only waits

@@ -22,6 +22,7 @@ MODULES = {
     "exp6": "exp6_blur_strength",
     "exp6_size": "exp6_training_size",
     "exp7": "exp7_blur_swap",
+    "exp8": "exp8_ego_motion",
     "exp9": "exp9_camera",
     "exp9_exposure": "exp9_exposure_input",
 }

@@ -15,8 +15,8 @@ class StudyContext(Protocol):
     seed: int  # the study's seed: probes, bootstrap intervals
     saliency_images: int  # how many saliency maps a figure shows
 
-    def split(self, domain: str, part: str | None, target: str = "speed_mps") -> Split:
-        """One split ('train', 'val', 'test', None for all) of a domain's dataset, in memory."""
+    def split(self, domain: str, part: str | None, target: str | tuple[str, ...] = "speed_mps") -> Split:
+        """One split ('train', 'val', 'test', None for all) of a domain's dataset, in memory (targets (N,) or (N, D))."""
 
     def train_mean(self, domain: str) -> float:
         """The mean speed (m/s) of a domain's training split: the mean baseline's one answer."""

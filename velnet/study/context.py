@@ -86,7 +86,7 @@ class Context:
             self.built["rendered"].append(domain)
         return path
 
-    def split(self, domain: str, part: str | None, target: str = "speed_mps") -> Split:
+    def split(self, domain: str, part: str | None, target: str | tuple[str, ...] = "speed_mps") -> Split:
         """A loaded split of a domain's dataset (memoised)."""
         key = (domain, part, target)
         if key not in self._splits:

@@ -103,6 +103,8 @@ def render_config(spec: tuple[str, dict], s: StudyConfig) -> RenderConfig:
         if rc.auto_exposure:  # the range auto exposure chooses in scales with it
             scaled.update(exposure_min_s=rc.exposure_min_s * s.exposure_scale,
                           exposure_max_s=rc.exposure_max_s * s.exposure_scale)
+        if rc.readout_s > 0:  # a rolling shutter's readout is exposure time too: its shear in px scales alike
+            scaled["readout_s"] = min(1.0, rc.readout_s * s.exposure_scale)
         rc = preset_config(preset, {**base, **over, **scaled})
     return rc
 

@@ -1,0 +1,223 @@
+"""Experiment 8 (beyond the study): the camera's full ego-motion from one frame, and the sign of it.
+
+One network regresses the camera-frame velocity and rotation rates (vx, vy, vz in m/s; wx, wy, wz in
+deg/s) from one frame, on driving renders (speed apart from the scene, coupling 0) and drone renders
+(tilt apart from speed), each through a global and a rolling shutter (`readout_s`). Half the sequences
+are travelled backwards (`reverse_fraction`: the same path and poses, time reversed), so the sign of
+the motion is not given by the data: a global shutter's blur is the same forwards and backwards in
+time, while a rolling shutter reads later rows from further along the path.
+
+- per axis: RMSE against the zero-velocity and the training-mean baselines (Image-as-an-IMU's table
+  form), the ratio to the zero-velocity RMSE with 95 % intervals over test sequences and seeds;
+- heading: the angle between predicted and true translation; the sign: the share of frames whose
+  predicted travel direction points the right way (dot product > 0), over all frames that move and
+  over those whose blur is at least 3 px;
+- the sharp control (no exposure, global shutter): every axis at its baseline.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..controls import NO_SKILL_RATIO, control_row
+from ..stats import hierarchical_bootstrap
+from ..tables import md_table, pyplot, savefig, write_csv
+from .context import StudyContext
+
+NAME = "exp8"
+TITLE = "Experiment 8: full ego-motion from one frame, global and rolling shutter"
+
+EGO = ("vx_mps", "vy_mps", "vz_mps", "wx_dps", "wy_dps", "wz_dps")
+TRANSLATION, ROTATION = EGO[:3], EGO[3:]
+READOUT_S = 0.03  # x study.exposure_scale, as the exposure (velnet.study.registry.render_config)
+CAR = {"context_coupling": 0.0, "reverse_fraction": 0.5}
+DRONE = {"attitude_from_speed": False, "reverse_fraction": 0.5}
+# domain -> (kind, shutter, preset, overrides)
+SETS = {"ego_car": ("driving", "global", "blurred", CAR),
+        "ego_car_rs": ("driving", "rolling", "blurred", {**CAR, "readout_s": READOUT_S}),
+        "ego_drone": ("drone", "global", "drone", DRONE),
+        "ego_drone_rs": ("drone", "rolling", "drone", {**DRONE, "readout_s": READOUT_S}),
+        "ego_car_sharp": ("driving", "sharp", "sharp", CAR)}
+DOMAINS = {d: (preset, dict(over)) for d, (_, _, preset, over) in SETS.items()}
+MODELS = {f"egomotion_{d[4:]}": (d, EGO) for d in SETS}
+USES_MODELS = ()
+SEEDED_MODELS = tuple(MODELS)
+MOVING_MPS = 0.5  # a translation axis "moves" where its zero-velocity RMSE is at least this
+MIN_SPEED_MPS = 1.0  # frames slower than this have no travel direction to get right
+SIGN_BLUR_PX = 3.0
+RATIO_TARGET, SIGN_TARGET = 0.3, 0.9
+BLUR_BINS_PX = ((0.0, 1.0), (1.0, 3.0), (3.0, 9.0), (9.0, np.inf))
+
+
+EGO_COLUMNS = ("domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo", "hi",
+               "over_zero_velocity", "ratio_lo", "ratio_hi", "mae", "n_seeds", "n", "n_test_sequences", "test_set")
+SIGN_COLUMNS = ("domain", "shutter", "sign_accuracy", "lo", "hi", "n", "min_blur_px", "n_test_sequences", "n_seeds",
+                "test_set")
+BLUR_COLUMNS = ("domain", "shutter", "blur_px_lo", "blur_px_hi", "n", "median_heading_error_deg", "yaw_rate_mae_dps",
+                "mean_speed_mps")
+
+
+def _tag(domain: str) -> str:
+    """Model tag of an exp8 domain."""
+    return f"egomotion_{domain[4:]}"
+
+
+def _axis_rows(domain: str, y: np.ndarray, preds: np.ndarray, mean: np.ndarray, seqs: np.ndarray,
+               seed: int) -> list[dict]:
+    """Per target: seed-mean RMSE and MAE, both baselines' RMSE, RMSE / zero-velocity RMSE with its interval."""
+    kind, shutter = SETS[domain][:2]
+    rows = []
+    for k, t in enumerate(EGO):
+        err = preds[:, :, k] - y[None, :, k]
+        zero = float(np.sqrt((y[:, k] ** 2).mean()))
+        # An axis that does not move (a car's pitch rate) has no ratio to give.
+        ratio = hierarchical_bootstrap(
+            lambda s, i, e=err, yk=y[:, k]: float(np.sqrt((e[np.ix_(s, i)] ** 2).mean(axis=1)).mean()
+                                                  / np.sqrt((yk[i] ** 2).mean())) if (yk[i] ** 2).mean() > 1e-12
+            else float("nan"), len(err), seqs, seed=seed)
+        rmse = float(np.sqrt((err ** 2).mean(axis=1)).mean())
+        rows.append({"domain": kind, "shutter": shutter, "target": t, "rmse": rmse,
+                     "zero_velocity_rmse": zero, "mean_rmse": float(np.sqrt(((y[:, k] - mean[k]) ** 2).mean())),
+                     "lo": ratio[1] * zero, "hi": ratio[2] * zero, "over_zero_velocity": ratio[0],
+                     "ratio_lo": ratio[1], "ratio_hi": ratio[2], "mae": float(np.abs(err).mean()),
+                     "n_seeds": int(len(err)), "n": int(len(y)), "n_test_sequences": int(len(np.unique(seqs))),
+                     "test_set": domain})
+    return rows
+
+
+def _sign_row(domain: str, y: np.ndarray, preds: np.ndarray, blur_px: np.ndarray, seqs: np.ndarray, seed: int,
+              min_blur_px: float = 0.0) -> dict:
+    """Seed-mean share of moving frames (blur >= min_blur_px) whose predicted travel points the right way."""
+    v, pv = y[:, :3], preds[:, :, :3]
+    keep = (np.linalg.norm(v, axis=1) >= MIN_SPEED_MPS) & (blur_px >= min_blur_px)
+    right = ((pv * v[None]).sum(axis=2) > 0)[:, keep]
+    est, lo, hi = hierarchical_bootstrap(lambda s, i: float(right[np.ix_(s, i)].mean()), len(right), seqs[keep],
+                                         seed=seed) if keep.any() else (float("nan"),) * 3
+    kind, shutter = SETS[domain][:2]
+    return {"domain": kind, "shutter": shutter, "sign_accuracy": est, "lo": lo, "hi": hi, "n": int(keep.sum()),
+            "min_blur_px": min_blur_px, "n_test_sequences": int(len(np.unique(seqs[keep]))), "n_seeds": len(right),
+            "test_set": domain}
+
+
+def _heading_and_yaw(domain: str, y: np.ndarray, preds: np.ndarray, blur_px: np.ndarray) -> list[dict]:
+    """Median heading error (deg) of moving frames and yaw-rate MAE (deg/s) per blur bin, seed means."""
+    v, pv = y[:, :3], preds[:, :, :3]
+    cos = (pv * v[None]).sum(axis=2) / np.maximum(np.linalg.norm(pv, axis=2) * np.linalg.norm(v, axis=1)[None], 1e-9)
+    heading = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    yaw_err = np.abs(preds[:, :, 4] - y[None, :, 4])
+    moving = np.linalg.norm(v, axis=1) >= MIN_SPEED_MPS
+    kind, shutter = SETS[domain][:2]
+    rows = []
+    for lo, hi in BLUR_BINS_PX:
+        m = (blur_px >= lo) & (blur_px < hi)
+        rows.append({"domain": kind, "shutter": shutter, "blur_px_lo": lo, "blur_px_hi": hi, "n": int(m.sum()),
+                     "median_heading_error_deg": float(np.median(heading[:, m & moving], axis=1).mean())
+                     if (m & moving).any() else float("nan"),
+                     "yaw_rate_mae_dps": float(yaw_err[:, m].mean()) if m.any() else float("nan"),
+                     "mean_speed_mps": float(np.linalg.norm(v[m], axis=1).mean()) if m.any() else float("nan")})
+    return rows
+
+
+def run(study: StudyContext) -> dict:
+    """Every exp8 model on its own domain's test split: per-axis errors, the sign, heading and yaw by blur."""
+    axes, signs, by_blur, scatter = [], [], [], {}
+    for domain in SETS:
+        s, preds = study.predict_seeds(_tag(domain), domain)  # (n_seeds, N, 6)
+        y = s.labels[list(EGO)].to_numpy(np.float64)
+        seqs, blur = s.labels.sequence.to_numpy(), s.labels.blur_px_max.to_numpy(float)
+        mean = study.split(domain, "train", EGO).targets.numpy().mean(axis=0)
+        axes += _axis_rows(domain, y, preds, mean, seqs, study.seed)
+        signs += [_sign_row(domain, y, preds, blur, seqs, study.seed),
+                  _sign_row(domain, y, preds, blur, seqs, study.seed, SIGN_BLUR_PX)]
+        by_blur += _heading_and_yaw(domain, y, preds, blur)
+        scatter[domain] = {"true": y.tolist(), "pred": preds.mean(axis=0).tolist()}
+    return {"ego_motion": axes, "sign": signs, "by_blur": by_blur, "scatter": scatter,
+            "controls": _controls(axes, signs)}
+
+
+def _controls(axes: list[dict], signs: list[dict]) -> list[dict]:
+    """The issue's targets as controls on whole intervals: translation and yaw at <= 0.3 x zero velocity with a
+    rolling shutter on driving, the sign at >= 90 % there, and the sharp control at its baseline."""
+    out = []
+    for r in axes:
+        if r["shutter"] == "sharp" and r["target"] == "vz_mps":
+            out.append(control_row("negative: no exposure (ego_car_sharp), vz RMSE / training-mean RMSE",
+                                   "RMSE / mean-baseline RMSE", r["rmse"] / max(r["mean_rmse"], 1e-12),
+                                   r["lo"] / max(r["mean_rmse"], 1e-12), r["hi"] / max(r["mean_rmse"], 1e-12), ">=",
+                                   NO_SKILL_RATIO, r["n_test_sequences"], r["n_seeds"]))
+        moves = r["target"] in TRANSLATION and r["zero_velocity_rmse"] >= MOVING_MPS or r["target"] == "wy_dps"
+        if r["shutter"] != "sharp" and moves:
+            out.append(control_row(f"target: {r['target']} RMSE / zero velocity ({r['domain']}, {r['shutter']} "
+                                   "shutter)", "RMSE / zero-velocity RMSE", r["over_zero_velocity"], r["ratio_lo"],
+                                   r["ratio_hi"], "<=", RATIO_TARGET, r["n_test_sequences"], r["n_seeds"]))
+    for r in signs:
+        if r["shutter"] == "rolling" and r["min_blur_px"] == SIGN_BLUR_PX:
+            out.append(control_row(f"target: sign of travel, rolling shutter, blur >= {SIGN_BLUR_PX:g} px "
+                                   f"({r['domain']})", "share of frames", r["sign_accuracy"], r["lo"], r["hi"], ">=",
+                                   SIGN_TARGET, r["n_test_sequences"], r["n_seeds"]))
+    return out
+
+
+def controls(res: dict) -> list[dict]:
+    """Rows of the controls table (computed in `run`, judged on their intervals by velnet.controls)."""
+    return res.get("controls", [])
+
+
+def _scatter_figure(res: dict, out: Path) -> None:
+    """Predicted against true, per axis (columns) and test set (rows)."""
+    plt = pyplot()
+    sets = list(res["scatter"])
+    fig, axs = plt.subplots(len(sets), len(EGO), figsize=(2.2 * len(EGO), 2.1 * len(sets)), squeeze=False)
+    for i, d in enumerate(sets):
+        y, p = np.asarray(res["scatter"][d]["true"]), np.asarray(res["scatter"][d]["pred"])
+        for k, t in enumerate(EGO):
+            ax = axs[i, k]
+            ax.scatter(y[:, k], p[:, k], s=3, alpha=0.4)
+            lim = [min(y[:, k].min(), p[:, k].min()), max(y[:, k].max(), p[:, k].max())]
+            ax.plot(lim, lim, "k--", lw=0.8)
+            ax.set_title(f"{d}: {t}", fontsize=7)
+            ax.tick_params(labelsize=6)
+    fig.supxlabel("true")
+    fig.supylabel("predicted (seed mean)")
+    savefig(fig, out / "ego_motion_scatter.png")
+
+
+def report(res: dict, out: Path) -> list[str]:
+    """Per-axis table, the sign table, heading and yaw by blur, the scatter figure."""
+    ego = pd.DataFrame(res["ego_motion"]).reindex(columns=list(EGO_COLUMNS))
+    sign = pd.DataFrame(res["sign"]).reindex(columns=list(SIGN_COLUMNS))
+    by_blur = pd.DataFrame(res["by_blur"]).reindex(columns=list(BLUR_COLUMNS))
+    write_csv(out / "ego_motion.csv", ego)
+    write_csv(out / "sign.csv", sign)
+    write_csv(out / "heading_yaw_by_blur.csv", by_blur)
+    _scatter_figure(res, out)
+    lines = ["## Ego-motion per axis", "",
+             "RMSE in each target's units (m/s, deg/s), seed means; `lo`-`hi` is the RMSE's 95 % interval over test "
+             "sequences and seeds, `over_zero_velocity` the ratio to predicting no motion. Half the sequences run "
+             "backwards, so the translation's zero-velocity RMSE is its spread.", "",
+             md_table(ego.drop(columns=["test_set"])), "",
+             "## The sign of the motion", "",
+             f"Share of frames moving at least {MIN_SPEED_MPS:g} m/s whose predicted velocity points the right way "
+             f"(positive dot product with the true one); all such frames, and those whose blur reaches {SIGN_BLUR_PX:g} "
+             "px. Chance is 0.5.", "", md_table(sign.drop(columns=["test_set"])), ""]
+    for r in sign.itertuples():
+        side = ("above chance" if r.lo > 0.5 else "below chance" if r.hi < 0.5 else "not distinguishable from chance")
+        lines.append(f"- {r.domain}, {r.shutter} shutter, blur >= {r.min_blur_px:g} px: {r.sign_accuracy:.3f} "
+                     f"(CI {r.lo:.3f}-{r.hi:.3f}, {r.n} frames): {side}.")
+    lines += ["", "## Heading and yaw-rate error by blur", "", md_table(by_blur), "",
+              "![predicted against true](ego_motion_scatter.png)"]
+    return lines
+
+
+def headline(res: dict) -> list[dict]:
+    """Headline rows for reports/README.md: vz and yaw-rate ratios, and the sign at >= 3 px."""
+    rows = [{"experiment": "[exp8](exp8/README.md)", "result": f"{r['target']} RMSE / zero velocity, {r['domain']}, "
+             f"{r['shutter']} shutter", "velnet": r["over_zero_velocity"], "study": None}
+            for r in res["ego_motion"] if r["target"] in ("vz_mps", "wy_dps")]
+    rows += [{"experiment": "[exp8](exp8/README.md)", "result": f"sign of travel, {r['domain']}, {r['shutter']} "
+              f"shutter, blur >= {r['min_blur_px']:g} px", "velnet": r["sign_accuracy"], "study": None}
+             for r in res["sign"] if r["min_blur_px"] > 0]
+    return rows
