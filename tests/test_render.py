@@ -550,3 +550,36 @@ def test_rolling_shutter_shears_a_pure_yaw_by_f_omega_readout_per_row():
     rolling, _ = _render_linear(ctx, cfg, cam, dirs, t, 0.0, None, cfg.readout_s)
     assert np.polyfit(np.arange(cam.height_px), _row_shifts(rolling.mean(axis=2), glob.mean(axis=2)), 1)[0] \
         == pytest.approx(-expected, rel=0.10)
+
+
+def test_reverse_fraction_travels_the_same_path_backwards():
+    """A reversed sequence: same scene and path, velocity and rotation rates negated; other sequences unchanged."""
+    base = {"width": 32, "height": 32, "n_sequences": 8, "frames_per_sequence": 2, "seed": 2, "context_coupling": 0.0}
+    fwd = preset_config("blurred", base)
+    mix = preset_config("blurred", {**base, "reverse_fraction": 0.5})
+    flags = []
+    for seq in range(8):
+        a, b = sequence_context(fwd, seq), sequence_context(mix, seq)
+        flags.append(b.trajectory_reversed)
+        t = b.trajectory.t_s
+        T = t[0] + t[-1]
+        if b.trajectory_reversed:
+            for tq in (3.0, 4.5):
+                np.testing.assert_allclose(b.trajectory.pose(tq)[1], a.trajectory.pose(T - tq)[1], atol=1e-9)
+                np.testing.assert_allclose(b.trajectory.velocity(tq), -a.trajectory.velocity(T - tq), atol=1e-9)
+            _, row = render_frame(mix, b, 1)
+            assert row["reversed"] == 1 and row["vz_mps"] < 0  # the camera faces forward, travelling backwards
+        else:
+            assert np.array_equal(a.trajectory.position_m, b.trajectory.position_m)
+            assert render_frame(mix, b, 1)[0].tobytes() == render_frame(fwd, a, 1)[0].tobytes()
+    assert 0 < sum(flags) < 8
+
+
+def test_the_study_scales_the_readout_with_the_exposure():
+    from velnet.config import load_experiment
+    from velnet.study import registry
+
+    s = load_experiment("experiments/exp8_ego_motion.toml").study
+    domains, _ = registry.domains_and_models(("exp8",))
+    assert registry.render_config(domains["ego_car_rs"], s).readout_s == pytest.approx(0.03 * s.exposure_scale)
+    assert registry.render_config(domains["ego_car"], s).readout_s == 0.0
