@@ -88,6 +88,33 @@ class Camera:
         d = np.stack(np.broadcast_arrays(u[None, :], v[:, None], np.ones((1, 1))), axis=-1)
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
+    def ground_depth_m(self, u_px: np.ndarray, v_px: np.ndarray) -> np.ndarray:
+        """Depth Z (m, along the optical axis) of the flat ground at pixel coordinates (u, v); inf above the horizon.
+
+        The camera stands height_m above the ground, pitched down by pitch_deg, unrolled.
+        """
+        y = (np.asarray(v_px, np.float64) - self.height_px / 2) / self.focal_px
+        th = np.radians(self.pitch_deg)
+        den = np.cos(th) * y + np.sin(th) + 0 * np.asarray(u_px, np.float64)
+        with np.errstate(divide="ignore"):
+            return np.where(den > 1e-9, self.height_m / np.maximum(den, 1e-9), np.inf)
+
+    def motion_field_px_per_s(self, u_px: np.ndarray, v_px: np.ndarray, depth_m: np.ndarray, v_mps,
+                              w_rps) -> tuple[np.ndarray, np.ndarray]:
+        """Image velocity (du/dt, dv/dt) in px/s of static points at (u, v) and depth Z under ego-motion.
+
+        v_mps (3,) and w_rps (3,) are the camera-frame velocity and angular velocity (the labels' vx..vz and
+        wx..wz, the latter in rad/s): a static point moves as dX/dt = -v - w x X in the camera frame.
+        """
+        f = self.focal_px
+        x = (np.asarray(u_px, np.float64) - self.width_px / 2) / f
+        y = (np.asarray(v_px, np.float64) - self.height_px / 2) / f
+        inv = 1.0 / np.asarray(depth_m, np.float64)
+        (vx, vy, vz), (wx, wy, wz) = v_mps, w_rps
+        xd = (-vx + x * vz) * inv + x * y * wx - (1 + x ** 2) * wy + y * wz
+        yd = (-vy + y * vz) * inv + (1 + y ** 2) * wx - x * y * wy - x * wz
+        return f * xd, f * yd
+
     def project(self, X_cam: np.ndarray) -> np.ndarray:
         """Pixel coordinates (..., 2) of camera-frame points (..., 3)."""
         f = self.focal_px

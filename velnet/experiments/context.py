@@ -24,6 +24,9 @@ class StudyContext(Protocol):
     def domain_of(self, tag: str) -> str:
         """The domain a model tag is trained on."""
 
+    def camera(self, domain: str):
+        """The camera (data_tools.camera.Camera) of a domain's frames at this study's scale."""
+
     def exposure_s(self, domain: str) -> float:
         """The exposure (s) a domain is rendered with at this study's scale (0 for a sharp shutter)."""
 

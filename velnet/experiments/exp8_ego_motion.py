@@ -12,7 +12,9 @@ time, while a rolling shutter reads later rows from further along the path.
 - heading: the angle between predicted and true translation; the sign: the share of frames whose
   predicted travel direction points the right way (dot product > 0), over all frames that move and
   over those whose blur is at least 3 px;
-- the sharp control (no exposure, global shutter): every axis at its baseline.
+- the sharp control (no exposure, global shutter): every axis at its baseline;
+- a figure of the exposure path on the ground (the motion field of the true and of the predicted
+  ego-motion over the frame's exposure) for the fastest test frames of the driving sets.
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ MIN_SPEED_MPS = 1.0  # frames slower than this have no travel direction to get r
 SIGN_BLUR_PX = 3.0
 RATIO_TARGET, SIGN_TARGET = 0.3, 0.9
 BLUR_BINS_PX = ((0.0, 1.0), (1.0, 3.0), (3.0, 9.0), (9.0, np.inf))
+QUIVER_FRAMES = 3
 
 
 EGO_COLUMNS = ("domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo", "hi",
@@ -123,7 +126,7 @@ def _heading_and_yaw(domain: str, y: np.ndarray, preds: np.ndarray, blur_px: np.
 
 def run(study: StudyContext) -> dict:
     """Every exp8 model on its own domain's test split: per-axis errors, the sign, heading and yaw by blur."""
-    axes, signs, by_blur, scatter = [], [], [], {}
+    axes, signs, by_blur, scatter, quiver = [], [], [], {}, {}
     for domain in SETS:
         s, preds = study.predict_seeds(_tag(domain), domain)  # (n_seeds, N, 6)
         y = s.labels[list(EGO)].to_numpy(np.float64)
@@ -134,7 +137,16 @@ def run(study: StudyContext) -> dict:
                   _sign_row(domain, y, preds, blur, seqs, study.seed, SIGN_BLUR_PX)]
         by_blur += _heading_and_yaw(domain, y, preds, blur)
         scatter[domain] = {"true": y.tolist(), "pred": preds.mean(axis=0).tolist()}
-    return {"ego_motion": axes, "sign": signs, "by_blur": by_blur, "scatter": scatter,
+        if SETS[domain][0] == "driving" and SETS[domain][1] != "sharp":
+            fastest = np.argsort(-np.linalg.norm(y[:, :3], axis=1))[:QUIVER_FRAMES]
+            cam = study.camera(domain)
+            quiver[domain] = {"camera": {"width_px": cam.width_px, "height_px": cam.height_px,
+                                         "focal_px": cam.focal_px, "height_m": cam.height_m,
+                                         "pitch_deg": cam.pitch_deg},
+                              "frames": [{"true": y[i].tolist(), "pred": preds[:, i].mean(axis=0).tolist(),
+                                          "exposure_s": float(s.labels.exposure_s.iloc[i]),
+                                          "image": str(s.labels.image.iloc[i])} for i in fastest]}
+    return {"ego_motion": axes, "sign": signs, "by_blur": by_blur, "scatter": scatter, "quiver": quiver,
             "controls": _controls(axes, signs)}
 
 
@@ -185,6 +197,38 @@ def _scatter_figure(res: dict, out: Path) -> None:
     savefig(fig, out / "ego_motion_scatter.png")
 
 
+def _quiver_figure(res: dict, out: Path) -> bool:
+    """The exposure path (px) of ground points under the true (black) and predicted (red) ego-motion."""
+    from data_tools.camera import Camera
+
+    sets = [d for d in res.get("quiver", {}) if res["quiver"][d]["frames"]]
+    if not sets:
+        return False
+    plt = pyplot()
+    n = max(len(res["quiver"][d]["frames"]) for d in sets)
+    fig, axs = plt.subplots(len(sets), n, figsize=(3.2 * n, 2.8 * len(sets)), squeeze=False)
+    for i, d in enumerate(sets):
+        cam = Camera(**res["quiver"][d]["camera"])
+        u, v = np.meshgrid(np.linspace(4, cam.width_px - 4, 8), np.linspace(cam.height_px * 0.55, cam.height_px - 3, 5))
+        z = cam.ground_depth_m(u, v)
+        for j, fr in enumerate(res["quiver"][d]["frames"]):
+            ax = axs[i, j]
+            for key, colour in (("true", "k"), ("pred", "r")):
+                e = np.asarray(fr[key])
+                du, dv = cam.motion_field_px_per_s(u, v, z, e[:3], np.radians(e[3:]))
+                ax.quiver(u, v, du * fr["exposure_s"], dv * fr["exposure_s"], color=colour, angles="xy",
+                          scale_units="xy", scale=1, width=0.006, label=key)
+            ax.set_xlim(0, cam.width_px)
+            ax.set_ylim(cam.height_px, 0)
+            t = np.asarray(fr["true"])
+            ax.set_title(f"{d} {Path(fr['image']).stem}: vz {t[2]:+.1f} m/s", fontsize=7)
+            ax.tick_params(labelsize=6)
+    axs[0, 0].legend(fontsize=6, loc="upper left")
+    fig.suptitle("exposure path of ground points (px): true (black), predicted (red)", fontsize=8)
+    savefig(fig, out / "exposure_paths.png")
+    return True
+
+
 def report(res: dict, out: Path) -> list[str]:
     """Per-axis table, the sign table, heading and yaw by blur, the scatter figure."""
     ego = pd.DataFrame(res["ego_motion"]).reindex(columns=list(EGO_COLUMNS))
@@ -209,6 +253,10 @@ def report(res: dict, out: Path) -> list[str]:
                      f"(CI {r.lo:.3f}-{r.hi:.3f}, {r.n} frames): {side}.")
     lines += ["", "## Heading and yaw-rate error by blur", "", md_table(by_blur), "",
               "![predicted against true](ego_motion_scatter.png)"]
+    if _quiver_figure(res, out):
+        lines += ["", "The exposure path of flat-ground points over each frame's exposure (the motion field of the "
+                  "labels' and of the predicted ego-motion, `data_tools.camera.Camera.motion_field_px_per_s`), for "
+                  "the fastest test frames of the driving sets:", "", "![exposure paths](exposure_paths.png)"]
     return lines
 
 
