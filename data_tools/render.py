@@ -289,17 +289,18 @@ def _render_rolling(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, t_s: f
     H, W, aa = cam.height_px, cam.width_px, cfg.aa_samples
     rows = row_times_s(H, readout_s)
     offsets = sample_offsets_px(aa)
-    acc = np.zeros((H, W, 3), dtype=np.float64)
-    for k0 in range(0, n, SAMPLE_BATCH):
-        ks = range(k0, min(n, k0 + SAMPLE_BATCH))
-        poses = [ctx.trajectory.pose(t_s + rows[r] - exposure_s / 2 + (k + 0.5) / n * exposure_s)
-                 for k in ks for r in range(H)]
-        dirs_k = np.stack([_ray_dirs(cam, offsets[k % aa])[r:r + 1] for k in ks for r in range(H)])
+    rad = np.empty((n, H, W, 3), dtype=np.float32)
+    # One ray-caster call per row (its n samples together): a box is then tested only against the rows
+    # it can be seen in, which a call over all rows at once cannot know (its screen rectangles are unions).
+    for r in range(H):
+        poses = [ctx.trajectory.pose(t_s + rows[r] - exposure_s / 2 + (k + 0.5) / n * exposure_s) for k in range(n)]
+        dirs_k = np.stack([_ray_dirs(cam, offsets[k % aa])[r:r + 1] for k in range(n)])
         hit = cast_stack(ctx.scene, cam, dirs_k, np.stack([R for R, _ in poses]), np.stack([p for _, p in poses]),
-                         cfg.far_m, row0=np.tile(np.arange(H), len(ks)))
-        rad = shade(ctx.scene, hit, cam, cfg.illumination, aa, cfg.texture_lod_bias)
-        for r in rad.reshape(len(ks), H, W, 3):
-            acc += r
+                         cfg.far_m, row0=np.full(n, r))
+        rad[:, r] = shade(ctx.scene, hit, cam, cfg.illumination, aa, cfg.texture_lod_bias).reshape(n, W, 3)
+    acc = np.zeros((H, W, 3), dtype=np.float64)
+    for k in range(n):
+        acc += rad[k]  # one sample at a time, in order: the same sums as a global shutter's
     return (acc / n).astype(np.float32)
 
 
