@@ -12,6 +12,9 @@ time, while a rolling shutter reads later rows from further along the path.
 - heading: the angle between predicted and true translation; the sign: the share of frames whose
   predicted travel direction points the right way (dot product > 0), over all frames that move and
   over those whose blur is at least 3 px;
+- the positive control: the same network on driving renders that all run forwards (the sign given by
+  the data), where the blur alone gives the speed (blurred_c0's 0.33 x the mean): its vz must beat the
+  training mean by half on the whole interval, or a failure elsewhere says nothing about the shutter;
 - the sharp control (no exposure, global shutter): every axis at its baseline;
 - a figure of the exposure path on the ground (the motion field of the true and of the predicted
   ego-motion over the frame's exposure) for the fastest test frames of the driving sets.
@@ -42,7 +45,8 @@ SETS = {"ego_car": ("driving", "global", "blurred", CAR),
         "ego_car_rs": ("driving", "rolling", "blurred", {**CAR, "readout_s": READOUT_S}),
         "ego_drone": ("drone", "global", "drone", DRONE),
         "ego_drone_rs": ("drone", "rolling", "drone", {**DRONE, "readout_s": READOUT_S}),
-        "ego_car_sharp": ("driving", "sharp", "sharp", CAR)}
+        "ego_car_sharp": ("driving", "sharp", "sharp", CAR),
+        "ego_car_fwd": ("driving forwards", "global", "blurred", {**CAR, "reverse_fraction": 0.0})}
 DOMAINS = {d: (preset, dict(over)) for d, (_, _, preset, over) in SETS.items()}
 MODELS = {f"egomotion_{d[4:]}": (d, EGO) for d in SETS}
 USES_MODELS = ()
@@ -50,7 +54,7 @@ SEEDED_MODELS = tuple(MODELS)
 MOVING_MPS = 0.5  # a translation axis "moves" where its zero-velocity RMSE is at least this
 MIN_SPEED_MPS = 1.0  # frames slower than this have no travel direction to get right
 SIGN_BLUR_PX = 3.0
-RATIO_TARGET, SIGN_TARGET = 0.3, 0.9
+RATIO_TARGET, SIGN_TARGET, POSITIVE_TARGET = 0.3, 0.9, 0.5
 BLUR_BINS_PX = ((0.0, 1.0), (1.0, 3.0), (3.0, 9.0), (9.0, np.inf))
 QUIVER_FRAMES = 3
 
@@ -137,7 +141,7 @@ def run(study: StudyContext) -> dict:
                   _sign_row(domain, y, preds, blur, seqs, study.seed, SIGN_BLUR_PX)]
         by_blur += _heading_and_yaw(domain, y, preds, blur)
         scatter[domain] = {"true": y.tolist(), "pred": preds.mean(axis=0).tolist()}
-        if SETS[domain][0] == "driving" and SETS[domain][1] != "sharp":
+        if SETS[domain][0].startswith("driving") and SETS[domain][1] != "sharp":
             fastest = np.argsort(-np.linalg.norm(y[:, :3], axis=1))[:QUIVER_FRAMES]
             cam = study.camera(domain)
             quiver[domain] = {"camera": {"width_px": cam.width_px, "height_px": cam.height_px,
@@ -155,13 +159,19 @@ def _controls(axes: list[dict], signs: list[dict]) -> list[dict]:
     rolling shutter on driving, the sign at >= 90 % there, and the sharp control at its baseline."""
     out = []
     for r in axes:
+        if r["test_set"] == "ego_car_fwd" and r["target"] == "vz_mps":
+            out.append(control_row("positive: every sequence forwards (ego_car_fwd), vz RMSE / training-mean RMSE",
+                                   "RMSE / mean-baseline RMSE", r["rmse"] / max(r["mean_rmse"], 1e-12),
+                                   r["lo"] / max(r["mean_rmse"], 1e-12), r["hi"] / max(r["mean_rmse"], 1e-12), "<=",
+                                   POSITIVE_TARGET, r["n_test_sequences"], r["n_seeds"]))
+            continue
         if r["shutter"] == "sharp" and r["target"] == "vz_mps":
             out.append(control_row("negative: no exposure (ego_car_sharp), vz RMSE / training-mean RMSE",
                                    "RMSE / mean-baseline RMSE", r["rmse"] / max(r["mean_rmse"], 1e-12),
                                    r["lo"] / max(r["mean_rmse"], 1e-12), r["hi"] / max(r["mean_rmse"], 1e-12), ">=",
                                    NO_SKILL_RATIO, r["n_test_sequences"], r["n_seeds"]))
         moves = r["target"] in TRANSLATION and r["zero_velocity_rmse"] >= MOVING_MPS or r["target"] == "wy_dps"
-        if r["shutter"] != "sharp" and moves:
+        if r["shutter"] != "sharp" and moves and r["test_set"] != "ego_car_fwd":
             out.append(control_row(f"target: {r['target']} RMSE / zero velocity ({r['domain']}, {r['shutter']} "
                                    "shutter)", "RMSE / zero-velocity RMSE", r["over_zero_velocity"], r["ratio_lo"],
                                    r["ratio_hi"], "<=", RATIO_TARGET, r["n_test_sequences"], r["n_seeds"]))
