@@ -26,6 +26,8 @@ LABEL_COLUMNS = (
     + [f"e{r}{c}" for r in range(3) for c in range(4)]
     + ["blur_kind", "psf_length_px", "psf_angle_deg", "gauss_sigma_px"]
 )
+# Written after LABEL_COLUMNS only where the render sets them (light_spread, readout_s, reverse_fraction).
+OPTIONAL_LABEL_COLUMNS = ("light_per_s", "readout_s", "reversed")
 
 
 def split_sequences(sequences, fractions=(0.7, 0.15, 0.15), seed: int = 0) -> dict:

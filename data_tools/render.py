@@ -25,6 +25,7 @@ from .camera import Camera
 from .config import ConfigError
 from .dataset import (
     LABEL_COLUMNS,
+    OPTIONAL_LABEL_COLUMNS,
     PARTIAL_MARKER,
     check_output_dir,
     finish_dataset,
@@ -582,7 +583,8 @@ def _finalise(cfg: RenderConfig, cfg_dict: dict, partial: Path, out: Path) -> di
     shutil.rmtree(partial / "rows")
     (partial / "config.json").unlink()
     (partial / PARTIAL_MARKER).unlink()
-    return finish_dataset(partial, out, rows, LABEL_COLUMNS, {
+    columns = LABEL_COLUMNS + [c for c in OPTIONAL_LABEL_COLUMNS if rows and c in rows[0]]
+    return finish_dataset(partial, out, rows, columns, {
         "velnet_version": _version(), "renderer_version": RENDERER_VERSION, "source": "render",
         "preset": cfg.preset, "seed": cfg.seed, "config": cfg_dict, "n_sequences": cfg.n_sequences,
         "size": [cfg.width, cfg.height]})

@@ -583,3 +583,18 @@ def test_the_study_scales_the_readout_with_the_exposure():
     domains, _ = registry.domains_and_models(("exp8",))
     assert registry.render_config(domains["ego_car_rs"], s).readout_s == pytest.approx(0.03 * s.exposure_scale)
     assert registry.render_config(domains["ego_car"], s).readout_s == 0.0
+
+
+def test_optional_label_columns_are_written_where_their_keys_are_set(tmp_path):
+    import pandas as pd
+
+    base = {"width": 24, "height": 24, "n_sequences": 3, "frames_per_sequence": 2}
+    render_dataset(preset_config("blurred", {**base, "readout_s": 0.02, "reverse_fraction": 0.5}), tmp_path / "a",
+                   workers=1, progress=False)
+    render_dataset(preset_config("kitti_camera", {**base, "light_spread": 2.0}), tmp_path / "b", workers=1,
+                   progress=False)
+    render_dataset(preset_config("blurred", base), tmp_path / "c", workers=1, progress=False)
+    a, b, c = (pd.read_csv(tmp_path / d / "labels.csv") for d in "abc")
+    assert (a.readout_s == 0.02).all() and set(a.reversed) <= {0, 1} and "light_per_s" not in a
+    assert b.light_per_s.between(400 / 2, 400 * 2).all() and b.light_per_s.nunique() == 3  # one light a sequence
+    assert not {"readout_s", "reversed", "light_per_s"} & set(c.columns)
