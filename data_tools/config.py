@@ -135,7 +135,11 @@ def apply_overrides(data: dict, overrides: typing.Iterable[str]) -> dict:
             if not isinstance(child, dict):
                 raise ConfigError(f"override '{key}': '{p}' is not a section")
             node = child
-        node[parts[-1]] = parse_value(text.strip())
+        value = parse_value(text.strip())
+        if isinstance(value, str) and value.startswith(("[", "{")):
+            raise ConfigError(f"override '{key}': {value} is not a TOML list or table (quote each name: "
+                              f"{key}=[\"a\", \"b\"])")
+        node[parts[-1]] = value
     return out
 
 

@@ -31,7 +31,21 @@ def test_overrides():
     assert parse_value("[1, 2]") == [1, 2] and parse_value("true") is True
     with pytest.raises(ConfigError):
         apply_overrides({}, ["novalue"])
+    # a list whose names lack quotes is not read as one long name
+    with pytest.raises(ConfigError, match="data.target.*quote"):
+        apply_overrides({}, ["data.target=[vx_mps,vz_mps]"])
+    assert apply_overrides({}, ['data.target=["vx_mps", "vz_mps"]']) == {"data": {"target": ["vx_mps", "vz_mps"]}}
     assert preset_config("dusk").illumination == "dusk"
+
+
+def test_data_target_is_a_name_or_a_list_of_distinct_names():
+    from velnet.config import load_config
+
+    assert load_config(None, ['data.target=["vx_mps", "wy_dps"]']).data.targets == ("vx_mps", "wy_dps")
+    assert load_config(None, []).data.targets == ("speed_mps",)
+    for bad in ('data.target=["vx_mps", "vx_mps"]', "data.target=[]", "data.target=[1, 2]"):
+        with pytest.raises(ConfigError, match="data.target"):
+            load_config(None, [bad])
 
 
 @pytest.mark.parametrize("override, key", [
