@@ -136,9 +136,9 @@ def test_models_trained_side_by_side_first(study):
     # in two worker processes, before any experiment runs (none is trained lazily afterwards).
     timings = json.loads((study / "first_timings.json").read_text())
     stages = timings["stages_s"]
-    # 34 tags; the tiny study's study.seeds = 2 trains the controls', exp7's, exp8's, exp9's and exp9_exposure's 21
-    # seeded tags twice (exp6's ladder-only rungs and exp6_size's sizes once: study.ladder_seeds = 1): 55 runs.
-    stage = "train (2 jobs, 55 models)"
+    # 35 tags; the tiny study's study.seeds = 2 trains the controls', exp7's, exp8's, exp9's and exp9_exposure's 22
+    # seeded tags twice (exp6's ladder-only rungs and exp6_size's sizes once: study.ladder_seeds = 1): 57 runs.
+    stage = "train (2 jobs, 57 models)"
     assert stage in stages, sorted(stages)
     assert not any(k.startswith("train velocity") or k.startswith("train othertask") for k in stages)
     # The two training processes' CPU-seconds are counted in the stage that started them. The parent only waits
