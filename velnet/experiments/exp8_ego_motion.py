@@ -155,8 +155,9 @@ def run(study: StudyContext) -> dict:
 
 
 def _controls(axes: list[dict], signs: list[dict]) -> list[dict]:
-    """The issue's targets as controls on whole intervals: translation and yaw at <= 0.3 x zero velocity with a
-    rolling shutter on driving, the sign at >= 90 % there, and the sharp control at its baseline."""
+    """exp8's targets as controls on whole intervals: moving translation axes and yaw at <= 0.3 x zero velocity,
+    the sign at >= 90 % with a rolling shutter at >= 3 px of blur (where such frames exist), the positive control
+    (every sequence forwards) and the sharp control at its baseline."""
     out = []
     for r in axes:
         if r["test_set"] == "ego_car_fwd" and r["target"] == "vz_mps":
@@ -170,13 +171,15 @@ def _controls(axes: list[dict], signs: list[dict]) -> list[dict]:
                                    "RMSE / mean-baseline RMSE", r["rmse"] / max(r["mean_rmse"], 1e-12),
                                    r["lo"] / max(r["mean_rmse"], 1e-12), r["hi"] / max(r["mean_rmse"], 1e-12), ">=",
                                    NO_SKILL_RATIO, r["n_test_sequences"], r["n_seeds"]))
-        moves = r["target"] in TRANSLATION and r["zero_velocity_rmse"] >= MOVING_MPS or r["target"] == "wy_dps"
+        # yaw is a target wherever the set turns at all; an axis that never moves has no ratio to judge
+        moves = (r["target"] in TRANSLATION and r["zero_velocity_rmse"] >= MOVING_MPS
+                 or r["target"] == "wy_dps" and r["zero_velocity_rmse"] > 0)
         if r["shutter"] != "sharp" and moves and r["test_set"] != "ego_car_fwd":
             out.append(control_row(f"target: {r['target']} RMSE / zero velocity ({r['domain']}, {r['shutter']} "
                                    "shutter)", "RMSE / zero-velocity RMSE", r["over_zero_velocity"], r["ratio_lo"],
                                    r["ratio_hi"], "<=", RATIO_TARGET, r["n_test_sequences"], r["n_seeds"]))
     for r in signs:
-        if r["shutter"] == "rolling" and r["min_blur_px"] == SIGN_BLUR_PX:
+        if r["shutter"] == "rolling" and r["min_blur_px"] == SIGN_BLUR_PX and r["n"] > 0:
             out.append(control_row(f"target: sign of travel, rolling shutter, blur >= {SIGN_BLUR_PX:g} px "
                                    f"({r['domain']})", "share of frames", r["sign_accuracy"], r["lo"], r["hi"], ">=",
                                    SIGN_TARGET, r["n_test_sequences"], r["n_seeds"]))
