@@ -121,7 +121,7 @@ def test_exposure_input_variant(width):
 
 
 
-@pytest.mark.parametrize("width", [0.0625, 1.0])
+@pytest.mark.parametrize("width", [0.0625, 0.25])
 def test_one_output_per_target(width):
     """Six targets: a (N, 6) output, per-target normalisation buffers, every parameter learns."""
     torch.manual_seed(0)
@@ -131,7 +131,6 @@ def test_one_output_per_target(width):
     y = model(x)
     assert y.shape == (2, 6) and torch.isfinite(y).all()
     euclidean_loss(y, torch.randn(2, 6)).backward()
-    if width < 1:
-        for name, p in model.named_parameters():
-            assert p.grad is not None and torch.isfinite(p.grad).all(), name
+    for name, p in model.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
     assert model.to_mps(torch.zeros(2, 6)).shape == (2, 6)
