@@ -93,9 +93,10 @@ class Camera:
 
         The camera stands height_m above the ground, pitched down by pitch_deg, unrolled.
         """
-        y = (np.asarray(v_px, np.float64) - self.height_px / 2) / self.focal_px
+        _, v = np.broadcast_arrays(np.asarray(u_px, np.float64), np.asarray(v_px, np.float64))
         th = np.radians(self.pitch_deg)
-        den = np.cos(th) * y + np.sin(th) + 0 * np.asarray(u_px, np.float64)
+        y = (v - self.height_px / 2) / self.focal_px
+        den = np.cos(th) * y + np.sin(th)
         with np.errstate(divide="ignore"):
             return np.where(den > 1e-9, self.height_m / np.maximum(den, 1e-9), np.inf)
 

@@ -20,37 +20,36 @@ def _label(img: np.ndarray, text: str, size: int) -> np.ndarray:
     return np.asarray(tile)
 
 
-def blur_pairs_row(size: int = 96, seed: int = 1, speeds_mps=(3.0, 12.0, 25.0)) -> np.ndarray:
-    """Sharp / blurred (36 ms) / 4x absolute difference of the same scene and pose at low, middle, high speed."""
+def _pair_row(size: int, seed: int, speeds_mps, first: tuple[str, dict], second: tuple[str, dict], labels) -> np.ndarray:
+    """Per speed: a frame of `first` / of `second` ((preset, overrides)) of one scene and pose / 4x |difference|.
+
+    labels(speed_mps, second's label row) gives the two frames' captions.
+    """
     tiles = []
     for k, v in enumerate(speeds_mps):
         common = {"width": size, "height": size, "seed": seed + k, "n_sequences": 1, "frames_per_sequence": 2,
                   "context_coupling": 0.0, "global_speed_mps": (v, v), "speed_variation": 0.0,
                   "scene_classes": ("residential",)}
-        cs = preset_config("sharp", common)
-        cb = preset_config("blurred", {**common, "exposure_s": 0.036})
-        a, _ = render_frame(cs, sequence_context(cs, 0), 1)
-        b, row = render_frame(cb, sequence_context(cb, 0), 1)
+        cfg_a, cfg_b = (preset_config(preset, {**common, **over}) for preset, over in (first, second))
+        a, _ = render_frame(cfg_a, sequence_context(cfg_a, 0), 1)
+        b, row = render_frame(cfg_b, sequence_context(cfg_b, 0), 1)
         diff = np.clip(4 * np.abs(a.astype(int) - b.astype(int)), 0, 255).astype(np.uint8)
-        tiles += [_label(a, f"sharp {v:.0f}m/s", size), _label(b, f"36ms {row['blur_px_max']:.0f}px", size),
-                  _label(diff, "4x |diff|", size)]
+        label_a, label_b = labels(v, row)
+        tiles += [_label(a, label_a, size), _label(b, label_b, size), _label(diff, "4x |diff|", size)]
     return np.concatenate(tiles, axis=1)
+
+
+def blur_pairs_row(size: int = 96, seed: int = 1, speeds_mps=(3.0, 12.0, 25.0)) -> np.ndarray:
+    """Sharp / blurred (36 ms) / 4x absolute difference of the same scene and pose at low, middle, high speed."""
+    return _pair_row(size, seed, speeds_mps, ("sharp", {}), ("blurred", {"exposure_s": 0.036}),
+                     lambda v, row: (f"sharp {v:.0f}m/s", f"36ms {row['blur_px_max']:.0f}px"))
 
 
 def camera_row(size: int = 96, seed: int = 1, speeds_mps=(3.0, 12.0, 25.0)) -> np.ndarray:
     """Clean blurred (36 ms) / the same through the KITTI-like camera at 36 ms / 4x absolute difference."""
-    tiles = []
-    for k, v in enumerate(speeds_mps):
-        common = {"width": size, "height": size, "seed": seed + k, "n_sequences": 1, "frames_per_sequence": 2,
-                  "context_coupling": 0.0, "global_speed_mps": (v, v), "speed_variation": 0.0,
-                  "scene_classes": ("residential",), "exposure_s": 0.036}
-        clean = preset_config("blurred", common)
-        cam = preset_config("blurred", {**common, **camera_at_exposure(0.036)})
-        a, _ = render_frame(clean, sequence_context(clean, 0), 1)
-        b, _ = render_frame(cam, sequence_context(cam, 0), 1)
-        diff = np.clip(4 * np.abs(a.astype(int) - b.astype(int)), 0, 255).astype(np.uint8)
-        tiles += [_label(a, f"clean {v:.0f}m/s", size), _label(b, "camera 36ms", size), _label(diff, "4x |diff|", size)]
-    return np.concatenate(tiles, axis=1)
+    return _pair_row(size, seed, speeds_mps, ("blurred", {"exposure_s": 0.036}),
+                     ("blurred", {"exposure_s": 0.036, **camera_at_exposure(0.036)}),
+                     lambda v, row: (f"clean {v:.0f}m/s", "camera 36ms"))
 
 
 def contact_sheet(size: int = 96, per_row: int = 9, seed: int = 1) -> Image.Image:

@@ -263,8 +263,7 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
     # Samples go through the ray caster in batches: one Python pass over the boxes per batch.
     for k0 in range(0, n, SAMPLE_BATCH):
         ks = range(k0, min(n, k0 + SAMPLE_BATCH))
-        poses = [ctx.trajectory.pose(t_s - exposure_s / 2 + (k + 0.5) / n * exposure_s if spread else t_s)
-                 for k in ks]
+        poses = [ctx.trajectory.pose(_sample_time_s(t_s, exposure_s, k, n) if spread else t_s) for k in ks]
         dirs_k = np.stack([_ray_dirs(cam, offsets[k % aa]) for k in ks])
         hit = cast_stack(ctx.scene, cam, dirs_k, np.stack([R for R, _ in poses]), np.stack([p for _, p in poses]),
                          cfg.far_m)
@@ -272,6 +271,11 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
         for r in rad.reshape(len(ks), cam.height_px, cam.width_px, 3):
             acc += r  # one sample at a time, in order: the same sums as casting them one by one
     return (acc / n).astype(np.float32), stats
+
+
+def _sample_time_s(t_s: float, exposure_s: float, k: int, n: int) -> float:
+    """The time of sample k of n of an exposure centred at t_s: the centre of the k-th of n equal slices."""
+    return t_s - exposure_s / 2 + (k + 0.5) / n * exposure_s
 
 
 def row_times_s(height_px: int, readout_s: float) -> np.ndarray:
@@ -294,7 +298,7 @@ def _render_rolling(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, t_s: f
     # One ray-caster call per row (its n samples together): a box is then tested only against the rows
     # it can be seen in, which a call over all rows at once cannot know (its screen rectangles are unions).
     for r in range(H):
-        poses = [ctx.trajectory.pose(t_s + rows[r] - exposure_s / 2 + (k + 0.5) / n * exposure_s) for k in range(n)]
+        poses = [ctx.trajectory.pose(_sample_time_s(t_s + rows[r], exposure_s, k, n)) for k in range(n)]
         dirs_k = np.stack([_ray_dirs(cam, offsets[k % aa])[r:r + 1] for k in range(n)])
         hit = cast_stack(ctx.scene, cam, dirs_k, np.stack([R for R, _ in poses]), np.stack([p for _, p in poses]),
                          cfg.far_m, row0=np.full(n, r))

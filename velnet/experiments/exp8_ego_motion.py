@@ -158,19 +158,21 @@ def _controls(axes: list[dict], signs: list[dict]) -> list[dict]:
     """exp8's targets as controls on whole intervals: moving translation axes and yaw at <= 0.3 x zero velocity,
     the sign at >= 90 % with a rolling shutter at >= 3 px of blur (where such frames exist), the positive control
     (every sequence forwards) and the sharp control at its baseline."""
+    def over_mean(name: str, r: dict, op: str, target: float) -> dict:
+        """A control on a set's vz RMSE over the training mean's (its RMSE interval divided by the same constant)."""
+        m = max(r["mean_rmse"], 1e-12)
+        return control_row(name, "RMSE / mean-baseline RMSE", r["rmse"] / m, r["lo"] / m, r["hi"] / m, op, target,
+                           r["n_test_sequences"], r["n_seeds"])
+
     out = []
     for r in axes:
         if r["test_set"] == "ego_car_fwd" and r["target"] == "vz_mps":
-            out.append(control_row("positive: every sequence forwards (ego_car_fwd), vz RMSE / training-mean RMSE",
-                                   "RMSE / mean-baseline RMSE", r["rmse"] / max(r["mean_rmse"], 1e-12),
-                                   r["lo"] / max(r["mean_rmse"], 1e-12), r["hi"] / max(r["mean_rmse"], 1e-12), "<=",
-                                   POSITIVE_TARGET, r["n_test_sequences"], r["n_seeds"]))
+            out.append(over_mean("positive: every sequence forwards (ego_car_fwd), vz RMSE / training-mean RMSE", r,
+                                 "<=", POSITIVE_TARGET))
             continue
         if r["shutter"] == "sharp" and r["target"] == "vz_mps":
-            out.append(control_row("negative: no exposure (ego_car_sharp), vz RMSE / training-mean RMSE",
-                                   "RMSE / mean-baseline RMSE", r["rmse"] / max(r["mean_rmse"], 1e-12),
-                                   r["lo"] / max(r["mean_rmse"], 1e-12), r["hi"] / max(r["mean_rmse"], 1e-12), ">=",
-                                   NO_SKILL_RATIO, r["n_test_sequences"], r["n_seeds"]))
+            out.append(over_mean("negative: no exposure (ego_car_sharp), vz RMSE / training-mean RMSE", r, ">=",
+                                 NO_SKILL_RATIO))
         # yaw is a target wherever the set turns at all; an axis that never moves has no ratio to judge
         moves = (r["target"] in TRANSLATION and r["zero_velocity_rmse"] >= MOVING_MPS
                  or r["target"] == "wy_dps" and r["zero_velocity_rmse"] > 0)
