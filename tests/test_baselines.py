@@ -108,13 +108,16 @@ def test_flow_speed_cli_on_rendered_frames(tmp_path, capsys):
     assert len(err) == 3 and "differ in size" in err[0]
 
 
-def _ground_view(texture, width, height, focal_px, height_m, pitch_deg, z_m, px_per_m=50.0, ss=3):
-    """A camera's view of a textured ground plane (sky grey above) at forward position z_m, ss x ss supersampled.
+def _ground_view(texture, width, height, focal_px, height_m, pitch_deg, z_m, px_per_m=50.0, ss=3, heading_rad=0.0,
+                 x_m=0.0):
+    """A camera's view of a textured ground plane (sky grey above) at ground position (x_m, z_m), heading turned
+    heading_rad to the right of +z, ss x ss supersampled.
 
     The texture tiles every 512 / px_per_m = 10 m, beyond the largest travel the tests use.
     """
     if ss > 1:
-        big = _ground_view(texture, width * ss, height * ss, focal_px * ss, height_m, pitch_deg, z_m, px_per_m, 1)
+        big = _ground_view(texture, width * ss, height * ss, focal_px * ss, height_m, pitch_deg, z_m, px_per_m, 1,
+                           heading_rad, x_m)
         return big.reshape(height, ss, width, ss).mean(axis=(1, 3))
     from velnet.baselines.ground_vo import ground_normal
 
@@ -126,8 +129,9 @@ def _ground_view(texture, width, height, focal_px, height_m, pitch_deg, z_m, px_
     t = np.where(down > 1e-6, height_m / np.where(down > 1e-6, down, 1), np.nan)
     X = rays * t[..., None]  # camera frame
     fwd = X[..., 1] * -np.sin(p) + X[..., 2] * np.cos(p)  # metres ahead along the ground
-    u = np.nan_to_num((X[..., 0] * px_per_m) % texture.shape[1])
-    v = np.nan_to_num(((fwd + z_m) * px_per_m) % texture.shape[0])
+    c, s = np.cos(heading_rad), np.sin(heading_rad)  # the heading's forward is (s, c) in ground (x, z), right (c, -s)
+    u = np.nan_to_num(((X[..., 0] * c + fwd * s + x_m) * px_per_m) % texture.shape[1])
+    v = np.nan_to_num(((-X[..., 0] * s + fwd * c + z_m) * px_per_m) % texture.shape[0])
     from scipy import ndimage
 
     img = ndimage.map_coordinates(texture, [v, u], order=1, mode="wrap")
@@ -193,11 +197,18 @@ def test_flow_speed_bad_numbers(tmp_path, capsys, flag):
     assert len(err) == 1 and err[0].startswith("velnet: error:")
 
 
-def _blurred_ground_view(texture, width, height, focal_px, speed_mps, exposure_s, n_sub=24):
-    """The ground view integrated over an exposure while the camera drives forward (n_sub instants)."""
-    travel = speed_mps * exposure_s
-    return np.mean([_ground_view(texture, width, height, focal_px, 1.65, 2.0, 10.0 + travel * ((k + 0.5) / n_sub - 0.5))
-                    for k in range(n_sub)], axis=0)
+def _blurred_ground_view(texture, width, height, focal_px, speed_mps, exposure_s, n_sub=24, yaw_rate_dps=0.0):
+    """The ground view integrated over an exposure while the camera drives forward, turning right at yaw_rate_dps
+    along the arc of that turn (n_sub instants, centred on heading 0 at z = 10 m)."""
+    out = []
+    for k in range(n_sub):
+        t = exposure_s * ((k + 0.5) / n_sub - 0.5)
+        psi = np.radians(yaw_rate_dps) * t
+        # along the arc: x = (1 - cos psi) v / w, z = sin(psi) v / w, or a straight line without a turn
+        x, z = ((1 - np.cos(psi)) * speed_mps / np.radians(yaw_rate_dps), np.sin(psi) * speed_mps / np.radians(
+            yaw_rate_dps)) if yaw_rate_dps else (0.0, speed_mps * t)
+        out.append(_ground_view(texture, width, height, focal_px, 1.65, 2.0, 10.0 + z, heading_rad=psi, x_m=x))
+    return np.mean(out, axis=0)
 
 
 @pytest.mark.parametrize("speed", [15.0, 28.0])
@@ -261,7 +272,10 @@ def test_blur_speed_cli(tmp_path, capsys):
     Image.fromarray(img).save(tmp_path / "blurred.png")
     assert main(["blur-speed", str(tmp_path / "blurred.png"), "--exposure-s", "0.036", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["speed_mps"] == pytest.approx(15.0, rel=0.15) and out["reason"] is None
+    assert out["speed_mps"] == pytest.approx(15.0, rel=0.15) and out["reason"] is None and "yaw_rate_dps" not in out
+    assert main(["blur-speed", str(tmp_path / "blurred.png"), "--exposure-s", "0.036", "--turn"]) == 0
+    line = capsys.readouterr().out.split()
+    assert line[0] == "speed_mps" and line[2] == "yaw_rate_dps" and float(line[3]) == 0.0  # a straight drive
     # Its sharp twin shows no blur: exit 2 and a null speed with the reason, never a number.
     sharp = np.clip(_ground_view(tex, 64, 64, f, 1.65, 2.0, 10.0), 0, 255).round().astype(np.uint8)
     Image.fromarray(sharp).save(tmp_path / "sharp.png")
@@ -287,3 +301,59 @@ def test_split_baselines_same_over_worker_processes(tiny_dataset):
     np.testing.assert_allclose(one, two, rtol=1e-12)
     np.testing.assert_allclose(ground_blur_predictions(te, cam, workers=1), ground_blur_predictions(te, cam, workers=2),
                                rtol=1e-12)
+    from velnet.study.baselines import ego_motion_baselines
+
+    rows = np.flatnonzero(te.labels.frame.to_numpy() == 0)
+    ego = [ego_motion_baselines(te, cam.with_exposure(0.01), rows, workers=w) for w in (1, 2)]
+    assert set(ego[0]) == {"two_frame_ground_plane_vo", "single_image_ground_blur"}
+    for k, pred in ego[0].items():
+        assert pred.shape == (len(te), 6) and np.isnan(np.delete(pred, rows, axis=0)).all()
+        np.testing.assert_allclose(pred, ego[1][k], rtol=1e-12)
+    assert np.isfinite(ego[0]["two_frame_ground_plane_vo"][rows]).any()
+
+
+def test_turning_blur_paths_follow_the_motion_field():
+    from velnet.baselines.ground_blur import blur_paths
+    from velnet.study.baselines import ego_vectors
+
+    cam = Camera(128, 96, 76.3, 1.65, 3.0)
+    xs, ys = np.array([20.0, 64.0, 110.0, 40.0]), np.array([80.0, 90.0, 70.0, 60.0])
+    exposure_s, speed_mps, yaw_dps = 0.004, 12.0, 30.0
+    for yaw in (yaw_dps, -yaw_dps):
+        _, u, length = blur_paths(cam, xs, ys, speed_mps * exposure_s, np.radians(yaw) * exposure_s)
+        # The labels' convention: camera-frame velocity and rotation (the renderer's, tests/test_camera.py).
+        e = ego_vectors(np.array([speed_mps]), np.array([0.0]), np.array([yaw]), cam.pitch_deg)[0]
+        du, dv = cam.motion_field_px_per_s(xs, ys, cam.ground_depth_m(xs, ys), e[:3], np.radians(e[3:]))
+        np.testing.assert_allclose(u * length, np.stack([du, dv]) * exposure_s, rtol=0.02, atol=0.01)
+
+
+@pytest.mark.parametrize("yaw_dps", [-40.0, 0.0, 40.0])
+def test_ground_blur_finds_the_turn(yaw_dps):
+    from velnet.baselines.ground_blur import ground_blur_speed
+
+    tex = data.gravel().astype(np.float64)
+    f = 0.5 * 128 / np.tan(np.radians(40))
+    img = _blurred_ground_view(tex, 128, 128, f, 15.0, 0.036, yaw_rate_dps=yaw_dps)
+    r = ground_blur_speed(img, Camera(128, 128, f, exposure_s=0.036), search_yaw=True)
+    assert r.reason is None and r.speed_mps == pytest.approx(15.0, rel=0.1)
+    # At 128 px a 40 deg/s turn shifts the image by ~2 px over the exposure: found within 15 deg/s, the sign
+    # right; a frame that does not turn reports no turn, and the speed search alone reports no yaw rate.
+    assert r.yaw_rate_dps == pytest.approx(yaw_dps, abs=15.0) and (yaw_dps == 0) == (r.yaw_rate_dps == 0)
+    assert ground_blur_speed(img, Camera(128, 128, f, exposure_s=0.036)).yaw_rate_dps is None
+
+
+def test_ground_plane_vo_turn_and_sign():
+    from velnet.baselines.per_frame import pair_motion
+
+    tex = data.gravel().astype(np.float64)
+    f, h, pitch, dt = 0.5 * 128 / np.tan(np.radians(40)), 1.65, 2.0, 0.1
+    cam = Camera(128, 96, f, h, pitch, frame_interval_s=dt)
+    a = _ground_view(tex, 128, 96, f, h, pitch, 10.0)
+    for yaw_dps in (20.0, -20.0):
+        psi = np.radians(yaw_dps) * dt
+        r = 10.0 / np.radians(yaw_dps)  # 10 m/s along the arc of the turn
+        b = _ground_view(tex, 128, 96, f, h, pitch, 10.0 + r * np.sin(psi), heading_rad=psi, x_m=r * (1 - np.cos(psi)))
+        fwd, _, yaw = pair_motion(a, b, cam)
+        assert fwd == pytest.approx(10.0, rel=0.05) and np.sign(yaw) == np.sign(yaw_dps), (fwd, yaw)
+        back, _, yaw_back = pair_motion(b, a, cam)  # the same pair played backwards
+        assert back == pytest.approx(-10.0, rel=0.05) and np.sign(yaw_back) == -np.sign(yaw_dps), (back, yaw_back)

@@ -37,7 +37,10 @@ COLUMNS = {
                             "over_zero_velocity", "ratio_lo", "ratio_hi", "mae", "n_seeds", "n", "n_test_sequences",
                             "test_set"],
     "exp8/sign.csv": ["domain", "shutter", "sign_accuracy", "lo", "hi", "n", "min_blur_px", "n_test_sequences",
-                      "n_seeds", "test_set"],
+                      "n_seeds", "test_set", "method"],
+    "exp8/baselines.csv": ["method", "domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo",
+                           "hi", "over_zero_velocity", "ratio_lo", "ratio_hi", "mae", "n_seeds", "n",
+                           "n_test_sequences", "coverage", "test_set"],
     "exp9/table2_camera.csv": ["model", "home", "test_set", "what", "mae_mps", "mae_lo", "mae_hi", "over_in_domain",
                                "lo", "hi", "study_mae_mps", "mean_exposure_ms", "median_blur_px_max", "n_seeds", "n",
                                "n_test_sequences"],
@@ -136,9 +139,9 @@ def test_models_trained_side_by_side_first(study):
     # in two worker processes, before any experiment runs (none is trained lazily afterwards).
     timings = json.loads((study / "first_timings.json").read_text())
     stages = timings["stages_s"]
-    # 35 tags; the tiny study's study.seeds = 2 trains the controls', exp7's, exp8's, exp9's and exp9_exposure's 22
-    # seeded tags twice (exp6's ladder-only rungs and exp6_size's sizes once: study.ladder_seeds = 1): 57 runs.
-    stage = "train (2 jobs, 57 models)"
+    # 37 tags; the tiny study's study.seeds = 2 trains the controls', exp7's, exp8's, exp9's and exp9_exposure's 24
+    # seeded tags twice (exp6's ladder-only rungs and exp6_size's sizes once: study.ladder_seeds = 1): 61 runs.
+    stage = "train (2 jobs, 61 models)"
     assert stage in stages, sorted(stages)
     assert not any(k.startswith("train velocity") or k.startswith("train othertask") for k in stages)
     # The two training processes' CPU-seconds are counted in the stage that started them. The parent only waits
@@ -237,3 +240,30 @@ def test_seeds_reach_controls_and_ladder():
         parts = list(assign_splits(registry.render_config(registry.domains_and_models(exps)[0][d], s)).values())
         assert (parts.count("test"), parts.count("val"), parts.count("train")) == (60, 60, n_train)
     assert registry.seeds_of("velocity_blurred_c0_n200", exps, s) == 3
+
+
+def test_exp8_sign_rows_and_controls():
+    from velnet.experiments import exp8_ego_motion as e8
+
+    rng = np.random.default_rng(0)
+    seqs = np.repeat(np.arange(40), 3)
+    speed = rng.uniform(2, 20, len(seqs))
+    blur = np.full(len(seqs), 5.0)
+    backwards = np.repeat(rng.integers(0, 2, 40), 3).astype(bool)
+    v = np.zeros((len(seqs), 6))
+    v[:, 2] = np.where(backwards, -speed, speed)
+    # A vector prediction of the right sign, one of the wrong sign, and a sign head that is right 3 times in 4.
+    assert e8._travel_right(v, v[None]).all() and not e8._travel_right(v, -v[None]).any()
+    said_backwards = np.where(rng.uniform(size=(1, len(seqs))) < 0.75, backwards, ~backwards)
+    head = said_backwards == backwards[None]
+    rows = e8._sign_rows("ego_car", head, speed, blur, seqs, 0, e8.SIGN_METHOD)
+    assert [r["min_blur_px"] for r in rows] == [0.0, e8.SIGN_BLUR_PX] and rows[0]["method"] == e8.SIGN_METHOD
+    assert rows[0]["sign_accuracy"] == pytest.approx(head.mean()) and rows[0]["lo"] < 0.75 < rows[0]["hi"]
+    slow = e8._sign_row("ego_car", head, np.zeros(len(seqs)), blur, seqs, 0)
+    assert slow["n"] == 0 and np.isnan(slow["sign_accuracy"])
+    rolling = [{**r, "shutter": "rolling", "test_set": "ego_car_rs"} for r in rows]
+    names = {c["control"]: c for c in e8._controls([], rows + rolling)}
+    # The global shutter's sign head is the negative control (at chance), the rolling one's the >= 90 % target.
+    neg = names["negative: sign of travel, global shutter (driving, sign head)"]
+    assert neg["target"] == f"<= {e8.SIGN_CHANCE_HI:g}" and not neg["met"]
+    assert f"target: sign of travel, rolling shutter, blur >= {e8.SIGN_BLUR_PX:g} px (driving, sign head)" in names

@@ -416,12 +416,14 @@ def add_blur_speed_parser(sub) -> None:
     p.add_argument("image")
     p.add_argument("--exposure-s", type=float, required=True, dest="exposure_s", help="the image's exposure time")
     _add_camera_flags(p)
+    p.add_argument("--turn", action="store_true",
+                   help="search the yaw rate with the speed (deg/s, turning right; 0 where no turn shows)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_blur_speed)
 
 
 def _cmd_blur_speed(args) -> int:
-    """velnet blur-speed IMAGE --exposure-s T [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--json]"""
+    """velnet blur-speed IMAGE --exposure-s T [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--turn] [--json]"""
     import math
 
     from .baselines import working_size
@@ -432,15 +434,18 @@ def _cmd_blur_speed(args) -> int:
     _check_camera_flags(args)
     img = _baseline_image(args.image, "ground blur")
     img, cam = working_size(img, _camera(args, img, exposure_s=args.exposure_s))
-    r = ground_blur_speed(img, cam)
+    r = ground_blur_speed(img, cam, search_yaw=args.turn)
     out = {"path": args.image, "speed_mps": r.speed_mps, "confidence": r.confidence, "n_pixels": r.n_pixels,
            "reason": r.reason, "method": "single_image_ground_blur"}
+    if args.turn:
+        out["yaw_rate_dps"] = r.yaw_rate_dps
     if args.json:
         print(json.dumps(out, allow_nan=False))
     elif r.speed_mps is None:
         raise VelnetError(f"{args.image}: speed cannot be read from its blur: {r.reason}")
     else:
-        print(f"speed_mps {r.speed_mps:.3f}  confidence {r.confidence:.2f}")
+        turn = f"  yaw_rate_dps {r.yaw_rate_dps:+.1f}" if args.turn else ""
+        print(f"speed_mps {r.speed_mps:.3f}{turn}  confidence {r.confidence:.2f}")
     return 0 if r.speed_mps is not None else EXIT_USAGE
 
 

@@ -12,7 +12,7 @@ from data_tools.camera import Camera
 
 from ..data import Split
 from .blur import estimate_linear_blur, fit_depth_constant, physics_speed_mps
-from .per_frame import blur_speed_mps, map_frames, pair_speed_mps
+from .per_frame import blur_motion, blur_speed_mps, map_frames, pair_motion, pair_speed_mps
 
 
 def blur_lengths_px(split: Split) -> np.ndarray:
@@ -47,21 +47,50 @@ def blur_physics_predictions(train: Split, test: Split, camera: Camera) -> tuple
     return physics_speed_mps(blur_lengths_px(test), depth, f, test.labels.exposure_s.to_numpy(float)), depth
 
 
+def _pair_tasks(test: Split, camera: Camera, rows: np.ndarray | None = None) -> tuple[list[int], list[tuple]]:
+    """Frames (indices into the split, among `rows` if given) whose successor is in the split, and their
+    (frame, next frame, camera) tasks."""
+    cam = _split_camera(test, camera)
+    lab = test.labels.reset_index(drop=True)
+    index = {(s, fr): i for i, (s, fr) in enumerate(zip(lab.sequence, lab.frame))}
+    wanted = None if rows is None else {int(r) for r in rows}
+    pairs = [(i, index[(s, fr + 1)]) for i, (s, fr) in enumerate(zip(lab.sequence, lab.frame))
+             if (s, fr + 1) in index and (wanted is None or i in wanted)]
+    return [i for i, _ in pairs], [(test.images[i].permute(1, 2, 0).numpy(), test.images[j].permute(1, 2, 0).numpy(),
+                                    cam) for i, j in pairs]
+
+
 def flow_predictions(test: Split, camera: Camera, workers: int = 1) -> np.ndarray:
     """Two-frame ground-plane speed for every frame whose successor is in the split.
 
     NaN for the last frame of a sequence and for pairs the method reports as unmeasurable.
     """
-    cam = _split_camera(test, camera)
-    lab = test.labels.reset_index(drop=True)
-    index = {(s, fr): i for i, (s, fr) in enumerate(zip(lab.sequence, lab.frame))}
-    out = np.full(len(lab), np.nan)
-    pairs = [(i, index[(s, fr + 1)]) for i, (s, fr) in enumerate(zip(lab.sequence, lab.frame))
-             if (s, fr + 1) in index]
-    tasks = [(test.images[i].permute(1, 2, 0).numpy(), test.images[j].permute(1, 2, 0).numpy(), cam)
-             for i, j in pairs]
-    for (i, _), v in zip(pairs, map_frames(pair_speed_mps, tasks, workers)):
+    out = np.full(len(test), np.nan)
+    firsts, tasks = _pair_tasks(test, camera)
+    for i, v in zip(firsts, map_frames(pair_speed_mps, tasks, workers)):
         out[i] = v
+    return out
+
+
+def flow_motion_predictions(test: Split, camera: Camera, rows: np.ndarray, workers: int = 1) -> np.ndarray:
+    """(N, 3) two-frame ground-plane forward (signed) and rightward speed (m/s) and yaw rate (deg/s, turning right) of
+    the frames `rows` whose successor is in the split, searched both ways; NaN elsewhere and where unmeasurable."""
+    out = np.full((len(test), 3), np.nan)
+    firsts, tasks = _pair_tasks(test, camera, rows)
+    for i, v in zip(firsts, map_frames(pair_motion, tasks, workers)):
+        out[i] = v
+    return out
+
+
+def ground_blur_motion_predictions(test: Split, camera: Camera, rows: np.ndarray, workers: int = 1) -> np.ndarray:
+    """(N, 2) single-image speed (m/s) and yaw rate (deg/s, turning right) of the frames `rows` from the blur of
+    their ground plane, searched together; NaN elsewhere and where unmeasurable."""
+    cam = _split_camera(test, camera)
+    exposure = test.labels.exposure_s.to_numpy(float)
+    out = np.full((len(test), 2), np.nan)
+    tasks = [(test.images[i].permute(1, 2, 0).numpy(), cam.with_exposure(exposure[i])) for i in rows]
+    if len(rows):
+        out[np.asarray(rows)] = np.asarray(map_frames(blur_motion, tasks, workers), dtype=np.float64).reshape(-1, 2)
     return out
 
 

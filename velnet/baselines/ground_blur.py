@@ -20,6 +20,15 @@ lobe sits at one pixel), so only lengths of at least MIN_BLUR_PX count. No learn
 constant: the inputs are the image, the camera and the exposure. A frame whose ground shows no
 clear trough (too slow, too short an exposure, no texture) is reported as unmeasurable, never as
 a number.
+
+Under a turn the camera also rotates about the vertical during the exposure, and each ground pixel's
+path bends (its ends are where the homography of travel and turn takes it at the start and the end
+of the exposure). `search_yaw=True` fits the yaw rate with the speed: the speed search at no turn,
+then speed and yaw rate together on a grid around that speed.
+The box lies along each path's chord; a turn shifts every pixel by about focal x yaw over the
+exposure, so the yaw-rate grid is spaced by YAW_STEP_PX of that shift and a rate whose shift stays
+under a pixel is all but invisible. The blur is the same run forwards and backwards in time, so the
+sign of the travel is not in one frame: the speed is a magnitude, the yaw rate is that of forward travel.
 """
 
 from __future__ import annotations
@@ -46,28 +55,36 @@ MIN_TEXTURE = 1.0  # grey levels: mean one-pixel difference of the ground below 
 # where there is no blur: the threshold is set at a false-alarm rate on frames with no blur (about 4-6 %;
 # the calibration is in docs/baselines.md).
 MIN_CONFIDENCE = 6.0
+MAX_YAW_RATE_DPS = 60.0  # a hard turn of a car: 90 degrees in 1.5 s
+YAW_STEP_PX = 0.25  # the yaw-rate grid's step, as the shift it makes at the image centre over the exposure
+YAW_SPEED_FRAC = 0.2  # the joint search spans speeds within this fraction of the no-turn speed
+MIN_TURN_GAIN = 3.0  # z by which a turn must deepen the no-turn trough to be reported
 
 
 @dataclass
 class GroundBlur:
-    """Single-image speed estimate: m/s (None if unmeasurable), trough depth rho, its z-score, pixels used."""
+    """Single-image estimate: speed m/s (None if unmeasurable), trough depth rho, its z-score, pixels used, and
+    with search_yaw the yaw rate in deg/s (positive turning right, as the labels' yaw_rate_dps)."""
 
     speed_mps: float | None
     rho: float
     confidence: float
     n_pixels: int
     reason: str | None = None
+    yaw_rate_dps: float | None = None
 
 
-def blur_paths(camera: Camera, xs: np.ndarray, ys: np.ndarray, travel_m: float) -> tuple[np.ndarray, np.ndarray,
-                                                                                       np.ndarray]:
-    """Exposure blur path of ground pixels (pixel-centre coords, (N,)) for a forward travel (m): centre, unit u, length px."""
+def blur_paths(camera: Camera, xs: np.ndarray, ys: np.ndarray, travel_m: float,
+               turn_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exposure blur path of ground pixels (pixel-centre coords, (N,)) for a forward travel (m) and a turn to the
+    right (rad) over the exposure: chord centre, unit u along the chord, chord length px."""
     K, pitch_deg, camera_height_m = camera.matrix(), camera.pitch_deg, camera.height_m
     n = ground_normal(pitch_deg)
     p = np.stack([xs, ys, np.ones_like(xs)])
     ends = []
     for sign in (-0.5, 0.5):
-        q = ground_homography(K, n, camera_height_m, sign * travel_m, 0.0, 0.0, pitch_deg) @ p
+        # ground_homography turns about the upward normal: positive is a turn to the left
+        q = ground_homography(K, n, camera_height_m, sign * travel_m, 0.0, -sign * turn_rad, pitch_deg) @ p
         ends.append(q[:2] / q[2])
     d = ends[1] - ends[0]
     length = np.hypot(d[0], d[1])
@@ -82,8 +99,38 @@ def _diff(gray: np.ndarray, cx: np.ndarray, cy: np.ndarray, u: np.ndarray) -> np
     return a - b
 
 
-def ground_blur_speed(image: np.ndarray, camera: Camera) -> GroundBlur:
-    """Ego-speed (m/s) of one (H, W[, C]) image taken by `camera` from the radial box blur of its ground plane."""
+def _trough(gray: np.ndarray, camera: Camera, xs: np.ndarray, ys: np.ndarray, travel_m: float,
+            turn_rad: float) -> tuple[float, float, int] | None:
+    """(z, rho, pixels) of the box-blur signature for one travel (m) and turn (rad); None with too few pixels."""
+    h, w = gray.shape
+    c, u, length = blur_paths(camera, xs, ys, travel_m, turn_rad)
+    keep = (length >= MIN_BLUR_PX) & (length <= MAX_BLUR_FRAC * h)
+    u_k, length_k, c_k = u[:, keep], length[keep], c[:, keep]
+    # The same lag across the blur (u rotated by 90 degrees) is the image's own texture, which cancels.
+    directions = (u_k, np.stack([-u_k[1], u_k[0]]))
+    inside = np.ones(len(length_k), bool)
+    for direction in directions:
+        a_pts = c_k - 0.5 * length_k * direction
+        b_pts = c_k + 0.5 * length_k * direction
+        inside &= ((a_pts >= 0.5) & (a_pts <= [[w - 0.5], [h - 0.5]]) &
+                   (b_pts >= 0.5) & (b_pts <= [[w - 0.5], [h - 0.5]])).all(axis=0)
+    n = int(inside.sum())
+    if n < MIN_PIXELS:
+        return None
+    rho = []
+    for direction in directions:
+        dk = direction[:, inside]
+        half = 0.5 * length_k[inside] * dk
+        da = _diff(gray, c_k[0, inside] - half[0], c_k[1, inside] - half[1], dk)
+        db = _diff(gray, c_k[0, inside] + half[0], c_k[1, inside] + half[1], dk)
+        rho.append(float((da * db).sum() / (math.sqrt((da * da).sum() * (db * db).sum()) + 1e-12)))
+    rho = rho[0] - rho[1]
+    return rho * math.sqrt(n), rho, n
+
+
+def ground_blur_speed(image: np.ndarray, camera: Camera, search_yaw: bool = False) -> GroundBlur:
+    """Ego-speed (m/s) of one (H, W[, C]) image taken by `camera` from the radial box blur of its ground plane;
+    with search_yaw the yaw rate (deg/s) too."""
     exposure_s = camera.exposure_s
     if not (math.isfinite(exposure_s) and exposure_s > 0):
         return GroundBlur(None, 0.0, 0.0, 0, "no exposure: a zero-length shutter carries no blur")
@@ -102,35 +149,45 @@ def ground_blur_speed(image: np.ndarray, camera: Camera) -> GroundBlur:
     texture = np.abs(np.diff(gray, axis=1))[ground[:, 1:]].mean()
     if texture < MIN_TEXTURE:
         return GroundBlur(None, 0.0, 0.0, int(len(xs)), f"the ground has no texture (mean difference {texture:.2f})")
-    best = (0.0, 0.0, 0, None)  # (z, rho, n, speed)
-    max_len = MAX_BLUR_FRAC * h
-    for v in np.arange(SPEED_STEP_MPS, MAX_SPEED_MPS + 1e-9, SPEED_STEP_MPS):
-        c, u, length = blur_paths(camera, xs, ys, v * exposure_s)
-        keep = (length >= MIN_BLUR_PX) & (length <= max_len)
-        u_k, length_k, c_k = u[:, keep], length[keep], c[:, keep]
-        # The same lag across the blur (u rotated by 90 degrees) is the image's own texture, which cancels.
-        rho = []
-        inside = np.ones(len(length_k), bool)
-        for direction in (u_k, np.stack([-u_k[1], u_k[0]])):
-            a_pts = c_k - 0.5 * length_k * direction
-            b_pts = c_k + 0.5 * length_k * direction
-            inside &= ((a_pts >= 0.5) & (a_pts <= [[w - 0.5], [h - 0.5]]) &
-                       (b_pts >= 0.5) & (b_pts <= [[w - 0.5], [h - 0.5]])).all(axis=0)
-        n = int(inside.sum())
-        if n < MIN_PIXELS:
-            continue
-        for direction in (u_k, np.stack([-u_k[1], u_k[0]])):
-            dk = direction[:, inside]
-            half = 0.5 * length_k[inside] * dk
-            da = _diff(gray, c_k[0, inside] - half[0], c_k[1, inside] - half[1], dk)
-            db = _diff(gray, c_k[0, inside] + half[0], c_k[1, inside] + half[1], dk)
-            rho.append(float((da * db).sum() / (math.sqrt((da * da).sum() * (db * db).sum()) + 1e-12)))
-        rho = rho[0] - rho[1]
-        z = rho * math.sqrt(n)
-        if z < best[0]:
-            best = (z, rho, n, float(v))
-    z, rho, n, v = best
+    scores: dict[tuple[float, float], tuple[float, float, int] | None] = {}
+
+    def best_of(speeds, yaw_rates, by: int = 0) -> tuple[float, float, int, float | None, float]:
+        """(z, rho, n, speed, yaw rate) of the deepest trough over speeds (m/s) x yaw rates (deg/s), deepest in
+        z (by=0) or in rho (by=1)."""
+        best = (0.0, 0.0, 0, None, 0.0)
+        for yaw in yaw_rates:
+            for v in speeds:
+                key = (round(float(v), 9), round(float(yaw), 9))
+                if key not in scores:
+                    scores[key] = _trough(gray, camera, xs, ys, v * exposure_s, math.radians(yaw) * exposure_s)
+                r = scores[key]
+                if r is not None and r[by] < best[by]:
+                    best = (*r, float(v), float(yaw))
+        return best
+
+    grid = np.arange(SPEED_STEP_MPS, MAX_SPEED_MPS + 1e-9, SPEED_STEP_MPS)
+    best = best_of(grid, [0.0])
+    if search_yaw and best[3] is not None:
+        # A turn and a change of speed trade off along a ridge (a slower travel with more turn draws similar
+        # paths), so speed and yaw rate are searched together around the no-turn speed: a grid of speeds within
+        # YAW_SPEED_FRAC of it x yaw rates, then the speed's own step around the best. The pair is chosen by the
+        # correlation, not its z: a turn lengthens every path, so more pixels pass MIN_BLUR_PX and
+        # z = rho sqrt(n) would grow with |yaw| alone.
+        step_dps = math.degrees(YAW_STEP_PX / (focal_px * exposure_s))
+        k = int(MAX_YAW_RATE_DPS // step_dps)
+        yaw_grid = np.arange(-k, k + 1) * step_dps
+        v0 = best[3]
+        coarse = grid[(np.abs(grid - v0) <= YAW_SPEED_FRAC * v0 + 1e-9) & (np.arange(len(grid)) % 2 == 0)]
+        pair = best_of(coarse, yaw_grid, by=1)
+        if pair[3] is not None:
+            fine = grid[np.abs(grid - pair[3]) <= 1.5 * SPEED_STEP_MPS]
+            pair = best_of(fine, [pair[4]], by=1)
+            # A turn is reported only where it deepens the no-turn trough clearly (in z units), else 0: on a
+            # frame that does not turn, the yaw-rate grid's best fits the texture's noise.
+            if (best[1] - pair[1]) * math.sqrt(pair[2]) >= MIN_TURN_GAIN:
+                best = pair
+    z, rho, n, v, yaw = best
     if v is None or -z < MIN_CONFIDENCE:
         return GroundBlur(None, rho, -z, n, f"no clear blur trough on the ground (confidence {-z:.1f} < "
                                               f"{MIN_CONFIDENCE}): too slow, too short an exposure or no texture")
-    return GroundBlur(v, rho, -z, n)
+    return GroundBlur(v, rho, -z, n, yaw_rate_dps=yaw if search_yaw else None)

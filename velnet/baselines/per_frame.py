@@ -6,6 +6,7 @@ A spawned worker imports the module that defines the function it runs. Keeping t
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 
 import numpy as np
@@ -29,6 +30,24 @@ def blur_speed_mps(img: np.ndarray, camera: Camera) -> float:
     """One-image ground-blur speed (m/s) of a frame (H, W, 3) uint8 taken by `camera`; NaN when unmeasurable."""
     r = ground_blur_speed(img, camera)
     return np.nan if r.speed_mps is None else r.speed_mps
+
+
+def pair_motion(a: np.ndarray, b: np.ndarray, camera: Camera) -> tuple[float, float, float]:
+    """(forward m/s, signed; rightward m/s; yaw rate deg/s, turning right) of one frame pair from the ground plane,
+    searched both ways; NaNs when unmeasurable."""
+    m = ground_plane_motion(a, b, camera, reverse=True)
+    if m.speed_mps is None:
+        return (np.nan,) * 3
+    dt = camera.frame_interval_s
+    # ground_homography turns about the upward normal: its positive yaw is a turn to the left
+    return m.forward_m / dt, m.lateral_m / dt, -math.degrees(m.yaw_rad) / dt
+
+
+def blur_motion(img: np.ndarray, camera: Camera) -> tuple[float, float]:
+    """(speed m/s, yaw rate deg/s turning right) of one frame from its ground blur, speed and turn searched together;
+    NaNs when unmeasurable."""
+    r = ground_blur_speed(img, camera, search_yaw=True)
+    return (np.nan, np.nan) if r.speed_mps is None else (r.speed_mps, r.yaw_rate_dps)
 
 
 def map_frames(fn, tasks: list, workers: int) -> list:

@@ -48,3 +48,7 @@ class StudyContext(Protocol):
 
     def baselines(self, domain: str) -> list[tuple[str, dict]]:
         """(name, scores) of the non-CNN speed estimates (two-frame VO, blur physics) on a domain's test split."""
+
+    def ego_baselines(self, domain: str, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """Method -> (N, 6) camera-frame ego-motion (vx, vy, vz m/s, wx, wy, wz deg/s) of the non-CNN estimates on
+        the test frames `rows` of a domain; NaN rows elsewhere and where a method cannot measure."""

@@ -16,6 +16,9 @@ time, while a rolling shutter reads later rows from further along the path.
   the data), where the blur alone gives the speed (blurred_c0's 0.33 x the mean): its vz must beat the
   training mean by half on the whole interval, or a failure elsewhere says nothing about the shutter;
 - the sharp control (no exposure, global shutter): every axis at its baseline;
+- the physics baselines on the same axes, on the driving sets (one frame a test sequence, the first, which
+  has a successor): the single-image ground-plane blur model searching speed and turn together (its speed has
+  no sign: forward assumed) and the two-frame ground-plane VO searched both ways (two frames carry the sign);
 - a figure of the exposure path on the ground (the motion field of the true and of the predicted
   ego-motion over the frame's exposure) for the fastest test frames of the driving sets.
 """
@@ -48,13 +51,20 @@ SETS = {"ego_car": ("driving", "global", "blurred", CAR),
         "ego_car_sharp": ("driving", "sharp", "sharp", CAR),
         "ego_car_fwd": ("driving forwards", "global", "blurred", {**CAR, "reverse_fraction": 0.0})}
 DOMAINS = {d: (preset, dict(over)) for d, (_, _, preset, over) in SETS.items()}
-MODELS = {f"egomotion_{d[4:]}": (d, EGO) for d in SETS}
+# Where a frame does not show the sign, the vector model's Euclidean loss is least at 0 on every axis (half the
+# sequences run each way), and the magnitude goes with the sign. A second network on each reversed driving set
+# regresses the speed and the reversal flag apart: the magnitude is then read whatever the sign, and the sign is
+# a head of its own (flag > 0.5: travelling backwards).
+SIGN_HEAD = ("speed_mps", "reversed")
+SIGN_MODELS = {"egomotion_car_sign": "ego_car", "egomotion_car_rs_sign": "ego_car_rs"}
+MODELS = {**{f"egomotion_{d[4:]}": (d, EGO) for d in SETS}, **{t: (d, SIGN_HEAD) for t, d in SIGN_MODELS.items()}}
 USES_MODELS = ()
 SEEDED_MODELS = tuple(MODELS)
 MOVING_MPS = 0.5  # a translation axis "moves" where its zero-velocity RMSE is at least this
 MIN_SPEED_MPS = 1.0  # frames slower than this have no travel direction to get right
 SIGN_BLUR_PX = 3.0
 RATIO_TARGET, SIGN_TARGET, POSITIVE_TARGET = 0.3, 0.9, 0.5
+SIGN_CHANCE_HI = 0.6  # a global shutter's sign head: its whole interval at or under this (chance is 0.5)
 BLUR_BINS_PX = ((0.0, 1.0), (1.0, 3.0), (3.0, 9.0), (9.0, np.inf))
 QUIVER_FRAMES = 3
 
@@ -62,7 +72,9 @@ QUIVER_FRAMES = 3
 EGO_COLUMNS = ("domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo", "hi",
                "over_zero_velocity", "ratio_lo", "ratio_hi", "mae", "n_seeds", "n", "n_test_sequences", "test_set")
 SIGN_COLUMNS = ("domain", "shutter", "sign_accuracy", "lo", "hi", "n", "min_blur_px", "n_test_sequences", "n_seeds",
-                "test_set")
+                "test_set", "method")
+BASELINE_COLUMNS = ("method", *EGO_COLUMNS[:-1], "coverage", "test_set")
+CNN, SIGN_METHOD = "velnet", "velnet_sign_head"
 BLUR_COLUMNS = ("domain", "shutter", "blur_px_lo", "blur_px_hi", "n", "median_heading_error_deg", "yaw_rate_mae_dps",
                 "mean_speed_mps")
 
@@ -73,11 +85,11 @@ def _tag(domain: str) -> str:
 
 
 def _axis_rows(domain: str, y: np.ndarray, preds: np.ndarray, mean: np.ndarray, seqs: np.ndarray,
-               seed: int) -> list[dict]:
+               seed: int, targets: tuple[str, ...] = EGO) -> list[dict]:
     """Per target: seed-mean RMSE and MAE, both baselines' RMSE, RMSE / zero-velocity RMSE with its interval."""
     kind, shutter = SETS[domain][:2]
     rows = []
-    for k, t in enumerate(EGO):
+    for k, t in enumerate(targets):
         err = preds[:, :, k] - y[None, :, k]
         zero = float(np.sqrt((y[:, k] ** 2).mean()))
         # An axis that does not move (a car's pitch rate) has no ratio to give.
@@ -95,18 +107,39 @@ def _axis_rows(domain: str, y: np.ndarray, preds: np.ndarray, mean: np.ndarray, 
     return rows
 
 
-def _sign_row(domain: str, y: np.ndarray, preds: np.ndarray, blur_px: np.ndarray, seqs: np.ndarray, seed: int,
-              min_blur_px: float = 0.0) -> dict:
-    """Seed-mean share of moving frames (blur >= min_blur_px) whose predicted travel points the right way."""
-    v, pv = y[:, :3], preds[:, :, :3]
-    keep = (np.linalg.norm(v, axis=1) >= MIN_SPEED_MPS) & (blur_px >= min_blur_px)
-    right = ((pv * v[None]).sum(axis=2) > 0)[:, keep]
+def _travel_right(y: np.ndarray, preds: np.ndarray) -> np.ndarray:
+    """(n_seeds, N): whether each predicted translation points the true one's way (positive dot product)."""
+    return (preds[:, :, :3] * y[None, :, :3]).sum(axis=2) > 0
+
+
+def _sign_row(domain: str, right: np.ndarray, speed_mps: np.ndarray, blur_px: np.ndarray, seqs: np.ndarray, seed: int,
+              min_blur_px: float = 0.0, method: str = CNN) -> dict:
+    """Seed-mean share of moving frames (blur >= min_blur_px) whose sign of travel is right (right: (n_seeds, N))."""
+    keep = (speed_mps >= MIN_SPEED_MPS) & (blur_px >= min_blur_px)
+    right = right[:, keep]
     est, lo, hi = hierarchical_bootstrap(lambda s, i: float(right[np.ix_(s, i)].mean()), len(right), seqs[keep],
                                          seed=seed) if keep.any() else (float("nan"),) * 3
     kind, shutter = SETS[domain][:2]
     return {"domain": kind, "shutter": shutter, "sign_accuracy": est, "lo": lo, "hi": hi, "n": int(keep.sum()),
             "min_blur_px": min_blur_px, "n_test_sequences": int(len(np.unique(seqs[keep]))), "n_seeds": len(right),
-            "test_set": domain}
+            "test_set": domain, "method": method}
+
+
+def _sign_rows(domain: str, right: np.ndarray, speed_mps: np.ndarray, blur_px: np.ndarray, seqs: np.ndarray,
+               seed: int, method: str = CNN) -> list[dict]:
+    """The sign's share over all moving frames and over those blurred by at least SIGN_BLUR_PX."""
+    return [_sign_row(domain, right, speed_mps, blur_px, seqs, seed, b, method) for b in (0.0, SIGN_BLUR_PX)]
+
+
+def _sign_head_rows(study: StudyContext, tag: str, domain: str) -> tuple[list[dict], list[dict]]:
+    """The sign-head model on its set: its speed's row (ego_motion.csv) and the sign of its reversal flag."""
+    s, preds = study.predict_seeds(tag, domain)  # (n_seeds, N, 2): speed m/s, reversal flag
+    y = s.labels[list(SIGN_HEAD)].to_numpy(np.float64)
+    seqs, blur = s.labels.sequence.to_numpy(), s.labels.blur_px_max.to_numpy(float)
+    mean = study.split(domain, "train", SIGN_HEAD).targets.numpy().mean(axis=0)
+    right = (preds[:, :, 1] > 0.5) == (y[None, :, 1] > 0.5)
+    return (_axis_rows(domain, y[:, :1], preds[:, :, :1], mean[:1], seqs, study.seed, SIGN_HEAD[:1]),
+            _sign_rows(domain, right, y[:, 0], blur, seqs, study.seed, SIGN_METHOD))
 
 
 def _heading_and_yaw(domain: str, y: np.ndarray, preds: np.ndarray, blur_px: np.ndarray) -> list[dict]:
@@ -128,19 +161,40 @@ def _heading_and_yaw(domain: str, y: np.ndarray, preds: np.ndarray, blur_px: np.
     return rows
 
 
+def _baseline_rows(study: StudyContext, domain: str, y: np.ndarray, blur: np.ndarray, seqs: np.ndarray,
+                   frames: np.ndarray, mean: np.ndarray) -> tuple[list[dict], list[dict]]:
+    """Per-axis and sign rows of the physics baselines on the first frame of every test sequence of a driving set."""
+    rows = np.flatnonzero(frames == pd.Series(frames).groupby(seqs).transform("min").to_numpy())
+    axes, signs = [], []
+    for method, pred in study.ego_baselines(domain, rows).items():
+        m = np.zeros(len(y), bool)
+        m[rows] = np.isfinite(pred[rows]).all(axis=1)
+        if not m.any():
+            continue
+        extra = {"method": method, "coverage": float(m.sum() / len(rows))}
+        axes += [{**r, **extra} for r in _axis_rows(domain, y[m], pred[None, m], mean, seqs[m], study.seed)]
+        signs += _sign_rows(domain, _travel_right(y[m], pred[None, m]), np.linalg.norm(y[m, :3], axis=1), blur[m],
+                            seqs[m], study.seed, method)
+    return axes, signs
+
+
 def run(study: StudyContext) -> dict:
-    """Every exp8 model on its own domain's test split: per-axis errors, the sign, heading and yaw by blur."""
-    axes, signs, by_blur, scatter, quiver = [], [], [], {}, {}
+    """Every exp8 model on its own domain's test split: per-axis errors, the sign, heading and yaw by blur; the
+    physics baselines on the driving sets."""
+    axes, signs, by_blur, scatter, quiver, base_axes = [], [], [], {}, {}, []
     for domain in SETS:
         s, preds = study.predict_seeds(_tag(domain), domain)  # (n_seeds, N, 6)
         y = s.labels[list(EGO)].to_numpy(np.float64)
         seqs, blur = s.labels.sequence.to_numpy(), s.labels.blur_px_max.to_numpy(float)
         mean = study.split(domain, "train", EGO).targets.numpy().mean(axis=0)
         axes += _axis_rows(domain, y, preds, mean, seqs, study.seed)
-        signs += [_sign_row(domain, y, preds, blur, seqs, study.seed),
-                  _sign_row(domain, y, preds, blur, seqs, study.seed, SIGN_BLUR_PX)]
+        signs += _sign_rows(domain, _travel_right(y, preds), np.linalg.norm(y[:, :3], axis=1), blur, seqs, study.seed)
         by_blur += _heading_and_yaw(domain, y, preds, blur)
         scatter[domain] = {"true": y.tolist(), "pred": preds.mean(axis=0).tolist()}
+        if SETS[domain][0].startswith("driving"):
+            b_axes, b_signs = _baseline_rows(study, domain, y, blur, seqs, s.labels.frame.to_numpy(), mean)
+            base_axes += b_axes
+            signs += b_signs
         if SETS[domain][0].startswith("driving") and SETS[domain][1] != "sharp":
             fastest = np.argsort(-np.linalg.norm(y[:, :3], axis=1))[:QUIVER_FRAMES]
             cam = study.camera(domain)
@@ -150,22 +204,31 @@ def run(study: StudyContext) -> dict:
                               "frames": [{"true": y[i].tolist(), "pred": preds[:, i].mean(axis=0).tolist(),
                                           "exposure_s": float(s.labels.exposure_s.iloc[i]),
                                           "image": str(s.labels.image.iloc[i])} for i in fastest]}
+    for tag, domain in SIGN_MODELS.items():
+        head_axes, head_signs = _sign_head_rows(study, tag, domain)
+        axes += head_axes
+        signs += head_signs
     return {"ego_motion": axes, "sign": signs, "by_blur": by_blur, "scatter": scatter, "quiver": quiver,
-            "controls": _controls(axes, signs)}
+            "baselines": base_axes, "controls": _controls(axes, signs)}
 
 
 def _controls(axes: list[dict], signs: list[dict]) -> list[dict]:
     """exp8's targets as controls on whole intervals: moving translation axes and yaw at <= 0.3 x zero velocity,
     the sign at >= 90 % with a rolling shutter at >= 3 px of blur (where such frames exist), the positive control
-    (every sequence forwards) and the sharp control at its baseline."""
+    (every sequence forwards), the sharp control at its baseline; the sign heads: the speed read whatever the sign,
+    and a global shutter's sign at chance."""
     def over_mean(name: str, r: dict, op: str, target: float) -> dict:
-        """A control on a set's vz RMSE over the training mean's (its RMSE interval divided by the same constant)."""
+        """A control on a set's RMSE over the training mean's (its RMSE interval divided by the same constant)."""
         m = max(r["mean_rmse"], 1e-12)
         return control_row(name, "RMSE / mean-baseline RMSE", r["rmse"] / m, r["lo"] / m, r["hi"] / m, op, target,
                            r["n_test_sequences"], r["n_seeds"])
 
     out = []
     for r in axes:
+        if r["target"] == "speed_mps":  # a sign head's speed
+            out.append(over_mean(f"positive: speed whatever the sign ({r['test_set']}, sign head), RMSE / "
+                                 "training-mean RMSE", r, "<=", POSITIVE_TARGET))
+            continue
         if r["test_set"] == "ego_car_fwd" and r["target"] == "vz_mps":
             out.append(over_mean("positive: every sequence forwards (ego_car_fwd), vz RMSE / training-mean RMSE", r,
                                  "<=", POSITIVE_TARGET))
@@ -181,10 +244,17 @@ def _controls(axes: list[dict], signs: list[dict]) -> list[dict]:
                                    "shutter)", "RMSE / zero-velocity RMSE", r["over_zero_velocity"], r["ratio_lo"],
                                    r["ratio_hi"], "<=", RATIO_TARGET, r["n_test_sequences"], r["n_seeds"]))
     for r in signs:
-        if r["shutter"] == "rolling" and r["min_blur_px"] == SIGN_BLUR_PX and r["n"] > 0:
+        if r["method"] not in (CNN, SIGN_METHOD) or r["n"] == 0:
+            continue
+        who = "" if r["method"] == CNN else ", sign head"
+        if r["shutter"] == "rolling" and r["min_blur_px"] == SIGN_BLUR_PX:
             out.append(control_row(f"target: sign of travel, rolling shutter, blur >= {SIGN_BLUR_PX:g} px "
-                                   f"({r['domain']})", "share of frames", r["sign_accuracy"], r["lo"], r["hi"], ">=",
-                                   SIGN_TARGET, r["n_test_sequences"], r["n_seeds"]))
+                                   f"({r['domain']}{who})", "share of frames", r["sign_accuracy"], r["lo"], r["hi"],
+                                   ">=", SIGN_TARGET, r["n_test_sequences"], r["n_seeds"]))
+        if r["method"] == SIGN_METHOD and r["shutter"] == "global" and r["min_blur_px"] == 0:
+            out.append(control_row(f"negative: sign of travel, global shutter ({r['domain']}, sign head)",
+                                   "share of frames", r["sign_accuracy"], r["lo"], r["hi"], "<=", SIGN_CHANCE_HI,
+                                   r["n_test_sequences"], r["n_seeds"]))
     return out
 
 
@@ -252,6 +322,8 @@ def report(res: dict, out: Path) -> list[str]:
     write_csv(out / "ego_motion.csv", ego)
     write_csv(out / "sign.csv", sign)
     write_csv(out / "heading_yaw_by_blur.csv", by_blur)
+    base = pd.DataFrame(res.get("baselines", [])).reindex(columns=list(BASELINE_COLUMNS))
+    write_csv(out / "baselines.csv", base)
     _scatter_figure(res, out)
     lines = ["## Ego-motion per axis", "",
              "RMSE in each target's units (m/s, deg/s), seed means; `lo`-`hi` is the RMSE's 95 % interval over test "
@@ -263,10 +335,19 @@ def report(res: dict, out: Path) -> list[str]:
              f"(positive dot product with the true one); all such frames, and those whose blur reaches {SIGN_BLUR_PX:g} "
              "px. Chance is 0.5.", "", md_table(sign.drop(columns=["test_set"])), ""]
     for r in sign.itertuples():
+        if not r.n:
+            continue
         side = ("above chance" if r.lo > 0.5 else "below chance" if r.hi < 0.5 else "not distinguishable from chance")
-        lines.append(f"- {r.domain}, {r.shutter} shutter, blur >= {r.min_blur_px:g} px: {r.sign_accuracy:.3f} "
-                     f"(CI {r.lo:.3f}-{r.hi:.3f}, {r.n} frames): {side}.")
-    lines += ["", "## Heading and yaw-rate error by blur", "", md_table(by_blur), "",
+        lines.append(f"- {r.method}, {r.domain}, {r.shutter} shutter, blur >= {r.min_blur_px:g} px: "
+                     f"{r.sign_accuracy:.3f} (CI {r.lo:.3f}-{r.hi:.3f}, {r.n} frames): {side}.")
+    lines += ["", "## Physics baselines on the same axes", "",
+              "On the driving sets, the first frame of every test sequence: `single_image_ground_blur` fits the "
+              "ground plane's radial box blur with speed and turn together (one frame: its speed has no sign, "
+              "forward is assumed; no exposure, no estimate), `two_frame_ground_plane_vo` aligns the ground of that "
+              "frame and the next, searched forwards and backwards. Both assume a global shutter. The zero-velocity "
+              "RMSE and the ratio's interval are over the frames a method measured (`coverage`: their share).", "",
+              md_table(base.drop(columns=["test_set"])) if len(base) else "(no driving set measured)", "",
+              "## Heading and yaw-rate error by blur", "", md_table(by_blur), "",
               "![predicted against true](ego_motion_scatter.png)"]
     if _quiver_figure(res, out):
         lines += ["", "The exposure path of flat-ground points over each frame's exposure (the motion field of the "
@@ -281,6 +362,7 @@ def headline(res: dict) -> list[dict]:
              f"{r['shutter']} shutter", "velnet": r["over_zero_velocity"], "study": None}
             for r in res["ego_motion"] if r["target"] in ("vz_mps", "wy_dps")]
     rows += [{"experiment": "[exp8](exp8/README.md)", "result": f"sign of travel, {r['domain']}, {r['shutter']} "
-              f"shutter, blur >= {r['min_blur_px']:g} px", "velnet": r["sign_accuracy"], "study": None}
-             for r in res["sign"] if r["min_blur_px"] > 0]
+              f"shutter, blur >= {r['min_blur_px']:g} px" + ("" if r.get("method", CNN) == CNN else f", {r['method']}"),
+              "velnet": r["sign_accuracy"], "study": None}
+             for r in res["sign"] if r["min_blur_px"] > 0 and r["n"] > 0]
     return rows

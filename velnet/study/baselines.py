@@ -1,12 +1,21 @@
-"""The non-CNN speed estimates of a domain's test split, scored like the CNN (velnet.scoring)."""
+"""The non-CNN estimates of a domain's test split: speeds scored like the CNN (velnet.scoring), and ego-motion
+vectors on the CNN's axes (exp8)."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from data_tools.camera import Camera
 
-from ..baselines.apply import blur_physics_predictions, flow_predictions, ground_blur_predictions
+from ..baselines.apply import (
+    blur_physics_predictions,
+    flow_motion_predictions,
+    flow_predictions,
+    ground_blur_motion_predictions,
+    ground_blur_predictions,
+)
 from ..data import Split
 from ..scoring import score
 
@@ -31,3 +40,28 @@ def baseline_scores(train: Split, test: Split, camera: Camera, workers: int = 1)
         gb = ground_blur_predictions(test, camera, workers=workers)
         rows.append(("single_image_ground_blur", _scored(y, gb, train_mean, len(y))))
     return rows
+
+
+def ego_vectors(forward_mps: np.ndarray, lateral_mps: np.ndarray, yaw_rate_dps: np.ndarray,
+                pitch_deg: float) -> np.ndarray:
+    """(N, 6) camera-frame (vx, vy, vz m/s, wx, wy, wz deg/s) of planar travel (forward, rightward m/s) and a turn
+    about the vertical (deg/s, right) seen by a camera pitched down by pitch_deg."""
+    p = math.radians(pitch_deg)
+    zero = np.zeros_like(forward_mps)
+    # The world's forward is (0, -sin p, cos p) in the camera frame, its downward vertical (0, cos p, sin p).
+    out = np.stack([lateral_mps, -forward_mps * math.sin(p), forward_mps * math.cos(p),
+                    zero, yaw_rate_dps * math.cos(p), yaw_rate_dps * math.sin(p)], axis=1)
+    out[np.isnan(out).any(axis=1)] = np.nan  # a frame not measured has no axis at all
+    return out
+
+
+def ego_motion_baselines(test: Split, camera: Camera, rows: np.ndarray, workers: int = 1) -> dict[str, np.ndarray]:
+    """Method -> (N, 6) ego-motion of the test frames `rows` (NaN elsewhere and where unmeasurable): the two-frame
+    ground-plane VO (searched both ways: two frames carry the sign) and, with an exposure, the single-image ground
+    blur with its turn (a speed without a sign: forward assumed)."""
+    vo = flow_motion_predictions(test, camera, rows, workers=workers)
+    out = {"two_frame_ground_plane_vo": ego_vectors(vo[:, 0], vo[:, 1], vo[:, 2], camera.pitch_deg)}
+    if camera.exposure_s > 0:
+        gb = ground_blur_motion_predictions(test, camera, rows, workers=workers)
+        out["single_image_ground_blur"] = ego_vectors(gb[:, 0], np.zeros(len(gb)), gb[:, 1], camera.pitch_deg)
+    return out

@@ -25,7 +25,7 @@ from ..inference import predict_batches
 from ..model import build_model
 from ..train import train
 from . import registry
-from .baselines import baseline_scores
+from .baselines import baseline_scores, ego_motion_baselines
 from .store import Store
 from .timing import StageTimer
 
@@ -185,6 +185,15 @@ class Context:
             with self.timed("baselines (flow, blur physics)"):
                 self._baselines[domain] = baseline_scores(tr, te, self.camera(domain), workers=self.s.workers)
         return self._baselines[domain]
+
+    def ego_baselines(self, domain: str, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """Method -> (N, 6) ego-motion of the non-CNN estimates on the test frames `rows` of a domain (memoised)."""
+        key = ("ego", domain, tuple(int(r) for r in rows))
+        if key not in self._baselines:
+            with self.timed("baselines (flow, blur physics)"):
+                self._baselines[key] = ego_motion_baselines(self.split(domain, "test"), self.camera(domain), rows,
+                                                            workers=self.s.workers)
+        return self._baselines[key]
 
     def calibration_rows(self) -> list[dict]:
         """Test coverage and mean width of the 90 % intervals of every finished velocity model of this study."""
