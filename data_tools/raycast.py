@@ -97,8 +97,10 @@ def _cast_boxes_stack(scene, cam, d, R_cw, o, far_m, t_best, obj, axis, row0=Non
     lo, hi = scene.boxes_min, scene.boxes_max
     corners = np.stack([np.stack([np.where(c & 1, hi[:, 0], lo[:, 0]), np.where(c & 2, hi[:, 1], lo[:, 1]),
                                   np.where(c & 4, hi[:, 2], lo[:, 2])], axis=-1) for c in range(8)], axis=1)
-    # (corners - o_k) @ R_k for every sample k: (n, B, 8, 3) in each sample's camera frame.
-    Xc = np.einsum("bcj,njk->nbck", corners, R_cw) - np.einsum("nj,njk->nk", o, R_cw)[:, None, None, :]
+    # (corners - o_k) @ R_k for every sample k: (n, B, 8, 3) in each sample's camera frame. Only the screen
+    # rectangles (the culling) come from these; a batched matmul is several times faster than einsum here.
+    R = np.asarray(R_cw, np.float64)
+    Xc = (np.matmul(corners.reshape(1, -1, 3), R) - np.matmul(o[:, None, :], R)).reshape(n, len(lo), 8, 3)
     z = Xc[..., 2]
     in_front = z > NEAR_M
     visible = in_front.any(axis=2) & (z.min(axis=2) < far_m)  # (n, B)

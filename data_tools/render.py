@@ -58,6 +58,7 @@ T0_S = 1.0  # time of frame 0; leaves room for sub-frames before it
 # wx_dps, wy_dps, wz_dps (pixels unchanged)
 RENDERER_VERSION = 6
 SAMPLE_BATCH = 16  # samples cast together (memory grows with it; Python overhead shrinks)
+ROLLING_ROWS = 16  # a rolling shutter's rows cast together (each with its own poses)
 WHITE_BALANCE = {"day": (1.0, 1.0, 1.0), "dusk": (1.25, 1.0, 0.75)}
 
 
@@ -295,14 +296,18 @@ def _render_rolling(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, t_s: f
     rows = row_times_s(H, readout_s)
     offsets = sample_offsets_px(aa)
     rad = np.empty((n, H, W, 3), dtype=np.float32)
-    # One ray-caster call per row (its n samples together): a box is then tested only against the rows
-    # it can be seen in, which a call over all rows at once cannot know (its screen rectangles are unions).
-    for r in range(H):
-        poses = [ctx.trajectory.pose(_sample_time_s(t_s + rows[r], exposure_s, k, n)) for k in range(n)]
-        dirs_k = np.stack([_ray_dirs(cam, offsets[k % aa])[r:r + 1] for k in range(n)])
+    dirs = np.stack([_ray_dirs(cam, offsets[k % aa]) for k in range(min(n, aa))])
+    # Each (row, sample) is its own one-row band with its own pose; ROLLING_ROWS rows go through the ray caster
+    # together. A box is tested against every band of a call inside the union of their screen rectangles: a
+    # band's misses outside its own rectangle are misses either way, so the hits are those of one call per row.
+    for r0 in range(0, H, ROLLING_ROWS):
+        rs = range(r0, min(H, r0 + ROLLING_ROWS))
+        poses = [ctx.trajectory.pose(_sample_time_s(t_s + rows[r], exposure_s, k, n)) for r in rs for k in range(n)]
+        dirs_k = np.stack([dirs[k % aa, r:r + 1] for r in rs for k in range(n)])
         hit = cast_stack(ctx.scene, cam, dirs_k, np.stack([R for R, _ in poses]), np.stack([p for _, p in poses]),
-                         cfg.far_m, row0=np.full(n, r))
-        rad[:, r] = shade(ctx.scene, hit, cam, cfg.illumination, aa, cfg.texture_lod_bias).reshape(n, W, 3)
+                         cfg.far_m, row0=np.repeat(np.asarray(rs), n))
+        band = shade(ctx.scene, hit, cam, cfg.illumination, aa, cfg.texture_lod_bias).reshape(len(rs), n, W, 3)
+        rad[:, r0:r0 + len(rs)] = band.transpose(1, 0, 2, 3)
     acc = np.zeros((H, W, 3), dtype=np.float64)
     for k in range(n):
         acc += rad[k]  # one sample at a time, in order: the same sums as a global shutter's

@@ -213,3 +213,18 @@ def test_several_targets_train_evaluate_and_predict(tiny_dataset, tmp_path, caps
     rc = main(["evaluate", "--checkpoint", str(run / "best.pt"), "--data", str(tiny_dataset), "--out",
                str(tmp_path / "eval.json")])
     assert rc == 0 and set(json.loads(capsys.readouterr().out)["targets"]) == set(targets)
+
+
+def test_auto_precision_is_bf16_only_where_the_device_does_bf16(monkeypatch):
+    import contextlib
+
+    from velnet import inference
+
+    # An AVX2-only CPU emulates bf16 (a training step ran at 0.08x fp32 there): 'auto' must pick fp32.
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False, raising=False)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False, raising=False)
+    assert inference.resolve_precision("auto") == "fp32"
+    assert isinstance(inference.autocast("auto"), contextlib.nullcontext)
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: True, raising=False)
+    assert inference.resolve_precision("auto") == "bf16" and inference.resolve_precision("fp32") == "fp32"
+    assert isinstance(inference.autocast("auto"), torch.autocast)

@@ -12,7 +12,7 @@ from data_tools.config import ConfigError, apply_overrides, check_name, check_ra
 
 OPTIMIZERS = ("sgd", "adamw")
 SCHEDULES = ("cosine", "step", "constant")
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("auto", "fp32", "bf16")
 
 
 MIN_INPUT_PX = 32  # 2**5: VGG16's five max-poolings
@@ -88,7 +88,7 @@ class TrainConfig:
     momentum: float = 0.9  # SGD only
     schedule: str = "cosine"
     warmup_epochs: int = 0
-    precision: str = "bf16"
+    precision: str = "auto"  # bf16 where the device has bf16 arithmetic, else fp32 (velnet.inference)
     channels_last: bool = True
     compile: bool = False  # torch.compile the training step's model (benchmarks.train measures the gain)
     seed: int = 0

@@ -1,8 +1,10 @@
 """One batched forward pass for every caller: training's evaluation, fc7 features, calibration, predict.
 
 Inputs are uint8 images (N, 3, H, W); the network sees them as float [0, 1] and normalises its
-own pixels (VelocityVGG.normalize). benchmarks.train measured bf16 autocast with channels_last at
-3.2x (64 px, width 0.25) to 5.1x (224 px, width 1) the fp32 inference speed on this CPU.
+own pixels (VelocityVGG.normalize). Precision 'auto' (the default) is bf16 autocast where the device has
+bf16 arithmetic and fp32 elsewhere: on a CPU with AMX, benchmarks.train measured bf16 with channels_last at
+3.2x (64 px, width 0.25) to 5.1x (224 px, width 1) the fp32 inference speed; on an AVX2-only CPU, where
+bf16 is emulated, a quick training step in bf16 ran at 0.08x fp32 (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -18,9 +20,25 @@ from .errors import VelnetError
 CPU = torch.device("cpu")
 
 
+def native_bf16(device: torch.device = CPU) -> bool:
+    """Whether `device` does bf16 arithmetic in hardware: a CUDA GPU that supports it, a CPU with AMX or AVX512-BF16."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    cpu = getattr(torch, "cpu", None)
+    checks = [getattr(cpu, name, None) for name in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
+    return any(bool(f()) for f in checks if f is not None)
+
+
+def resolve_precision(precision: str, device: torch.device = CPU) -> str:
+    """'fp32' or 'bf16': 'auto' is bf16 where the device has bf16 arithmetic (native_bf16), else fp32."""
+    if precision == "auto":
+        return "bf16" if native_bf16(device) else "fp32"
+    return precision
+
+
 def autocast(precision: str, device: torch.device = CPU):
-    """bf16 autocast context for precision 'bf16', a no-op for 'fp32'."""
-    if precision == "bf16":
+    """bf16 autocast context for precision 'bf16' (and 'auto' where bf16 is native), a no-op for 'fp32'."""
+    if resolve_precision(precision, device) == "bf16":
         return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
     return contextlib.nullcontext()
 
@@ -103,10 +121,10 @@ def layer_fn(model, layer: str) -> Callable[[torch.Tensor], torch.Tensor]:
 
 
 def layer_features(model, images_u8: torch.Tensor, layer: str = "fc7", batch_size: int = 128) -> np.ndarray:
-    """Features (N, D) float32 of a layer (layer_fn) for uint8 images, bf16 with channels_last."""
+    """Features (N, D) float32 of a layer (layer_fn) for uint8 images, precision 'auto' with channels_last."""
     prepare(model, channels_last=True)
     with torch.inference_mode():
-        y = batched_forward(layer_fn(model, layer), images_u8, batch_size, "bf16", channels_last=True)
+        y = batched_forward(layer_fn(model, layer), images_u8, batch_size, "auto", channels_last=True)
     if y is None:
         with torch.inference_mode():
             dim = layer_fn(model, layer)(torch.zeros(1, 3, 32, 32)).shape[1]
@@ -115,5 +133,5 @@ def layer_features(model, images_u8: torch.Tensor, layer: str = "fc7", batch_siz
 
 
 def fc7_features(model, images_u8: torch.Tensor, batch_size: int = 128) -> np.ndarray:
-    """Post-ReLU fc7 features (N, fc7_dim) float32 of uint8 images, bf16 with channels_last."""
+    """Post-ReLU fc7 features (N, fc7_dim) float32 of uint8 images, precision 'auto' with channels_last."""
     return layer_features(model, images_u8, "fc7", batch_size)

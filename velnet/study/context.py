@@ -152,7 +152,7 @@ class Context:
     def predict(self, tag: str, domain: str, part: str | None = "test", seed_index: int = 0) -> tuple[Split, np.ndarray]:
         """(split, predictions in the model's target units) of a model on a domain."""
         s = self.split(domain, part)
-        return s, predict_batches(self.model(tag, seed_index), s.images, batch_size=128, precision="bf16",
+        return s, predict_batches(self.model(tag, seed_index), s.images, batch_size=128, precision="auto",
                                   channels_last=True, exposure_s=s.exposure_s)
 
     def predict_seeds(self, tag: str, domain: str, part: str | None = "test") -> tuple[Split, np.ndarray]:
