@@ -1,13 +1,13 @@
 """Training/inference throughput against the machine's own peak: a roofline table.
 
-    python -m benchmarks.train [--quick-only] [--repeats R] [--no-compile]
+python -m benchmarks.train [--quick-only] [--repeats R] [--no-compile]
 
-First the machine's matmul peak (GFLOP/s of torch.matmul on large square matrices, fp32 and
-bf16, with the thread count training uses). Then each variant (fp32; bf16 autocast; + channels_last;
-+ torch.compile) runs in its own subprocess (so peak RSS is its own), interleaved and repeated;
-the table gives img/s, the model's FLOPs per image (counted by torch.utils.flop_counter), the
-achieved GFLOP/s and its fraction of the peak of that precision, peak memory, and the speed-up
-over fp32 as a ratio.
+First the machine's matmul peak (GFLOP/s of torch.matmul on large square matrices, fp32 and bf16 where the CPU
+has bf16 arithmetic, with the thread count training uses). Then each variant (fp32; fp32 + channels_last; bf16
+autocast; + channels_last; + torch.compile) runs in its own subprocess (so peak RSS is its own), interleaved
+and repeated; the table gives img/s, the model's FLOPs per image (counted by torch.utils.flop_counter), the
+achieved GFLOP/s and its fraction of the peak of that precision, peak memory, and the speed-up over fp32 as a
+ratio.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from velnet.study.timing import matmul_peak_gflops
 SETTINGS = {"paper": dict(width=1.0, size=224, train_batch=8, infer_batch=16, steps=3),
             "quick": dict(width=0.25, size=64, train_batch=32, infer_batch=64, steps=10)}
 VARIANTS = {"fp32": dict(bf16=False, cl=False, compile=False),
+            "fp32+cl": dict(bf16=False, cl=True, compile=False),
             "bf16": dict(bf16=True, cl=False, compile=False),
             "bf16+cl": dict(bf16=True, cl=True, compile=False),
             "bf16+cl+compile": dict(bf16=True, cl=True, compile=True),
@@ -107,13 +108,17 @@ def main(argv=None) -> int:
     if a.peak:
         import torch
 
-        print(json.dumps({"fp32": matmul_peak_gflops("fp32"), "bf16": matmul_peak_gflops("bf16"),
-                          "threads": torch.get_num_threads()}))
+        from velnet.inference import native_bf16
+
+        # An emulated bf16 matmul (a CPU without AMX or AVX512-BF16) took over 10 minutes here: not measured.
+        bf16 = matmul_peak_gflops("bf16") if native_bf16() else float("nan")
+        print(json.dumps({"fp32": matmul_peak_gflops("fp32"), "bf16": bf16, "threads": torch.get_num_threads()}))
         return 0
     out = subprocess.run([sys.executable, "-m", "benchmarks.train", "--peak"], capture_output=True, text=True)
     peak = json.loads(out.stdout.strip().splitlines()[-1])
+    bf16_peak = "not native (emulated), not measured" if peak["bf16"] != peak["bf16"] else f"{peak['bf16']:.0f} GFLOP/s"
     print(f"machine peak ({peak['threads']} threads, 2048x2048 torch.matmul): fp32 {peak['fp32']:.0f} GFLOP/s, "
-          f"bf16 {peak['bf16']:.0f} GFLOP/s")
+          f"bf16 {bf16_peak}")
     settings = ["quick"] if a.quick_only else ["quick", "paper"]
     variants = [v for v in VARIANTS if not (a.no_compile and "compile" in v)]
     res: dict = {}
