@@ -1,6 +1,6 @@
 """Training/inference throughput against the machine's own peak: a roofline table.
 
-python -m benchmarks.train [--quick-only] [--repeats R] [--no-compile]
+    python -m benchmarks.train [--quick-only] [--repeats R] [--no-compile]
 
 First the machine's matmul peak (GFLOP/s of torch.matmul on large square matrices, fp32 and bf16 where the CPU
 has bf16 arithmetic, with the thread count training uses). Then each variant (fp32; fp32 + channels_last; bf16
