@@ -82,21 +82,24 @@ def train_cost_per_image(cfg, threads: int, steps: int = 6) -> tuple[float, floa
             step()
         train_s = (cpu_seconds() - c0) / (steps * b)
         imgs = (torch.rand(256, 3, h, w) * 255).to(torch.uint8)
-        predict_batches(model, imgs[:64], batch_size=128, precision="bf16", channels_last=True)
+        predict_batches(model, imgs[:64], batch_size=128, precision="auto", channels_last=True)
         c0 = cpu_seconds()
-        predict_batches(model, imgs, batch_size=128, precision="bf16", channels_last=True)
+        predict_batches(model, imgs, batch_size=128, precision="auto", channels_last=True)
         return train_s, (cpu_seconds() - c0) / len(imgs)
     finally:
         torch.set_num_threads(old)
 
 
-def baseline_cost_per_frame(rc) -> float:
-    """CPU-seconds per test frame of the non-CNN baselines on a small render of a domain."""
+def baseline_cost_per_frame(rc, ego: bool = False) -> float:
+    """CPU-seconds per test frame of the non-CNN baselines on a small render of a domain: exp4's speed baselines,
+    or with `ego` exp8's ego-motion baselines (per test sequence: they read its first frame)."""
     from dataclasses import replace
+
+    import numpy as np
 
     from data_tools.camera import Camera
     from velnet.data import load_split
-    from velnet.study.baselines import baseline_scores
+    from velnet.study.baselines import baseline_scores, ego_motion_baselines
 
     small = replace(rc, n_sequences=8, frames_per_sequence=3, split_fractions=(0.5, 0.0, 0.5))
     tmp = Path(tempfile.mkdtemp())
@@ -105,6 +108,10 @@ def baseline_cost_per_frame(rc) -> float:
         size = (small.height, small.width)
         tr, te = load_split(tmp / "d", "train", size), load_split(tmp / "d", "test", size)
         c0 = cpu_seconds()
+        if ego:
+            rows = np.flatnonzero(te.labels.frame.to_numpy() == 0)
+            ego_motion_baselines(te, Camera.from_render_config(small), rows, workers=1)
+            return (cpu_seconds() - c0) / len(rows)
         baseline_scores(tr, te, Camera.from_render_config(small), workers=1)
         return (cpu_seconds() - c0) / len(te)
     finally:
@@ -154,6 +161,12 @@ def project(cfg) -> dict:
         c_base = baseline_cost_per_frame(registry.render_config(domains["blurred"], s))
         for d in BASELINE_DOMAINS:
             base[d] = split_counts(registry.render_config(domains[d], s))["test"] * c_base
+    if "exp8" in exps:
+        from velnet.experiments.exp8_ego_motion import SETS
+
+        for d in (d for d, v in SETS.items() if v[0].startswith("driving")):
+            rc = registry.render_config(domains[d], s)
+            base[d] = split_counts(rc)["test"] // rc.frames_per_sequence * baseline_cost_per_frame(rc, ego=True)
     return {"render": render, "train": train, "baselines": base, "per_frame_cpu_s": per_frame,
             "train_cpu_s_per_image": c_train, "eval_cpu_s_per_image": c_eval, "threads_per_job": threads}
 
