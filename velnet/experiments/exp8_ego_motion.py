@@ -328,12 +328,15 @@ def report(res: dict, out: Path) -> list[str]:
     lines = ["## Ego-motion per axis", "",
              "RMSE in each target's units (m/s, deg/s), seed means; `lo`-`hi` is the RMSE's 95 % interval over test "
              "sequences and seeds, `over_zero_velocity` the ratio to predicting no motion. Half the sequences run "
-             "backwards, so the translation's zero-velocity RMSE is its spread.", "",
+             "backwards, so the translation's zero-velocity RMSE is its spread. Rows with target `speed_mps` are the "
+             "sign head's speed (speed and the reversal flag regressed apart), read whatever the sign.", "",
              md_table(ego.drop(columns=["test_set"])), "",
              "## The sign of the motion", "",
              f"Share of frames moving at least {MIN_SPEED_MPS:g} m/s whose predicted velocity points the right way "
              f"(positive dot product with the true one); all such frames, and those whose blur reaches {SIGN_BLUR_PX:g} "
-             "px. Chance is 0.5.", "", md_table(sign.drop(columns=["test_set"])), ""]
+             "px. Chance is 0.5. `velnet` is the six-output network, `velnet_sign_head` the sign head's reversal flag "
+             "(> 0.5: backwards) on the reversed driving sets, the others the physics baselines on one frame a "
+             "sequence.", "", md_table(sign.drop(columns=["test_set"])), ""]
     for r in sign.itertuples():
         if not r.n:
             continue
