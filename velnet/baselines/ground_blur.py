@@ -167,7 +167,10 @@ def ground_blur_speed(image: np.ndarray, camera: Camera, search_yaw: bool = Fals
 
     grid = np.arange(SPEED_STEP_MPS, MAX_SPEED_MPS + 1e-9, SPEED_STEP_MPS)
     best = best_of(grid, [0.0])
-    if search_yaw and best[3] is not None:
+    # The turn is searched only where the speed is measured without it: a turn's extra freedom can lift a frame's
+    # unclear trough over MIN_CONFIDENCE (on exp8's training frames it did so on 2 of 24, at 42-52 deg/s where the
+    # labels turn under 2), so a turn never makes a frame measurable.
+    if search_yaw and best[3] is not None and -best[0] >= MIN_CONFIDENCE:
         # A turn and a change of speed trade off along a ridge (a slower travel with more turn draws similar
         # paths), so speed and yaw rate are searched together around the no-turn speed: a grid of speeds within
         # YAW_SPEED_FRAC of it x yaw rates, then the speed's own step around the best. The pair is chosen by the
