@@ -580,7 +580,7 @@ def test_blur_speed_works_on_a_photo_at_a_bounded_size(tmp_path, capsys, monkeyp
 
     seen = {}
 
-    def fake(img, camera):
+    def fake(img, camera, search_yaw=False):
         seen["shape"], seen["camera"] = img.shape, camera
         return gb.GroundBlur(None, 0.0, 0.0, 0, "recorded")
 
