@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import resource
 import subprocess
 import sys
@@ -116,7 +117,7 @@ def main(argv=None) -> int:
         return 0
     out = subprocess.run([sys.executable, "-m", "benchmarks.train", "--peak"], capture_output=True, text=True)
     peak = json.loads(out.stdout.strip().splitlines()[-1])
-    bf16_peak = "not native (emulated), not measured" if peak["bf16"] != peak["bf16"] else f"{peak['bf16']:.0f} GFLOP/s"
+    bf16_peak = "not native (emulated), not measured" if math.isnan(peak["bf16"]) else f"{peak['bf16']:.0f} GFLOP/s"
     print(f"machine peak ({peak['threads']} threads, 2048x2048 torch.matmul): fp32 {peak['fp32']:.0f} GFLOP/s, "
           f"bf16 {bf16_peak}")
     settings = ["quick"] if a.quick_only else ["quick", "paper"]

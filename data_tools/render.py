@@ -296,7 +296,7 @@ def _render_rolling(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, t_s: f
     rows = row_times_s(H, readout_s)
     offsets = sample_offsets_px(aa)
     rad = np.empty((n, H, W, 3), dtype=np.float32)
-    dirs = np.stack([_ray_dirs(cam, offsets[k % aa]) for k in range(min(n, aa))])
+    dirs = np.stack([_ray_dirs(cam, offsets[j]) for j in range(aa)])  # one per pattern position (n >= aa)
     # Each (row, sample) is its own one-row band with its own pose; ROLLING_ROWS rows go through the ray caster
     # together. A box is tested against every band of a call inside the union of their screen rectangles: a
     # band's misses outside its own rectangle are misses either way, so the hits are those of one call per row.

@@ -100,7 +100,9 @@ def add_train_parser(sub) -> None:
     p.add_argument("--batch-size", type=int, dest="batch_size")
     p.add_argument("--width", type=float, help="VGG width multiplier (1.0 = the study's VGG16)")
     p.add_argument("--image-size", type=_size, dest="image_size", help="network input WxH")
-    p.add_argument("--precision", choices=["auto", "fp32", "bf16"])
+    from .config import PRECISIONS
+
+    p.add_argument("--precision", choices=PRECISIONS)
     p.add_argument("--seed", type=int)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_train)
