@@ -1,6 +1,7 @@
 """Render benchmark: frames/s of `sharp` and `blurred` per size, one worker, today's ray caster against the reference.
 
     python -m benchmarks.render [--frames N] [--sizes 64,128] [--repeats R] [--workers K] [--camera]
+    python -m benchmarks.render --against TREE    # e.g. TREE from `git worktree add /tmp/landed REV`
 
 Each trial renders the same frames with the numba loops of data_tools.kernels (what `velnet render`
 uses: the slab test, the rotation of the rays and the shading) and with their numpy references
@@ -9,6 +10,11 @@ and repeated because timings on a shared machine swing; the ratio is the speed-u
 same pixels (tests/test_render.py). One worker by default, so the figure is not a worker count; the
 texture bank and the kernels' compilation are paid before timing. The reference path keeps today's
 other savings (ray directions computed once per camera), so the ratio is the kernels' share alone.
+
+`--against TREE` instead times whole renders (frames written, as `velnet render` does) of this
+checkout against another checkout of velnet, each trial a fresh process on that tree's code
+(PYTHONPATH), the two interleaved: the ratio is everything that changed between them, the kernels,
+the casting and the writing of the frames alike.
 
 `--camera` instead times the camera stage: `sharp` and `blurred` with numba, clean and through the
 KITTI-like camera at the preset's exposure (`data_tools.presets.camera_at_exposure`: lens, Bayer filter
@@ -31,6 +37,27 @@ from data_tools.render import render_dataset
 from data_tools.textures import texture_bank
 
 KERNELS = {"numba": False, "numpy reference": True}  # raycast.REFERENCE
+
+# One trial on a given tree: the same measurement as time_render, in a fresh process. Only names
+# every velnet tree has (preset_config, render_dataset) so an older checkout runs it unchanged.
+_TRIAL = """
+import json, os, shutil, sys, tempfile, time
+from pathlib import Path
+from data_tools.presets import preset_config
+from data_tools.render import render_dataset
+def trial(preset, size, frames, fps, seed):
+    cfg = preset_config(preset, {"width": size, "height": size, "n_sequences": max(2, frames // fps),
+                                 "frames_per_sequence": fps, "seed": seed})
+    tmp = Path(tempfile.mkdtemp())
+    try:
+        t0, c0 = time.perf_counter(), sum(os.times()[:4])
+        render_dataset(cfg, tmp / "d", workers=1, progress=False)
+        return cfg.n_frames / (time.perf_counter() - t0), (sum(os.times()[:4]) - c0) / cfg.n_frames
+    finally:
+        shutil.rmtree(tmp)
+trial("blurred", 32, 2, 1, 99)  # texture bank and kernels before timing
+print(json.dumps(trial(*json.loads(sys.argv[1]))))
+"""
 
 
 def time_render(preset: str, size: int, frames: int, workers: int, seed: int, frames_per_sequence: int = 3,
@@ -62,8 +89,11 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default="64,128")
     ap.add_argument("--frames-per-sequence", type=int, default=3, help="3: the powered study's short sequences")
     ap.add_argument("--camera", action="store_true", help="time the camera stage (clean against camera) instead")
+    ap.add_argument("--against", metavar="TREE", help="time whole renders of this checkout against another one")
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",")]
+    if a.against:
+        return against_tree(sizes, a)  # each trial warms up in its own process
     texture_bank()
     time_render("blurred", 32, 2, 1, seed=99)  # compile (or load) the kernels before timing
     if a.camera:
@@ -86,6 +116,42 @@ def main(argv=None) -> int:
             cpu = min(c for _, c in res[(preset, size, "numba")])
             print(f"{size:4d}x{size:<4d} {preset:8s} numba {fast[0]:7.1f} frames/s ({cpu:.3f} CPU-s/frame)   "
                   f"reference {ref[0]:7.1f} frames/s   speed-up x{fast[0] / ref[0]:5.2f}")
+    return 0
+
+
+def tree_trial(tree: Path, preset: str, size: int, frames: int, fps: int, seed: int) -> tuple[float, float]:
+    """(frames/s, CPU-seconds per frame) of one render trial, one worker, in a fresh process on `tree`'s code."""
+    import json
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1"}
+    out = subprocess.run([sys.executable, "-c", _TRIAL, json.dumps([preset, size, frames, fps, seed])], env=env,
+                         cwd=tree, check=True, capture_output=True, text=True).stdout
+    return tuple(json.loads(out.strip().splitlines()[-1]))
+
+
+def against_tree(sizes: list[int], a) -> int:
+    """Print frames/s and CPU-s per frame of whole renders, this checkout against `a.against`, and their ratio."""
+    here, there = Path(__file__).resolve().parents[1], Path(a.against).resolve()
+    if not (there / "data_tools" / "render.py").is_file():
+        print(f"error: --against {a.against}: not a velnet checkout (no data_tools/render.py)", file=sys.stderr)
+        return 2
+    res: dict = {}
+    for r in range(a.repeats):
+        for size in sizes:
+            for preset in ("sharp", "blurred"):
+                for name, tree in (("here", here), ("there", there)):
+                    res.setdefault((preset, size, name), []).append(
+                        tree_trial(tree, preset, size, a.frames, a.frames_per_sequence, seed=r))
+    print(f"render benchmark: this checkout against {there}: {a.frames} frames per trial "
+          f"({a.frames_per_sequence} per sequence), 1 worker, best of {a.repeats}")
+    for size in sizes:
+        for preset in ("sharp", "blurred"):
+            new, old = (max(res[(preset, size, n)]) for n in ("here", "there"))
+            cpu_new, cpu_old = (min(c for _, c in res[(preset, size, n)]) for n in ("here", "there"))
+            print(f"{size:4d}x{size:<4d} {preset:8s} here {new[0]:7.1f} frames/s ({cpu_new:.3f} CPU-s/frame)   "
+                  f"there {old[0]:7.1f} frames/s ({cpu_old:.3f})   speed-up x{new[0] / old[0]:5.2f} frames/s, "
+                  f"x{cpu_old / cpu_new:5.2f} CPU-s")
     return 0
 
 

@@ -35,8 +35,14 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write bytes to `path` via a temporary file in the same folder and an atomic rename."""
+def atomic_write_bytes(path: str | os.PathLike, data: bytes, durable: bool = True) -> None:
+    """Write bytes to `path` via a temporary file in the same folder and an atomic rename.
+
+    `durable` fsyncs the file before the rename (about 3 ms a file on this machine's disk). A writer of
+    many small files (a render's frames) passes False and calls `sync_all` once before it declares the
+    whole finished: whole-or-absent still holds against a crashed process, one sync covers the lot, and
+    what a power cut may leave half-written is checked when the work resumes.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -44,7 +50,8 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                os.fsync(f.fileno())
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; files should follow the umask like open() does
         os.replace(tmp, path)
     except BaseException:
@@ -53,9 +60,14 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         raise
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+def atomic_write_text(path: str | os.PathLike, text: str, durable: bool = True) -> None:
     """Write text atomically (UTF-8)."""
-    atomic_write_bytes(path, text.encode("utf-8"))
+    atomic_write_bytes(path, text.encode("utf-8"), durable)
+
+
+def sync_all() -> None:
+    """Flush every written file to disk: one `sync` instead of an fsync per file (1,000 frames: 45 ms, not 3 s)."""
+    os.sync()
 
 
 def finite_or_none(obj: Any) -> Any:
@@ -89,9 +101,9 @@ def nan_for_null(obj: Any, keep: tuple[str, ...] = ()) -> Any:
     return obj
 
 
-def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
+def atomic_write_json(path: str | os.PathLike, obj: Any, durable: bool = True) -> None:
     """Write an object as indented, key-sorted strict JSON atomically."""
-    atomic_write_text(path, strict_json(obj) + "\n")
+    atomic_write_text(path, strict_json(obj) + "\n", durable)
 
 
 FORMULA_START = ("=", "+", "-", "@", "\t", "\r")

@@ -32,7 +32,7 @@ from .dataset import (
     open_partial,
     split_sequences,
 )
-from .files import atomic_write_bytes, atomic_write_json, output_lock
+from .files import atomic_write_bytes, atomic_write_json, output_lock, sync_all
 from .imaging import (
     SIGNAL_SCALE,
     auto_exposure,
@@ -409,6 +409,10 @@ def assign_splits(cfg: RenderConfig) -> dict[int, str]:
     return split_sequences(range(cfg.n_sequences), cfg.split_fractions, cfg.seed)
 
 
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_END = b"\x00\x00\x00\x00IEND\xaeB`\x82"  # the empty IEND chunk every PNG ends with
+
+
 def _png_bytes(img: np.ndarray) -> bytes:
     """Deterministic PNG encoding of a uint8 image."""
     buf = io.BytesIO()
@@ -431,8 +435,10 @@ def _render_task(args: tuple) -> list[dict]:
     for frame in frames:
         img, row = render_frame(cfg, ctx, frame)
         name = f"{seq:04d}_{frame:04d}"
-        atomic_write_bytes(Path(partial) / "images" / f"{name}.png", _png_bytes(img))
-        atomic_write_json(Path(partial) / "rows" / f"{name}.json", row)
+        # No fsync per file (two a frame, ~6 ms of waiting on this disk): the shard syncs once
+        # at its end, and a resume checks every frame is whole (_frames_done).
+        atomic_write_bytes(Path(partial) / "images" / f"{name}.png", _png_bytes(img), durable=False)
+        atomic_write_json(Path(partial) / "rows" / f"{name}.json", row, durable=False)
         rows.append(row)
     return rows
 
@@ -516,6 +522,7 @@ def _render_shard(cfg: RenderConfig, partial: Path, done: set[str], workers: int
             for rows in pool.imap_unordered(_render_task, tasks):
                 bar.update(len(rows))
     bar.close()
+    sync_all()  # the frames of every worker (one page cache), before anyone finalises them
 
 
 def render_distributed(cfg: RenderConfig, out: Path, workers: int = 1, progress: bool = True) -> dict:
@@ -560,16 +567,18 @@ def render_distributed(cfg: RenderConfig, out: Path, workers: int = 1, progress:
 
 
 def _frames_done(partial: Path) -> set[str]:
-    """Frames of a resumed render whose row record parses and whose image is there; the others are redone.
+    """Frames of a resumed render whose row record parses and whose image is whole; the others are redone.
 
     A frame's image is written before its row record, each atomically, so a record without its
-    image (or one that does not parse) was not left by velnet: both files are removed and redrawn.
+    image was not left by a crashed process; frames are not fsynced one by one, so after a power
+    cut a file may be short: a record that does not parse, or a PNG without its closing IEND chunk,
+    is removed with its partner and redrawn.
     """
     done = set()
     for rec in (partial / "rows").glob("*.json"):
         img = partial / "images" / f"{rec.stem}.png"
         try:
-            ok = isinstance(json.loads(rec.read_text()), dict) and img.is_file() and img.stat().st_size > 0
+            ok = isinstance(json.loads(rec.read_text()), dict) and _png_is_whole(img)
         except (OSError, ValueError):
             ok = False
         if ok:
@@ -578,6 +587,17 @@ def _frames_done(partial: Path) -> set[str]:
             rec.unlink(missing_ok=True)
             img.unlink(missing_ok=True)
     return done
+
+
+def _png_is_whole(path: Path) -> bool:
+    """Whether a file starts with the PNG signature and ends with the IEND chunk (a short write does not)."""
+    with open(path, "rb") as f:
+        head = f.read(8)
+        f.seek(0, os.SEEK_END)
+        if f.tell() < len(PNG_SIGNATURE) + len(PNG_END):
+            return False
+        f.seek(-len(PNG_END), os.SEEK_END)
+        return head == PNG_SIGNATURE and f.read() == PNG_END
 
 
 def _finalise(cfg: RenderConfig, cfg_dict: dict, partial: Path, out: Path) -> dict:

@@ -54,3 +54,12 @@ def test_study_cost_counts_frames_and_sums_stages(tmp_path):
     p.write_text(json.dumps({"stages_cpu_s": {"render blurred": 10.0, "render sharp": 5.0, "train (2 jobs, 3 models)": 30.0,
                                               "baselines (flow, blur physics)": 4.0, "exp4 (probes, metrics)": 1.0}}))
     assert measured_stages(p) == {"render": 15.0, "train": 30.0, "baselines": 4.0, "other": 1.0}
+
+
+def test_render_against_a_folder_that_is_not_a_checkout_is_one_line(tmp_path, capsys):
+    """`benchmarks.render --against` refuses a folder without velnet's renderer before timing anything."""
+    from benchmarks import render
+
+    assert render.main(["--against", str(tmp_path), "--sizes", "32", "--frames", "2", "--repeats", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "not a velnet checkout" in err

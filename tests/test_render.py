@@ -197,6 +197,12 @@ def test_resume_of_partial_render(tmp_path):
         row = {k: (None if pd.isna(v) else v) for k, v in r.items() if k != "split"}
         row = {k: ("" if v is None else (v.item() if hasattr(v, "item") else v)) for k, v in row.items()}
         (partial / "rows" / f"0000_{int(r.frame):04d}.json").write_text(json.dumps(row))
+    # Frames are not fsynced one by one: a power cut can leave a short image behind its record.
+    short = partial / "images" / "0000_0002.png"
+    short.write_bytes(short.read_bytes()[:-20])
+    from data_tools.render import _frames_done
+
+    assert "0000_0002" not in _frames_done(partial) and "0000_0001" in _frames_done(partial)
     render_dataset(cfg, tmp_path / "cut", progress=False)
     assert not partial.exists()
     a = json.loads((tmp_path / "full" / "manifest.json").read_text())["files"]
