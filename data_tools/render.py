@@ -435,8 +435,8 @@ def _render_task(args: tuple) -> list[dict]:
     for frame in frames:
         img, row = render_frame(cfg, ctx, frame)
         name = f"{seq:04d}_{frame:04d}"
-        # No fsync per file (two a frame, ~6 ms of waiting on this disk): the shard syncs once
-        # at its end, and a resume checks every frame is whole (_frames_done).
+        # No fsync per file (two a frame, ~6 ms of waiting on this disk): the render syncs once before
+        # its manifest (_finalise), and a resume checks every frame is whole (_frames_done).
         atomic_write_bytes(Path(partial) / "images" / f"{name}.png", _png_bytes(img), durable=False)
         atomic_write_json(Path(partial) / "rows" / f"{name}.json", row, durable=False)
         rows.append(row)
@@ -522,7 +522,6 @@ def _render_shard(cfg: RenderConfig, partial: Path, done: set[str], workers: int
             for rows in pool.imap_unordered(_render_task, tasks):
                 bar.update(len(rows))
     bar.close()
-    sync_all()  # the frames of every worker (one page cache), before anyone finalises them
 
 
 def render_distributed(cfg: RenderConfig, out: Path, workers: int = 1, progress: bool = True) -> dict:
@@ -556,6 +555,7 @@ def render_distributed(cfg: RenderConfig, out: Path, workers: int = 1, progress:
                 raise ConfigError(error[0])
             done = {p.stem for p in (partial / "rows").glob("*.json")}
             _render_shard(cfg, partial, done, workers, progress and rank == 0, rank, world)
+            sync_all()  # this rank's frames on disk before rank 0 declares the dataset finished
             dist.barrier()
             if rank == 0:
                 _finalise(cfg, render_config_dict(cfg), partial, out)
@@ -609,9 +609,12 @@ def _finalise(cfg: RenderConfig, cfg_dict: dict, partial: Path, out: Path) -> di
             row = json.loads((partial / "rows" / f"{s:04d}_{f:04d}.json").read_text())
             row["split"] = splits[s]
             rows.append(row)
+    # The records go before the sync: never written back, they cost nothing to delete (on this disk,
+    # mounted with `discard`, deleting a file already on disk waited ~4 ms).
     shutil.rmtree(partial / "rows")
     (partial / "config.json").unlink()
     (partial / PARTIAL_MARKER).unlink()
+    sync_all()  # the frames of every worker (one page cache) on disk before the manifest says they are there
     columns = LABEL_COLUMNS + [c for c in OPTIONAL_LABEL_COLUMNS if rows and c in rows[0]]
     return finish_dataset(partial, out, rows, columns, {
         "velnet_version": _version(), "renderer_version": RENDERER_VERSION, "source": "render",
