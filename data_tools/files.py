@@ -66,7 +66,7 @@ def atomic_write_text(path: str | os.PathLike, text: str, durable: bool = True) 
 
 
 def sync_all() -> None:
-    """Flush every written file to disk: one `sync` instead of an fsync per file (1,000 frames: 45 ms, not 3 s)."""
+    """Flush every written file to disk: one `sync` instead of an fsync per file (1,000 small files here: 45 ms, not ~3 s)."""
     os.sync()
 
 
