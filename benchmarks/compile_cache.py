@@ -2,8 +2,9 @@
 
     python -m benchmarks.compile_cache [--processes K] [--images N]
 
-K fresh processes, one after another, each build the quick model (width 0.25, 64 px, batch 32, bf16 +
-channels_last) and time their first training step (compilation included) and the steady step rate,
+K fresh processes, one after another, each build the quick model (width 0.25, 64 px, batch 32,
+channels_last, bf16 where the CPU does bf16 arithmetic and fp32 where it would emulate it, as
+`precision = "auto"` trains) and time their first training step (compilation included) and the steady step rate,
 compiled, all with one TORCHINDUCTOR_CACHE_DIR made empty for this run: process 1 compiles cold,
 the rest find inductor's FX-graph and AOT-autograd caches filled. Beside them an uncompiled process
 gives the plain step rate. The verdict projects one model of N training images (the quickstart's
@@ -37,12 +38,15 @@ def main(argv=None) -> int:
     ap.add_argument("--processes", type=int, default=3)
     ap.add_argument("--images", type=int, default=9072)
     a = ap.parse_args(argv)
+    from velnet.inference import native_bf16
+
     batch = 32  # benchmarks.train's quick training batch
+    base = "bf16+cl" if native_bf16() else "fp32+cl"  # the precision "auto" trains at
     with tempfile.TemporaryDirectory(prefix="velnet-inductor-") as cache:
-        plain = _run("bf16+cl", cache)
-        compiled = [_run("bf16+cl+compile", cache) for _ in range(a.processes)]
+        plain = _run(base, cache)
+        compiled = [_run(base + "+compile", cache) for _ in range(a.processes)]
     step_plain_s = batch / plain["img_s"]
-    print(f"compile_cache: quick model, {plain['threads']} thread(s); plain bf16+cl {plain['img_s']:.0f} img/s, "
+    print(f"compile_cache: quick model, {plain['threads']} thread(s); plain {base} {plain['img_s']:.0f} img/s, "
           f"first step {plain['first_step_s']:.1f} s")
     for k, r in enumerate(compiled):
         extra = r["first_step_s"] - batch / r["img_s"]

@@ -26,6 +26,7 @@ SETTINGS = {"paper": dict(width=1.0, size=224, train_batch=8, infer_batch=16, st
             "quick": dict(width=0.25, size=64, train_batch=32, infer_batch=64, steps=10)}
 VARIANTS = {"fp32": dict(bf16=False, cl=False, compile=False),
             "fp32+cl": dict(bf16=False, cl=True, compile=False),
+            "fp32+cl+compile": dict(bf16=False, cl=True, compile=True),  # what compile is where bf16 is emulated
             "bf16": dict(bf16=True, cl=False, compile=False),
             "bf16+cl": dict(bf16=True, cl=True, compile=False),
             "bf16+cl+compile": dict(bf16=True, cl=True, compile=True),
