@@ -42,20 +42,15 @@ def main(argv=None) -> int:
         te = load_split(tmp / "d", "test", (a.size, a.size))
         cam = Camera.from_render_config(cfg)
         gains, yaw_true = [], []
-        saved = gb.MIN_TURN_GAIN
-        gb.MIN_TURN_GAIN = -math.inf  # report every turn the joint search finds
-        try:
-            for i in range(len(te)):
-                img = te.images[i].permute(1, 2, 0).numpy()
-                c = cam.with_exposure(float(te.labels.exposure_s.iloc[i]))
-                plain = gb.ground_blur_speed(img, c)
-                if plain.speed_mps is None:
-                    continue
-                turn = gb.ground_blur_speed(img, c, search_yaw=True)
-                gains.append((plain.rho - turn.rho) * math.sqrt(turn.n_pixels))
-                yaw_true.append(float(te.labels.yaw_rate_dps.iloc[i]))
-        finally:
-            gb.MIN_TURN_GAIN = saved
+        for i in range(len(te)):
+            img = te.images[i].permute(1, 2, 0).numpy()
+            c = cam.with_exposure(float(te.labels.exposure_s.iloc[i]))
+            plain = gb.ground_blur_speed(img, c)
+            if plain.speed_mps is None:
+                continue
+            turn = gb.ground_blur_speed(img, c, search_yaw=True, min_turn_gain=-math.inf)  # every turn it finds
+            gains.append((plain.rho - turn.rho) * math.sqrt(turn.n_pixels))
+            yaw_true.append(float(te.labels.yaw_rate_dps.iloc[i]))
     finally:
         shutil.rmtree(tmp)
     g = np.asarray(gains)

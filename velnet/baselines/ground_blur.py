@@ -128,9 +128,10 @@ def _trough(gray: np.ndarray, camera: Camera, xs: np.ndarray, ys: np.ndarray, tr
     return rho * math.sqrt(n), rho, n
 
 
-def ground_blur_speed(image: np.ndarray, camera: Camera, search_yaw: bool = False) -> GroundBlur:
+def ground_blur_speed(image: np.ndarray, camera: Camera, search_yaw: bool = False,
+                      min_turn_gain: float = MIN_TURN_GAIN) -> GroundBlur:
     """Ego-speed (m/s) of one (H, W[, C]) image taken by `camera` from the radial box blur of its ground plane;
-    with search_yaw the yaw rate (deg/s) too."""
+    with search_yaw the yaw rate (deg/s) too, kept where it deepens the trough by min_turn_gain in z."""
     exposure_s = camera.exposure_s
     if not (math.isfinite(exposure_s) and exposure_s > 0):
         return GroundBlur(None, 0.0, 0.0, 0, "no exposure: a zero-length shutter carries no blur")
@@ -187,7 +188,7 @@ def ground_blur_speed(image: np.ndarray, camera: Camera, search_yaw: bool = Fals
             pair = best_of(fine, [pair[4]], by=1)
             # A turn is reported only where it deepens the no-turn trough clearly (in z units), else 0: on a
             # frame that does not turn, the yaw-rate grid's best fits the texture's noise.
-            if (best[1] - pair[1]) * math.sqrt(pair[2]) >= MIN_TURN_GAIN:
+            if (best[1] - pair[1]) * math.sqrt(pair[2]) >= min_turn_gain:
                 best = pair
     z, rho, n, v, yaw = best
     if v is None or -z < MIN_CONFIDENCE:
