@@ -6,6 +6,8 @@ so no input makes velnet build a structure that cannot fit in memory or run for 
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing as mp
 import os
 
 MAX_IMAGE_PIXELS = 40_000_000  # an image any command reads (a 45 Mpx photo is refused, not decoded)
@@ -20,3 +22,23 @@ BASELINE_MAX_SIDE_PX = 1280  # the classical baselines work at most at this long
 def worker_count(requested: int, n_tasks: int) -> int:
     """Processes worth starting: the request, trimmed to the tasks and the machine's cores (at least 1)."""
     return max(1, min(int(requested), int(n_tasks), os.cpu_count() or 1))
+
+
+@contextlib.contextmanager
+def spawn_pool(processes: int, initializer=None):
+    """A spawned multiprocessing Pool that, on a normal exit, lets its workers finish instead of killing them.
+
+    Pool's own `with` terminates the workers (SIGTERM), so their exit handlers never run: a lock a worker
+    made (tqdm makes one) stays registered with the resource tracker, which then warns of a "leaked
+    semaphore" when velnet exits. close() and join() end them cleanly; on an error the pool is terminated.
+    """
+    pool = mp.get_context("spawn").Pool(processes, initializer=initializer)
+    try:
+        yield pool
+    except BaseException:
+        pool.terminate()
+        raise
+    else:
+        pool.close()
+    finally:
+        pool.join()

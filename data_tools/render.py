@@ -12,7 +12,6 @@ import functools
 import io
 import json
 import math
-import multiprocessing as mp
 import os
 import shutil
 from dataclasses import dataclass
@@ -44,7 +43,7 @@ from .imaging import (
     simple_sensor,
     tone_curve,
 )
-from .limits import worker_count
+from .limits import spawn_pool, worker_count
 from .poses import extrinsic_from_pose
 from .presets import RenderConfig, render_config_dict
 from .psf import convolve_image, gaussian_psf, linear_motion_psf
@@ -518,7 +517,7 @@ def _render_shard(cfg: RenderConfig, partial: Path, done: set[str], workers: int
     else:
         # Each worker builds its own texture bank (~1.5 s): handing the parent's over through the pool's
         # initargs measured 10-20 % slower renders in the workers (4 interleaved runs of 450 dusk frames).
-        with mp.get_context("spawn").Pool(workers, initializer=one_thread_worker) as pool:
+        with spawn_pool(workers, initializer=one_thread_worker) as pool:
             for rows in pool.imap_unordered(_render_task, tasks):
                 bar.update(len(rows))
     bar.close()

@@ -7,12 +7,11 @@ A spawned worker imports the module that defines the function it runs. Keeping t
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 
 import numpy as np
 
 from data_tools.camera import Camera
-from data_tools.limits import worker_count
+from data_tools.limits import spawn_pool, worker_count
 from data_tools.render import one_thread_worker
 
 from .ground_blur import ground_blur_speed
@@ -54,5 +53,5 @@ def map_frames(fn, tasks: list, workers: int) -> list:
     """[fn(*t) for t in tasks], over `workers` spawned processes when workers > 1 (same results, same order)."""
     if workers <= 1 or len(tasks) < 2:
         return [fn(*t) for t in tasks]
-    with mp.get_context("spawn").Pool(worker_count(workers, len(tasks)), initializer=one_thread_worker) as pool:
+    with spawn_pool(worker_count(workers, len(tasks)), initializer=one_thread_worker) as pool:
         return pool.starmap(fn, tasks, chunksize=max(1, len(tasks) // (4 * workers)))

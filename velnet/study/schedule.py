@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import multiprocessing as mp
 from pathlib import Path
 
 import torch
+
+from data_tools.limits import spawn_pool
 
 from ..config import Config
 from ..train import run_dir, train
@@ -42,7 +43,7 @@ def train_side_by_side(cfgs: list[Config], jobs: int, progress: bool = True) -> 
     bar = tqdm(total=len(cfgs), desc="train models", disable=not progress, dynamic_ncols=True)
     for group, n in rounds(cfgs, jobs):
         args = [(c, (Path(run_dir(c)) / "last.pt").is_file(), max(1, total // n)) for c in group]
-        with mp.get_context("spawn").Pool(n) as pool:
+        with spawn_pool(n) as pool:
             for _ in pool.imap_unordered(_star_train_job, args):
                 bar.update(1)
     bar.close()
