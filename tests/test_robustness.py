@@ -4,6 +4,7 @@ Every case asserts: exit status 2, exactly one line on stderr starting `velnet: 
 traceback, no file written anywhere but the lock file beside --out, and no `.partial` left.
 """
 
+import contextlib
 import errno
 import json
 import os
@@ -599,21 +600,18 @@ def test_workers_are_trimmed_to_the_work(tmp_path, monkeypatch):
     started = []
 
     class InProcessPool:
-        """Records the pool size asked for and runs the tasks here."""
-
-        def __init__(self, n, initializer=None):
-            started.append(n)
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            return False
+        """Runs the tasks here."""
 
         def imap_unordered(self, fn, tasks):
             return map(fn, tasks)
 
-    monkeypatch.setattr(render.mp, "get_context", lambda kind: type("Ctx", (), {"Pool": InProcessPool}))
+    @contextlib.contextmanager
+    def recording_pool(n, initializer=None):
+        """Records the pool size asked for."""
+        started.append(n)
+        yield InProcessPool()
+
+    monkeypatch.setattr(render, "spawn_pool", recording_pool)
     cfg = preset_config("blurred", {"n_sequences": 2, "frames_per_sequence": 1, "width": 16, "height": 16})
     render.render_dataset(cfg, tmp_path / "d", workers=24, progress=False)  # 2 frames, 2 tasks
     assert started and max(started) <= min(2, os.cpu_count() or 1)
