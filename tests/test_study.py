@@ -46,7 +46,8 @@ COLUMNS = {
                                "n_test_sequences"],
     "exp7/blur_swap.csv": ["model", "context_coupling", "blur_slope", "blur_lo", "blur_hi", "scene_slope", "scene_lo",
                            "scene_hi", "n_test_sequences", "n_seeds"],
-    "controls.csv": ["control", "measure", "value", "lo", "hi", "target", "met", "n_test_sequences", "n_seeds"],
+    "controls.csv": ["control", "measure", "value", "lo", "hi", "target", "met", "judged", "n_test_sequences",
+                     "n_seeds"],
 }
 
 
@@ -97,6 +98,33 @@ def test_every_csv_has_columns_and_finite_values(study):
     assert "positive: blur alone through the KITTI-like camera (kitti_camera_c0)" in top
     assert "positive: the exposure input under auto exposure (camera_ae_c0)" in top
     assert (study / "reports" / "exp1" / "predictions.png").stat().st_size > 1000
+
+
+def test_controls_are_judged_only_at_the_powered_scale(tmp_path):
+    from velnet.controls import NO_SKILL_RATIO, control_row
+    from velnet.study import report
+
+    def table(n_seq, n_seeds, out):
+        """The controls table of a study whose every control rests on n_seq test sequences and n_seeds seeds."""
+        rows = [control_row("positive: blur alone (blurred_c0)", "MAE / mean baseline", 0.34, 0.30, 0.38, "<=", 0.5,
+                            n_seq, n_seeds),
+                control_row("positive: drone", "MAE / mean baseline", 0.97, 0.93, 1.01, "<=", 0.7, n_seq, n_seeds),
+                control_row("negative: sharp_c0", "MAE / mean baseline", 0.89, 0.82, 0.97, ">=", NO_SKILL_RATIO, n_seq,
+                            n_seeds)]
+        out.mkdir()
+        text = "\n".join(report._controls(pd.DataFrame([{"experiment": "exp4", **r} for r in rows]), out))
+        return pd.read_csv(out / "controls.csv", keep_default_na=False), text
+
+    smoke, smoke_text = table(54, 1, tmp_path / "smoke")
+    assert (smoke.judged == False).all() and (smoke.met == "").all()  # noqa: E712 (a column of bools)
+    assert smoke_text.count("not judged: smoke scale (54 sequences, 1 seed)") == 3 and "**no**" not in smoke_text
+    assert "resamples test sequences only" in smoke_text
+    powered, powered_text = table(200, 5, tmp_path / "powered")
+    assert (powered.judged == True).all() and list(powered.met) == [True, False, False]  # noqa: E712
+    assert "not judged" not in powered_text and powered_text.count("**no**") == 2
+    assert "(test sequences and training seeds resampled together)" in powered_text
+    few_seeds, _ = table(200, 2, tmp_path / "two_seeds")
+    assert not few_seeds.judged.any()
 
 
 def test_second_run_builds_nothing(study, capsys):
@@ -243,6 +271,7 @@ def test_seeds_reach_controls_and_ladder():
 
 
 def test_exp8_sign_rows_and_controls():
+    from velnet.controls import judged
     from velnet.experiments import exp8_ego_motion as e8
 
     rng = np.random.default_rng(0)
@@ -265,5 +294,6 @@ def test_exp8_sign_rows_and_controls():
     names = {c["control"]: c for c in e8._controls([], rows + rolling)}
     # The global shutter's sign head is the negative control (at chance), the rolling one's the >= 90 % target.
     neg = names["negative: sign of travel, global shutter (driving, sign head)"]
-    assert neg["target"] == f"<= {e8.SIGN_CHANCE_HI:g}" and not neg["met"]
+    assert neg["target"] == f"<= {e8.SIGN_CHANCE_HI:g}" and not judged(neg["lo"], neg["hi"], "<=", e8.SIGN_CHANCE_HI)
+    assert not neg["judged"] and neg["met"] is None  # 40 test sequences: too few to give a verdict
     assert f"target: sign of travel, rolling shutter, blur >= {e8.SIGN_BLUR_PX:g} px (driving, sign head)" in names

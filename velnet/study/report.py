@@ -6,6 +6,7 @@ Nothing here trains or renders; `velnet report` reruns it and gets byte-identica
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pandas as pd
@@ -13,7 +14,7 @@ import pandas as pd
 from data_tools.config import ConfigError, check_name
 from data_tools.files import atomic_write_text, nan_for_null
 
-from ..controls import CONTROL_COLUMNS, NO_SKILL_RATIO
+from ..controls import CONTROL_COLUMNS, MIN_JUDGED_SEEDS, MIN_JUDGED_TEST_SEQUENCES, NO_SKILL_RATIO, at_scale
 from ..errors import VelnetError
 from ..experiments import EXPERIMENT_NAMES, experiment
 from ..tables import md_table, write_csv
@@ -30,44 +31,55 @@ def _meta_lines(res: dict) -> list[str]:
             + (f"its own seed {st['test_seed']})." if st.get("test_seed") is not None else "the same seed).")]
 
 
-def _controls(results: dict, reports_dir: Path) -> list[str]:
-    """The controls table of reports/README.md and reports/controls.csv: each control, its interval and verdict."""
+def _control_rows(results: dict) -> pd.DataFrame:
+    """Every experiment's controls, judged at the study's scale (velnet.controls.at_scale)."""
     rows = []
     for exp, res in results.items():
         fn = getattr(experiment(exp), "controls", None)
         if fn:
-            rows += [{"experiment": exp, **r} for r in fn(res)]
-    if not rows:
+            rows += [{"experiment": exp, **at_scale(r)} for r in fn(res)]
+    return pd.DataFrame(rows)
+
+
+def _controls(df: pd.DataFrame, reports_dir: Path) -> list[str]:
+    """The controls table of reports/README.md and reports/controls.csv: each control, its interval and verdict."""
+    if df.empty:
         return []
-    df = pd.DataFrame(rows)
     write_csv(reports_dir / "controls.csv", df[list(CONTROL_COLUMNS)])
     show = pd.DataFrame({
         "experiment": [f"[{e}]({e}/README.md)" for e in df.experiment], "control": df.control, "measure": df.measure,
         "value (95 % CI)": [f"{v:.2f} ({lo:.2f}-{hi:.2f})" for v, lo, hi in zip(df.value, df.lo, df.hi)],
         "seed sd": [f"{x:.3f}" if x == x else "–" for x in df.get("seed_sd", pd.Series([float("nan")] * len(df)))],
         "half-width": [f"{(hi - lo) / 2:.3f}" for lo, hi in zip(df.lo, df.hi)],
-        "target": df.target, "met": df.met.map({True: "yes", False: "**no**"}),
+        "target": df.target, "met": [_verdict_cell(r) for r in df.itertuples()],
         "test sequences": df.n_test_sequences, "seeds": df.n_seeds})
+    interval = ("(test sequences and training seeds resampled together) " if df.judged.all() else "")
     return ["## Controls", "", "A result counts only beside its controls: where the effect must appear (positive) "
-            "and where it must not (negative). A control is met only when its whole 95 % interval (test sequences "
-            "and training seeds resampled together) lies on the right side of its target; a negative control "
+            f"and where it must not (negative). A control is met only when its whole 95 % interval {interval}lies on "
+            "the right side of its target; a negative control "
             f"asks the whole interval of MAE / mean baseline to stay above {NO_SKILL_RATIO} (no more than 10 % "
             "better than the mean anywhere in it). Values of models with several seeds are seed means. "
-            "Machine-readable: [controls.csv](controls.csv).", "", md_table(show), "", *_power_line(df)]
+            + _scale_text(df) + "Machine-readable: [controls.csv](controls.csv).", "", md_table(show), ""]
 
 
-POWERED_TEST_SEQUENCES, POWERED_SEEDS = 200, 5  # what experiments/study.toml gives every control
+def _verdict_cell(r) -> str:
+    """The controls table's verdict: yes / **no** where the study can judge, else why it does not."""
+    if r.judged:
+        return "yes" if r.met else "**no**"
+    return f"not judged: smoke scale ({r.n_test_sequences} sequences, {r.n_seeds} seed{'s' * (r.n_seeds != 1)})"
 
 
-def _power_line(df: pd.DataFrame) -> list[str]:
-    """A warning when the controls rest on fewer test sequences or seeds than the powered study gives them."""
-    n_seq, n_seeds = int(df.n_test_sequences.min()), int(df.n_seeds.min())
-    if n_seq >= POWERED_TEST_SEQUENCES and n_seeds >= POWERED_SEEDS:
-        return []
-    return [f"**Not a finding:** these controls rest on as few as {n_seq} test sequences and {n_seeds} training "
-            f"seed(s), fewer than the {POWERED_TEST_SEQUENCES} and {POWERED_SEEDS} of the powered study "
-            "(`experiments/study.toml`); a seed alone moves these ratios as much as the effects. This run shows "
-            "that every experiment works; its verdicts carry no weight.", ""]
+def _scale_text(df: pd.DataFrame) -> str:
+    """Where verdicts are withheld at this study's scale and what its intervals resample ('' where all are judged)."""
+    if df.judged.all():
+        return ""
+    one_seed = df.n_seeds.min() < 2
+    return (f"A control is judged only at {MIN_JUDGED_SEEDS} or more training seeds and {MIN_JUDGED_TEST_SEQUENCES} "
+            "or more test sequences (the powered study's scale, `experiments/study.toml`); rows below that are "
+            "**not judged**: a seed alone moves these ratios as much as the effects. "
+            + ("Where a model has one seed its interval resamples test sequences only and cannot hold the seed's "
+               "own variance; where it has several, test sequences and seeds together." if one_seed else
+               "Each interval resamples test sequences and training seeds together.") + " ")
 
 
 def _calibration(run_root: Path) -> list[str]:
@@ -100,6 +112,11 @@ def _read_result(path: Path) -> dict:
     return res
 
 
+def _findings_link(reports_dir: Path) -> str:
+    """The relative link from reports_dir to the repository's findings, reports/README.md (run from the root)."""
+    return Path(os.path.relpath(Path.cwd() / "reports" / "README.md", reports_dir.resolve())).as_posix()
+
+
 def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
     """Write reports_dir/<exp>/ and reports_dir/README.md from run_root/results/*.json; returns files written."""
     run_root, reports_dir = Path(run_root), Path(reports_dir)
@@ -119,11 +136,16 @@ def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
         any_meta = next(iter(results.values()))["meta"]
         head = pd.DataFrame([row for exp, res in results.items() for row in experiment(exp).headline(res)])
         cfg_name = any_meta["study"]["name"]
-        lines = ["# velnet reports", "", f"Headline numbers of study `{cfg_name}`, generated from "
+        controls = _control_rows(results)
+        smoke = ([] if controls.empty or controls.judged.any() else
+                 ["**A smoke-scale run:** it shows every experiment working; its numbers are not findings (too few "
+                  "test sequences and seeds to judge a control). The findings are the powered study's, in "
+                  f"[reports/README.md]({_findings_link(reports_dir)}).", ""])
+        lines = ["# velnet reports", "", *smoke, f"Headline numbers of study `{cfg_name}`, generated from "
                  f"`runs/{cfg_name}/results/` by `velnet report` (git revision `{any_meta['git_revision']}`); "
                  "the study's own numbers (seed 001) beside ours where one exists. Resolved config: "
                  f"`runs/{cfg_name}/config.json`; each experiment's README names its scale.", "",
-                 md_table(head), "", *_controls(results, reports_dir), *_calibration(run_root)]
+                 md_table(head), "", *_controls(controls, reports_dir), *_calibration(run_root)]
         atomic_write_text(reports_dir / "README.md", "\n".join(lines))
         written.append(reports_dir / "README.md")
     return written
