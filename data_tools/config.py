@@ -12,6 +12,7 @@ import json
 import math
 import os
 import re
+import stat
 import tomllib
 import types
 import typing
@@ -143,18 +144,64 @@ def apply_overrides(data: dict, overrides: typing.Iterable[str]) -> dict:
     return out
 
 
+# Input files are read whole only up to these sizes (data_tools/limits.py lists every bound).
+MAX_TEXT_INPUT_BYTES = 64 * 2**20  # a config, results, calibration or manifest JSON, an oxts or timestamps file
+MAX_TABLE_INPUT_BYTES = 2 * 2**30  # a labels.csv or an import's CSV (2 M frames of ~500 bytes a row fit)
+
+
+def quoted_path(p) -> str:
+    """A path as it appears in an error: repr-quoted when it holds control characters, so errors stay one line."""
+    s = str(p)
+    return repr(s) if any(ord(c) < 32 for c in s) else s
+
+
+# The one reader of input files, here at the bottom layer so that configs themselves are read through it.
+def read_bounded(path: str | os.PathLike, what: str = "file", max_bytes: int | None = None) -> bytes:
+    """The bytes of a regular file of at most max_bytes (MAX_TEXT_INPUT_BYTES); ConfigError naming the file when it
+    is missing, not a regular file (a FIFO would block, /dev/zero never ends), or too large."""
+    p, cap = Path(path), max_bytes or MAX_TEXT_INPUT_BYTES
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise ConfigError(f"{quoted_path(p)}: {what} not found") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise ConfigError(f"{quoted_path(p)}: {what} is not a regular file (a folder, FIFO or device)")
+    if st.st_size > cap:
+        raise ConfigError(f"{quoted_path(p)}: {what} is {st.st_size} bytes, over the {cap}-byte bound")
+    fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)  # never waits on a FIFO swapped in since the stat
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise ConfigError(f"{quoted_path(p)}: {what} is not a regular file (a folder, FIFO or device)")
+        with os.fdopen(fd, "rb", closefd=False) as f:
+            data = f.read(cap + 1)
+    finally:
+        os.close(fd)
+    if len(data) > cap:
+        raise ConfigError(f"{quoted_path(p)}: {what} is over the {cap}-byte bound")
+    return data
+
+
+def read_text(path: str | os.PathLike, what: str = "file", max_bytes: int | None = None) -> str:
+    """A bounded regular file (read_bounded) as UTF-8 text; ConfigError naming the file when it is not UTF-8."""
+    data = read_bounded(path, what, max_bytes)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{quoted_path(path)}: {what} is not UTF-8 text (byte {exc.start})") from None
+
+
 def load_toml(path: str | os.PathLike) -> dict:
     """Read a TOML file into a dict, with a one-line error for a missing or malformed file."""
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise ConfigError(f"config file not found: {p}")
+    text = read_text(p, "config file")
     try:
-        with open(p, "rb") as f:
-            return tomllib.load(f)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: invalid TOML: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{p}: not UTF-8 text (byte {exc.start})") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: config file nests too deep") from None
 
 
 SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")

@@ -7,7 +7,11 @@ The rules every command follows (docs/robustness.md):
 - a relative path read from a file (labels.csv, an import's CSV) stays inside its folder, links included;
 - one writer per output at a time: an flock on `.NAME.lock` beside it, opened without following links;
 - JSON is strict (a non-finite number is written as null), and a CSV cell that a spreadsheet would
-  run as a formula is written with a leading apostrophe (OWASP's advice; the text after it is unchanged).
+  run as a formula is written with a leading apostrophe (OWASP's advice; the text after it is unchanged);
+- an output is absent or a regular file (never a device or FIFO that a rename would replace), and apart
+  from every other output and input of its command (check_outputs);
+- an input file (config, results, calibration, labels, oxts) is read only when it is a regular file, up
+  to a size cap, and a JSON no deeper than the parser can nest (read_bounded, read_json).
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import tempfile
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from .config import ConfigError
+from .config import ConfigError, quoted_path, read_text
 
 # ---------------------------------------------------------------- atomic, strict writes
 
@@ -35,6 +39,15 @@ def _umask() -> int:
     return mask
 
 
+def _not_a_file(path: Path) -> bool:
+    """Whether path exists (through links) as something other than a regular file: a device, FIFO, socket."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return not stat.S_ISREG(mode) and not stat.S_ISDIR(mode)
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, durable: bool = True) -> None:
     """Write bytes to `path` via a temporary file in the same folder and an atomic rename.
 
@@ -44,6 +57,8 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, durable: bool = Tru
     what a power cut may leave half-written is checked when the work resumes.
     """
     path = Path(path)
+    if _not_a_file(path):  # a rename would replace /dev/null or a FIFO with a regular file
+        raise ConfigError(f"{_quoted(path)} is not a regular file (a device, FIFO or socket); name a file to write")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -127,10 +142,13 @@ def csv_text(df, float_format: str = "%.6g") -> str:
     """A DataFrame as CSV text with its text cells neutralised (csv_cell); floats in one fixed format."""
     import io
 
+    import pandas as pd
+
     safe = df.copy()
     for col in safe.columns:
-        if safe[col].dtype == object:
-            safe[col] = safe[col].map(csv_cell)
+        # by value, whatever the column's dtype: pandas 3 reads text as its own string dtype, not object
+        if not (pd.api.types.is_numeric_dtype(safe[col]) or pd.api.types.is_bool_dtype(safe[col])):
+            safe[col] = safe[col].map(csv_cell).astype(object)
     safe.columns = [csv_cell(str(c)) for c in safe.columns]
     buf = io.StringIO()
     safe.to_csv(buf, index=False, float_format=float_format, lineterminator="\n")
@@ -139,10 +157,7 @@ def csv_text(df, float_format: str = "%.6g") -> str:
 
 # ---------------------------------------------------------------- path rules
 
-def _quoted(p: str | os.PathLike) -> str:
-    """A path as it appears in an error: repr-quoted when it holds control characters, so errors stay one line."""
-    s = str(p)
-    return repr(s) if any(ord(c) < 32 for c in s) else s
+_quoted = quoted_path  # one rule for paths in errors (data_tools/config.py)
 
 
 def check_out_name(out: str | os.PathLike, flag: str = "--out") -> None:
@@ -174,6 +189,23 @@ def check_apart(outputs: list[tuple[str, str | os.PathLike]], inputs: list[tuple
             if inp is not None and _same_or_inside(Path(out), Path(inp)):
                 raise ConfigError(f"{flag} {_quoted(out)} would overwrite the {what} {_quoted(inp)}; "
                                   "choose another output path")
+
+
+def check_outputs(outputs: list[tuple[str, str | os.PathLike | None]],
+                  inputs: list[tuple[str, str | os.PathLike | None]]) -> None:
+    """ConfigError unless every output file (flag, path) is absent or a regular file, no two outputs are the same
+    file, and none is or lies inside an input (check_apart): the one gate before a command writes anything."""
+    given = [(flag, Path(out)) for flag, out in outputs if out is not None]
+    for flag, out in given:
+        if _not_a_file(out):
+            raise ConfigError(f"{flag} {_quoted(out)} is not a regular file (a device, FIFO or socket); name a file")
+        if out.is_dir():
+            raise ConfigError(f"{flag} {_quoted(out)} is a folder; name a file")
+    for k, (flag, out) in enumerate(given):
+        for flag2, out2 in given[k + 1:]:
+            if _same_or_inside(out, out2) or _same_or_inside(out2, out):
+                raise ConfigError(f"{flag} and {flag2} name the same file {_quoted(out)}; give each its own")
+    check_apart(outputs, inputs)
 
 
 def confined(root: str | os.PathLike, rel: str, what: str) -> Path:
@@ -236,16 +268,40 @@ def output_lock(out: str | os.PathLike, wait: bool = True, progress: bool = True
         os.close(fd)
 
 
+# ---------------------------------------------------------------- files read by any command
+
+def read_json(path: str | os.PathLike, what: str = "JSON file", max_bytes: int | None = None) -> Any:
+    """A bounded regular file parsed as JSON; ConfigError naming the file when it is not JSON or nests too deep."""
+    text = read_text(path, what, max_bytes)
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise ConfigError(f"{_quoted(path)}: {what} nests too deep to be velnet's") from None
+    except ValueError as exc:
+        raise ConfigError(f"{_quoted(path)}: {what} is not valid JSON ({type(exc).__name__})") from None
+
+
 # ---------------------------------------------------------------- images read by any command
+
+def check_frame_size(width: int, height: int, name: str | os.PathLike) -> None:
+    """ConfigError naming the image or frame when its size is over the pixel bound or under the minimum side: the
+    one size rule for every decoded picture (image files, folders, globs, video frames, importers)."""
+    from .limits import MAX_IMAGE_PIXELS, MIN_IMAGE_SIDE_PX
+
+    if width * height > MAX_IMAGE_PIXELS:
+        raise ConfigError(f"{_quoted(name)}: {width}x{height} is too large (over {MAX_IMAGE_PIXELS} pixels)")
+    if min(width, height) < MIN_IMAGE_SIDE_PX:
+        raise ConfigError(f"{_quoted(name)}: {width}x{height} is too small (at least {MIN_IMAGE_SIDE_PX}x"
+                          f"{MIN_IMAGE_SIDE_PX})")
+
 
 def open_image(path: str | os.PathLike):
     """An image file decoded by PIL (the caller closes it); ConfigError naming the file when it is missing, empty,
-    not an image, or over the pixel bound every command shares (checked from the header, before decoding)."""
+    not an image, or outside the size rule every command shares (check_frame_size, from the header, before
+    decoding)."""
     import warnings
 
     from PIL import Image
-
-    from .limits import MAX_IMAGE_PIXELS
 
     p = Path(path)
     if not p.exists():
@@ -259,10 +315,11 @@ def open_image(path: str | os.PathLike):
             warnings.simplefilter("ignore", UserWarning)  # PIL's notes on odd metadata: the pixels are what count
             warnings.simplefilter("error", Image.DecompressionBombWarning)
             im = Image.open(p)
-            w, h = im.size
-            if w * h > MAX_IMAGE_PIXELS:
+            try:
+                check_frame_size(*im.size, p)
+            except ConfigError:
                 im.close()
-                raise ConfigError(f"{_quoted(p)}: {w}x{h} is too large (over {MAX_IMAGE_PIXELS} pixels)")
+                raise
             im.load()
     except ConfigError:
         raise

@@ -10,7 +10,11 @@ import contextlib
 import multiprocessing as mp
 import os
 
-MAX_IMAGE_PIXELS = 40_000_000  # an image any command reads (a 45 Mpx photo is refused, not decoded)
+# Input files: read only as regular files of at most these sizes (defined beside the reader, data_tools/config.py).
+from .config import MAX_TABLE_INPUT_BYTES, MAX_TEXT_INPUT_BYTES  # noqa: F401
+
+MAX_IMAGE_PIXELS = 40_000_000  # an image or video frame any command reads (a 45 Mpx photo is refused, not decoded)
+MIN_IMAGE_SIDE_PX = 8  # and its shortest side: below it no network input or baseline window is meaningful
 MAX_RENDER_PIXELS = 1024 * 1024  # one rendered frame
 MAX_FRAMES = 2_000_000  # one dataset
 MAX_SEQUENCE_S = 600.0  # one rendered sequence (its trajectory is tabulated every millisecond)

@@ -31,7 +31,7 @@ from .dataset import (
     open_partial,
     split_sequences,
 )
-from .files import atomic_write_bytes, atomic_write_json, output_lock, sync_all
+from .files import atomic_write_bytes, atomic_write_json, output_lock, read_json, sync_all
 from .imaging import (
     SIGNAL_SCALE,
     auto_exposure,
@@ -470,7 +470,7 @@ def render_dataset(cfg: RenderConfig, out: str | os.PathLike, workers: int = 1, 
         return render_distributed(cfg, out, workers, progress)
     with output_lock(out, progress=progress):
         if reuse_complete and (out / "manifest.json").is_file():
-            return json.loads((out / "manifest.json").read_text())
+            return read_json(out / "manifest.json", "manifest")
         check_output_dir(out)
         partial = _open_render(cfg, out)
         _render_shard(cfg, partial, _frames_done(partial), workers, progress)
@@ -484,7 +484,7 @@ def _open_render(cfg: RenderConfig, out: Path) -> Path:
 
     def same_config(p: Path) -> bool:
         try:
-            return json.loads((p / "config.json").read_text()) == cfg_dict
+            return read_json(p / "config.json", "render config") == cfg_dict
         except (OSError, ValueError):
             return False
 
@@ -559,7 +559,7 @@ def render_distributed(cfg: RenderConfig, out: Path, workers: int = 1, progress:
             if rank == 0:
                 _finalise(cfg, render_config_dict(cfg), partial, out)
             dist.barrier()
-        return json.loads((out / "manifest.json").read_text())
+        return read_json(out / "manifest.json", "manifest")
     finally:
         if started:
             dist.destroy_process_group()

@@ -357,3 +357,57 @@ def test_ground_plane_vo_turn_and_sign():
         assert fwd == pytest.approx(10.0, rel=0.05) and np.sign(yaw) == np.sign(yaw_dps), (fwd, yaw)
         back, _, yaw_back = pair_motion(b, a, cam)  # the same pair played backwards
         assert back == pytest.approx(-10.0, rel=0.05) and np.sign(yaw_back) == -np.sign(yaw_dps), (back, yaw_back)
+
+
+def _fast_sequence(s: int, frames: int = 4):
+    """Frames of sequence s of a 64 px `blurred` render at 18-30 m/s through the quickstart's 36 ms exposure
+    (seed 101: benchmarks.vo_ambiguity's own), the camera of its pairs, and each frame's speed (m/s)."""
+    from dataclasses import replace
+
+    over = {"width": 64, "height": 64, "seed": 101, "n_sequences": 30, "frames_per_sequence": 4,
+            "context_coupling": 0.0, "global_speed_mps": [18.0, 30.0]}
+    cfg = preset_config("blurred", {**over, "exposure_s": 3 * preset_config("blurred", over).exposure_s})
+    ctx = sequence_context(cfg, s)
+    imgs = [render_frame(cfg, ctx, f) for f in range(frames)]
+    cam = replace(Camera.from_render_config(cfg), frame_interval_s=1.0 / cfg.frame_rate_hz)
+    return [a for a, _ in imgs], cam, [row["speed_mps"] for _, row in imgs]
+
+
+def test_aliased_ground_is_unmeasured_with_two_frames_and_resolved_with_three():
+    """At ~26 m/s through 36 ms the near ground blurs flat and "almost no motion" fits better than the truth: the
+    pair is reported unmeasurable with both candidates; its neighbours' speeds pick the right one."""
+    from velnet.baselines.ground_vo import ground_plane_motion, resolve_aliases
+
+    frames, cam, speeds = _fast_sequence(5)
+    motions = [ground_plane_motion(a, b, cam) for a, b in zip(frames[:-1], frames[1:])]
+    aliased = motions[1]
+    assert aliased.speed_mps is None and len(aliased.candidates_m) == 2 and " m or " in aliased.reason, aliased.reason
+    truth = speeds[1]
+    # the old search's number for it (its best minimum) was 5 m/s: a wrong number, not reported any more
+    assert abs(abs(aliased.forward_m) / cam.frame_interval_s - truth) / truth > 0.5
+    for k in (0, 2):  # its neighbours are ordinary pairs, measured as before
+        assert motions[k].speed_mps is not None and motions[k].candidates_m == (motions[k].forward_m,)
+        assert abs(motions[k].speed_mps - speeds[k]) / speeds[k] < 0.1
+    resolved = resolve_aliases(motions, [cam.frame_interval_s] * 3)
+    assert resolved[1][1] is None and abs(resolved[1][0] - truth) / truth < 0.1, resolved
+    assert [v for v, _ in resolved][::2] == [motions[0].speed_mps, motions[2].speed_mps]
+
+
+def test_resolve_aliases_needs_a_clear_neighbour():
+    from velnet.baselines.ground_vo import GroundMotion, resolve_aliases
+
+    def measured(v):
+        return GroundMotion(v, v * 0.1, 0.0, 0.0, 0.6, 500, None, (v * 0.1,))
+
+    amb = GroundMotion(None, 0.45, 0.0, 0.0, 0.5, 500, "two alignments fit: 0.45 m or 2.60 m", (0.45, 2.6))
+    assert resolve_aliases([measured(25.0), amb], [0.1, 0.1])[1] == (pytest.approx(26.0), None)
+    assert resolve_aliases([amb, measured(5.0)], [0.1, 0.1])[0] == (pytest.approx(4.5), None)
+    # a neighbour halfway between the candidates cannot choose; alone, or after a break, nothing is chosen
+    assert resolve_aliases([measured(15.3), amb], [0.1, 0.1])[1][0] is None
+    assert resolve_aliases([amb], [0.1])[0] == (None, amb.reason)
+    assert resolve_aliases([measured(25.0), None, amb], [0.1, 1.0, 0.1])[2][0] is None
+    # three pairs, each with a refinement that left the forward-only search backwards: their in-range candidates
+    # agree with each other (one speed fits them all), the backward ones are no answer
+    chain = [GroundMotion(None, e, 0.0, 0.0, 0.5, 500, "alignments fit", (e, c), ((), ()), (-0.1, 4.0))
+             for e, c in ((-0.37, 2.58), (-0.32, 2.75), (-0.29, 2.93))]
+    assert [v for v, _ in resolve_aliases(chain, [0.1] * 3)] == pytest.approx([25.8, 27.5, 29.3])

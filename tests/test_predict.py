@@ -7,6 +7,7 @@ import zlib
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 from PIL import Image
@@ -277,3 +278,78 @@ def test_exposure_model_takes_the_exposure_and_refuses_without_it(exposure_run, 
     rc = main(["predict", str(frame.parent), "--checkpoint", ckpt, "--quiet", "--no-vo"])
     err = capsys.readouterr().err.strip()
     assert rc != 0 and err.count("\n") == 0 and "--exposure-s" in err, err
+
+
+@pytest.fixture(scope="module")
+def target_runs(tiny_run, tiny_dataset, tmp_path_factory):
+    """One-epoch models of each kind of target the study trains: the speed, the other task's depth, several."""
+    from conftest import TINY_TRAIN
+
+    from velnet.config import load_config
+    from velnet.train import train
+
+    out = tmp_path_factory.mktemp("target_runs")
+    runs = {"speed_mps": tiny_run}
+    for name, target in (("depth", '"median_depth_m"'), ("multi", '["vx_mps", "vz_mps", "wy_dps"]')):
+        cfg = load_config(None, [*TINY_TRAIN, "train.epochs=1", f'data.path="{tiny_dataset}"', f"data.target={target}",
+                                 f'train.out_dir="{out}"', f'train.name="{name}"'])
+        train(cfg, progress=False)
+        runs["median_depth_m" if name == "depth" else "multi"] = out / name
+    return runs
+
+
+@pytest.mark.parametrize("kind", ["speed_mps", "median_depth_m", "multi"])
+def test_predict_names_the_models_own_target_and_unit(target_runs, tiny_dataset, tmp_path, capsys, monkeypatch, kind):
+    """predict's JSON keys and text units, the track's columns, summary and plot axis, evaluate's metric names."""
+    import velnet.tables
+
+    ckpt = str(target_runs[kind] / "best.pt")
+    frame = str(sorted((tiny_dataset / "images").glob("*.png"))[0])
+    assert main(["predict", frame, "--checkpoint", ckpt, "--json", "--coverage", "0.5", "--exposure-s", "0.012",
+                 "--focal-px", "40"]) == 0
+    rec = json.loads(capsys.readouterr().out)[0]
+    assert main(["predict", frame, "--checkpoint", ckpt, "--coverage", "0.5"]) == 0
+    line = capsys.readouterr().out
+    if kind == "speed_mps":
+        assert {"speed_mps", "lo_mps", "hi_mps"} <= set(rec) and " m/s " in line
+    elif kind == "median_depth_m":
+        assert {"median_depth_m", "median_depth_m_lo", "median_depth_m_hi"} <= set(rec)
+        assert re.search(r"  median_depth_m \d+\.\d\d m \[", line), line
+        # nothing in the record or the line speaks of a speed (a camera warning says its check was skipped)
+        assert "speed" not in json.dumps(rec) and "mps" not in json.dumps(rec) and "m/s" not in line, (rec, line)
+        assert any("camera check skipped" in w for w in rec["warnings"])
+    else:
+        assert all(t in rec and f"{t}_lo" in rec for t in ("vx_mps", "vz_mps", "wy_dps")) and "speed_mps" not in rec
+        assert re.search(r"vx_mps -?\d+\.\d\d m/s", line) and re.search(r"wy_dps -?\d+\.\d\d deg/s", line), line
+
+    rc = main(["evaluate", "--checkpoint", ckpt, "--data", str(tiny_dataset), "--out", str(tmp_path / "eval.json")])
+    ev = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    if kind == "multi":
+        assert ev["targets"]["wy_dps"]["unit"] == "deg/s" and "mae_dps" in ev["targets"]["wy_dps"]
+    else:
+        suffix = kind.rsplit("_", 1)[1]
+        assert ev["target"] == kind and f"mae_{suffix}" in ev and f"rmse_{suffix}" in ev
+        assert ("mae_mps" in ev) == (kind == "speed_mps")
+
+    if kind == "multi":
+        return  # the track reads a model of one target (refused in one line: tests/test_train.py)
+    figs = []
+    monkeypatch.setattr(velnet.tables, "savefig", lambda fig, path: figs.append(fig))
+    rc = main(["predict", str(tiny_dataset / "images"), "--checkpoint", ckpt, "--quiet", "--coverage", "0.5", "--every", "6",
+               "--out", str(tmp_path / "track.csv"), "--plot", str(tmp_path / "track.png")])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    cols = list(pd.read_csv(tmp_path / "track.csv").columns)
+    ax = figs[0].axes[0]
+    if kind == "speed_mps":
+        assert cols[2:5] == ["speed_mps", "lo_mps", "hi_mps"] and "vo_speed_mps" in cols
+        assert ax.get_ylabel() == "speed (m/s)"
+    else:
+        assert cols == ["frame", "time_s", "median_depth_m", "median_depth_m_lo", "median_depth_m_hi", "ood_score",
+                        "ood", "source", "error"]
+        assert ax.get_ylabel() == "median_depth_m (m)" and "median_depth_m" in ax.get_title()
+        assert "two-frame VO skipped" in cap.err and "median median_depth_m" in cap.out
+        assert "speed" not in cap.out + cap.err and "m/s" not in cap.out + cap.err, cap
+    import matplotlib.pyplot as plt
+    plt.close("all")

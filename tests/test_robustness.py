@@ -842,3 +842,266 @@ def test_formula_cells_are_neutralised_in_csv(tmp_path, capsys, monkeypatch):
     assert main(["import", "folder", str(src), "--labels", str(labels), "--out", "o", "--quiet"]) == 0
     cells = pd.read_csv(tmp_path / "o" / "labels.csv").scene_class
     assert all(c == "'=HYPERLINK(\"http://x\")" for c in cells)
+
+
+# ================================================================== round three: one gate per rule, every sibling
+
+def _clip(path, frames, fps=10, rotation=None):
+    """A short H.264 clip of uint8 RGB frames, optionally with a display matrix turning it by `rotation` degrees."""
+    import av
+
+    h, w = frames[0].shape[:2]
+    with av.open(str(path), "w") as out:
+        st = out.add_stream("libx264", rate=fps)
+        st.width, st.height, st.pix_fmt = w, h, "yuv420p"
+        if rotation is not None:
+            st.set_display_rotation(rotation)
+        for img in frames:
+            out.mux(st.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")))
+        out.mux(st.encode(None))
+    return path
+
+
+def _noise(w, h, n=3, seed=0):
+    """n random RGB frames of w x h."""
+    rng = np.random.default_rng(seed)
+    return [rng.integers(0, 255, (h, w, 3), dtype=np.uint8) for _ in range(n)]
+
+
+# 1. every decoded frame through the image rules
+@pytest.mark.parametrize("size", [(4, 4), (1000, 2)])
+def test_clips_of_tiny_frames_are_refused(tiny_run, tmp_path, capsys, monkeypatch, size):
+    monkeypatch.chdir(tmp_path)
+    clip = _clip(tmp_path / "tiny.mp4", _noise(*size))
+    _refused(tmp_path, capsys, ["predict", str(clip), "--checkpoint", str(tiny_run / "best.pt"), "--quiet"],
+             "too small")
+
+
+def test_an_oversized_picture_named_as_a_video_is_refused_before_decoding(tiny_run, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Image.new("RGB", (8000, 6000), (90, 90, 90)).save(tmp_path / "huge.png")
+    os.replace(tmp_path / "huge.png", tmp_path / "huge.mp4")
+    _refused(tmp_path, capsys, ["predict", "huge.mp4", "--checkpoint", str(tiny_run / "best.pt"), "--quiet"],
+             "too large")
+
+
+def test_a_display_matrix_turns_the_frames_as_a_player_does(tmp_path):
+    from velnet.footage import video_frames
+
+    img = np.zeros((48, 64, 3), np.uint8)
+    img[:16, :16] = 255  # a white block at the coded frame's top left
+    frames = list(video_frames(_clip(tmp_path / "turned.mp4", [img] * 2, rotation=90)))
+    # 90 degrees counterclockwise: portrait, the block now at the bottom left
+    assert frames[0].error is None and frames[0].image.shape == (64, 48, 3)
+    assert frames[0].image[-8:, :8].mean() > 0.8 and frames[0].image[:8, :8].mean() < 0.2
+    odd = list(video_frames(_clip(tmp_path / "odd.mp4", [img] * 2, rotation=45)))
+    assert all(f.image is None and "45 degrees" in f.error for f in odd)
+
+
+# 2. CSV cells sanitised by value, whatever the column's dtype
+def test_formula_cells_are_neutralised_in_string_dtype_columns(tiny_run, tmp_path, capsys, monkeypatch):
+    import pandas as pd
+
+    from data_tools.files import csv_text
+
+    df = pd.DataFrame({"source": pd.array(["=HYPERLINK(\"x\").mp4", "+1+2.png", "plain.png"], dtype="string"),
+                       "speed_mps": [1.0, 2.0, 3.0]})
+    assert csv_text(df).splitlines()[1:3] == ["'=HYPERLINK(\"x\").mp4,1", "'+1+2.png,2"]
+    monkeypatch.chdir(tmp_path)
+    clip = _clip(tmp_path / "=HYPERLINK(\"x\").mp4", _noise(64, 48, 2))
+    assert main(["predict", str(clip), "--checkpoint", str(tiny_run / "best.pt"), "--out", "t.csv", "--no-vo",
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    assert all(s.startswith("'=HYPERLINK") for s in pd.read_csv(tmp_path / "t.csv").source)
+
+
+# 3, 4. outputs: absent or a regular file, and apart from each other
+@pytest.mark.parametrize("kind", ["fifo", "link_to_dev_null"])
+@pytest.mark.parametrize("command", ["explain", "evaluate", "track"])
+def test_an_output_that_is_not_a_regular_file_is_refused(tiny_run, tiny_dataset, tmp_path, capsys, monkeypatch, kind,
+                                                        command):
+    monkeypatch.chdir(tmp_path)
+    target = tmp_path / "out"
+    os.mkfifo(target) if kind == "fifo" else target.symlink_to("/dev/null")
+    img = _frame(tmp_path / "x.png")
+    ckpt = str(tiny_run / "best.pt")
+    argv = {"explain": ["predict", str(img), "--checkpoint", ckpt, "--explain", str(target)],
+            "evaluate": ["evaluate", "--checkpoint", ckpt, "--data", str(tiny_dataset), "--out", str(target)],
+            "track": ["predict", str(tiny_dataset / "images"), "--checkpoint", ckpt, "--out", str(target),
+                      "--quiet"]}[command]
+    _refused(tmp_path, capsys, argv, "not a regular file")
+    assert (target.is_fifo() if kind == "fifo" else target.is_symlink()) and Path("/dev/null").is_char_device()
+
+
+def test_two_outputs_of_one_command_must_differ(tiny_run, tiny_dataset, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _refused(tmp_path, capsys, ["predict", str(tiny_dataset / "images"), "--checkpoint", str(tiny_run / "best.pt"),
+                                "--out", "t.csv", "--plot", "t.csv", "--quiet"], "same file")
+
+
+def test_the_atomic_writer_never_replaces_a_device_or_fifo(tmp_path):
+    from data_tools.config import ConfigError
+    from data_tools.files import atomic_write_text
+
+    os.mkfifo(tmp_path / "pipe")
+    (tmp_path / "null").symlink_to("/dev/null")
+    for name in ("pipe", "null"):
+        with pytest.raises(ConfigError, match="not a regular file"):
+            atomic_write_text(tmp_path / name, "x")
+    assert (tmp_path / "pipe").is_fifo() and (tmp_path / "null").is_symlink()
+
+
+# 5. one input reader: regular files only, a size cap, a nesting cap
+def _study_root(tmp_path, config=None, result=None):
+    """runs/s with a config.json and an exp1 result as given (bytes), or valid small ones."""
+    root = tmp_path / "runs" / "s"
+    (root / "results").mkdir(parents=True)
+    if config is not False:
+        (root / "config.json").write_bytes(config or json.dumps({"study": {"reports_dir": "rep"}}).encode())
+    (root / "results" / "exp1.json").write_bytes(result or json.dumps({"meta": None}).encode())
+    return root
+
+
+@pytest.mark.parametrize("case, words", [("deep_results", "too deep"), ("deep_config", "too deep"),
+                                         ("fifo_config", "not a regular file"),
+                                         ("dev_zero_config", "not a regular file")])
+def test_report_reads_bounded_regular_files(tmp_path, capsys, monkeypatch, case, words):
+    monkeypatch.chdir(tmp_path)
+    deep = b"[" * 100_000 + b"]" * 100_000
+    if case == "deep_results":
+        _study_root(tmp_path, result=deep)
+    elif case == "deep_config":
+        _study_root(tmp_path, config=deep)
+    elif case == "fifo_config":
+        os.mkfifo(_study_root(tmp_path, config=False) / "config.json")
+    else:
+        (_study_root(tmp_path, config=False) / "config.json").symlink_to("/dev/zero")
+    _refused(tmp_path, capsys, ["report", "s", "--runs-dir", "runs"], words)
+
+
+def test_the_input_reader_refuses_what_is_not_a_bounded_regular_file(tmp_path):
+    from data_tools.config import ConfigError
+    from data_tools.files import read_json
+
+    os.mkfifo(tmp_path / "pipe.json")
+    (tmp_path / "zero.json").symlink_to("/dev/zero")
+    (tmp_path / "big.json").write_bytes(b" " * 2048)
+    (tmp_path / "deep.json").write_bytes(b"{\"a\":" * 50_000 + b"1" + b"}" * 50_000)
+    for name, words, cap in (("pipe.json", "not a regular file", None), ("zero.json", "not a regular file", None),
+                             (".", "not a regular file", None), ("big.json", "over the 1024-byte bound", 1024),
+                             ("deep.json", "too deep", None), ("none.json", "not found", None)):
+        with pytest.raises(ConfigError, match=words):
+            read_json(tmp_path / name, max_bytes=cap)
+
+
+def test_a_config_file_that_is_a_fifo_is_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    os.mkfifo(tmp_path / "c.toml")
+    _refused(tmp_path, capsys, ["train", "c.toml"], "not a regular file")
+    _refused(tmp_path, capsys, ["run", "c.toml"], "not a regular file")
+
+
+def test_kitti_oxts_that_are_fifos_do_not_hang_the_import(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    d = _kitti(tmp_path / "raw", "0001", n=3)
+    for p in (d / "oxts" / "data").glob("*.txt"):
+        p.unlink()
+        os.mkfifo(p)
+    _refused(tmp_path, capsys, ["import", "kitti", str(tmp_path / "raw"), "--out", "o", "--quiet"], "oxts")
+
+
+def test_labels_csv_that_is_a_fifo_is_refused(tiny_run, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "d").mkdir()
+    os.mkfifo(tmp_path / "d" / "labels.csv")
+    _refused(tmp_path, capsys, ["evaluate", "--checkpoint", str(tiny_run / "best.pt"), "--data", "d", "--out",
+                                "m.json"], "not a regular file")
+
+
+# 6. no negative speed; no extrapolated exposure
+def test_an_exposure_far_outside_training_is_refused(exposure_run, tiny_dataset, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    ckpt = str(exposure_run / "best.pt")
+    img = _frame(tmp_path / "x.png", (48, 48))
+    _refused(tmp_path, capsys, ["predict", str(img), "--checkpoint", ckpt, "--exposure-s", "1e9"], "extrapolation")
+    _refused(tmp_path, capsys, ["predict", str(tiny_dataset / "images"), "--checkpoint", ckpt, "--exposure-s", "5",
+                                "--out", "t.csv", "--quiet"], "extrapolation")
+
+
+def test_speeds_are_never_negative(tiny_run, tmp_path, monkeypatch):
+    import velnet.inference
+    from velnet.predict import load_predictor, qualify
+
+    model, cfg, cal, _ = load_predictor(tiny_run / "best.pt")
+    monkeypatch.setattr(velnet.inference, "predict_batches", lambda *a, **k: np.array([-52.0, 3.0]))
+    q = qualify(model, cal, torch.zeros((2, 3, 48, 48), dtype=torch.uint8), 0.9, "absolute")
+    assert q.speed_mps.tolist() == [0.0, 3.0] and (q.lo_mps >= 0).all()
+
+
+# 7. checkpoints: weights of the model's own dtypes, calibration ranges ordered
+def test_an_integer_weight_is_refused(tiny_run, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    ckpt = torch.load(tiny_run / "best.pt", weights_only=True)
+    k = next(k for k, v in ckpt["model"].items() if v.is_floating_point() and v.ndim == 4)
+    ckpt["model"][k] = (ckpt["model"][k] * 100).to(torch.int64)
+    torch.save(ckpt, tmp_path / "int.pt")
+    _refused(tmp_path, capsys, ["predict", str(_frame(tmp_path / "x.png")), "--checkpoint", "int.pt"], "int64")
+
+
+def test_a_calibration_with_its_exposure_range_reversed_is_refused(tiny_run, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    path = _with_calibration(tiny_run, tmp_path, lambda c: c["camera"].update(exposure_min_s=0.03, exposure_max_s=0.01))
+    _refused(tmp_path, capsys, ["predict", str(_frame(tmp_path / "x.png")), "--checkpoint", str(path)],
+             "exposure_min_s")
+
+
+# 8. edges refused elsewhere are refused here too
+def test_evaluate_refuses_a_dataset_whose_targets_are_empty(tiny_dataset, tmp_path, capsys, monkeypatch):
+    import shutil
+
+    import pandas as pd
+    from conftest import TINY_TRAIN
+
+    monkeypatch.chdir(tmp_path)
+    targets = '["vx_mps", "vz_mps", "wy_dps"]'
+    assert main(["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "multi"), "--quiet",
+                 *sum([["--set", s] for s in [*TINY_TRAIN, "train.epochs=1", f"data.target={targets}"]], [])]) == 0
+    capsys.readouterr()
+    shutil.copytree(tiny_dataset, tmp_path / "blank")
+    df = pd.read_csv(tmp_path / "blank" / "labels.csv")
+    df[["vx_mps", "vz_mps", "wy_dps"]] = np.nan
+    df.to_csv(tmp_path / "blank" / "labels.csv", index=False)
+    _refused(tmp_path, capsys, ["evaluate", "--checkpoint", str(tmp_path / "multi" / "best.pt"), "--data", "blank",
+                                "--out", "m.json"], "vx_mps")
+
+
+def test_folder_import_refuses_an_image_every_other_command_refuses(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    src, labels = _folder_source(tmp_path, "image,sequence,speed_mps\n" + "".join(f"f{i}.png,{i},1\n" for i in range(4)))
+    _frame(src / "f2.png", (400, 1))
+    _refused(tmp_path, capsys, ["import", "folder", str(src), "--labels", str(labels), "--out", "o", "--quiet"],
+             "too small")
+
+
+# 9. a study's model configs are validated; keys a study sets itself are refused
+@pytest.mark.parametrize("sets, words", [(["study.width=16"], "study.width"),
+                                         (['data.target=["vx_mps", "vz_mps"]'], "data.target"),
+                                         (['data.path="elsewhere"'], "data.path")])
+def test_study_configs_are_validated(tmp_path, capsys, monkeypatch, sets, words):
+    monkeypatch.chdir(tmp_path)
+    _refused(tmp_path, capsys, ["run", str(ROOT / "experiments" / "quickstart.toml"),
+                                *sum([["--set", s] for s in sets], [])], words)
+
+
+# 10. every --json error path prints its one error line
+def test_json_error_paths_print_their_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    flat = tmp_path / "flat.png"
+    Image.new("RGB", (64, 64), (90, 90, 90)).save(flat)
+    for argv in (["blur-speed", str(flat), "--exposure-s", "0.02", "--json"],
+                 ["flow-speed", str(flat), str(flat), "--json"]):
+        rc = main(argv)
+        cap = capsys.readouterr()
+        err = cap.err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and err[0].startswith("velnet: error:") and "cannot" in err[0], cap.err
+        assert json.loads(cap.out)["speed_mps"] is None  # the record still says why, on stdout

@@ -17,13 +17,13 @@ best.pt as tensors and primitives:
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from data_tools.files import read_json
 from data_tools.poses import focal_from_fov_px
 
 from .inference import batched_forward, batches, exposure_side, predict_batches
@@ -169,7 +169,7 @@ def training_camera(data_path: str | Path, labels) -> dict:
     cam = {"width_px": None, "height_px": None, "focal_px": None, "exposure_s": None,
            "exposure_min_s": None, "exposure_max_s": None}
     try:
-        man = json.loads((Path(data_path) / "manifest.json").read_text())
+        man = read_json(Path(data_path) / "manifest.json", "manifest")
     except (OSError, ValueError):
         man = {}
     size = man.get("size")
@@ -330,6 +330,9 @@ def validate_calibration(cal, ood_dim: int, n_outputs: int = 1) -> dict:
     for key in CAMERA_KEYS:
         if cam.get(key) is not None:
             _number(cam, key, lo=1e-12 if key in ("focal_px", "width_px", "height_px") else 0.0, name=f"camera.{key}")
+    lo, hi = cam.get("exposure_min_s"), cam.get("exposure_max_s")
+    if lo is not None and hi is not None and lo > hi:
+        raise CalibrationError(f"camera.exposure_min_s {lo} is above camera.exposure_max_s {hi}")
     return cal
 
 

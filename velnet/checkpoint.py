@@ -125,6 +125,14 @@ def model_from_checkpoint(path: str | os.PathLike, return_checkpoint: bool = Fal
                           "was altered")
     # Rebuild without re-reading any pretrained file: the checkpoint holds every weight.
     model = VelocityVGG(replace(cfg.model, pretrained=""), len(cfg.data.targets))
+    # Each tensor must have the dtype of the model's own: load_state_dict casts silently, so an int64 weight
+    # would load truncated and change the answer (5.99 against 6.83 m/s); BatchNorm's counters stay integers.
+    own = model.state_dict()
+    wrong = [k for k, v in ckpt["model"].items() if k in own and v.dtype != own[k].dtype]
+    if wrong:
+        k = wrong[0]
+        raise VelnetError(f"checkpoint {path}: {k} is {str(ckpt['model'][k].dtype).removeprefix('torch.')}, the model "
+                          f"holds {str(own[k].dtype).removeprefix('torch.')} there; the file was altered")
     try:
         model.load_state_dict(ckpt["model"])
     except RuntimeError as exc:

@@ -200,6 +200,7 @@ def _predict_footage(args) -> int:
     """velnet predict CLIP|FOLDER|GLOB --checkpoint CKPT [--out track.csv] [--plot track.png] [--json]."""
     from data_tools import camera
 
+    from .config import SPEED, unit_of, value_keys
     from .footage import Selection
     from .track import (
         VOCamera,
@@ -230,12 +231,14 @@ def _predict_footage(args) -> int:
     if args.json:
         print(json_lines(track))
     else:
+        key, lo, hi = value_keys(track.target)
+        what, unit = ("speed" if track.target == SPEED else track.target), f" {unit_of(track.target)}".rstrip()
         if not args.out:
             for r in track.rows:
-                if r["speed_mps"] is not None:
-                    band = f"  [{r['lo_mps']:.1f}, {r['hi_mps']:.1f}]" if r["lo_mps"] is not None else ""
-                    vo_txt = f"  vo {r['vo_speed_mps']:.1f}" if r["vo_speed_mps"] is not None else ""
-                    print(f"{r['time_s']:8.3f} s  speed {r['speed_mps']:.1f} m/s{band}{vo_txt}")
+                if r[key] is not None:
+                    band = f"  [{r[lo]:.1f}, {r[hi]:.1f}]" if r[lo] is not None else ""
+                    vo_txt = f"  vo {r['vo_speed_mps']:.1f}" if r.get("vo_speed_mps") is not None else ""
+                    print(f"{r['time_s']:8.3f} s  {what} {r[key]:.1f}{unit}{band}{vo_txt}")
         print("\n".join(summary_lines(track)))
         for path in (args.out, args.plot):
             if path:
@@ -441,14 +444,14 @@ def _cmd_blur_speed(args) -> int:
            "reason": r.reason, "method": "single_image_ground_blur"}
     if args.turn:
         out["yaw_rate_dps"] = r.yaw_rate_dps
-    if args.json:
+    if args.json:  # the record on stdout; an unread speed is still an error, with its one line on stderr
         print(json.dumps(out, allow_nan=False))
-    elif r.speed_mps is None:
+    if r.speed_mps is None:
         raise VelnetError(f"{args.image}: speed cannot be read from its blur: {r.reason}")
-    else:
+    if not args.json:
         turn = f"  yaw_rate_dps {r.yaw_rate_dps:+.1f}" if args.turn else ""
         print(f"speed_mps {r.speed_mps:.3f}{turn}  confidence {r.confidence:.2f}")
-    return 0 if r.speed_mps is not None else EXIT_USAGE
+    return 0
 
 
 def add_flow_speed_parser(sub) -> None:
@@ -482,13 +485,13 @@ def _cmd_flow_speed(args) -> int:
     cam = _camera(args, a, frame_interval_s=args.dt)
     (a, _), (b, cam) = working_size(a, cam), working_size(b, cam)
     out = flow_speed_mps(a, b, cam, args.reverse)
-    if args.json:
+    if args.json:  # the record on stdout; an unmeasured pair is still an error, with its one line on stderr
         print(json.dumps(out, allow_nan=False))
-    elif out["speed_mps"] is None:
+    if out["speed_mps"] is None:
         raise VelnetError(f"{args.frame1} -> {args.frame2}: speed cannot be measured: {out['reason']}")
-    else:
+    if not args.json:
         print(f"speed_mps {out['speed_mps']:.3f}  confidence {out['confidence']:.2f}")
-    return 0 if out["speed_mps"] is not None else EXIT_USAGE
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -15,6 +15,34 @@ SCHEDULES = ("cosine", "step", "constant")
 PRECISIONS = ("auto", "fp32", "bf16")
 
 
+# A label column's unit is its name's last part (speed_mps, wy_dps, median_depth_m): one rule for every output.
+UNITS = {"mps": "m/s", "dps": "deg/s", "m": "m", "s": "s", "px": "px", "deg": "deg"}
+SPEED = "speed_mps"
+MOTION_UNITS = ("mps", "dps")  # targets whose blur scales with focal length x exposure
+
+
+def unit_suffix(target: str) -> str:
+    """The unit part of a label column's name ('mps' of speed_mps, 'm' of median_depth_m), '' if it has none."""
+    tail = target.rsplit("_", 1)[-1]
+    return tail if "_" in target and tail in UNITS else ""
+
+
+def unit_of(target: str) -> str:
+    """The unit a label column is in, as printed ('m/s', 'm', 'deg/s'), '' if its name carries none."""
+    return UNITS.get(unit_suffix(target), "")
+
+
+def value_keys(target: str) -> tuple[str, str, str]:
+    """The output keys of a target's value and interval: speed_mps, lo_mps, hi_mps for the speed (as always),
+    TARGET, TARGET_lo, TARGET_hi for every other target."""
+    return ("speed_mps", "lo_mps", "hi_mps") if target == SPEED else (target, f"{target}_lo", f"{target}_hi")
+
+
+def is_motion(targets: tuple[str, ...]) -> bool:
+    """Whether a model predicts a motion (a speed, velocity or rate), which is what blur in px scales with."""
+    return any(unit_suffix(t) in MOTION_UNITS for t in targets)
+
+
 MIN_INPUT_PX = 32  # 2**5: VGG16's five max-poolings
 MAX_INPUT_PIXELS = 2048 * 2048
 
@@ -189,6 +217,10 @@ class StudyConfig:
             raise ConfigError("study.n_sequences >= 3, study.frames_per_sequence >= 1, study.probe_frames >= 6, "
                               "study.blur_probe_frames >= 30")
         check_name("study.name", self.name)
+        if min(self.width, self.height) < MIN_INPUT_PX or self.width * self.height > MAX_INPUT_PIXELS:
+            raise ConfigError(f"study.width/height: renders are the network's input, so at least {MIN_INPUT_PX}x"
+                              f"{MIN_INPUT_PX} px (VGG16's five poolings) and at most {MAX_INPUT_PIXELS} pixels, got "
+                              f"{self.width}x{self.height}")
         check_range("study.workers", self.workers, 1, 256)
         check_range("study.train_jobs", self.train_jobs, 1, 256)
         check_range("study.seeds", self.seeds, 1, 100)
@@ -216,7 +248,24 @@ class ExperimentConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
 
 
+# Keys a study sets for each model itself (its domain's dataset, its target, the study's size, its run folder):
+# given in an experiment file or --set they would be silently replaced, so they are refused by name.
+STUDY_SETS = {"data": ("path", "target", "image_width", "image_height"), "train": ("name", "out_dir")}
+
+
 def load_experiment(path: str | None, overrides: list[str] | tuple[str, ...] = ()) -> ExperimentConfig:
-    """ExperimentConfig from a TOML file plus overrides."""
-    data = load_toml(path) if path else {}
-    return from_dict(ExperimentConfig, apply_overrides(data, overrides))
+    """ExperimentConfig from a TOML file plus overrides; keys the study sets per model (STUDY_SETS) are refused."""
+    data = apply_overrides(load_toml(path) if path else {}, overrides)
+    for section, keys in STUDY_SETS.items():
+        for key in keys:
+            if isinstance(data.get(section), dict) and key in data[section]:
+                raise ConfigError(f"{section}.{key}: a study sets it for each model itself (study.width/height for "
+                                  "the size, the experiment for the domain and target); remove it")
+    return from_dict(ExperimentConfig, data)
+
+
+def validated(cfg: Config) -> Config:
+    """cfg after every section's validate(): for configs built with dataclasses.replace (a study's models)."""
+    for part in (cfg.data, cfg.model, cfg.train):
+        part.validate()
+    return cfg

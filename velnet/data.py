@@ -7,6 +7,7 @@ goes through the same resize, so blur in pixels keeps one scale per run.
 
 from __future__ import annotations
 
+import io
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,8 +18,6 @@ import torch.nn.functional as F
 from PIL import Image
 
 from .errors import VelnetError
-
-MIN_SIDE_PX = 8
 
 
 @dataclass
@@ -40,15 +39,19 @@ def read_labels(root: str | os.PathLike) -> pd.DataFrame:  # noqa: F821
     """labels.csv of a dataset folder, checked: UTF-8, parseable, not empty, image paths confined to the folder."""
     import pandas as pd
 
-    from data_tools.config import ConfigError
+    from data_tools.config import MAX_TABLE_INPUT_BYTES, ConfigError, read_bounded
     from data_tools.files import confined
 
     root = Path(root)
     path = root / "labels.csv"
-    if not path.is_file():
+    if not path.exists():
         raise VelnetError(f"{root} is not a velnet dataset folder (no labels.csv); make one with 'velnet render'")
     try:
-        df = pd.read_csv(path, encoding="utf-8", dtype={"image": str, "scene_class": str}, keep_default_na=False,
+        raw = read_bounded(path, "labels.csv", MAX_TABLE_INPUT_BYTES)  # a regular file, size-capped
+    except ConfigError as exc:
+        raise VelnetError(str(exc)) from None
+    try:
+        df = pd.read_csv(io.BytesIO(raw), encoding="utf-8", dtype={"image": str, "scene_class": str}, keep_default_na=False,
                          na_values=[""])
     except pd.errors.EmptyDataError:
         raise VelnetError(f"{path}: empty file (no header, no rows)") from None
@@ -67,6 +70,18 @@ def read_labels(root: str | os.PathLike) -> pd.DataFrame:  # noqa: F821
         except ConfigError as exc:
             raise VelnetError(str(exc)) from None
     return df
+
+
+def check_targets(labels, targets: tuple[str, ...], root, what: str) -> None:
+    """VelnetError naming `what` when a target column is missing from labels or is not finite numbers on every row
+    (an empty cell is NaN): no metric, loss or verdict is made of a missing label."""
+    import pandas as pd
+
+    for t in targets:
+        if t not in labels.columns:
+            raise VelnetError(f"{what}: {root}/labels.csv has no column '{t}'")
+        if not pd.api.types.is_numeric_dtype(labels[t]) or not np.isfinite(labels[t].to_numpy(float)).all():
+            raise VelnetError(f"{what}: column '{t}' of {root}/labels.csv is not all finite numbers")
 
 
 def to_rgb_float(img: Image.Image) -> np.ndarray:
@@ -98,8 +113,6 @@ def load_image(path: str | os.PathLike) -> np.ndarray:
         raise VelnetError(str(exc)) from None
     if not np.isfinite(arr).all():
         raise VelnetError(f"{p}: has NaN or infinite pixel values")
-    if arr.shape[0] < MIN_SIDE_PX or arr.shape[1] < MIN_SIDE_PX:
-        raise VelnetError(f"{p}: {arr.shape[1]}x{arr.shape[0]} is too small (at least {MIN_SIDE_PX}x{MIN_SIDE_PX})")
     return arr
 
 

@@ -15,13 +15,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from data_tools.files import check_apart
+from data_tools.files import check_outputs
 from data_tools.poses import focal_from_fov_px
 
+from .config import SPEED, is_motion, unit_of
 from .errors import VelnetError
 
 # Beyond the exposure range of the training data, blur scales this much further before we warn.
 CAMERA_TOLERANCE = 1.5
+# A model given the exposure as an input is not asked about one this many times outside its training range:
+# its speed there is an extrapolation of a learned curve (1e9 s gave -52 m/s), not a measurement.
+EXPOSURE_INPUT_FACTOR = 4.0
+# Outputs that are magnitudes: never negative, whatever a regression head extrapolates to (the model's raw
+# output below 0 is reported as 0; intervals are cut at 0 as before).
+NON_NEGATIVE = ("speed_mps", "median_depth_m")
 
 
 @dataclass
@@ -38,26 +45,30 @@ class Prediction:
     error: str | None = None
     preprocess: str | None = None
     exposure_s: float | None = None  # the exposure the model was given (models with the exposure input)
-    # A model of several targets: each target's value and interval (target -> (value, lo, hi); lo, hi may be None).
+    # A model of any target but the speed alone: each target's value and interval (target -> (value, lo, hi);
+    # lo, hi may be None), in the target's own unit (velnet.config.unit_of).
     values: dict[str, tuple[float, float | None, float | None]] | None = None
+    predicts_speed: bool = True  # the model has a speed_mps output: the record carries speed_mps, lo_mps, hi_mps
 
     def as_json(self) -> dict:
-        """The --json record (finite numbers or null only)."""
+        """The --json record (finite numbers or null only); speed keys only where the model predicts a speed."""
         def num(v):
             return None if v is None or not math.isfinite(v) else float(v)
 
-        out = {"path": self.path, "speed_mps": num(self.speed_mps), "lo_mps": num(self.lo_mps),
-               "hi_mps": num(self.hi_mps), "coverage": self.coverage, "ood_score": num(self.ood_score),
-               "warnings": list(self.warnings), "error": self.error, "preprocess": self.preprocess,
-               "exposure_s": num(self.exposure_s)}
+        out = {"path": self.path}
+        if self.predicts_speed:
+            out.update({"speed_mps": num(self.speed_mps), "lo_mps": num(self.lo_mps), "hi_mps": num(self.hi_mps)})
+        out.update({"coverage": self.coverage, "ood_score": num(self.ood_score), "warnings": list(self.warnings),
+                    "error": self.error, "preprocess": self.preprocess, "exposure_s": num(self.exposure_s)})
         for t, (v, lo, hi) in (self.values or {}).items():
             out.update({t: num(v), f"{t}_lo": num(lo), f"{t}_hi": num(hi)})
         return out
 
     def as_text(self) -> str:
-        """One line: path, speed (or every target), interval, warnings."""
+        """One line: path, speed (or every target in its unit), interval, warnings."""
         if self.values:
-            line = self.path + "".join(f"  {t} {v:.2f}" + (f" [{lo:.2f}, {hi:.2f}]" if lo is not None else "")
+            line = self.path + "".join(f"  {t} {v:.2f}" + (f" {unit_of(t)}" if unit_of(t) else "")
+                                       + (f" [{lo:.2f}, {hi:.2f}]" if lo is not None else "")
                                        for t, (v, lo, hi) in self.values.items())
             if self.coverage is not None:
                 line += f"  ({self.coverage * 100:.0f}% intervals)"
@@ -156,6 +167,31 @@ def camera_warnings(cal_camera: dict, image_focal_px: float | None, image_exposu
     return out
 
 
+def motion_camera_warnings(targets: tuple[str, ...], cal_camera: dict, image_focal_px: float | None,
+                           image_exposure_s: float | None, crop_w: int, input_w: int) -> list[str]:
+    """camera_warnings for a model of a motion; for any other model (a depth), one line saying they were skipped."""
+    if is_motion(targets):
+        return camera_warnings(cal_camera, image_focal_px, image_exposure_s, crop_w, input_w)
+    if image_focal_px is None and image_exposure_s is None:
+        return []
+    return [f"camera check skipped: the model predicts {', '.join(targets)}, not a motion, and the check compares "
+            "the blur a motion makes (focal length x exposure) with the training camera's"]
+
+
+def exposure_input_error(cal: dict | None, exposure_s: float) -> str | None:
+    """Why a model with the exposure input cannot be asked about exposure_s (s), or None: outside its calibration's
+    training exposures by more than EXPOSURE_INPUT_FACTOR."""
+    cam = (cal or {}).get("camera") or {}
+    lo, hi = cam.get("exposure_min_s") or cam.get("exposure_s"), cam.get("exposure_max_s") or cam.get("exposure_s")
+    if not lo or not hi:
+        return None
+    if lo / EXPOSURE_INPUT_FACTOR <= exposure_s <= hi * EXPOSURE_INPUT_FACTOR:
+        return None
+    return (f"exposure {exposure_s * 1000:.4g} ms is more than {EXPOSURE_INPUT_FACTOR:g}x outside the "
+            f"{lo * 1000:.4g}-{hi * 1000:.4g} ms the model was trained on: it takes the exposure as an input, and a "
+            "speed there would be an extrapolation, not a reading")
+
+
 def load_predictor(checkpoint: str | Path):
     """(model, Config, calibration dict or None, why there is none) from a checkpoint alone; bad calibration refused."""
     from .calibration import CalibrationError, ood_dim, validate_calibration
@@ -228,6 +264,9 @@ def qualify(model, cal: dict | None, x_u8: torch.Tensor, coverage: float, method
 
     with torch.no_grad():
         speed = np.asarray(predict_batches(model, x_u8, exposure_s=exposure_s), np.float64)
+    magnitude = [t in NON_NEGATIVE for t in targets]
+    if any(magnitude):  # (N,) for one target, (N, D) for several
+        speed = np.where(np.asarray(magnitude) if speed.ndim == 2 else magnitude[0], np.maximum(speed, 0.0), speed)
     if cal is None:
         return Qualified(speed)
     sigma = mc_dropout(model, x_u8, exposure_s=exposure_s)[1] if method == "mc_dropout" else None
@@ -250,31 +289,36 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
 
     check_request(coverage, method, camera)
     targets = explanation_paths(explain, len(paths))
-    check_apart([("--explain", t) for t in targets], [("checkpoint", checkpoint), *[("input image", p) for p in paths]])
+    check_outputs([("--explain", t) for t in targets], [("checkpoint", checkpoint), *[("input image", p) for p in paths]])
     model, cfg, cal, no_cal = load_predictor(checkpoint)
     W, H = cfg.data.image_width, cfg.data.image_height
+    names = cfg.data.targets
+    speedy, only_speed = SPEED in names, names == (SPEED,)
     out = []
     for p in paths:
         try:
             arr = load_image(p)
         except VelnetError as exc:
-            out.append(Prediction(str(p), error=str(exc)))
+            out.append(Prediction(str(p), error=str(exc), predicts_speed=speedy))
             continue
         x, crop_w, how = model_input(arr, W, H)
         exif = read_exif_camera(p, arr.shape[1])
         exposure = camera.exposure_s or exif["exposure_s"]
         if cfg.model.exposure_input and exposure is None:
             out.append(Prediction(str(p), error=f"{p}: the model takes the exposure time as an input and the image "
-                                                 "has no EXIF ExposureTime; give --exposure-s"))
+                                                 "has no EXIF ExposureTime; give --exposure-s", predicts_speed=speedy))
             continue
-        names = cfg.data.targets
+        if cfg.model.exposure_input and (why := exposure_input_error(cal, exposure)):
+            out.append(Prediction(str(p), error=f"{p}: {why}", predicts_speed=speedy))
+            continue
         q = qualify(model, cal, x[None], coverage, method, [exposure] if cfg.model.exposure_input else None, names)
         vals = np.atleast_1d(q.speed_mps[0]).astype(float)
         if not np.isfinite(vals).all():
-            out.append(Prediction(str(p), error=f"{p}: the model's output is not finite ({vals.tolist()})"))
+            out.append(Prediction(str(p), error=f"{p}: the model's output is not finite ({vals.tolist()})",
+                                  predicts_speed=speedy))
             continue
-        pr = Prediction(str(p), speed_mps=float(vals[0]) if len(names) == 1 else None, preprocess=how,
-                        exposure_s=exposure if cfg.model.exposure_input else None)
+        pr = Prediction(str(p), speed_mps=float(vals[0]) if only_speed else None, preprocess=how,
+                        exposure_s=exposure if cfg.model.exposure_input else None, predicts_speed=speedy)
         lo = hi = [None] * len(names)
         if cal is None:
             pr.warnings.append(f"{no_cal}: no interval, no OOD score")
@@ -289,13 +333,13 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
             hi = [None if v is None else float(v) for v in hi]
             focal = camera.focal_px or (focal_from_fov_px(arr.shape[1], camera.fov_deg) if camera.fov_deg
                                         else exif["focal_px"])
-            pr.warnings += camera_warnings(cal["camera"], focal, exposure, crop_w, W)
-        if len(names) == 1:
+            pr.warnings += motion_camera_warnings(names, cal["camera"], focal, exposure, crop_w, W)
+        if only_speed:
             pr.lo_mps, pr.hi_mps = lo[0], hi[0]
         else:
             pr.values = {t: (float(v), lo[k], hi[k]) for k, (t, v) in enumerate(zip(names, vals))}
-            if "speed_mps" in names:
-                k = names.index("speed_mps")
+            if speedy:
+                k = names.index(SPEED)
                 pr.speed_mps, pr.lo_mps, pr.hi_mps = float(vals[k]), lo[k], hi[k]
         if targets:
             write_explanation(model, x[None], targets[len(out)], pr.exposure_s)

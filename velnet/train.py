@@ -19,12 +19,20 @@ import pandas as pd
 import torch
 import torch.distributed as dist
 
-from data_tools.files import atomic_write_json, atomic_write_text, check_apart, csv_text, output_lock, strict_json
+from data_tools.files import (
+    atomic_write_json,
+    atomic_write_text,
+    check_apart,
+    check_outputs,
+    csv_text,
+    output_lock,
+    strict_json,
+)
 
 from .calibration import fit_calibration, interval_report
 from .checkpoint import RESUME_ONLY, load_checkpoint, model_from_checkpoint, require_resumable, save_checkpoint
-from .config import Config, config_to_dict
-from .data import Split, load_split, read_labels
+from .config import Config, config_to_dict, unit_of, unit_suffix
+from .data import Split, check_targets, load_split, read_labels
 from .errors import VelnetError
 from .inference import autocast, exposure_side, predict_batches, to_unit
 from .model import build_model, euclidean_loss
@@ -228,11 +236,7 @@ def check_dataset(cfg: Config) -> None:
     """Refuse a dataset whose target column is missing or not finite, or that lacks a split."""
     dcfg = cfg.data
     labels = read_labels(dcfg.path)
-    for t in dcfg.targets:
-        if t not in labels.columns:
-            raise VelnetError(f"data.target: {dcfg.path}/labels.csv has no column '{t}'")
-        if not pd.api.types.is_numeric_dtype(labels[t]) or not np.isfinite(labels[t]).all():
-            raise VelnetError(f"data.target: column '{t}' of {dcfg.path}/labels.csv is not all finite numbers")
+    check_targets(labels, dcfg.targets, dcfg.path, "data.target")
     if cfg.model.exposure_input:
         e = labels["exposure_s"] if "exposure_s" in labels.columns else None
         if e is None or not pd.api.types.is_numeric_dtype(e) or not (np.isfinite(e) & (e > 0)).all():
@@ -431,18 +435,34 @@ def evaluate_checkpoint(checkpoint: str, data: str, split: str = "test", out: st
     if split not in ("train", "val", "test", "all"):
         raise VelnetError(f"--split must be train, val, test or all, got '{split}'")
     path = Path(out) if out else Path(checkpoint).with_name(f"eval_{Path(data).name}_{split}.json")
-    check_apart([("--out", path)], [("checkpoint", checkpoint), ("dataset", data)])
+    check_outputs([("--out", path)], [("checkpoint", checkpoint), ("dataset", data)])
     model, cfg = model_from_checkpoint(checkpoint)
     size_hw = (cfg.data.image_height, cfg.data.image_width)
-    s = load_split(data, None if split == "all" else split, size_hw, cfg.data.targets)
-    if len(s) == 0:
+    labels = read_labels(data)
+    part = labels if split == "all" else labels[labels.split == split]
+    if len(part) == 0:
         raise VelnetError(f"{data}: split '{split}' is empty")
+    check_targets(part, cfg.data.targets, data, "the checkpoint's target")
+    s = load_split(data, None if split == "all" else split, size_hw, cfg.data.targets)
     metrics, _ = evaluate(model, s, replace(cfg, train=replace(cfg.train, channels_last=False)),
                           torch.device("cpu"))
-    result = {**metrics, "split": split, "data": str(data), "checkpoint": str(checkpoint)}
+    result = {**in_target_units(metrics, cfg.data.targets), "split": split, "data": str(data),
+              "checkpoint": str(checkpoint)}
     atomic_write_json(path, result)
     result["written_to"] = str(path)
     return result
+
+
+def in_target_units(metrics: dict, targets: tuple[str, ...]) -> dict:
+    """evaluate()'s metrics named by the model's own target and unit: mae_<unit> / rmse_<unit> (mae_mps for the
+    speed, mae_m for median_depth_m), with `target` and `unit` beside them (per target for several)."""
+    def named(m: dict, t: str) -> dict:
+        sfx = f"_{unit_suffix(t)}" if unit_suffix(t) else ""
+        return {("mae" + sfx if k == "mae_mps" else "rmse" + sfx if k == "rmse_mps" else k): v for k, v in m.items()}
+
+    if len(targets) == 1:
+        return {"target": targets[0], "unit": unit_of(targets[0]), **named(metrics, targets[0])}
+    return {**metrics, "targets": {t: {"unit": unit_of(t), **named(m, t)} for t, m in metrics["targets"].items()}}
 
 
 def summary_json(summary: dict) -> str:

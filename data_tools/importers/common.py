@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import csv
+import io
 import os
 import shutil
 import sys
 from pathlib import Path
 
-from ..config import ConfigError
+from ..config import MAX_TABLE_INPUT_BYTES, ConfigError, read_text
 from ..dataset import (
     LABEL_COLUMNS,
     PARTIAL_MARKER,
@@ -108,20 +109,20 @@ def read_mapping_csv(path: str | os.PathLike, key: str, value: str, allowed: dic
 
 def read_csv_rows(path: Path) -> list[dict]:
     """Rows of a CSV file, with a clear error for a missing or unreadable file."""
-    if not path.is_file():
+    if not path.exists():
         raise DatasetError(f"{path}: file not found")
     try:
-        with open(path, newline="", encoding="utf-8-sig") as f:  # a byte-order mark is not part of a column name
-            return list(csv.DictReader(f))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        text = read_text(path, "CSV file", MAX_TABLE_INPUT_BYTES).removeprefix("\ufeff")  # a BOM is not a column
+        return list(csv.DictReader(io.StringIO(text, newline="")))
+    except ConfigError as exc:
+        raise DatasetError(str(exc)) from None
+    except (OSError, csv.Error) as exc:
         raise DatasetError(f"{path}: unreadable CSV ({exc})") from None
 
 
 def read_text_lines(path: Path) -> list[str]:
     """Lines of a UTF-8 text file; DatasetError naming the file when it is missing or not UTF-8."""
     try:
-        return path.read_bytes().decode("utf-8").splitlines()
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: file not found") from None
-    except UnicodeDecodeError as exc:
-        raise DatasetError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+        return read_text(path, "text file").splitlines()
+    except ConfigError as exc:
+        raise DatasetError(str(exc)) from None

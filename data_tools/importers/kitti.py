@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import read_text
 from .common import DatasetError, empty_row, read_mapping_csv, read_text_lines, write_imported
 
 # The 30 fields of an oxts line, as documented in KITTI's raw-data devkit.
@@ -43,10 +44,11 @@ def read_timestamps(path: Path) -> np.ndarray:
 
 
 def read_oxts(path: Path) -> dict | None:
-    """One oxts file as a field dict, or None when it is missing, empty, not text or has fewer than 30 numbers."""
+    """One oxts file as a field dict, or None when it is missing, not a regular file (a FIFO would block), empty,
+    not text or has fewer than 30 numbers."""
     try:
-        vals = [float(v) for v in path.read_bytes().decode("utf-8").split()]
-    except (OSError, ValueError):  # UnicodeDecodeError is a ValueError
+        vals = [float(v) for v in read_text(path, "oxts file").split()]
+    except (OSError, ValueError):  # ConfigError (the bounded reader's refusal) is a ValueError
         return None
     if len(vals) < len(OXTS_FIELDS) or not all(math.isfinite(v) for v in vals[:len(OXTS_FIELDS)]):
         return None
@@ -130,8 +132,8 @@ def import_kitti(raw_dir: str, out: str, categories: str | None = None, camera: 
         more = f" and {len(bad_oxts) - 3} more" if len(bad_oxts) > 3 else ""
         warnings.append(f"{len(bad_oxts)} unreadable oxts files interpolated over: {', '.join(bad_oxts[:3])}{more}")
     if not rows and bad_oxts:
-        raise DatasetError(f"{raw}: no labelled images: all {len(bad_oxts)} oxts files are unreadable (missing, empty, "
-                           f"not UTF-8 or fewer than {len(OXTS_FIELDS)} finite numbers), e.g. {bad_oxts[0]}")
+        raise DatasetError(f"{raw}: no labelled images: all {len(bad_oxts)} oxts files are unreadable (missing, not a file, "
+                           f"empty, not UTF-8 or fewer than {len(OXTS_FIELDS)} finite numbers), e.g. {bad_oxts[0]}")
     return write_imported(out, rows, sources, "kitti", {"importer": "kitti", "raw_dir": str(raw), "counts": counts,
                                                         "warnings": warnings},
                           [("source", raw), ("--categories", categories)], seed=seed, progress=progress)

@@ -12,7 +12,7 @@ from data_tools.camera import Camera
 
 from ..data import Split
 from .blur import estimate_linear_blur, fit_depth_constant, physics_speed_mps
-from .per_frame import blur_motion, blur_speed_mps, map_frames, pair_motion, pair_speed_mps
+from .per_frame import blur_motion, blur_speed_mps, map_frames, pair_ground_motion, pair_motion
 
 
 def blur_lengths_px(split: Split) -> np.ndarray:
@@ -65,10 +65,23 @@ def flow_predictions(test: Split, camera: Camera, workers: int = 1) -> np.ndarra
 
     NaN for the last frame of a sequence and for pairs the method reports as unmeasurable.
     """
+    from .ground_vo import resolve_aliases
+
     out = np.full(len(test), np.nan)
     firsts, tasks = _pair_tasks(test, camera)
-    for i, v in zip(firsts, map_frames(pair_speed_mps, tasks, workers)):
-        out[i] = v
+    motions = dict(zip(firsts, map_frames(pair_ground_motion, tasks, workers)))
+    lab = test.labels.reset_index(drop=True)
+    dt = _split_camera(test, camera).frame_interval_s
+    # A sequence's pairs in frame order, with None where a frame is missing: periodic ground resolved across pairs.
+    for _, g in lab.loc[firsts].groupby("sequence", sort=False):
+        rows = list(g.sort_values("frame").index)
+        chain = [rows[0]]
+        for prev, i in zip(rows[:-1], rows[1:]):
+            chain += [None] * int(lab.frame[i] - lab.frame[prev] - 1) + [i]
+        resolved = resolve_aliases([None if i is None else motions[i] for i in chain], [dt] * len(chain))
+        for i, (v, _) in zip(chain, resolved):
+            if i is not None and v is not None:
+                out[i] = v
     return out
 
 

@@ -25,6 +25,11 @@ def pair_speed_mps(a: np.ndarray, b: np.ndarray, camera: Camera) -> float:
     return np.nan if v is None else v
 
 
+def pair_ground_motion(a: np.ndarray, b: np.ndarray, camera: Camera):
+    """The ground-plane GroundMotion of one frame pair (H, W, 3) uint8, candidates and cost curve included."""
+    return ground_plane_motion(a, b, camera)
+
+
 def blur_speed_mps(img: np.ndarray, camera: Camera) -> float:
     """One-image ground-blur speed (m/s) of a frame (H, W, 3) uint8 taken by `camera`; NaN when unmeasurable."""
     r = ground_blur_speed(img, camera)

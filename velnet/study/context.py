@@ -6,13 +6,13 @@ features cached per (model run, dataset, split); everything lands where velnet.s
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from data_tools.camera import Camera
+from data_tools.files import read_json
 from data_tools.render import render_dataset
 
 from ..checkpoint import model_from_checkpoint
@@ -147,7 +147,7 @@ class Context:
     def intervals(self, tag: str) -> dict:
         """Test coverage and width of a model's prediction intervals, from its summary.json."""
         self.model(tag)
-        return json.loads(self.summary_path(tag).read_text())["intervals"]
+        return read_json(self.summary_path(tag), "summary.json")["intervals"]
 
     def predict(self, tag: str, domain: str, part: str | None = "test", seed_index: int = 0) -> tuple[Split, np.ndarray]:
         """(split, predictions in the model's target units) of a model on a domain."""
@@ -205,7 +205,7 @@ class Context:
             path = self.summary_path(tag)  # seed 0: the model `velnet predict` users get
             if not path.is_file():
                 continue
-            iv = json.loads(path.read_text()).get("intervals")
+            iv = read_json(path, "summary.json").get("intervals")
             if not iv:
                 continue
             rows.append({"model": tag, "coverage_target": iv["coverage_target"], "n": iv["n"],

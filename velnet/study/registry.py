@@ -10,7 +10,7 @@ from dataclasses import replace
 from data_tools.config import ConfigError
 from data_tools.presets import RenderConfig, preset_config
 
-from ..config import Config, ExperimentConfig, StudyConfig
+from ..config import Config, ExperimentConfig, StudyConfig, validated
 from ..experiments import EXPERIMENT_NAMES, experiment
 
 # Shared by several experiments; an experiment module adds its own in its DOMAINS / MODELS.
@@ -116,8 +116,8 @@ def train_config(cfg: ExperimentConfig, target: str, dataset: str, seed_index: i
     model_overrides: ModelConfig keys a model tag changes from the study's model (e.g. exposure_input).
     """
     data = replace(cfg.data, path=dataset, image_width=cfg.study.width, image_height=cfg.study.height, target=target)
-    return Config(data=data, model=replace(cfg.model, **(model_overrides or {})),
-                  train=replace(cfg.train, seed=cfg.train.seed + seed_index))
+    return validated(Config(data=data, model=replace(cfg.model, **(model_overrides or {})),
+                            train=replace(cfg.train, seed=cfg.train.seed + seed_index)))
 
 
 def seeds_of(tag: str, experiments: tuple[str, ...], s: StudyConfig) -> int:

@@ -5,14 +5,13 @@ Nothing here trains or renders; `velnet report` reruns it and gets byte-identica
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import pandas as pd
 
 from data_tools.config import ConfigError, check_name
-from data_tools.files import atomic_write_text, nan_for_null
+from data_tools.files import atomic_write_text, nan_for_null, read_json
 
 from ..controls import CONTROL_COLUMNS, MIN_JUDGED_SEEDS, MIN_JUDGED_TEST_SEQUENCES, NO_SKILL_RATIO, at_scale
 from ..errors import VelnetError
@@ -85,7 +84,7 @@ def _scale_text(df: pd.DataFrame) -> str:
 def _calibration(run_root: Path) -> list[str]:
     """The calibration table of reports/README.md: test coverage and width of every model's 90 % interval."""
     p = run_root / "results" / "calibration.json"
-    rows = json.loads(p.read_text()).get("intervals", []) if p.is_file() else []
+    rows = read_json(p, "calibration results").get("intervals", []) if p.exists() else []
     if not rows:
         return []
     df = pd.DataFrame(rows)
@@ -103,7 +102,9 @@ def _read_result(path: Path) -> dict:
     """One experiment's results JSON: a table whose 'meta' is a table (VelnetError naming the file otherwise)."""
     try:
         # Results are strict JSON: an undefined number (R² of constant truth) is null there, NaN here.
-        res = nan_for_null(json.loads(path.read_text(encoding="utf-8")), keep=("meta",))
+        res = nan_for_null(read_json(path, "results JSON"), keep=("meta",))
+    except ConfigError as exc:
+        raise VelnetError(f"{exc}; rerun 'velnet run'") from None
     except (OSError, ValueError) as exc:
         raise VelnetError(f"{path}: not readable JSON ({type(exc).__name__}); rerun 'velnet run'") from None
     if not isinstance(res, dict) or not isinstance(res.get("meta"), dict) or not isinstance(res["meta"].get("study"),
@@ -163,9 +164,9 @@ def report(names: list[str], runs_dir: str = "runs", reports_dir: str | None = N
         if not (root / "results").is_dir():
             raise VelnetError(f"no results for study '{name}' under {runs_dir}/ (run 'velnet run' first)")
         try:
-            cfg = json.loads((root / "config.json").read_text())
+            cfg = read_json(root / "config.json", "study config")
             out += write_reports(root, Path(reports_dir or cfg["study"]["reports_dir"]))
-        except VelnetError:
+        except (VelnetError, ConfigError):
             raise
         except (KeyError, ValueError, TypeError, AttributeError) as exc:
             raise VelnetError(f"results of study '{name}' are incomplete or from an older velnet ({exc!r}); "

@@ -16,7 +16,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from data_tools.config import to_dict
-from data_tools.files import atomic_write_json
+from data_tools.files import atomic_write_json, read_json
 from data_tools.presets import RenderConfig, render_config_dict
 from data_tools.render import RENDERER_VERSION
 
@@ -73,7 +73,7 @@ class Store:
     def result_is_current(self, experiment: str) -> bool:
         """Whether an experiment's results exist for this very config."""
         path = self.result_path(experiment)
-        return path.is_file() and json.loads(path.read_text()).get("meta", {}).get("config") == to_dict(self.cfg)
+        return path.is_file() and read_json(path, "results JSON").get("meta", {}).get("config") == to_dict(self.cfg)
 
     def write_result(self, experiment: str, result: dict) -> None:
         """Write an experiment's results JSON atomically."""
