@@ -63,3 +63,13 @@ def test_render_against_a_folder_that_is_not_a_checkout_is_one_line(tmp_path, ca
     assert render.main(["--against", str(tmp_path), "--sizes", "32", "--frames", "2", "--repeats", "1"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "not a velnet checkout" in err
+
+
+def test_gpu_benchmark_runs_its_code_on_the_cpu(capsys):
+    """benchmarks.gpu's timing code, run on the CPU at a tiny scale (on a GPU machine it runs on CUDA)."""
+    from benchmarks.gpu import main as gpu_main
+
+    assert gpu_main(["--device", "cpu", "--size", "32", "--width", "0.0625", "--batch", "2", "--steps", "1",
+                     "--frames", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "training:" in out and "inference:" in out and "frames/s" in out

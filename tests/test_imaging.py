@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from data_tools.config import ConfigError
+from data_tools.exposure import _sensor, render_frame, sequence_context
 from data_tools.imaging import (
     GAUSS_EDGE_WIDTH_PER_SIGMA,
     auto_exposure,
@@ -16,7 +17,6 @@ from data_tools.imaging import (
     tone_curve,
 )
 from data_tools.presets import preset_config
-from data_tools.render import _sensor, render_frame, sequence_context
 
 SMALL = {"width": 64, "height": 64, "n_sequences": 1, "frames_per_sequence": 4, "seed": 3,
          "scene_classes": ("residential",)}

@@ -509,7 +509,7 @@ def _row_shifts(a, b, max_shift=10):
 def test_rolling_shutter_rows_are_global_frames_at_their_own_times():
     """Row r of a rolling-shutter frame is row r of a global frame at its row time; zero speed changes nothing."""
     from data_tools.camera import Camera
-    from data_tools.render import T0_S, _ray_dirs, _render_linear, row_times_s
+    from data_tools.exposure import T0_S, _ray_dirs, _render_linear, row_times_s
 
     base = {"width": 48, "height": 40, "n_sequences": 2, "frames_per_sequence": 3, "seed": 5, "context_coupling": 0.0}
     still = {**base, "global_speed_mps": (0.0, 0.0), "speed_variation": 0.0}
@@ -536,7 +536,7 @@ def test_rolling_shutter_shears_a_pure_yaw_by_f_omega_readout_per_row():
     from dataclasses import replace
 
     from data_tools.camera import Camera
-    from data_tools.render import T0_S, _ray_dirs, _render_linear
+    from data_tools.exposure import T0_S, _ray_dirs, _render_linear
 
     cfg = preset_config("sharp", {"width": 128, "height": 96, "n_sequences": 1, "frames_per_sequence": 2, "seed": 4,
                                   "scene_classes": ("city",), "readout_s": 0.03})

@@ -906,7 +906,10 @@ def test_formula_cells_are_neutralised_in_string_dtype_columns(tiny_run, tmp_pat
 
     df = pd.DataFrame({"source": pd.array(["=HYPERLINK(\"x\").mp4", "+1+2.png", "plain.png"], dtype="string"),
                        "speed_mps": [1.0, 2.0, 3.0]})
-    assert csv_text(df).splitlines()[1:3] == ["'=HYPERLINK(\"x\").mp4,1", "'+1+2.png,2"]
+    import io
+
+    back = pd.read_csv(io.StringIO(csv_text(df)), keep_default_na=False)
+    assert list(back.source) == ["'=HYPERLINK(\"x\").mp4", "'+1+2.png", "plain.png"]
     monkeypatch.chdir(tmp_path)
     clip = _clip(tmp_path / "=HYPERLINK(\"x\").mp4", _noise(64, 48, 2))
     assert main(["predict", str(clip), "--checkpoint", str(tiny_run / "best.pt"), "--out", "t.csv", "--no-vo",

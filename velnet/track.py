@@ -129,17 +129,9 @@ def _camera_warnings(cal: dict | None, target: str, kind: str, exposure_s: float
     return out
 
 
-def speed_track(inputs: list[str], checkpoint: str, sel: Selection | None = None, dt_s: float = 0.1,
-                coverage: float = 0.9, method: str = "absolute", exposure_s: float | None = None,
-                vo: VOCamera | None = VOCamera(), batch_size: int = 32, progress: bool = True) -> Track:
-    """The speed track of a video, folder, glob or image list: CNN speed, interval and OOD per frame, VO per pair.
-
-    `sel` picks frames (default: all); `vo=None` skips the two-frame VO. Frames that cannot be decoded get a
-    row with their error. A model of another target (a depth) gives its own track, named by its target, and no VO.
-    """
-    from tqdm import tqdm
-
-    sel = sel or Selection()
+def _checked_request(checkpoint: str, coverage: float, method: str, exposure_s: float | None, vo: VOCamera | None,
+                     dt_s: float, batch_size: int):
+    """(model, Config, calibration, why none) of a track's checkpoint once every request value is checked."""
     check_request(coverage, method, CameraOverride(exposure_s=exposure_s, focal_px=vo.focal_px if vo else None))
     if not math.isfinite(dt_s) or not 0 < dt_s <= 3600:
         raise VelnetError(f"--dt must be in (0, 3600] seconds, got {dt_s}")
@@ -151,6 +143,21 @@ def speed_track(inputs: list[str], checkpoint: str, sel: Selection | None = None
         raise VelnetError("the model takes the exposure time as an input: give the footage's --exposure-s")
     if cfg.model.exposure_input and (why := exposure_input_error(cal, exposure_s)):
         raise VelnetError(f"--exposure-s: {why}")
+    return model, cfg, cal, no_cal
+
+
+def speed_track(inputs: list[str], checkpoint: str, sel: Selection | None = None, dt_s: float = 0.1,
+                coverage: float = 0.9, method: str = "absolute", exposure_s: float | None = None,
+                vo: VOCamera | None = VOCamera(), batch_size: int = 32, progress: bool = True) -> Track:
+    """The speed track of a video, folder, glob or image list: CNN speed, interval and OOD per frame, VO per pair.
+
+    `sel` picks frames (default: all); `vo=None` skips the two-frame VO. Frames that cannot be decoded get a
+    row with their error. A model of another target (a depth) gives its own track, named by its target, and no VO.
+    """
+    from tqdm import tqdm
+
+    sel = sel or Selection()
+    model, cfg, cal, no_cal = _checked_request(checkpoint, coverage, method, exposure_s, vo, dt_s, batch_size)
     W, H = cfg.data.image_width, cfg.data.image_height
     target = cfg.data.targets[0]
     key, lo_key, hi_key = value_keys(target)
@@ -207,12 +214,17 @@ def speed_track(inputs: list[str], checkpoint: str, sel: Selection | None = None
     if cal is not None and not any(r[lo_key] is not None for r in rows if r[key] is not None):
         warnings.append(f"too few validation frames ({cal['n_val']}) for a {coverage:.0%} interval")
     summary = summarise(rows, target)
-    if summary.get("vo_outside_interval_frac") is not None and summary["vo_pairs_measured"] >= MIN_PAIRS_FOR_VERDICT \
-            and summary["vo_outside_interval_frac"] > DISAGREE_FRACTION:
-        warnings.append(f"the two-frame VO speed lies outside the CNN's {coverage:.0%} interval on "
-                        f"{summary['vo_outside_interval']} of {summary['vo_with_interval']} frames: the model "
-                        "probably does not transfer to this footage (or the VO camera flags are wrong)")
-    return Track(rows, summary, warnings, target)
+    return Track(rows, summary, warnings + _disagreement(summary, coverage), target)
+
+
+def _disagreement(summary: dict, coverage: float) -> list[str]:
+    """The warning when VO lies outside the CNN's interval on most of enough frames, else none."""
+    frac = summary.get("vo_outside_interval_frac")
+    if frac is None or summary["vo_pairs_measured"] < MIN_PAIRS_FOR_VERDICT or frac <= DISAGREE_FRACTION:
+        return []
+    return [f"the two-frame VO speed lies outside the CNN's {coverage:.0%} interval on "
+            f"{summary['vo_outside_interval']} of {summary['vo_with_interval']} frames: the model "
+            "probably does not transfer to this footage (or the VO camera flags are wrong)"]
 
 
 def summarise(rows: list[dict], target: str = SPEED) -> dict:

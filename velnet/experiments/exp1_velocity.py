@@ -61,15 +61,9 @@ def _needles(study: StudyContext, domain: str, step: int = 4) -> dict:
             "speed_mps": float(te.targets[0])}
 
 
-def report(res: dict, out: Path) -> list[str]:
-    """Exp 1 tables and figures; returns README lines."""
+def _predictions_figure(seq: dict, path: Path) -> None:
+    """Four blurred test sequences, truth against the CNN, and the test scatter of the CNN and the other-task MLP."""
     plt = pyplot()
-    # A non-CNN method that measured no test frame has no metrics; the text says so instead of a row of NaN.
-    empty = [r for r in res["metrics"] if r["n"] == 0]
-    df = pd.DataFrame([r for r in res["metrics"] if r["n"] > 0])[["model", "test_domain", "mae_mps", "rmse_mps",
-                                                                  "r2", "n"]]
-    write_csv(out / "metrics.csv", df)
-    seq = res["sequences"]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     v = pd.DataFrame(seq["velocity_blurred"])
     for i, (sid, g) in enumerate(v.groupby("sequence")):
@@ -91,7 +85,66 @@ def report(res: dict, out: Path) -> list[str]:
     axes[1].set_ylabel("predicted speed [m/s]")
     axes[1].set_title("test set scatter")
     axes[1].legend(fontsize=8)
-    savefig(fig, out / "predictions.png")
+    savefig(fig, path)
+
+
+def _interval_lines(intervals: list[dict]) -> list[str]:
+    """The prediction-interval table of the report (test coverage and width of each model's intervals)."""
+    iv = pd.DataFrame([{"model": r["model"], "coverage_target": r["coverage_target"],
+                        "coverage (absolute)": r["absolute"]["coverage"],
+                        "mean width m/s (absolute)": r["absolute"]["mean_width_mps"],
+                        "coverage (mc_dropout)": r["mc_dropout"]["coverage"],
+                        "mean width m/s (mc_dropout)": r["mc_dropout"]["mean_width_mps"], "n": r["n"]}
+                       for r in intervals])
+    return ["", "## Prediction intervals", "", "Split-conformal intervals fitted on the validation split, "
+            "measured on the test split: one half-width for every image (absolute), or scaled by the image's "
+            "MC-dropout spread.", "", md_table(iv)]
+
+
+def _needle_lines(res: dict, out: Path, cnn_mae_mps: float) -> list[str]:
+    """The flow-needle figure of one test pair and the two physics baselines' sentences."""
+    plt = pyplot()
+    nd = res["needles"]
+    img = np.asarray(nd["frame_png"], dtype=np.uint8)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4.5))
+    for ax, key, title in ((axes[0], "flow", "two-frame flow (DIS)"),
+                           (axes[1], "residual", "flow minus fitted ego-motion")):
+        f = np.asarray(nd[key])
+        st = nd["step"]
+        ys, xs = np.mgrid[st // 2: st // 2 + st * f.shape[0]: st, st // 2: st // 2 + st * f.shape[1]: st]
+        ax.imshow(img)
+        ax.quiver(xs, ys, f[..., 0], f[..., 1], color="yellow", angles="xy", scale_units="xy", scale=1, width=0.004)
+        ax.set_title(f"{title} [px per frame]", fontsize=9)
+        ax.set_xlabel("x [px]")
+        ax.set_ylabel("y [px]")
+    savefig(fig, out / "flow_needles.png")
+    e = nd["ego"]
+    lines = ["", f"Needle plot of `{nd['image']}` ({nd['speed_mps']:.1f} m/s): fitted ego-motion "
+             f"tx {e['tx_px']:.2f} px, ty {e['ty_px']:.2f} px, rotation {e['rotation_rad']:.4f} rad, "
+             f"scale {e['scale']:.4f} per frame.", "", "![flow needles](flow_needles.png)"]
+    rows = {r["model"]: r for r in res["metrics"]}
+    fl = rows.get("two_frame_ground_plane_vo")
+    if fl:
+        lines += ["", f"Two frames (direct ground-plane visual odometry, no learning): {fl['mae_mps']:.2f} m/s "
+                  f"MAE on the {1 - fl.get('unmeasured_frac', 0):.0%} of consecutive test pairs it could measure "
+                  f"(it says so for the rest), against {cnn_mae_mps:.2f} m/s from one image with the CNN."]
+    gb = rows.get("single_image_ground_blur")
+    if gb and gb.get("n"):
+        lines += ["", f"One image, blur physics on the ground plane (no learning): {gb['mae_mps']:.2f} m/s MAE "
+                  f"against {gb['baseline_mae_mps']:.2f} for the mean on the {1 - gb['unmeasured_frac']:.0%} of "
+                  f"test frames it could measure (correlation with truth {gb['corr']:.2f}); it reports the rest "
+                  "as unmeasurable."]
+    return lines
+
+
+def report(res: dict, out: Path) -> list[str]:
+    """Exp 1 tables and figures; returns README lines."""
+    # A non-CNN method that measured no test frame has no metrics; the text says so instead of a row of NaN.
+    empty = [r for r in res["metrics"] if r["n"] == 0]
+    df = pd.DataFrame([r for r in res["metrics"] if r["n"] > 0])[["model", "test_domain", "mae_mps", "rmse_mps",
+                                                                  "r2", "n"]]
+    write_csv(out / "metrics.csv", df)
+    _predictions_figure(res["sequences"], out / "predictions.png")
     best = df.set_index("model")
     vel = best.loc["velocity_blurred"]
     base = best.loc["mean_baseline(blurred)"]
@@ -103,46 +156,9 @@ def report(res: dict, out: Path) -> list[str]:
     lines = ["## Test metrics", "", "The study's number (KITTI, seed 001) beside ours where one exists.", "",
              md_table(shown), "", *text, "", "![predictions](predictions.png)"]
     if res.get("intervals"):
-        iv = pd.DataFrame([{"model": r["model"], "coverage_target": r["coverage_target"],
-                            "coverage (absolute)": r["absolute"]["coverage"],
-                            "mean width m/s (absolute)": r["absolute"]["mean_width_mps"],
-                            "coverage (mc_dropout)": r["mc_dropout"]["coverage"],
-                            "mean width m/s (mc_dropout)": r["mc_dropout"]["mean_width_mps"], "n": r["n"]}
-                           for r in res["intervals"]])
-        lines += ["", "## Prediction intervals", "", "Split-conformal intervals fitted on the validation split, "
-                  "measured on the test split: one half-width for every image (absolute), or scaled by the image's "
-                  "MC-dropout spread.", "", md_table(iv)]
+        lines += _interval_lines(res["intervals"])
     if "needles" in res:
-        nd = res["needles"]
-        img = np.asarray(nd["frame_png"], dtype=np.uint8)
-        fig, axes = plt.subplots(1, 2, figsize=(9, 4.5))
-        for ax, key, title in ((axes[0], "flow", "two-frame flow (DIS)"),
-                               (axes[1], "residual", "flow minus fitted ego-motion")):
-            f = np.asarray(nd[key])
-            st = nd["step"]
-            ys, xs = np.mgrid[st // 2: st // 2 + st * f.shape[0]: st, st // 2: st // 2 + st * f.shape[1]: st]
-            ax.imshow(img)
-            ax.quiver(xs, ys, f[..., 0], f[..., 1], color="yellow", angles="xy", scale_units="xy", scale=1, width=0.004)
-            ax.set_title(f"{title} [px per frame]", fontsize=9)
-            ax.set_xlabel("x [px]")
-            ax.set_ylabel("y [px]")
-        savefig(fig, out / "flow_needles.png")
-        e = nd["ego"]
-        lines += ["", f"Needle plot of `{nd['image']}` ({nd['speed_mps']:.1f} m/s): fitted ego-motion "
-                  f"tx {e['tx_px']:.2f} px, ty {e['ty_px']:.2f} px, rotation {e['rotation_rad']:.4f} rad, "
-                  f"scale {e['scale']:.4f} per frame.", "", "![flow needles](flow_needles.png)"]
-        rows = {r["model"]: r for r in res["metrics"]}
-        fl = rows.get("two_frame_ground_plane_vo")
-        if fl:
-            lines += ["", f"Two frames (direct ground-plane visual odometry, no learning): {fl['mae_mps']:.2f} m/s "
-                      f"MAE on the {1 - fl.get('unmeasured_frac', 0):.0%} of consecutive test pairs it could measure "
-                      f"(it says so for the rest), against {vel.mae_mps:.2f} m/s from one image with the CNN."]
-        gb = rows.get("single_image_ground_blur")
-        if gb and gb.get("n"):
-            lines += ["", f"One image, blur physics on the ground plane (no learning): {gb['mae_mps']:.2f} m/s MAE "
-                      f"against {gb['baseline_mae_mps']:.2f} for the mean on the {1 - gb['unmeasured_frac']:.0%} of "
-                      f"test frames it could measure (correlation with truth {gb['corr']:.2f}); it reports the rest "
-                      "as unmeasurable."]
+        lines += _needle_lines(res, out, vel.mae_mps)
     lines += [f"\n{r['model']} measured none of the {r['test_domain']} test frames (it reported every one as "
               "unmeasurable)." for r in empty]
     return lines
