@@ -80,17 +80,23 @@ def test_every_csv_has_columns_and_finite_values(study):
         assert len(df) > 0
         # Intervals need two test sequences; the tiny study has one in some domains (tests/test_stats.py covers them).
         # exp8: an axis the tiny renders do not move has no ratio, a set without 3 px of blur no sign share.
+        # controls: `met` is empty where a control is not judged (the tiny study: 2 seeds, a few sequences).
         num = df[[c for c in cols if c not in ("study_mae_mps", "ratio_seed_sd", "r2_seed_sd", "lo", "hi",
-                                                "over_zero_velocity", "sign_accuracy")
+                                                "over_zero_velocity", "sign_accuracy", "met")
                   and not c.endswith(("_lo", "_hi"))]].select_dtypes("number")
         assert np.isfinite(num.to_numpy(dtype=float)).all(), rel
+    controls = pd.read_csv(study / "reports" / "controls.csv")
+    assert not controls.judged.any() and controls.met.isna().all()  # a smoke-scale study judges nothing
     c22 = pd.read_csv(study / "reports" / "exp9" / "camera_2x2.csv")
     assert c22.motion_blur.dtype == bool and c22.camera.dtype == bool
     assert set(zip(c22.motion_blur, c22.camera)) == {(False, False), (True, False), (False, True), (True, True)}
     for exp in ("exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp8", "exp9", "exp9_exposure"):
         text = (study / "reports" / exp / "README.md").read_text()
         assert "git revision" in text and "| " in text
+        # where it was made, without the matmul figure that moves between runs on one host
+        assert "Made on " in text and "bf16 in hardware: " in text and "torch " in text and "GFLOP/s" not in text
     top = (study / "reports" / "README.md").read_text()
+    assert "Made on " in top and "GFLOP/s" in top
     assert "[exp4](exp4/README.md)" in top and "[exp6](exp6/README.md)" in top
     # The controls table names every control with its target and whether it was met.
     assert "## Controls" in top and "positive: constrained" in top and "(drone_c0)" in top

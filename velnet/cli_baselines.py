@@ -120,14 +120,8 @@ def _cmd_blur_speed(args) -> int:
            "reason": r.reason, "method": "single_image_ground_blur"}
     if args.turn:
         out["yaw_rate_dps"] = r.yaw_rate_dps
-    if args.json:  # the record on stdout; an unread speed is still an error, with its one line on stderr
-        print(json.dumps(out, allow_nan=False))
-    if r.speed_mps is None:
-        raise VelnetError(f"{args.image}: speed cannot be read from its blur: {r.reason}")
-    if not args.json:
-        turn = f"  yaw_rate_dps {r.yaw_rate_dps:+.1f}" if args.turn else ""
-        print(f"speed_mps {r.speed_mps:.3f}{turn}  confidence {r.confidence:.2f}")
-    return 0
+    turn = f"  yaw_rate_dps {r.yaw_rate_dps:+.1f}" if args.turn and r.speed_mps is not None else ""
+    return _speed_out(out, args.json, f"{args.image}: speed cannot be read from its blur: {r.reason}", turn)
 
 
 def add_flow_speed_parser(sub) -> None:
@@ -161,10 +155,16 @@ def _cmd_flow_speed(args) -> int:
     cam = _camera(args, a, frame_interval_s=args.dt)
     (a, _), (b, cam) = working_size(a, cam), working_size(b, cam)
     out = flow_speed_mps(a, b, cam, args.reverse)
-    if args.json:  # the record on stdout; an unmeasured pair is still an error, with its one line on stderr
+    return _speed_out(out, args.json, f"{args.frame1} -> {args.frame2}: speed cannot be measured: {out['reason']}")
+
+
+def _speed_out(out: dict, as_json: bool, unread: str, extra: str = "") -> int:
+    """Print a baseline's speed record (JSON, or one line with `extra` after the speed); a record without a speed is
+    still printed as JSON and then refused with the one error line `unread`."""
+    if as_json:
         print(json.dumps(out, allow_nan=False))
     if out["speed_mps"] is None:
-        raise VelnetError(f"{args.frame1} -> {args.frame2}: speed cannot be measured: {out['reason']}")
-    if not args.json:
-        print(f"speed_mps {out['speed_mps']:.3f}  confidence {out['confidence']:.2f}")
+        raise VelnetError(unread)
+    if not as_json:
+        print(f"speed_mps {out['speed_mps']:.3f}{extra}  confidence {out['confidence']:.2f}")
     return 0

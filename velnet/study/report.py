@@ -19,7 +19,20 @@ from ..experiments import EXPERIMENT_NAMES, experiment
 from ..tables import md_table, write_csv
 
 
-def _meta_lines(res: dict) -> list[str]:
+def _host_line(host: dict | None, matmul: bool = False) -> str:
+    """Where the run was made (runs/<study>/host.json), in one sentence; '' for runs made before it was written.
+
+    The matmul figure moves by a few per cent between runs on one host, so only the top README carries it: an
+    experiment's README stays byte-identical when the run is repeated there."""
+    if not host:
+        return ""
+    speed = f", fp32 2048² matmul {host['matmul_fp32_gflops']} GFLOP/s" if matmul and "matmul_fp32_gflops" in host else ""
+    return (f" Made on {host.get('cpu', '?')} (bf16 in hardware: {'yes' if host.get('bf16_native') else 'no'}), "
+            f"torch {host.get('torch', '?')}, precision {host.get('precision', '?')}, {host.get('threads', '?')} "
+            f"threads{speed}.")
+
+
+def _meta_lines(res: dict, host: dict | None = None) -> list[str]:
     """Provenance lines for a report."""
     m = res.get("meta", {})
     st = m.get("study", {})
@@ -27,7 +40,8 @@ def _meta_lines(res: dict) -> list[str]:
             f" (git revision `{m.get('git_revision', '?')}`, {st.get('width')}x{st.get('height')} px renders, "
             f"{st.get('n_sequences')} sequences x {st.get('frames_per_sequence')} frames per domain, "
             f"VGG width {m.get('config', {}).get('model', {}).get('width')}, seed {st.get('seed')}, test split from "
-            + (f"its own seed {st['test_seed']})." if st.get("test_seed") is not None else "the same seed).")]
+            + (f"its own seed {st['test_seed']})." if st.get("test_seed") is not None else "the same seed).")
+            + _host_line(host)]
 
 
 def _control_rows(results: dict) -> pd.DataFrame:
@@ -124,13 +138,14 @@ def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
 
     results = {exp: _read_result(run_root / "results" / f"{exp}.json") for exp in EXPERIMENT_NAMES
                if (run_root / "results" / f"{exp}.json").is_file()}
+    host = read_json(run_root / "host.json", "host.json") if (run_root / "host.json").exists() else None
     written = []
     for exp, res in results.items():
         out = reports_dir / exp
         out.mkdir(parents=True, exist_ok=True)
         mod = experiment(exp)
         body = mod.report(res, out)
-        text = "\n".join([f"# {mod.TITLE}", "", *_meta_lines(res), "", *body, ""])
+        text = "\n".join([f"# {mod.TITLE}", "", *_meta_lines(res, host), "", *body, ""])
         atomic_write_text(out / "README.md", text)
         written.append(out / "README.md")
     if results:
@@ -145,7 +160,8 @@ def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
         lines = ["# velnet reports", "", *smoke, f"Headline numbers of study `{cfg_name}`, generated from "
                  f"`runs/{cfg_name}/results/` by `velnet report` (git revision `{any_meta['git_revision']}`); "
                  "the study's own numbers (seed 001) beside ours where one exists. Resolved config: "
-                 f"`runs/{cfg_name}/config.json`; each experiment's README names its scale.", "",
+                 f"`runs/{cfg_name}/config.json`; each experiment's README names its scale."
+                 + _host_line(host, matmul=True), "",
                  md_table(head), "", *_controls(controls, reports_dir), *_calibration(run_root)]
         atomic_write_text(reports_dir / "README.md", "\n".join(lines))
         written.append(reports_dir / "README.md")

@@ -75,6 +75,31 @@ def run_study(cfg: ExperimentConfig, progress: bool = True) -> tuple[dict, list[
         return _run_locked(ctx)
 
 
+def cpu_model(path: str = "/proc/cpuinfo") -> str:
+    """The CPU's model name (/proc/cpuinfo's first 'model name'; the platform's word for it elsewhere)."""
+    import platform
+
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def machine_description(precision: str) -> dict:
+    """Where a run is made: CPU model and whether it does bf16 in hardware, torch version, the precision the
+    models train at there, threads. Single-seed numbers made in bf16 on one host and fp32 on another differ by
+    about their intervals, so every report names these (runs/<study>/host.json)."""
+    from ..inference import native_bf16, resolve_precision
+
+    cpu = torch.device("cpu")
+    return {"cpu": cpu_model(), "bf16_native": bool(native_bf16(cpu)), "torch": torch.__version__,
+            "precision": resolve_precision(precision, cpu), "threads": torch.get_num_threads()}
+
+
 def host_reading() -> dict:
     """This sitting's machine speed (fp32 2048² matmul GFLOP/s on torch's threads) and the host's CPU ticks."""
     return {"matmul_fp32_gflops": matmul_peak_gflops("fp32"), "threads": torch.get_num_threads(), "ticks": cpu_ticks()}
@@ -84,6 +109,8 @@ def _run_locked(ctx: Context) -> tuple[dict, list[str]]:
     """run_study's work, with the study folder's lock held."""
     cfg = ctx.cfg
     start = host_reading()  # budgets are CPU-seconds at a stated machine speed: measured at both ends
+    ctx.store.write("host.json", {**machine_description(cfg.train.precision),
+                                  "matmul_fp32_gflops": round(start["matmul_fp32_gflops"])})
     if ctx.progress:
         print(f"[{ctx.s.name}] fp32 matmul {start['matmul_fp32_gflops']:.0f} GFLOP/s on {start['threads']} threads",
               flush=True)
