@@ -116,7 +116,7 @@ TAIL_EXPOSURE_S = 0.036
 def tail_estimates(preset: str, width: int, height: int, n_seq: int, frames: int, seed: int) -> dict:
     """Truth and the VO's estimates (m/s, nan where unmeasured) of every consecutive pair: as before the alias rule,
     two-frame, and with the third frame."""
-    from velnet.baselines.ground_vo import resolve_aliases
+    from velnet.baselines.ground_vo import ground_plane_motion, resolve_aliases
 
     over = {"width": width, "height": height, "seed": seed, "n_sequences": n_seq, "frames_per_sequence": frames,
             "context_coupling": 0.0}
@@ -124,8 +124,6 @@ def tail_estimates(preset: str, width: int, height: int, n_seq: int, frames: int
     dt = 1.0 / cfg.frame_rate_hz
     cam = replace(Camera.from_render_config(cfg), frame_interval_s=dt)
     out = {k: [] for k in ("truth", "before", "two_frame", "three_frame")}
-    from velnet.baselines.ground_vo import ground_plane_motion
-
     for s in range(n_seq):
         ctx = sequence_context(cfg, s)
         imgs = [render_frame(cfg, ctx, f) for f in range(frames)]

@@ -18,8 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-from data_tools.limits import MAX_IMAGE_PIXELS
-
 from .errors import VelnetError
 
 VIDEO_EXTS = (".mp4", ".m4v", ".mov", ".mkv", ".avi", ".webm", ".mpg", ".mpeg", ".ts", ".wmv", ".flv", ".mjpeg")
@@ -126,8 +124,8 @@ def video_frames(path: str | os.PathLike) -> Iterator[Frame]:
             raise VelnetError(f"{path}: has no video stream")
         stream = container.streams.video[0]
         w, h = stream.codec_context.width, stream.codec_context.height
-        if w and h and w * h > MAX_IMAGE_PIXELS:  # refused from the header, before a frame is decoded
-            raise VelnetError(f"{path}: its frames are {w}x{h}, too large (over {MAX_IMAGE_PIXELS} pixels)")
+        if w and h:  # the frames' size from the header, refused by the one size rule before a frame is decoded
+            _frame_size_ok(w, h, path)
         stream.thread_type = "AUTO"
         # A damaged frame is an error, not a frame FFmpeg conceals with guessed blocks: the CNN would read those.
         stream.codec_context.options = {"err_detect": "explode"}
@@ -156,26 +154,32 @@ def video_frames(path: str | os.PathLike) -> Iterator[Frame]:
                 t = float(f.time) if f.time is not None else (k / rate if rate else math.nan)
                 name = f"{path.name}#{k}"
                 try:
-                    yield Frame(k, t, name, upright_frame(f, name))
+                    fr = Frame(k, t, name, upright_frame(f, name))
                 except VelnetError as exc:
-                    yield Frame(k, t, name, error=str(exc))
+                    fr = Frame(k, t, name, error=str(exc))
+                yield fr
                 decoded += 1
         if decoded == 0:
             raise VelnetError(f"{path}: no frame could be decoded ({failed} failed)" if failed
                               else f"{path}: the clip has no frames")
 
 
-def upright_frame(frame, name: str) -> np.ndarray:
-    """A decoded video frame as float RGB (H, W, 3) in [0, 1], as a player shows it: through the image size rule
-    (data_tools.files.check_frame_size) and turned by its display matrix (phones record portrait clips as
-    landscape frames with a 90 degree matrix); a turn that is not a multiple of 90 degrees is refused."""
+def _frame_size_ok(width: int, height: int, name) -> None:
+    """data_tools.files.check_frame_size (the one size rule of every decoded picture) as a VelnetError."""
     from data_tools.config import ConfigError
     from data_tools.files import check_frame_size
 
     try:
-        check_frame_size(frame.width, frame.height, name)
+        check_frame_size(width, height, name)
     except ConfigError as exc:
         raise VelnetError(str(exc)) from None
+
+
+def upright_frame(frame, name: str) -> np.ndarray:
+    """A decoded video frame as float RGB (H, W, 3) in [0, 1], as a player shows it: through the image size rule
+    (data_tools.files.check_frame_size) and turned by its display matrix (phones record portrait clips as
+    landscape frames with a 90 degree matrix); a turn that is not a multiple of 90 degrees is refused."""
+    _frame_size_ok(frame.width, frame.height, name)
     turn = int(getattr(frame, "rotation", 0) or 0)  # degrees counterclockwise (PyAV >= 13 reads the matrix)
     if turn % 90:
         raise VelnetError(f"{name}: its display matrix turns it by {turn} degrees, not a multiple of 90; "

@@ -26,9 +26,6 @@ CAMERA_TOLERANCE = 1.5
 # A model given the exposure as an input is not asked about one this many times outside its training range:
 # its speed there is an extrapolation of a learned curve (1e9 s gave -52 m/s), not a measurement.
 EXPOSURE_INPUT_FACTOR = 4.0
-# Outputs that are magnitudes: never negative, whatever a regression head extrapolates to (the model's raw
-# output below 0 is reported as 0; intervals are cut at 0 as before).
-NON_NEGATIVE = ("speed_mps", "median_depth_m")
 
 
 @dataclass
@@ -259,12 +256,14 @@ def qualify(model, cal: dict | None, x_u8: torch.Tensor, coverage: float, method
 
     exposure_s (N,) in s: read only by a model with the exposure input.
     """
-    from .calibration import intervals, mc_dropout, ood_features, ood_scores
+    from .calibration import NONNEGATIVE_TARGETS, intervals, mc_dropout, ood_features, ood_scores
     from .inference import predict_batches
 
     with torch.no_grad():
         speed = np.asarray(predict_batches(model, x_u8, exposure_s=exposure_s), np.float64)
-    magnitude = [t in NON_NEGATIVE for t in targets]
+    # A magnitude (the targets whose intervals are cut at 0) is never negative, whatever a regression head
+    # extrapolates to: its raw output below 0 is reported as 0.
+    magnitude = [t in NONNEGATIVE_TARGETS for t in targets]
     if any(magnitude):  # (N,) for one target, (N, D) for several
         speed = np.where(np.asarray(magnitude) if speed.ndim == 2 else magnitude[0], np.maximum(speed, 0.0), speed)
     if cal is None:
