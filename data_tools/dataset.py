@@ -92,7 +92,8 @@ def finish_dataset(partial: Path, out: Path, rows: list[dict], columns: list[str
         w.writerow({k: (repr(v) if isinstance(v, float) else csv_cell(v)) for k, v in row.items()})
     atomic_write_text(partial / "labels.csv", buf.getvalue())
     files = {p.relative_to(partial).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-             for p in sorted((partial / "images").glob("*.png")) + [partial / "labels.csv"]}
+             for p in sorted((partial / "images").glob("*.png")) + sorted((partial / "motion").glob("*.npy"))
+             + [partial / "labels.csv"]}
     manifest = {"format": "velnet-dataset/1", "n_frames": len(rows), "files": files,
                 "split_frames": {k: sum(1 for r in rows if r["split"] == k) for k in ("train", "val", "test")},
                 **fields}

@@ -31,7 +31,15 @@ from .presets import RenderConfig
 from .psf import convolve_image, gaussian_psf, linear_motion_psf
 from .raycast import SKY, Hit, cast, cast_stack, shade
 from .scene import INDOOR_CLASSES, SPEED_RANGES_MPS, Scene, build_scene
-from .trajectory import Trajectory, car_trajectory, drone_trajectory, to_and_fro_trajectory
+from .trajectory import (
+    Trajectory,
+    agile_drone_trajectory,
+    car_trajectory,
+    drone_trajectory,
+    handheld_trajectory,
+    to_and_fro_trajectory,
+    turning_car_trajectory,
+)
 
 T0_S = 1.0  # time of frame 0; leaves room for sub-frames before it
 
@@ -90,14 +98,7 @@ def sequence_context(cfg: RenderConfig, seq: int) -> SequenceContext:
     scene_rng = np.random.default_rng(scene_seed)
     lane_x = build_scene(cls, np.random.default_rng(scene_seed), 0.0, 1.0).lane_x_m
     pitch = math.radians(cfg.pitch_deg)
-    if cfg.motion == "drone":
-        traj = drone_trajectory(traj_rng, duration, speed_range, attitude_from_speed=cfg.attitude_from_speed)
-    elif cfg.motion == "to_and_fro":
-        traj = to_and_fro_trajectory(traj_rng, duration, speed_range, cfg.camera_height_m, pitch, lane_x)
-    else:
-        height = min(cfg.camera_height_m, 1.6) if cls == "indoor" else cfg.camera_height_m
-        traj = car_trajectory(traj_rng, duration, speed_range, cfg.speed_variation, cfg.lateral_sway_m,
-                              cfg.sway_wavelength_m, height, pitch, lane_x)
+    traj = _trajectory(cfg, traj_rng, duration, speed_range, cls, pitch, lane_x)
     backwards = cfg.reverse_fraction > 0 and np.random.default_rng([seed, seq, 7]).random() < cfg.reverse_fraction
     if backwards:
         traj = traj.reversed()
@@ -109,6 +110,31 @@ def sequence_context(cfg: RenderConfig, seq: int) -> SequenceContext:
     if cfg.light_spread != 1.0:
         light *= cfg.light_spread ** np.random.default_rng([seed, seq, 6]).uniform(-1.0, 1.0)
     return SequenceContext(seq, cls, speed_range, exposure, traj, scene, seed, float(light), bool(backwards))
+
+
+def _trajectory(cfg: RenderConfig, rng: np.random.Generator, duration_s: float, speed_range: tuple[float, float],
+                cls: str, pitch_rad: float, lane_x_m: float) -> Trajectory:
+    """The sequence's trajectory for cfg.motion, with motion_parts applied (rotation or translation alone)."""
+    height = min(cfg.camera_height_m, 1.6) if cls == "indoor" else cfg.camera_height_m
+    if cfg.motion == "drone":
+        traj = drone_trajectory(rng, duration_s, speed_range, attitude_from_speed=cfg.attitude_from_speed)
+    elif cfg.motion == "to_and_fro":
+        traj = to_and_fro_trajectory(rng, duration_s, speed_range, cfg.camera_height_m, pitch_rad, lane_x_m)
+    elif cfg.motion == "handheld":
+        traj = handheld_trajectory(rng, duration_s, speed_range, height, pitch_rad, lane_x_m, cfg.shake_rms_rps)
+    elif cfg.motion == "car_turning":
+        traj = turning_car_trajectory(rng, duration_s, speed_range, math.radians(cfg.yaw_rate_max_dps), height,
+                                      pitch_rad, lane_x_m)
+    elif cfg.motion == "drone_agile":
+        traj = agile_drone_trajectory(rng, duration_s, speed_range, cfg.shake_rms_rps)
+    else:
+        traj = car_trajectory(rng, duration_s, speed_range, cfg.speed_variation, cfg.lateral_sway_m,
+                              cfg.sway_wavelength_m, height, pitch_rad, lane_x_m)
+    if cfg.motion_parts == "rotation":
+        return traj.rotation_only()
+    if cfg.motion_parts == "translation":
+        return traj.translation_only()
+    return traj
 
 
 def _sensor(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator, exposure_s: float = 0.0,

@@ -9,7 +9,10 @@ from .config import ConfigError, check_range, from_dict, to_dict
 from .imaging import CFAS, DEMOSAICS, SENSORS, TONES
 from .limits import MAX_FRAMES, MAX_RENDER_PIXELS, MAX_SEQUENCE_S
 
-MOTIONS = ("car", "drone", "to_and_fro")
+MOTIONS = ("car", "drone", "to_and_fro", "handheld", "car_turning", "drone_agile")
+# What of the trajectory moves the camera: both, its rotations alone (held at its mean position), or its path alone
+# (held at its mean attitude): the interventions that tell the rotational motion field from the translational.
+MOTION_PARTS = ("all", "rotation", "translation")
 ILLUMINATIONS = ("day", "dusk")
 
 
@@ -92,6 +95,14 @@ class RenderConfig:
     # drone: the tilt follows the acceleration of this flight (True), or of the same flight at a peak speed drawn
     # on its own (False: attitude carries nothing about speed, the `drone_c0` control)
     attitude_from_speed: bool = True
+    # handheld and drone_agile: the RMS angular velocity about each camera axis (peaks about 3x); car_turning: the
+    # largest peak yaw rate a sequence may draw.
+    shake_rms_rps: float = 1.0
+    yaw_rate_max_dps: float = 30.0
+    motion_parts: str = "all"
+    # Dense labels beside each image (motion/NNNN_NNNN.npy, data_tools.motion_labels): the motion field over the
+    # exposure (px) and the depth (m). Off: the dataset is what it was without the key, byte for byte.
+    motion_labels: bool = False
     frame_avg: bool = False  # average two successive sharp frames, speed averaged
     fixed_scene: bool = False  # every sequence in the same scene (constrained context)
     blur_probe: bool = False  # sharp frames convolved with synthetic PSFs
@@ -149,6 +160,8 @@ class RenderConfig:
         check_range("blur_speed_scale", self.blur_speed_scale, 0.0, 20.0)
         check_range("readout_s", self.readout_s, 0.0, 1.0)
         check_range("reverse_fraction", self.reverse_fraction, 0.0, 1.0)
+        check_range("shake_rms_rps", self.shake_rms_rps, 0.0, 20.0)
+        check_range("yaw_rate_max_dps", self.yaw_rate_max_dps, 0.0, 180.0)
         self._check_camera()
         check_range("global_speed_mps[1]", self.global_speed_mps[1], 0.0, 200.0)
         for v in self.psf_lengths_px:
@@ -192,7 +205,7 @@ class RenderConfig:
         """Named choices and the fractions that must sum to one."""
         from .scene import SCENE_CLASSES
 
-        for key, choices in (("motion", MOTIONS), ("illumination", ILLUMINATIONS), ("cfa", CFAS),
+        for key, choices in (("motion", MOTIONS), ("motion_parts", MOTION_PARTS), ("illumination", ILLUMINATIONS), ("cfa", CFAS),
                              ("demosaic", DEMOSAICS), ("sensor", SENSORS), ("tone", TONES)):
             if getattr(self, key) not in choices:
                 raise ConfigError(f"{key}: must be one of {', '.join(choices)}, got '{getattr(self, key)}'")
@@ -241,6 +254,17 @@ PRESETS: dict[str, dict] = {
                      "exposure_s": 0.002, "tone": "srgb", "subpixel_blur": True},
     # virtual KITTI beside it: the same scenes and field of view through an instantaneous shutter, clean.
     "vkitti_like": {"fov_deg": 81.45, "exposure_s": 0.0},
+    # A camera carried by a walking person, indoors and out: 0.5-2 m/s with step bob and sway, hand-held shake of
+    # 1 rad/s RMS about each axis (peaks about 3 rad/s), exposures of 10-30 ms (20 ms +- 50 % per sequence).
+    "handheld": {"motion": "handheld", "scene_classes": ("indoor", "campus", "residential"), "context_coupling": 0.0,
+                 "global_speed_mps": (0.5, 2.0), "camera_height_m": 1.5, "pitch_deg": 0.0, "exposure_s": 0.02,
+                 "exposure_jitter": 0.5},
+    # A car through S-bends at 3-15 m/s, yaw rates up to +-30 deg/s, on the road.
+    "car_turning": {"motion": "car_turning", "scene_classes": ("rural", "residential", "city"),
+                    "context_coupling": 0.0, "global_speed_mps": (3.0, 15.0)},
+    # The arena drone with aggressive attitude changes (the hand-held rates).
+    "drone_agile": {"motion": "drone_agile", "scene_classes": ("arena",), "global_speed_mps": (0.0, 2.0),
+                    "exposure_s": 0.02, "pitch_deg": 0.0},
     # the study's proposed future work: one fixed scene, to-and-fro motion, only speed varies.
     "constrained": {"motion": "to_and_fro", "fixed_scene": True, "scene_classes": ("residential",),
                     "global_speed_mps": (0.0, 20.0), "context_coupling": 0.0},
@@ -276,7 +300,8 @@ def preset_config(name: str, overrides: dict | None = None) -> RenderConfig:
 OMITTED_AT_DEFAULT = ("test_seed", "readout_s", "reverse_fraction", "attitude_from_speed", "subpixel_blur",
                       "lens_sigma_px", "cfa", "demosaic", "sensor", "light_per_s", "light_spread", "full_well_e",
                       "read_noise_e", "adc_bits", "auto_exposure", "exposure_min_s", "exposure_max_s", "ae_target",
-                      "max_gain", "tone", "jpeg_quality")
+                      "max_gain", "tone", "jpeg_quality", "shake_rms_rps", "yaw_rate_max_dps", "motion_parts",
+                      "motion_labels")
 
 
 def render_config_dict(cfg: RenderConfig) -> dict:

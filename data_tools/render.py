@@ -29,6 +29,7 @@ from .dataset import (
 from .exposure import RENDERER_VERSION, T0_S, SequenceContext, assign_splits, render_frame, sequence_context
 from .files import atomic_write_bytes, atomic_write_json, output_lock, read_json, sync_all
 from .limits import spawn_pool, worker_count
+from .motion_labels import MOTION_DIR, label_bytes, motion_labels
 from .presets import RenderConfig, render_config_dict
 
 # What other modules import from here: a frame and its sequence (data_tools.exposure), the dataset writer.
@@ -73,6 +74,9 @@ def _render_task(args: tuple) -> list[dict]:
     for frame in frames:
         img, row = render_frame(cfg, ctx, frame)
         name = f"{seq:04d}_{frame:04d}"
+        if cfg.motion_labels:  # before the image and the row: a frame is done when its row is there
+            atomic_write_bytes(Path(partial) / MOTION_DIR / f"{name}.npy", label_bytes(motion_labels(cfg, ctx, frame)),
+                               durable=False)
         # No fsync per file (two a frame, ~6 ms of waiting on this disk): the render syncs once before
         # its manifest (_finalise), and a resume checks every frame is whole (_frames_done).
         atomic_write_bytes(Path(partial) / "images" / f"{name}.png", _png_bytes(img), durable=False)
@@ -130,6 +134,8 @@ def _open_render(cfg: RenderConfig, out: Path) -> Path:
     open_partial(partial, same_config)
     (partial / "images").mkdir(parents=True, exist_ok=True)
     (partial / "rows").mkdir(exist_ok=True)
+    if cfg.motion_labels:
+        (partial / MOTION_DIR).mkdir(exist_ok=True)
     atomic_write_json(partial / "config.json", cfg_dict)
     return partial
 
@@ -215,15 +221,18 @@ def _frames_done(partial: Path) -> set[str]:
     done = set()
     for rec in (partial / "rows").glob("*.json"):
         img = partial / "images" / f"{rec.stem}.png"
+        labels = partial / "motion" / f"{rec.stem}.npy"
         try:
             ok = isinstance(json.loads(rec.read_text()), dict) and _png_is_whole(img)
+            if ok and (partial / "motion").is_dir():
+                np.load(labels, allow_pickle=False)  # a short .npy does not load
         except (OSError, ValueError):
             ok = False
         if ok:
             done.add(rec.stem)
         else:
-            rec.unlink(missing_ok=True)
-            img.unlink(missing_ok=True)
+            for p in (rec, img, labels):
+                p.unlink(missing_ok=True)
     return done
 
 

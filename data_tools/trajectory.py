@@ -1,4 +1,5 @@
-"""Smooth camera trajectories sampled on a fine time grid: car, drone, to-and-fro.
+"""Smooth camera trajectories sampled on a fine time grid: car, drone, to-and-fro, and the motions that blur by
+rotation (a hand-held camera, a turning car, an agile drone).
 
 Every trajectory gives, at any time t (s), the camera centre (m), camera-to-world
 rotation, world-frame velocity (m/s) and yaw rate (rad/s). Poses are integrated
@@ -71,6 +72,20 @@ class Trajectory:
         """The same path and poses travelled backwards in time: position(t) = P(T - t), velocity and rates negated."""
         return Trajectory(self.t_s, self.position_m[::-1].copy(), -self.velocity_mps[::-1], self.yaw_rad[::-1].copy(),
                           self.pitch_rad[::-1].copy(), self.roll_rad[::-1].copy(), -self.yaw_rate_rps[::-1])
+
+    def rotation_only(self) -> Trajectory:
+        """The same attitudes with the camera held at its mean position: every velocity zero (motion_parts)."""
+        pos = np.broadcast_to(self.position_m.mean(axis=0), self.position_m.shape).copy()
+        return Trajectory(self.t_s, pos, np.zeros_like(self.velocity_mps), self.yaw_rad, self.pitch_rad,
+                          self.roll_rad, self.yaw_rate_rps)
+
+    def translation_only(self) -> Trajectory:
+        """The same path with the attitude held at its mean: every angular velocity zero (motion_parts)."""
+        def hold(a):
+            return np.full_like(a, a.mean())
+
+        return Trajectory(self.t_s, self.position_m, self.velocity_mps, hold(self.yaw_rad), hold(self.pitch_rad),
+                          hold(self.roll_rad), np.zeros_like(self.yaw_rate_rps))
 
     @property
     def z_extent_m(self) -> tuple[float, float]:
@@ -163,3 +178,77 @@ def to_and_fro_trajectory(rng, duration_s, speed_range, height_m, pitch_rad, lan
     pos += np.array([lane_x_m, height_m, 0.0])
     zeros = np.zeros_like(t)
     return Trajectory(t, pos, vel, zeros, zeros + pitch_rad, zeros, zeros)
+
+
+# Hand-held shake: angular velocity about each axis a sum of sinusoids of 0.5-4 Hz (the band of hand tremor,
+# gait and deliberate re-aiming) scaled to an RMS rate; its peaks reach about 3x the RMS.
+SHAKE_BAND_HZ = (0.5, 4.0)
+SHAKE_COMPONENTS = 6
+
+
+def shake_angles(rng, t: np.ndarray, rms_rps: float) -> np.ndarray:
+    """Attitude offsets (3, n) in rad (yaw, pitch, roll) whose rates each have RMS `rms_rps` rad/s.
+
+    Angles are A_k sin(w_k t + phi_k), so the rate is A_k w_k cos(...) with mean square sum (A_k w_k)^2 / 2:
+    the amplitudes are drawn, then scaled so that sum equals rms_rps^2. The attitude stays within a few
+    degrees of its mean (the camera keeps looking where it points), however fast it turns.
+    """
+    out = np.zeros((3, len(t)))
+    for axis in range(3):
+        w = 2 * np.pi * rng.uniform(*SHAKE_BAND_HZ, SHAKE_COMPONENTS)
+        a = rng.uniform(0.2, 1.0, SHAKE_COMPONENTS)  # rate amplitudes before scaling
+        a *= rms_rps / np.sqrt(0.5 * np.sum(a ** 2))
+        phase = rng.uniform(0, 2 * np.pi, SHAKE_COMPONENTS)
+        out[axis] = np.sum((a / w)[:, None] * np.sin(w[:, None] * t[None] + phase[:, None]), axis=0)
+    return out
+
+
+def handheld_trajectory(rng, duration_s, speed_range, height_m, pitch_rad, lane_x_m, rms_rps):
+    """A camera carried by a walking person: forward walk with step bob and sway, and hand-held shake.
+
+    Forward speed is a smooth profile in speed_range (0.5-2 m/s walking); the camera bobs 2-4 cm up and down
+    at the step rate (1.6-2.2 Hz) and sways 1-3 cm sideways at half of it, as gait does; its attitude is a
+    slow look around (+-0.3 rad of yaw over 5-10 s) plus shake_angles at rms_rps about every axis.
+    """
+    t = _grid(duration_s)
+    v = np.clip(_speed_profile(rng, t, *speed_range, 0.3), 0.0, None)
+    step_hz = rng.uniform(1.6, 2.2)
+    bob_m, sway_m = rng.uniform(0.02, 0.04), rng.uniform(0.01, 0.03)
+    ph = rng.uniform(0, 2 * np.pi, 2)
+    w = 2 * np.pi * step_hz
+    # Up is -y in the world (the camera frame's y points down): the bob's velocity is the derivative of its offset.
+    vel = np.stack([sway_m * 0.5 * w * np.cos(0.5 * w * t + ph[0]), -bob_m * w * np.cos(w * t + ph[1]), v], axis=1)
+    pos = _cumtrapz(vel, GRID_DT_S) + np.array([lane_x_m + rng.uniform(-1.0, 1.0), height_m, rng.uniform(0.0, 300.0)])
+    look = 0.3 * rng.uniform(0.3, 1.0) * np.sin(2 * np.pi / rng.uniform(5.0, 10.0) * t + rng.uniform(0, 2 * np.pi))
+    yaw, pitch, roll = shake_angles(rng, t, rms_rps)
+    yaw = yaw + look
+    return Trajectory(t, pos, vel, yaw, pitch + pitch_rad, roll, np.gradient(yaw, GRID_DT_S))
+
+
+def turning_car_trajectory(rng, duration_s, speed_range, yaw_rate_max_rps, height_m, pitch_rad, lane_x_m,
+                           max_offset_m=1.5):
+    """A car through S-bends: heading a smooth oscillation whose yaw rate peaks at up to yaw_rate_max_rps.
+
+    The heading is psi(t) = (r / w) sin(w t + phi), r the peak yaw rate drawn up to yaw_rate_max_rps and w chosen
+    so the lateral excursion (about v r / w^2) stays within max_offset_m of the lane: the camera stays on the
+    road of the renderer's straight streets while it turns as through junction bends, 3-15 m/s.
+    """
+    t = _grid(duration_s)
+    v = _speed_profile(rng, t, *speed_range, 0.2)
+    r = rng.uniform(0.3, 1.0) * yaw_rate_max_rps
+    w = max(np.sqrt(float(v.max()) * r / max_offset_m), 2 * np.pi / 6.0)
+    yaw = (r / w) * np.sin(w * t + rng.uniform(0, 2 * np.pi))
+    vel = np.stack([v * np.sin(yaw), np.zeros_like(v), v * np.cos(yaw)], axis=1)
+    pos = _cumtrapz(vel, GRID_DT_S)
+    pos += np.array([lane_x_m - pos[:, 0].mean(), height_m, rng.uniform(0.0, 500.0)])
+    zeros = np.zeros_like(t)
+    return Trajectory(t, pos, vel, yaw, zeros + pitch_rad, zeros, np.gradient(yaw, GRID_DT_S))
+
+
+def agile_drone_trajectory(rng, duration_s, speed_range, rms_rps, height_m=1.5):
+    """The drone's flight (drone_trajectory) with aggressive attitude changes: shake_angles at rms_rps added."""
+    base = drone_trajectory(rng, duration_s, speed_range, height_m)
+    yaw, pitch, roll = shake_angles(rng, base.t_s, rms_rps)
+    yaw = base.yaw_rad + yaw
+    return Trajectory(base.t_s, base.position_m, base.velocity_mps, yaw, base.pitch_rad + pitch, base.roll_rad + roll,
+                      np.gradient(yaw, GRID_DT_S))

@@ -123,6 +123,27 @@ def resize_batch(x: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:
     return F.interpolate(x, size=size_hw, mode="bilinear", antialias=True, align_corners=False)
 
 
+def load_motion_labels(root: str | os.PathLike, labels) -> torch.Tensor:
+    """Dense labels (N, 3, H, W) float32 of a dataset's rows (du_px, dv_px, depth_m; data_tools.motion_labels).
+
+    Refuses a dataset rendered without `motion_labels = true` in one line.
+    """
+    from data_tools.config import ConfigError
+    from data_tools.motion_labels import MOTION_DIR, read_motion_labels
+
+    root = Path(root)
+    if not (root / MOTION_DIR).is_dir():
+        raise VelnetError(f"{root} has no dense motion labels ({MOTION_DIR}/); render it with motion_labels = true")
+    out = []
+    for rel in labels.image:
+        path = root / MOTION_DIR / (Path(rel).stem + ".npy")
+        try:
+            out.append(torch.from_numpy(read_motion_labels(path)))
+        except ConfigError as exc:
+            raise VelnetError(str(exc)) from None
+    return torch.stack(out) if out else torch.zeros((0, 3, 1, 1))
+
+
 def image_to_input(arr: np.ndarray, size_hw: tuple[int, int]) -> torch.Tensor:
     """float RGB (H, W, 3) in [0, 1] -> network input (1, 3, h, w) at the run's input size."""
     x = torch.from_numpy(np.ascontiguousarray(arr)).permute(2, 0, 1)[None].float()

@@ -1,0 +1,88 @@
+"""Dense labels of a frame: its motion field over the exposure and its depth, exact from the caster and trajectory.
+
+Format (one file a frame, beside the image): `motion/NNNN_NNNN.npy`, a NumPy array of float16, shape (3, H, W):
+  0: du_px, 1: dv_px -- the image displacement, exposure start to exposure end, of the surface point seen at the
+     pixel's centre at mid-exposure (the frame time);
+  2: depth_m -- that point's depth along the optical axis; +inf for the sky (where du, dv are the far point's,
+     which only rotation moves).
+64x64 px is 24,704 bytes. A rolling shutter's row r is displaced over its own exposure window (centred at its
+row time); its point is the one seen at the frame time, which differs from the row time's by a second-order
+amount. With blur_speed_scale the window is the path time the exposure integrates over (data_tools.exposure).
+A frame with no exposure has a zero field.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from .camera import Camera
+from .exposure import (
+    T0_S,
+    SequenceContext,
+    _blur_speed_scale,
+    _centre_cast,
+    _exposure_and_gain,
+    _ray_dirs,
+    row_times_s,
+)
+from .presets import RenderConfig
+from .raycast import SKY
+
+MOTION_DIR = "motion"
+LABEL_DTYPE = np.float16
+CHANNELS = ("du_px", "dv_px", "depth_m")
+
+
+def motion_labels(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> np.ndarray:
+    """Frame `frame` of sequence ctx's dense labels: (3, H, W) float16 of du_px, dv_px, depth_m (see module doc)."""
+    cam = Camera.from_render_config(cfg)
+    dirs = _ray_dirs(cam, (0.5, 0.5))
+    t_s = T0_S + frame / cfg.frame_rate_hz
+    centre = _centre_cast(ctx, cfg, cam, dirs, t_s)
+    exposure_s, _ = _exposure_and_gain(ctx, cfg, cam, centre)
+    path_s = exposure_s * _blur_speed_scale(cfg, ctx, frame, t_s)
+    field = exposure_field_px(centre.points(), cam, ctx.trajectory, t_s, path_s,
+                              row_times_s(cam.height_px, cfg.readout_s * _blur_speed_scale(cfg, ctx, frame, t_s)))
+    depth = np.where(centre.obj == SKY, np.inf, centre.t_m * dirs[..., 2])
+    return np.concatenate([field, depth[None]]).astype(LABEL_DTYPE)
+
+
+def exposure_field_px(points_w: np.ndarray, cam: Camera, traj, t_s: float, exposure_s: float,
+                      row_offsets_s: np.ndarray) -> np.ndarray:
+    """Displacement (2, H, W) in px of world points (H, W, 3) from t - e/2 to t + e/2, t = t_s + row r's offset."""
+    H, W, _ = points_w.shape
+    out = np.zeros((2, H, W))
+    if exposure_s <= 0:
+        return out
+    for r in range(H):
+        uv = []
+        ok = np.ones(W, dtype=bool)
+        for t in (t_s + row_offsets_s[r] - exposure_s / 2, t_s + row_offsets_s[r] + exposure_s / 2):
+            R, p = traj.pose(t)
+            Xc = (points_w[r] - p) @ R
+            ok &= Xc[:, 2] > 0.05
+            uv.append(cam.project(np.where(ok[:, None], Xc, 1.0)))
+        out[:, r, ok] = (uv[1][ok] - uv[0][ok]).T
+    return out
+
+
+def label_bytes(labels: np.ndarray) -> bytes:
+    """The .npy bytes of a (3, H, W) label array (deterministic: no pickling, fixed header)."""
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(labels, dtype=LABEL_DTYPE), allow_pickle=False)
+    return buf.getvalue()
+
+
+def read_motion_labels(path) -> np.ndarray:
+    """A frame's dense labels (3, H, W) float32 from its .npy file; refuses any other shape or dtype in one line."""
+    from .config import ConfigError
+
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{path}: not a velnet motion label file ({exc})") from None
+    if arr.dtype != LABEL_DTYPE or arr.ndim != 3 or arr.shape[0] != len(CHANNELS):
+        raise ConfigError(f"{path}: motion labels must be float16 of shape (3, H, W), got {arr.dtype} {arr.shape}")
+    return arr.astype(np.float32)
