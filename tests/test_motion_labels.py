@@ -7,7 +7,6 @@ from data_tools.camera import Camera
 from data_tools.exposure import T0_S, render_frame, sequence_context
 from data_tools.motion_labels import CHANNELS, motion_labels, read_motion_labels
 from data_tools.presets import PRESETS, preset_config, render_config_dict
-from data_tools.raycast import GROUND
 from data_tools.render import render_dataset
 from velnet.data import load_motion_labels, read_labels
 from velnet.errors import VelnetError
