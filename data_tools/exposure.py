@@ -145,14 +145,7 @@ def _sensor(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator, e
     `photon`: electrons collected over exposure_s at analog `gain`), demosaicing and the tone curve.
     With every camera key at its default this is the clean presets' sensor, operation for operation.
     """
-    if cfg.sensor == "simple":
-        wb = np.array(WHITE_BALANCE[cfg.illumination])
-        x = np.clip(radiance.astype(np.float64) * SIGNAL_SCALE * cfg.gain * wb, 0, None)
-    else:
-        x = _signal_per_s(radiance, cfg, cfg.light_per_s if light_per_s is None else light_per_s)
-    x = lens_mtf(x, cfg.lens_sigma_px)
-    if cfg.cfa == "bayer_rggb":
-        x = mosaic_rggb(x)
+    x = sensor_light(radiance, cfg, light_per_s)
     if cfg.sensor == "simple":
         x = simple_sensor(x, cfg.gain, cfg.read_noise, cfg.shot_noise, rng)
     else:
@@ -161,6 +154,21 @@ def _sensor(radiance: np.ndarray, cfg: RenderConfig, rng: np.random.Generator, e
     if cfg.cfa == "bayer_rggb":
         x = demosaic_rggb(x, cfg.demosaic)
     return tone_curve(x, cfg.tone)
+
+
+def sensor_light(radiance: np.ndarray, cfg: RenderConfig, light_per_s: float | None = None) -> np.ndarray:
+    """Linear radiance (H, W, 3) -> the noise-free light at the sensor: (H, W, 3), or (H, W) behind a Bayer filter.
+
+    White balance and the `simple` sensor's gain (signal units), or the photon sensor's signal per second,
+    then the lens and the colour filter: what the sensor's noise acts on (data_tools.bound reads it too).
+    """
+    if cfg.sensor == "simple":
+        wb = np.array(WHITE_BALANCE[cfg.illumination])
+        x = np.clip(radiance.astype(np.float64) * SIGNAL_SCALE * cfg.gain * wb, 0, None)
+    else:
+        x = _signal_per_s(radiance, cfg, cfg.light_per_s if light_per_s is None else light_per_s)
+    x = lens_mtf(x, cfg.lens_sigma_px)
+    return mosaic_rggb(x) if cfg.cfa == "bayer_rggb" else x
 
 
 def _signal_per_s(radiance: np.ndarray, cfg: RenderConfig, light_per_s: float) -> np.ndarray:
@@ -226,7 +234,8 @@ def _centre_cast(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np.
 
 
 def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np.ndarray, t_s: float,
-                   exposure_s: float, centre: Hit | None = None, readout_s: float = 0.0) -> tuple[np.ndarray, dict]:
+                   exposure_s: float, centre: Hit | None = None, readout_s: float = 0.0,
+                   n_samples: int | None = None) -> tuple[np.ndarray, dict]:
     """Render linear radiance at time t_s integrated over the exposure and the pixel area; blur/depth statistics.
 
     Distribution ray tracing: sample k of n is cast at the centre of the k-th of n equal slices of
@@ -239,6 +248,8 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
     samples (which grows with speed) leaves nothing but the blur itself in the image (docs/renderer.md
     says what a position per sample did). A frame at zero speed equals its sharp twin exactly.
     `centre` is the one-ray-per-pixel cast at t_s through `dirs` where the caller has it already.
+    `n_samples` fixes the sample count (spread over any exposure), so renders at neighbouring speeds differ
+    by the physics alone (data_tools.bound's derivatives), not by a jump in the sampling.
     With `readout_s` > 0 (a rolling shutter) row r's samples are cast from the poses of its own window,
     offset by its row time; the statistics stay those of the frame time's exposure window.
     """
@@ -260,6 +271,8 @@ def _render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: n
     # Samples spread over the exposure (motion blur): with subpixel_blur also motion under max_subframe_px,
     # which otherwise renders as the still frame (the clean presets' renders, kept byte for byte).
     spread = (n_time > 1 or (cfg.subpixel_blur and blur > 0)) and not cfg.freeze_exposure
+    if n_samples is not None:
+        n, spread = n_samples, exposure_s > 0 and not cfg.freeze_exposure
     if readout_s > 0:
         return _render_rolling(ctx, cfg, cam, t_s, exposure_s if spread else 0.0, readout_s, n), stats
     if n == 1:

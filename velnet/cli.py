@@ -9,7 +9,13 @@ import os
 import sys
 from pathlib import Path
 
-from .cli_baselines import add_blur_speed_parser, add_estimate_blur_parser, add_flow_speed_parser, check_camera_flags
+from .cli_baselines import (
+    add_blur_speed_parser,
+    add_bound_parser,
+    add_estimate_blur_parser,
+    add_flow_speed_parser,
+    check_camera_flags,
+)
 from .errors import USER_ERRORS, VelnetError
 
 EXIT_USAGE = 2
@@ -338,7 +344,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="velnet", description="Ego-velocity from single images: render, train, probe, report.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for add in (add_render_parser, add_train_parser, add_evaluate_parser, add_predict_parser, add_import_parser,
-                add_estimate_blur_parser, add_flow_speed_parser, add_blur_speed_parser, add_run_parser, add_report_parser):
+                add_estimate_blur_parser, add_flow_speed_parser, add_blur_speed_parser, add_bound_parser, add_run_parser,
+                add_report_parser):
         add(sub)
     return p
 

@@ -168,3 +168,36 @@ def _speed_out(out: dict, as_json: bool, unread: str, extra: str = "") -> int:
     if not as_json:
         print(f"speed_mps {out['speed_mps']:.3f}{extra}  confidence {out['confidence']:.2f}")
     return 0
+
+
+def add_bound_parser(sub) -> None:
+    """The `velnet bound` subcommand."""
+    p = sub.add_parser("bound", help="Cramér–Rao bound on speed from blur of a rendered dataset's frames")
+    p.add_argument("dataset", help="a dataset folder rendered by velnet (its manifest holds the scene's config)")
+    p.add_argument("--out", required=True, help="the table to write (CSV, one row a frame)")
+    p.add_argument("--frames", type=int, default=None, help="this many frames, spread over the split (default: all)")
+    p.add_argument("--split", default="test", choices=("train", "val", "test", "all"))
+    p.add_argument("--oracle-ml", action="store_true", dest="oracle_ml",
+                   help="also read each frame by maximum likelihood with the scene known (efficiency = RMSE / CRB)")
+    p.add_argument("--draws", type=int, default=100, help="noise draws a frame for --oracle-ml")
+    p.set_defaults(func=_cmd_bound)
+
+
+def _cmd_bound(args) -> int:
+    """velnet bound DATASET --out CSV [--frames N] [--split S] [--oracle-ml --draws K]"""
+    from data_tools.config import ConfigError
+    from data_tools.files import check_outputs
+
+    from .bound import bound_table, summary
+    from .tables import write_csv
+
+    try:
+        check_outputs([("--out", args.out)], [("dataset", args.dataset)])
+    except ConfigError as exc:
+        raise VelnetError(str(exc)) from None
+    table = bound_table(args.dataset, None if args.split == "all" else args.split, args.frames,
+                        args.draws if args.oracle_ml else 0)
+    write_csv(args.out, table)
+    print(summary(table))
+    print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,111 @@
+"""`velnet bound`: the Cramér–Rao bound on speed from blur of a rendered dataset's frames, and the oracle's reach.
+
+Each frame is re-rendered from its dataset's manifest (config and seed) without noise at neighbouring blur speeds
+(data_tools.bound); the table has one row a frame. An imported real dataset has no scene to re-render: refused.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .errors import VelnetError
+
+COLUMNS = ("image", "speed_mps", "blur_speed_mps", "blur_px_max", "exposure_s", "fisher", "crb_mps", "crb_rel",
+           "n_samples", "noise_model", "reason")
+ML_COLUMNS = ("ml_rmse_mps", "ml_bias_mps", "efficiency")
+
+
+def dataset_render_config(root: str | os.PathLike):
+    """The RenderConfig a dataset folder was rendered with, or a one-line error (no manifest, imported, other renderer)."""
+    from data_tools.config import ConfigError, from_dict
+    from data_tools.files import read_json
+    from data_tools.presets import RenderConfig
+    from data_tools.render import RENDERER_VERSION
+
+    root = Path(root)
+    if not root.is_dir() or not (root / "labels.csv").is_file():
+        raise VelnetError(f"{root} is not a velnet dataset folder (no labels.csv)")
+    if not (root / "manifest.json").is_file():
+        raise VelnetError(f"{root} has no manifest.json: a bound re-renders the frames from the manifest's config")
+    try:
+        manifest = read_json(root / "manifest.json", "manifest")
+        if not isinstance(manifest, dict) or manifest.get("source") != "render":
+            raise VelnetError(f"{root} is an imported dataset: a bound needs the scene, which only a rendered "
+                              "dataset's manifest holds")
+        if manifest.get("renderer_version") != RENDERER_VERSION:
+            raise VelnetError(f"{root} was rendered by renderer version {manifest.get('renderer_version')}, this is "
+                              f"{RENDERER_VERSION}: its frames would not re-render; render it again")
+        return from_dict(RenderConfig, manifest["config"])
+    except (ConfigError, KeyError, TypeError) as exc:
+        raise VelnetError(f"{root}/manifest.json: {exc}") from None
+
+
+def pick_frames(labels, split: str | None, n: int | None):
+    """Rows of `split` (all where None), n of them spread evenly over the sorted frames (all where n is None)."""
+    df = labels if split is None else labels[labels.split == split]
+    df = df.sort_values(["sequence", "frame"]).reset_index(drop=True)
+    if df.empty:
+        raise VelnetError(f"no frames in split '{split}'")
+    if n is not None and n < len(df):
+        df = df.iloc[np.unique(np.linspace(0, len(df) - 1, n).round().astype(int))].reset_index(drop=True)
+    return df
+
+
+def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: int | None = None,
+                draws: int = 0, progress: bool = True):
+    """One row a frame (COLUMNS, and ML_COLUMNS with draws > 0); deterministic: draws from (seed, sequence, frame)."""
+    import pandas as pd
+    from tqdm import tqdm
+
+    from data_tools.bound import FrameModel, frame_bound, oracle_ml
+    from data_tools.render import sequence_context
+
+    from .data import read_labels
+
+    cfg = dataset_render_config(root)
+    if n_frames is not None and n_frames < 1:
+        raise VelnetError(f"--frames must be at least 1, got {n_frames}")
+    if draws < 0:
+        raise VelnetError(f"--draws must be at least 0, got {draws}")
+    df = pick_frames(read_labels(root), split, n_frames)
+    rows, contexts = [], {}
+    for _, lab in tqdm(df.iterrows(), total=len(df), desc="bound", unit="frame", disable=not progress):
+        seq, frame = int(lab.sequence), int(lab.frame)
+        if seq not in contexts:
+            contexts = {seq: sequence_context(cfg, seq)}  # frames arrive by sequence: one context at a time
+        model = FrameModel(cfg, contexts[seq], frame)
+        b = frame_bound(model)
+        row = {"image": lab.image, "speed_mps": float(lab.speed_mps), "blur_speed_mps": b.blur_speed_mps,
+               "blur_px_max": float(lab.blur_px_max), "exposure_s": model.exposure_s, "fisher": b.fisher,
+               "crb_mps": b.crb_mps, "crb_rel": b.crb_rel, "n_samples": b.n_samples, "noise_model": b.noise_model,
+               "reason": b.reason}
+        if draws:
+            row.update(dict.fromkeys(ML_COLUMNS, math.nan))
+            if math.isfinite(b.crb_mps):
+                est = oracle_ml(model, b, draws, np.random.default_rng([cfg.seed, seq, frame, 11]))
+                rmse = float(np.sqrt(np.mean((est - b.blur_speed_mps) ** 2)))
+                row.update(ml_rmse_mps=rmse, ml_bias_mps=float(est.mean() - b.blur_speed_mps),
+                           efficiency=rmse / b.crb_mps)
+        rows.append(row)
+    out = pd.DataFrame(rows, columns=list(COLUMNS) + (list(ML_COLUMNS) if draws else []))
+    # An infinite bound is an empty cell with its reason, never a bare inf.
+    return out.replace([np.inf, -np.inf], np.nan)
+
+
+def summary(table) -> str:
+    """Two lines: frames, median relative bound (where finite), and the oracle's efficiency where it ran."""
+    finite = table.crb_rel.notna()
+    text = (f"{len(table)} frames, {int(finite.sum())} with a finite bound; median CRB "
+            f"{100 * table.crb_rel[finite].median():.2f} % of the blur speed" if finite.any()
+            else f"{len(table)} frames, none with a finite bound ({table.reason.iloc[0]})")
+    if "efficiency" in table and table.efficiency.notna().any():
+        blurred = table[table.efficiency.notna() & (table.blur_px_max >= 2)]
+        if len(blurred):
+            e = blurred.efficiency
+            text += (f"\noracle ML / CRB over {len(blurred)} frames of >= 2 px blur: median {e.median():.3f}, "
+                     f"range {e.min():.3f}-{e.max():.3f}")
+    return text
