@@ -228,3 +228,54 @@ def oracle_ml(model: FrameModel, bound: FrameBound, draws: int, rng: np.random.G
                 c += 0.5 * (ll[j - 1] - ll[j + 1]) / den * (cs[1] - cs[0])
         out[k] = v * (1 + c)
     return out
+
+
+def at_blur_speed(model: FrameModel, blur_speed_mps: float) -> FrameModel:
+    """The same frame with the camera moving at blur_speed_mps during its exposure (pose, scene, light unchanged)."""
+    model.blur_px *= blur_speed_mps / max(model.blur_speed_mps, 1e-12)
+    model.blur_speed_mps = float(blur_speed_mps)
+    model.n_samples = model.samples(model.blur_px / BOUND_SUBFRAME_PX)
+    return model
+
+
+def area_weights(n_in: int, n_out: int) -> np.ndarray:
+    """(n_out, n_in) weights of an area (box) resize along one axis: output cell j averages its share of inputs."""
+    edges = np.linspace(0, n_in, n_out + 1)
+    w = np.zeros((n_out, n_in))
+    for j in range(n_out):
+        lo, hi = edges[j], edges[j + 1]
+        for i in range(int(np.floor(lo)), int(np.ceil(hi))):
+            w[j, i] = min(hi, i + 1) - max(lo, i)
+    return w / w.sum(axis=1, keepdims=True)
+
+
+def resized_fisher(model: FrameModel, size_hw: tuple[int, int], eps: float = EPS) -> float:
+    """Fisher information of the frame area-resized to size_hw (the network's input), each colour on its own sites.
+
+    Each output value is a weighted mean of the input values of its colour (the measured colour of each sensor
+    site behind a Bayer filter); independent noise gives it variance sum w^2 sigma^2. Saturated sites drop out.
+    """
+    v = model.blur_speed_mps
+    lo, mid, hi = (model.measure(v * f) for f in (1 - eps, 1.0, 1 + eps))
+    d = (hi.mean_dn - lo.mean_dn) / (2 * eps * v)
+    planes = _colour_planes(model.cfg, d.shape)
+    Ry, Cx = area_weights(d.shape[0], size_hw[0]), area_weights(d.shape[1], size_hw[1])
+    info = 0.0
+    for k, site in enumerate(planes):
+        ch = (slice(None), slice(None)) + ((k,) if d.ndim == 3 else ())
+        m = (site & mid.usable[ch]).astype(np.float64)
+        norm = Ry @ m @ Cx.T
+        ok = norm > 0
+        dm = (Ry @ (m * d[ch]) @ Cx.T)[ok] / norm[ok]
+        var = ((Ry ** 2) @ (m * mid.var_dn2[ch]) @ (Cx ** 2).T)[ok] / norm[ok] ** 2
+        info += float(np.sum(dm ** 2 / var))
+    return info
+
+
+def _colour_planes(cfg: RenderConfig, shape: tuple[int, ...]) -> list[np.ndarray]:
+    """Boolean site masks (H, W) of each colour the sensor measures: R, G, B of an RGGB mosaic, or every site thrice."""
+    H, W = shape[:2]
+    if cfg.cfa != "bayer_rggb":
+        return [np.ones((H, W), bool)] * 3
+    r, c = np.mgrid[0:H, 0:W]
+    return [(r % 2 == 0) & (c % 2 == 0), (r + c) % 2 == 1, (r % 2 == 1) & (c % 2 == 1)]
