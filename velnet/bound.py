@@ -56,8 +56,13 @@ def pick_frames(labels, split: str | None, n: int | None):
 
 
 def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: int | None = None,
-                draws: int = 0, progress: bool = True):
-    """One row a frame (COLUMNS, and ML_COLUMNS with draws > 0); deterministic: draws from (seed, sequence, frame)."""
+                draws: int = 0, progress: bool = True, images: list[str] | None = None,
+                oracle_images: set[str] | None = None):
+    """One row a frame (COLUMNS, and ML_COLUMNS with draws > 0); deterministic: draws from (seed, sequence, frame).
+
+    images: bound only these frames (by their `image` path), in that order; oracle_images: the oracle reads only
+    these (None: every frame, where draws > 0).
+    """
     import pandas as pd
     from tqdm import tqdm
 
@@ -72,6 +77,8 @@ def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: i
     if draws < 0:
         raise VelnetError(f"--draws must be at least 0, got {draws}")
     df = pick_frames(read_labels(root), split, n_frames)
+    if images is not None:
+        df = df.set_index("image").loc[list(images)].reset_index()
     rows, contexts = [], {}
     for _, lab in tqdm(df.iterrows(), total=len(df), desc="bound", unit="frame", disable=not progress):
         seq, frame = int(lab.sequence), int(lab.frame)
@@ -85,7 +92,7 @@ def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: i
                "reason": b.reason}
         if draws:
             row.update(dict.fromkeys(ML_COLUMNS, math.nan))
-            if math.isfinite(b.crb_mps):
+            if math.isfinite(b.crb_mps) and (oracle_images is None or lab.image in oracle_images):
                 est = oracle_ml(model, b, draws, np.random.default_rng([cfg.seed, seq, frame, 11]))
                 rmse = float(np.sqrt(np.mean((est - b.blur_speed_mps) ** 2)))
                 row.update(ml_rmse_mps=rmse, ml_bias_mps=float(est.mean() - b.blur_speed_mps),

@@ -208,6 +208,11 @@ class StudyConfig:
     # Multiplies every domain's exposure (zero stays zero). Blur in px scales with focal length x exposure,
     # so at low resolution a longer exposure keeps blur comparable to a full-resolution camera.
     exposure_scale: float = 1.0
+    # exp11 (the Cramér–Rao bound): the middle frame of each of at most bound_sequences test sequences a domain gets
+    # its bound (a few noise-free renders each); the oracle ML reads bound_oracle_frames of them, bound_draws draws each.
+    bound_sequences: int = 200
+    bound_oracle_frames: int = 50
+    bound_draws: int = 50
     # Real data in place of a render: "domain=PATH" items, e.g. "blurred=data/kitti" (from `velnet import`).
     datasets: tuple[str, ...] = ()
 
@@ -225,6 +230,9 @@ class StudyConfig:
         check_range("study.train_jobs", self.train_jobs, 1, 256)
         check_range("study.seeds", self.seeds, 1, 100)
         check_range("study.ladder_seeds", self.ladder_seeds, 0, 100)
+        check_range("study.bound_sequences", self.bound_sequences, 1, 100000)
+        check_range("study.bound_oracle_frames", self.bound_oracle_frames, 0, 100000)
+        check_range("study.bound_draws", self.bound_draws, 2, 10000)
         if self.split_fractions and len(self.split_fractions) != 3:
             raise ConfigError(f"study.split_fractions: three shares (train, val, test), got {list(self.split_fractions)}")
         if self.exposure_scale <= 0:

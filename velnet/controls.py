@@ -36,8 +36,12 @@ def judged(lo: float, hi: float, op: str, target: float) -> bool:
 
 
 def can_judge(n_test_sequences: int, n_seeds: int) -> bool:
-    """Whether a study of n_test_sequences test sequences and n_seeds training seeds is large enough for a verdict."""
-    return int(n_seeds) >= MIN_JUDGED_SEEDS and int(n_test_sequences) >= MIN_JUDGED_TEST_SEQUENCES
+    """Whether a study of n_test_sequences test sequences and n_seeds training seeds is large enough for a verdict.
+
+    n_seeds 0 marks an estimator nothing trained (exp11's oracle): no seed variance to hold, the sequences alone count.
+    """
+    seeds_ok = int(n_seeds) == 0 or int(n_seeds) >= MIN_JUDGED_SEEDS
+    return seeds_ok and int(n_test_sequences) >= MIN_JUDGED_TEST_SEQUENCES
 
 
 def at_scale(row: dict) -> dict:

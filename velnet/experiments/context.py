@@ -14,9 +14,16 @@ class StudyContext(Protocol):
 
     seed: int  # the study's seed: probes, bootstrap intervals
     saliency_images: int  # how many saliency maps a figure shows
+    bound_scale: tuple[int, int, int]  # exp11: (test sequences bounded, frames the oracle reads, its noise draws)
 
     def split(self, domain: str, part: str | None, target: str | tuple[str, ...] = "speed_mps") -> Split:
         """One split ('train', 'val', 'test', None for all) of a domain's dataset, in memory (targets (N,) or (N, D))."""
+
+    def dataset(self, domain: str):
+        """The folder (pathlib.Path) of a domain's dataset, rendered first where it is not yet there."""
+
+    def render_config(self, domain: str):
+        """The RenderConfig (data_tools.presets) a domain is rendered with at this study's scale."""
 
     def train_mean(self, domain: str) -> float:
         """The mean speed (m/s) of a domain's training split: the mean baseline's one answer."""

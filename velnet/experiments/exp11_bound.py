@@ -1,0 +1,229 @@
+"""Experiment 11 (beyond the study): how far each speed-from-blur estimator is from what the frame holds.
+
+For the blur-alone models of exp6 (coupling 0, exposures 9, 18 and 36 ms at exposure_scale 3) and exp9's camera
+model (kitti_camera, coupling 0), the middle frame of each test sequence gets its Cramér–Rao bound on speed from
+blur (data_tools.bound: the scene known, the frame's own noise, re-rendered without noise at neighbouring speeds).
+Every estimator is scored as RMSE / RMS(CRB) on the same frames: the CNN (seed-pooled), the single-image
+ground-blur physics baseline, and the oracle ML that knows the scene (which should sit at 1: the positive control
+that the bound is computed right and can be reached). Intervals resample test sequences (and training seeds for
+the CNN). The CRB's share of an estimator's mean squared error is what the frame itself imposes (noise,
+resolution); the rest comes from not knowing the scene and from the estimator.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..baselines.apply import ground_blur_predictions
+from ..bound import bound_table
+from ..controls import control_row
+from ..data import Split
+from ..stats import hierarchical_bootstrap, sequence_bootstrap
+from ..tables import md_table, pyplot, savefig, write_csv
+from .context import StudyContext
+from .exp6_blur_strength import DOMAINS as LADDER_DOMAINS
+from .exp6_blur_strength import MODELS as LADDER_MODELS
+from .exp6_blur_strength import _domain
+from .exp9_camera import CONTROL_DOMAINS
+
+NAME = "exp11"
+TITLE = "Experiment 11: the bound on speed from blur"
+
+CAMERA_C0 = "kitti_camera_c0"
+# (domain, model tag): exp6's rungs with blur worth bounding, and exp9's blur-alone camera: their domains and
+# models, shared (one definition each, where those experiments make them).
+SETS = ((_domain(1 / 4), f"velocity_{_domain(1 / 4)}"), (_domain(1 / 2), f"velocity_{_domain(1 / 2)}"),
+        ("blurred_c0", "velocity_blurred_c0"), (CAMERA_C0, f"velocity_{CAMERA_C0}"))
+DOMAINS = {d: LADDER_DOMAINS[d] for d, _ in SETS[:2]} | {CAMERA_C0: CONTROL_DOMAINS[CAMERA_C0]}
+MODELS = {t: LADDER_MODELS[t] for _, t in SETS[:2]} | {f"velocity_{CAMERA_C0}": (CAMERA_C0, "speed_mps")}
+USES_MODELS = ()
+SEEDED_MODELS = tuple(tag for _, tag in SETS)
+BLUR_BINS_PX = (0.0, 2.0, 5.0, 10.0, 20.0, 1e9)
+EFFICIENCY_RANGE = (0.8, 1.3)  # the oracle's RMSE / CRB on frames of >= 2 px blur (the positive control)
+
+
+def _middle_frames(s: Split, n_sequences: int) -> np.ndarray:
+    """Row indices of the middle frame of each of the first n_sequences test sequences (sorted by sequence)."""
+    lab = s.labels
+    rows = []
+    for seq in sorted(lab.sequence.unique())[:n_sequences]:
+        idx = np.nonzero(lab.sequence.to_numpy() == seq)[0]
+        rows.append(idx[np.argsort(lab.frame.to_numpy()[idx])][len(idx) // 2])
+    return np.asarray(rows, dtype=int)
+
+
+def _subset(s: Split, rows: np.ndarray) -> Split:
+    """The split's frames `rows`."""
+    return Split(s.images[rows], s.targets[rows], s.labels.iloc[rows].reset_index(drop=True),
+                 None if s.exposure_s is None else s.exposure_s[rows])
+
+
+def run(study: StudyContext) -> dict:
+    """Per test frame: the bound, the CNN's seed predictions, the physics baseline and the oracle (JSON rows)."""
+    n_seq, n_oracle, draws = study.bound_scale
+    frames = []
+    for domain, tag in SETS:
+        s, preds = study.predict_seeds(tag, domain)
+        rows = _middle_frames(s, n_seq)
+        sub = _subset(s, rows)
+        images = list(sub.labels.image)
+        oracle = set(images[:: max(1, math.ceil(len(images) / max(n_oracle, 1)))][:n_oracle]) if n_oracle else set()
+        b = bound_table(study.dataset(domain), "test", draws=draws, progress=False, images=images,
+                        oracle_images=oracle)
+        phys = ground_blur_predictions(sub, study.camera(domain))
+        for k, r in enumerate(rows):
+            frames.append({"domain": domain, "model": tag, "exposure_ms": 1000.0 * study.exposure_s(domain),
+                           "sequence": int(sub.labels.sequence[k]), "image": images[k],
+                           "speed_mps": float(sub.targets[k]), "blur_px_max": float(b.blur_px_max[k]),
+                           "crb_mps": float(b.crb_mps[k]), "cnn_mps": [float(p) for p in preds[:, r]],
+                           "physics_mps": float(phys[k]), "ml_rmse_mps": float(b.ml_rmse_mps[k]),
+                           "efficiency": float(b.efficiency[k])})
+    return {"frames": frames, "n_seeds": int(preds.shape[0])}
+
+
+def _ratio(f: pd.DataFrame, column: str, seed: int) -> tuple[float, float, float, int]:
+    """(RMSE / RMS(CRB), lo, hi, n frames) of one estimator on frames f (its measured frames; seeds pooled)."""
+    if column == "cnn_mps":
+        pred = np.stack(f.cnn_mps.to_numpy())  # (N, seeds)
+        err2 = (pred - f.speed_mps.to_numpy()[:, None]) ** 2
+        ok = np.ones(len(f), bool)
+    elif column == "ml_rmse_mps":
+        ok = f.ml_rmse_mps.notna().to_numpy()
+        err2 = (f.ml_rmse_mps.to_numpy() ** 2)[:, None]
+    else:
+        ok = f[column].notna().to_numpy()
+        err2 = ((f[column].to_numpy() - f.speed_mps.to_numpy()) ** 2)[:, None]
+    crb2 = f.crb_mps.to_numpy() ** 2
+    ok = ok.copy() & np.isfinite(crb2)
+    if not ok.any():
+        return math.nan, math.nan, math.nan, 0
+    err2, crb2, seqs = err2[ok], crb2[ok], (f.domain + "/" + f.sequence.astype(str)).to_numpy()[ok]
+
+    def stat(si, fi):
+        return float(np.sqrt(err2[fi][:, si % err2.shape[1]].mean() / crb2[fi].mean()))
+
+    est, lo, hi = hierarchical_bootstrap(stat, err2.shape[1], seqs, seed=seed)
+    return est, lo, hi, int(ok.sum())
+
+
+ESTIMATORS = (("cnn", "cnn_mps"), ("single_image_ground_blur", "physics_mps"), ("oracle_ml", "ml_rmse_mps"))
+
+
+def _table(f: pd.DataFrame, by: str, groups, seed: int) -> pd.DataFrame:
+    """RMSE / RMS(CRB) of every estimator per group (a domain, or a blur bin), with the CRB's share of the CNN's MSE."""
+    out = []
+    for label, sel in groups:
+        g = f[sel]
+        if g.empty:
+            continue
+        row = {by: label, "n_frames": len(g), "n_sequences": int((g.domain + g.sequence.astype(str)).nunique()),
+               "median_blur_px_max": float(g.blur_px_max.median()),
+               "rms_crb_rel": float(np.sqrt(np.nanmean((g.crb_mps / g.speed_mps) ** 2)))}
+        for name, col in ESTIMATORS:
+            est, lo, hi, n = _ratio(g, col, seed)
+            row.update({f"{name}_over_crb": est, f"{name}_lo": lo, f"{name}_hi": hi, f"{name}_n": n})
+        row["crb_share_of_cnn_mse"] = row["cnn_over_crb"] ** -2 if row["cnn_over_crb"] > 0 else math.nan
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def _frames(res: dict) -> pd.DataFrame:
+    """The per-frame rows (JSON nulls back to NaN)."""
+    f = pd.DataFrame(res["frames"])
+    for c in ("crb_mps", "physics_mps", "ml_rmse_mps", "efficiency"):
+        f[c] = pd.to_numeric(f[c], errors="coerce")
+    return f
+
+
+def _tables(res: dict, seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(per domain, per blur bin) tables of RMSE / RMS(CRB)."""
+    f = _frames(res)
+    per_domain = _table(f, "domain", [(d, f.domain == d) for d in dict.fromkeys(f.domain)], seed)
+    bins = [(f"{lo:g}-{hi:g} px" if hi < 1e8 else f">= {lo:g} px", (f.blur_px_max >= lo) & (f.blur_px_max < hi))
+            for lo, hi in zip(BLUR_BINS_PX[:-1], BLUR_BINS_PX[1:])]
+    return per_domain, _table(f, "blur_bin", bins, seed)
+
+
+def _oracle_efficiency(f: pd.DataFrame, seed: int) -> tuple[float, float, float, int, int]:
+    """(median efficiency, lo, hi, frames, sequences) of the oracle on frames of >= 2 px blur."""
+    g = f[f.efficiency.notna() & (f.blur_px_max >= 2.0)]
+    if g.empty:
+        return math.nan, math.nan, math.nan, 0, 0
+    e = g.efficiency.to_numpy()
+    seqs = (g.domain + "/" + g.sequence.astype(str)).to_numpy()
+    est, lo, hi = sequence_bootstrap(lambda i: float(np.median(e[i])), seqs, seed=seed)
+    return est, lo, hi, len(g), len(set(seqs))
+
+
+def controls(res: dict) -> list[dict]:
+    """The oracle's efficiency within EFFICIENCY_RANGE (the bound is computed right and reachable)."""
+    est, lo, hi, _, n_seq = _oracle_efficiency(_frames(res), 0)
+    lo_t, hi_t = EFFICIENCY_RANGE
+    return [control_row("oracle ML reaches the bound (>= 2 px blur)", "median ML RMSE / CRB", est, lo, hi, ">=",
+                        lo_t, n_seq, 0),
+            control_row("oracle ML reaches the bound (>= 2 px blur)", "median ML RMSE / CRB", est, lo, hi, "<=",
+                        hi_t, n_seq, 0)]
+
+
+def report(res: dict, out: Path) -> list[str]:
+    """Tables per domain and per blur bin, the figure of error against blur with the bound as a line."""
+    per_domain, per_bin = _tables(res)
+    f = _frames(res)
+    write_csv(out / "per_domain.csv", per_domain)
+    write_csv(out / "per_blur_bin.csv", per_bin)
+    write_csv(out / "frames.csv", f.assign(cnn_mps=[float(np.mean(p)) for p in f.cnn_mps]))
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    mid = [np.sqrt(max(lo, 0.5) * min(hi, 40.0)) for lo, hi in zip(BLUR_BINS_PX[:-1], BLUR_BINS_PX[1:])]
+    labels = [f"{lo:g}-{hi:g} px" if hi < 1e8 else f">= {lo:g} px" for lo, hi in zip(BLUR_BINS_PX[:-1],
+                                                                                   BLUR_BINS_PX[1:])]
+    x = [mid[labels.index(b)] for b in per_bin.blur_bin]
+    ax.plot(x, per_bin.rms_crb_rel, "k-", lw=2, label="Cramér–Rao bound (RMS, relative)")
+    for name, _ in ESTIMATORS:
+        ax.plot(x, per_bin[f"{name}_over_crb"] * per_bin.rms_crb_rel, "o-", label=name)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("blur_px_max of the frame [px] (bin)")
+    ax.set_ylabel("RMS error / speed (bound: RMS CRB / speed)")
+    ax.legend(fontsize=8)
+    savefig(fig, out / "bound.png")
+    est, lo, hi, n, n_seq = _oracle_efficiency(f, 0)
+    lines = ["## RMSE over the Cramér–Rao bound, per domain", "",
+             "Each estimator's RMSE over the RMS of the frames' bounds, on the same frames (95 % intervals over test "
+             "sequences, and training seeds for the CNN; the physics baseline on the frames it measured; every column "
+             "in per_domain.csv). The bound holds for unbiased estimators that know the scene: a network that "
+             "shrinks towards its training mean can sit below it on frames near that mean.", "",
+             md_table(_readable(per_domain, "domain")), "", "## Per blur bin (all domains pooled)", "",
+             md_table(_readable(per_bin, "blur_bin")), "", "![error against blur](bound.png)", "",
+             f"- Oracle ML (scene known) over the bound on frames of >= 2 px blur: median {est:.3f} "
+             f"(CI {lo:.3f}-{hi:.3f}; {n} frames of {n_seq} sequences), target {EFFICIENCY_RANGE[0]}-"
+             f"{EFFICIENCY_RANGE[1]}."]
+    above = per_domain[per_domain.cnn_over_crb >= 1]
+    if len(above):
+        share = above.crb_share_of_cnn_mse
+        lines.append(f"- Where the CNN is above the bound ({', '.join(above.domain)}), the frame itself (noise, "
+                     f"resolution) accounts for {100 * share.min():.2g}-{100 * share.max():.2g} % of its mean squared "
+                     "error; the rest is not knowing the scene (depth, texture) and what the network does not learn.")
+    return lines
+
+
+def _readable(t: pd.DataFrame, key: str) -> pd.DataFrame:
+    """The table's ratios as 'value (lo-hi)' cells: one column an estimator."""
+    out = t[[key, "n_frames", "n_sequences", "median_blur_px_max", "rms_crb_rel"]].copy()
+    for name, _ in ESTIMATORS:
+        out[f"{name} / CRB"] = [("–" if not np.isfinite(v) else f"{v:.2f}" if not np.isfinite(a) else
+                                 f"{v:.2f} ({a:.2f}-{b:.2f})")
+                                for v, a, b in zip(t[f"{name}_over_crb"], t[f"{name}_lo"], t[f"{name}_hi"])]
+    out["CRB share of CNN MSE"] = t.crb_share_of_cnn_mse
+    return out
+
+
+def headline(res: dict) -> list[dict]:
+    """Headline rows for reports/README.md: the CNN's RMSE over the bound per domain."""
+    per_domain, _ = _tables(res)
+    return [{"experiment": "[exp11](exp11/README.md)", "result": f"CNN RMSE / Cramér–Rao bound, {r.domain}",
+             "velnet": r.cnn_over_crb, "study": None} for r in per_domain.itertuples()]
