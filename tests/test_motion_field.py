@@ -5,11 +5,18 @@ import pytest
 import torch
 
 from data_tools.camera import Camera
-from velnet.config import ModelConfig
+from data_tools.presets import preset_config
+from data_tools.render import render_dataset
+from velnet.checkpoint import model_from_checkpoint
+from velnet.cli import main
+from velnet.config import EGO_TARGETS, ModelConfig, load_config
+from velnet.errors import VelnetError
 from velnet.motion_field import (
     MotionFieldNet,
     align_sign,
+    dense_targets,
     grid_coords,
+    mirror_dense,
     sign_invariant_field_loss,
     solve_ego_motion,
 )
@@ -18,16 +25,18 @@ from velnet.motion_field import (
 @pytest.mark.parametrize("width", [0.125, 0.25])
 def test_shapes_no_nan_and_every_parameter_gets_a_gradient(width):
     torch.manual_seed(0)
-    net = MotionFieldNet(ModelConfig(width=width))
+    net = MotionFieldNet(ModelConfig(width=width, head="motion_field"))
     x = torch.rand(2, 3, 64, 64)
-    field, log_depth = net(x)
+    field, log_depth = net.dense(x)
     assert field.shape == (2, 2, 16, 16) and log_depth.shape == (2, 1, 16, 16)
     assert torch.isfinite(field).all() and torch.isfinite(log_depth).all()
-    vw = solve_ego_motion(field, log_depth.exp(), torch.full((2,), 0.02), 38.0, 64, 64)
-    assert vw.shape == (2, 6) and torch.isfinite(vw).all()
-    (vw.pow(2).sum() + field.abs().mean() + log_depth.abs().mean()).backward()
+    out = net(x, torch.full((2,), 0.02))
+    assert out.shape == (2, 6) and torch.isfinite(out).all()
+    (out.pow(2).sum() + field.abs().mean() + log_depth.abs().mean()).backward()
     missing = [n for n, p in net.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all()]
     assert not missing
+    with pytest.raises(VelnetError, match="exposure"):
+        net.head(net.trunk(x))
 
 
 def test_the_solve_recovers_a_known_velocity_from_an_exact_field():
@@ -65,3 +74,43 @@ def test_field_loss_and_scoring_are_sign_invariant():
     assert sign_invariant_field_loss(torch.zeros_like(f), f) > 0
     t = torch.randn(3, 6)
     assert torch.equal(align_sign(-t, t), t) and torch.equal(align_sign(t, t), t)
+
+
+def test_dense_targets_pool_the_field_and_mirror_it():
+    labels = torch.zeros(1, 3, 8, 8)
+    labels[0, 0] = torch.arange(8.0)[None].expand(8, 8)  # du grows to the right
+    labels[0, 2] = 4.0
+    labels[0, 2, :3] = float("inf")  # sky on the top three rows: a quarter of the top cells known
+    d = dense_targets(labels, (8, 8))
+    assert d.shape == (1, 4, 2, 2)
+    np.testing.assert_allclose(d[0, 0].numpy(), [[1.5, 5.5], [1.5, 5.5]])
+    np.testing.assert_allclose(d[0, 2, 1].numpy(), np.log(4.0), rtol=1e-6)
+    assert d[0, 3].tolist() == [[0.0, 0.0], [1.0, 1.0]]  # a cell's depth is known where most of it is
+    m = mirror_dense(d, torch.tensor([True]))
+    np.testing.assert_allclose(m[0, 0].numpy(), [[-5.5, -1.5], [-5.5, -1.5]])
+
+
+def test_a_motion_field_model_trains_checkpoints_and_predicts(tmp_path, capsys):
+    from velnet.train import train
+
+    data = tmp_path / "hh"
+    render_dataset(preset_config("handheld", {"width": 32, "height": 32, "n_sequences": 8, "frames_per_sequence": 3,
+                                              "motion_labels": True, "seed": 2}), data, progress=False)
+    targets = "[" + ", ".join(f'"{t}"' for t in EGO_TARGETS) + "]"
+    cfg = load_config(None, ["train.epochs=1", "train.batch_size=4", "model.width=0.125", "data.image_width=32",
+                             "data.image_height=32", "train.precision=fp32", "train.channels_last=false",
+                             "train.threads=1", 'model.head="motion_field"', f"data.target={targets}",
+                             f'data.path="{data}"', f'train.out_dir="{tmp_path}"', 'train.name="mf"'])
+    summary = train(cfg, progress=False)
+    assert set(summary["targets"]) == set(EGO_TARGETS)
+    model, _ = model_from_checkpoint(tmp_path / "mf" / "best.pt")
+    assert isinstance(model, MotionFieldNet) and float(model.signed) == 0.0
+    assert float(model.focal_px) == pytest.approx(16 / np.tan(np.radians(40)), rel=1e-6)
+    img = sorted((data / "images").glob("*.png"))[0]
+    assert main(["predict", str(img), "--checkpoint", str(tmp_path / "mf" / "best.pt"), "--json",
+                 "--exposure-s", "0.02"]) == 0
+    out = capsys.readouterr().out
+    assert all(t in out for t in EGO_TARGETS)
+    # A regression config cannot name the motion-field head's targets wrongly: refused with the key.
+    with pytest.raises(Exception, match="data.target"):
+        load_config(None, ['model.head="motion_field"'])

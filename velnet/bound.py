@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 import os
-from pathlib import Path
 
 import numpy as np
 
@@ -17,31 +16,6 @@ from .errors import VelnetError
 COLUMNS = ("image", "speed_mps", "blur_speed_mps", "blur_px_max", "exposure_s", "fisher", "crb_mps", "crb_rel",
            "n_samples", "noise_model", "reason")
 ML_COLUMNS = ("ml_rmse_mps", "ml_bias_mps", "efficiency")
-
-
-def dataset_render_config(root: str | os.PathLike):
-    """The RenderConfig a dataset folder was rendered with, or a one-line error (no manifest, imported, other renderer)."""
-    from data_tools.config import ConfigError, from_dict
-    from data_tools.files import read_json
-    from data_tools.presets import RenderConfig
-    from data_tools.render import RENDERER_VERSION
-
-    root = Path(root)
-    if not root.is_dir() or not (root / "labels.csv").is_file():
-        raise VelnetError(f"{root} is not a velnet dataset folder (no labels.csv)")
-    if not (root / "manifest.json").is_file():
-        raise VelnetError(f"{root} has no manifest.json: a bound re-renders the frames from the manifest's config")
-    try:
-        manifest = read_json(root / "manifest.json", "manifest")
-        if not isinstance(manifest, dict) or manifest.get("source") != "render":
-            raise VelnetError(f"{root} is an imported dataset: a bound needs the scene, which only a rendered "
-                              "dataset's manifest holds")
-        if manifest.get("renderer_version") != RENDERER_VERSION:
-            raise VelnetError(f"{root} was rendered by renderer version {manifest.get('renderer_version')}, this is "
-                              f"{RENDERER_VERSION}: its frames would not re-render; render it again")
-        return from_dict(RenderConfig, manifest["config"])
-    except (ConfigError, KeyError, TypeError) as exc:
-        raise VelnetError(f"{root}/manifest.json: {exc}") from None
 
 
 def pick_frames(labels, split: str | None, n: int | None):
@@ -69,7 +43,7 @@ def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: i
     from data_tools.bound import FrameModel, frame_bound, oracle_ml
     from data_tools.render import sequence_context
 
-    from .data import read_labels
+    from .data import dataset_render_config, read_labels
 
     cfg = dataset_render_config(root)
     if n_frames is not None and n_frames < 1:

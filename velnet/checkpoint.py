@@ -112,7 +112,7 @@ def model_from_checkpoint(path: str | os.PathLike, return_checkpoint: bool = Fal
     """(model in eval mode, Config[, the checkpoint dict]) rebuilt from a checkpoint alone."""
     from dataclasses import replace
 
-    from .model import VelocityVGG
+    from .motion_field import build_network
 
     ckpt = load_checkpoint(path)
     cfg = checkpoint_config(ckpt, path)
@@ -124,7 +124,7 @@ def model_from_checkpoint(path: str | os.PathLike, return_checkpoint: bool = Fal
                           f"{f' and {len(bad) - 1} more' if len(bad) > 1 else ''}); training diverged or the file "
                           "was altered")
     # Rebuild without re-reading any pretrained file: the checkpoint holds every weight.
-    model = VelocityVGG(replace(cfg.model, pretrained=""), len(cfg.data.targets))
+    model = build_network(replace(cfg.model, pretrained=""), len(cfg.data.targets))
     # Each tensor must have the dtype of the model's own: load_state_dict casts silently, so an int64 weight
     # would load truncated and change the answer (5.99 against 6.83 m/s); BatchNorm's counters stay integers.
     own = model.state_dict()

@@ -38,6 +38,11 @@ def value_keys(target: str) -> tuple[str, str, str]:
     return ("speed_mps", "lo_mps", "hi_mps") if target == SPEED else (target, f"{target}_lo", f"{target}_hi")
 
 
+HEADS = ("regression", "motion_field")
+# The six camera-frame ego-velocities (labels): translation in m/s, rotation in deg/s.
+EGO_TARGETS = ("vx_mps", "vy_mps", "vz_mps", "wx_dps", "wy_dps", "wz_dps")
+
+
 def is_motion(targets: tuple[str, ...]) -> bool:
     """Whether a model predicts a motion (a speed, velocity or rate), which is what blur in px scales with."""
     return any(unit_suffix(t) in MOTION_UNITS for t in targets)
@@ -93,13 +98,27 @@ class ModelConfig:
     # The frame's exposure time as a second input (labels' exposure_s; predict: EXIF or --exposure-s). Blur is
     # speed x exposure x f / Z: under auto exposure one blur length stands for many speeds without it.
     exposure_input: bool = False
+    # "regression": the study's VGG16 regressor. "motion_field": VGG16 blocks 1-4, a decoder to the blur's motion
+    # field and depth at 1/4 resolution and a least-squares solve for the six ego-velocities (velnet.motion_field);
+    # its targets are EGO_TARGETS, its data rendered with motion_labels = true, and it takes each frame's exposure.
+    head: str = "regression"
+
+    @property
+    def takes_exposure(self) -> bool:
+        """Whether the model reads each frame's exposure time beside its image (the exposure input, or the solve)."""
+        return self.exposure_input or self.head == "motion_field"
 
     def validate(self) -> None:
-        """Check the width multiplier and dropout."""
+        """Check the width multiplier, dropout and head."""
         if not 0 < self.width <= 1.0:
             raise ConfigError(f"model.width: must be in (0, 1], got {self.width}")
         if not 0 <= self.dropout < 1:
             raise ConfigError(f"model.dropout: must be in [0, 1), got {self.dropout}")
+        if self.head not in HEADS:
+            raise ConfigError(f"model.head: one of {', '.join(HEADS)}, got '{self.head}'")
+        if self.head == "motion_field" and (self.exposure_input or self.pretrained):
+            raise ConfigError("model.head: a motion_field model takes the exposure by its solve (no exposure_input) "
+                              "and trains from scratch (no pretrained)")
 
 
 @dataclass(frozen=True)
@@ -151,6 +170,12 @@ class Config:
     data: DataConfig = field(default_factory=DataConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+
+    def validate(self) -> None:
+        """What one section cannot check alone: a motion_field model's targets are the six ego-velocities."""
+        if self.model.head == "motion_field" and self.data.targets != EGO_TARGETS:
+            raise ConfigError(f"data.target: a motion_field model predicts {list(EGO_TARGETS)}, got "
+                              f"{list(self.data.targets)}")
 
 
 def load_config(path: str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
@@ -274,6 +299,6 @@ def load_experiment(path: str | None, overrides: list[str] | tuple[str, ...] = (
 
 def validated(cfg: Config) -> Config:
     """cfg after every section's validate(): for configs built with dataclasses.replace (a study's models)."""
-    for part in (cfg.data, cfg.model, cfg.train):
+    for part in (cfg.data, cfg.model, cfg.train, cfg):
         part.validate()
     return cfg

@@ -29,6 +29,7 @@ class Split:
     targets: torch.Tensor
     labels: pd.DataFrame  # noqa: F821 (pandas loads on first use: predict does not need it)
     exposure_s: torch.Tensor | None = None  # labels' exposure_s where the dataset has it (models with exposure input)
+    dense: torch.Tensor | None = None  # (N, 4, h, w) dense targets of a motion_field model (velnet.motion_field)
 
     def __len__(self) -> int:
         """Number of frames."""
@@ -121,6 +122,34 @@ def resize_batch(x: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:
     if tuple(x.shape[-2:]) == tuple(size_hw):
         return x
     return F.interpolate(x, size=size_hw, mode="bilinear", antialias=True, align_corners=False)
+
+
+def dataset_render_config(root: str | os.PathLike):
+    """The RenderConfig a dataset folder was rendered with, or a one-line error (no manifest, imported, other renderer).
+
+    What re-renders a frame (velnet.bound) or knows its camera (a motion_field model's solve) reads.
+    """
+    from data_tools.config import ConfigError, from_dict
+    from data_tools.files import read_json
+    from data_tools.presets import RenderConfig
+    from data_tools.render import RENDERER_VERSION
+
+    root = Path(root)
+    if not root.is_dir() or not (root / "labels.csv").is_file():
+        raise VelnetError(f"{root} is not a velnet dataset folder (no labels.csv)")
+    if not (root / "manifest.json").is_file():
+        raise VelnetError(f"{root} has no manifest.json: a bound re-renders the frames from the manifest's config")
+    try:
+        manifest = read_json(root / "manifest.json", "manifest")
+        if not isinstance(manifest, dict) or manifest.get("source") != "render":
+            raise VelnetError(f"{root} is an imported dataset: a bound needs the scene, which only a rendered "
+                              "dataset's manifest holds")
+        if manifest.get("renderer_version") != RENDERER_VERSION:
+            raise VelnetError(f"{root} was rendered by renderer version {manifest.get('renderer_version')}, this is "
+                              f"{RENDERER_VERSION}: its frames would not re-render; render it again")
+        return from_dict(RenderConfig, manifest["config"])
+    except (ConfigError, KeyError, TypeError) as exc:
+        raise VelnetError(f"{root}/manifest.json: {exc}") from None
 
 
 def load_motion_labels(root: str | os.PathLike, labels) -> torch.Tensor:

@@ -73,11 +73,12 @@ def batched_forward(fn: Callable[..., torch.Tensor], images_u8: torch.Tensor, ba
 
 def exposure_side(model, exposure_s) -> torch.Tensor | None:
     """The exposure times (N,) in s a model takes beside its images; None for a model without that input."""
-    if not model.cfg.exposure_input:
+    if not model.cfg.takes_exposure:
         return None
     if exposure_s is None:
-        raise VelnetError("this model takes each frame's exposure time as a second input (model.exposure_input); "
-                          "the data has no exposure_s (predict: give --exposure-s or an image with EXIF ExposureTime)")
+        raise VelnetError("this model takes each frame's exposure time as a second input (model.exposure_input, or a "
+                          "motion_field model's solve); the data has no exposure_s (predict: give --exposure-s or an "
+                          "image with EXIF ExposureTime)")
     return torch.as_tensor(np.asarray(exposure_s, np.float32)).reshape(-1)
 
 

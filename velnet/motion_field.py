@@ -16,37 +16,87 @@ import torch.nn.functional as F
 from torch import nn
 
 from .config import ModelConfig
-from .model import VelocityVGG
+from .errors import VelnetError
+from .model import VelocityVGG, build_model
 
 OUTPUT_STRIDE = 4  # the decoder's output is 1/4 of the input resolution
 RIDGE = 1e-6  # keeps the normal equations solvable when the field is flat (a sky-only frame)
 
 
-class MotionFieldNet(nn.Module):
-    """forward(x (N, 3, H, W) in [0, 1]) -> field (N, 2, H/4, W/4) in input px, log depth (N, 1, H/4, W/4) in log m."""
+class MotionFieldNet(VelocityVGG):
+    """forward(x (N, 3, H, W) in [0, 1], exposure_s (N,) s) -> (N, 6) normalised ego-velocities (the study's targets).
 
-    def __init__(self, cfg: ModelConfig):
-        super().__init__()
-        self.cfg = cfg
-        self.backbone = VelocityVGG(cfg, n_outputs=1)  # its conv blocks: the study's trunk at the configured width
-        chans = [m.out_channels for m in self.backbone.vgg.features if isinstance(m, nn.Conv2d)]
-        c2, c3, c4 = chans[3], chans[6], chans[9]  # blocks 2 (1/4), 3 (1/8), 4 (1/16)
+    The study's VGG16 blocks 1-4 at the configured width; a light decoder on blocks 2-4 (1/4, 1/8, 1/16) to the
+    field (2, px over the exposure at the input's scale) and log depth (1, log m) at 1/4 resolution (`dense`);
+    the solve of the motion-field equations with the camera's focal length (set from the training data) and the
+    frame's exposure. `trunk` is the dense output, `head` the solve: what calibration caches and reuses.
+    """
+
+    def __init__(self, cfg: ModelConfig, n_outputs: int = 6):
+        super().__init__(cfg, n_outputs)
+        # Blocks 1-4 only: block 5 and the regression head are not used (the solve replaces them).
+        pools = [i for i, m in enumerate(self.vgg.features) if isinstance(m, nn.MaxPool2d)]
+        self.vgg.features = self.vgg.features[:pools[3] + 1]
+        del self.vgg.classifier
+        chans = [m.out_channels for m in self.vgg.features if isinstance(m, nn.Conv2d)]
+        c2, c3, c4 = chans[3], chans[6], chans[9]
         mid = max(16, c2)
         self.lateral = nn.ModuleList([nn.Conv2d(c, mid, 1) for c in (c2, c3, c4)])
         self.decode = nn.Sequential(nn.Conv2d(mid, mid, 3, padding=1), nn.ReLU(), nn.Conv2d(mid, 3, 3, padding=1))
-        # Blocks 1-4 only: block 5 and the regression head are not used (the solve replaces them).
-        pools = [i for i, m in enumerate(self.backbone.vgg.features) if isinstance(m, nn.MaxPool2d)]
-        self.backbone.vgg.features = self.backbone.vgg.features[:pools[3] + 1]
-        del self.backbone.vgg.classifier
+        # The camera the solve assumes (focal length and image size in px of the network's input): train sets it
+        # from the dataset, the checkpoint keeps it.
+        self.register_buffer("focal_px", torch.tensor(38.0))
+        self.register_buffer("input_wh", torch.tensor([64.0, 64.0]))
+        # 1 where the training data carried the sign (a rolling shutter): scored and predicted signed; 0 up to sign.
+        self.register_buffer("signed", torch.tensor(0.0))
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    @property
+    def fc7_dim(self) -> int:
+        """No fc7: the features a motion-field model has are its conv blocks."""
+        raise VelnetError("a motion_field model has no fc7 layer; read its conv blocks (conv3, conv4)")
+
+    def fc7(self, x, pre_relu=False, exposure_s=None):
+        """No fc7 (see fc7_dim)."""
+        return self.fc7_dim
+
+    def dense(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Field (N, 2, h, w) px over the exposure at the input's scale and log depth (N, 1, h, w), h = H / 4."""
-        b2, b3, b4 = self.backbone.block_outputs(x)[1:4]
+        b2, b3, b4 = self.block_outputs(x)[1:4]
         size = b2.shape[-2:]
         h = sum(F.interpolate(lat(b), size=size, mode="bilinear", align_corners=False) if b.shape[-2:] != size
                 else lat(b) for lat, b in zip(self.lateral, (b2, b3, b4)))
         out = self.decode(F.relu(h))
         return out[:, :2], out[:, 2:]
+
+    def trunk(self, x: torch.Tensor) -> torch.Tensor:
+        """The dense prediction (N, 3, h, w): field and log depth."""
+        return torch.cat(self.dense(x), dim=1)
+
+    def solve(self, dense: torch.Tensor, exposure_s: torch.Tensor) -> torch.Tensor:
+        """(N, 6) ego-velocity in target units (m/s, deg/s) from a dense prediction (N, 3, h, w) and exposures (N,) s."""
+        w, h = (int(v) for v in self.input_wh.tolist())
+        vw = solve_ego_motion(dense[:, :2].float(), dense[:, 2:].float().clamp(-5, 8).exp(),
+                              exposure_s.float(), float(self.focal_px), w, h)
+        return torch.cat([vw[:, :3], torch.rad2deg(vw[:, 3:])], dim=1)
+
+    def head(self, features: torch.Tensor, exposure_s: torch.Tensor | None = None) -> torch.Tensor:
+        """The solve on a dense prediction, normalised as the targets are: (N, 6)."""
+        if exposure_s is None:
+            raise VelnetError("a motion_field model needs each frame's exposure time (exposure_s)")
+        e = torch.as_tensor(exposure_s, dtype=torch.float32, device=features.device).reshape(-1)
+        return (self.solve(features, e) - self.target_mean) / self.target_std
+
+    def forward(self, x: torch.Tensor, exposure_s: torch.Tensor | None = None) -> torch.Tensor:
+        """(N, 3, H, W) in [0, 1] and exposure_s (N,) s -> (N, 6) normalised ego-velocities; without exposure_s the
+        dense prediction (N, 3, h, w) (what training's losses read, through DDP's forward)."""
+        return self.trunk(x) if exposure_s is None else self.head(self.trunk(x), exposure_s)
+
+
+def build_network(cfg: ModelConfig, n_outputs: int = 1) -> VelocityVGG:
+    """The network a ModelConfig names: the study's regressor (velnet.model.build_model) or the motion-field one."""
+    if cfg.head == "motion_field":
+        return MotionFieldNet(cfg, n_outputs)
+    return build_model(cfg, n_outputs)
 
 
 def grid_coords(h: int, w: int, width_px: int, height_px: int, focal_px: float,
@@ -93,3 +143,50 @@ def align_sign(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """pred (N, 6) or its negative, per frame, whichever is nearer target (N, 6): the scoring up to one global sign."""
     flip = (pred + target).pow(2).sum(dim=1) < (pred - target).pow(2).sum(dim=1)
     return torch.where(flip[:, None], -pred, pred)
+
+
+FIELD_WEIGHT = 1.0  # px of field error against one normalised unit of velocity error
+DEPTH_WEIGHT = 1.0  # log-depth error
+
+
+def dense_targets(labels: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:
+    """Dense labels (N, 3, H, W) (du_px, dv_px, depth_m at render size) -> (N, 4, h, w) at 1/4 of the input size:
+    field in input px, log depth, and where the depth is known (the sky's is not)."""
+    n, _, H, W = labels.shape
+    h, w = max(1, size_hw[0] // OUTPUT_STRIDE), max(1, size_hw[1] // OUTPUT_STRIDE)
+    field = labels[:, :2] * torch.tensor([size_hw[1] / W, size_hw[0] / H]).view(1, 2, 1, 1)
+    depth = labels[:, 2:]
+    known = torch.isfinite(depth) & (depth > 0)
+    logz = torch.where(known, depth.clamp_min(1e-3).log(), torch.zeros_like(depth))
+    cover = F.adaptive_avg_pool2d(known.float(), (h, w))
+    logz = F.adaptive_avg_pool2d(logz, (h, w)) / cover.clamp_min(1e-6)
+    return torch.cat([F.adaptive_avg_pool2d(field, (h, w)), logz, (cover > 0.5).float()], dim=1)
+
+
+def mirror_dense(dense: torch.Tensor, flip: torch.Tensor) -> torch.Tensor:
+    """Dense targets (N, 4, h, w) of a batch with the mirrored frames (flip (N,) bool) mirrored: x flipped, du negated."""
+    if not flip.any():
+        return dense
+    m = dense.flip(-1) * torch.tensor([-1.0, 1.0, 1.0, 1.0]).view(1, 4, 1, 1)
+    return torch.where(flip.view(-1, 1, 1, 1), m, dense)
+
+
+def motion_field_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y_norm: torch.Tensor, dense: torch.Tensor,
+                      exposure_s: torch.Tensor, signed: bool) -> torch.Tensor:
+    """Velocity (normalised, Euclidean), field (px, L1) and log-depth (L1 where known) losses of a batch.
+
+    Unsigned (a global shutter): the velocity loss is the lesser of v and -v's, the field loss the lesser of f and -f's.
+    """
+    field, logz = dense_pred[:, :2].float(), dense_pred[:, 2:].float()
+    std, mean = model.target_std, model.target_mean
+    vhat = (model.solve(dense_pred.float(), exposure_s) - mean) / std
+    err = 0.5 * (vhat - y_norm).pow(2).sum(dim=1)
+    if not signed:  # -v in target units, normalised: (-(vhat std + mean) - mean) / std
+        err = torch.minimum(err, 0.5 * (-vhat - 2 * mean / std - y_norm).pow(2).sum(dim=1))
+    known = dense[:, 3:]
+    if signed:
+        loss_f = (field - dense[:, :2]).abs().mean()
+    else:
+        loss_f = sign_invariant_field_loss(field, dense[:, :2])
+    loss_z = ((logz - dense[:, 2:3]).abs() * known).sum() / known.sum().clamp_min(1.0)
+    return err.mean() + FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z

@@ -303,21 +303,21 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
         x, crop_w, how = model_input(arr, W, H)
         exif = read_exif_camera(p, arr.shape[1])
         exposure = camera.exposure_s or exif["exposure_s"]
-        if cfg.model.exposure_input and exposure is None:
+        if cfg.model.takes_exposure and exposure is None:
             out.append(Prediction(str(p), error=f"{p}: the model takes the exposure time as an input and the image "
                                                  "has no EXIF ExposureTime; give --exposure-s", predicts_speed=speedy))
             continue
-        if cfg.model.exposure_input and (why := exposure_input_error(cal, exposure)):
+        if cfg.model.takes_exposure and (why := exposure_input_error(cal, exposure)):
             out.append(Prediction(str(p), error=f"{p}: {why}", predicts_speed=speedy))
             continue
-        q = qualify(model, cal, x[None], coverage, method, [exposure] if cfg.model.exposure_input else None, names)
+        q = qualify(model, cal, x[None], coverage, method, [exposure] if cfg.model.takes_exposure else None, names)
         vals = np.atleast_1d(q.speed_mps[0]).astype(float)
         if not np.isfinite(vals).all():
             out.append(Prediction(str(p), error=f"{p}: the model's output is not finite ({vals.tolist()})",
                                   predicts_speed=speedy))
             continue
         pr = Prediction(str(p), speed_mps=float(vals[0]) if only_speed else None, preprocess=how,
-                        exposure_s=exposure if cfg.model.exposure_input else None, predicts_speed=speedy)
+                        exposure_s=exposure if cfg.model.takes_exposure else None, predicts_speed=speedy)
         lo = hi = [None] * len(names)
         if cal is None:
             pr.warnings.append(f"{no_cal}: no interval, no OOD score")

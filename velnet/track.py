@@ -139,9 +139,9 @@ def _checked_request(checkpoint: str, coverage: float, method: str, exposure_s: 
         raise VelnetError(f"batch size must be in [1, 4096], got {batch_size}")
     model, cfg, cal, no_cal = load_predictor(checkpoint)
     require_single_target(cfg, checkpoint, "the speed track")
-    if cfg.model.exposure_input and exposure_s is None:
+    if cfg.model.takes_exposure and exposure_s is None:
         raise VelnetError("the model takes the exposure time as an input: give the footage's --exposure-s")
-    if cfg.model.exposure_input and (why := exposure_input_error(cal, exposure_s)):
+    if cfg.model.takes_exposure and (why := exposure_input_error(cal, exposure_s)):
         raise VelnetError(f"--exposure-s: {why}")
     return model, cfg, cal, no_cal
 
@@ -173,7 +173,7 @@ def speed_track(inputs: list[str], checkpoint: str, sel: Selection | None = None
     def flush():
         if not pending:
             return
-        side = [exposure_s] * len(pending) if cfg.model.exposure_input else None
+        side = [exposure_s] * len(pending) if cfg.model.takes_exposure else None
         q = qualify(model, cal, torch.stack([x for _, x in pending]), coverage, method, side, (target,))
         for k, (row, _) in enumerate(pending):
             row[key] = float(q.speed_mps[k])

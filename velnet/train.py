@@ -35,7 +35,15 @@ from .config import Config, config_to_dict, unit_of, unit_suffix
 from .data import Split, check_targets, load_split, read_labels
 from .errors import VelnetError
 from .inference import autocast, exposure_side, predict_batches, to_unit
-from .model import build_model, euclidean_loss
+from .model import euclidean_loss
+from .motion_field import (
+    MotionFieldNet,
+    align_sign,
+    build_network,
+    dense_targets,
+    mirror_dense,
+    motion_field_loss,
+)
 from .scoring import mean_baseline, regression_metrics, target_metrics
 
 # ---------------------------------------------------------------- distribution
@@ -148,6 +156,21 @@ def train_step(model, opt, x: torch.Tensor, y: torch.Tensor, tcfg, device: torch
     return loss
 
 
+def motion_field_step(model, opt, x: torch.Tensor, y: torch.Tensor, dense: torch.Tensor, exposure_s: torch.Tensor,
+                      signed: bool, tcfg, device: torch.device) -> torch.Tensor:
+    """One optimiser step of a motion_field model: y (n, 6) normalised, dense (n, 4, h, w), exposure_s (n,) s."""
+    if tcfg.channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
+    raw = model.module if hasattr(model, "module") else model
+    with autocast(tcfg.precision, device):
+        pred = model(x)  # the dense prediction (through DDP where it wraps the model)
+    loss = motion_field_loss(raw, pred.float(), y, dense, exposure_s, signed)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    return loss
+
+
 def train_one_epoch(model, opt, sched, split: Split, cfg: Config, epoch: int, rank: int, world: int,
                     device: torch.device, progress: bool = True) -> float:
     """One pass over this rank's shard; returns the mean Euclidean loss (normalised targets)."""
@@ -177,7 +200,11 @@ def train_one_epoch(model, opt, sched, split: Split, cfg: Config, epoch: int, ra
         x, flip = augment(split.images[b], gen, dcfg)
         y = mirror_targets(split.targets[b], flip, dcfg.targets)  # a mirrored frame's lateral motion is mirrored
         x, y = x.to(device), ((y - mean) / std).to(device)
-        loss = train_step(model, opt, x, y, tcfg, device, None if side is None else side[b].to(device))
+        if split.dense is not None:  # a motion_field model: its field, depth and velocity losses
+            dense = mirror_dense(split.dense[b], flip).to(device)
+            loss = motion_field_step(model, opt, x, y, dense, side[b].to(device), bool(raw.signed), tcfg, device)
+        else:
+            loss = train_step(model, opt, x, y, tcfg, device, None if side is None else side[b].to(device))
         sched.step()
         total += loss.item() * len(b)
         count += len(b)
@@ -194,6 +221,8 @@ def evaluate(model, split: Split, cfg: Config, device: torch.device) -> tuple[di
     pred = predict_batches(raw, split.images, batch_size=max(cfg.train.batch_size, 32),
                            precision=cfg.train.precision, channels_last=cfg.train.channels_last, device=device,
                            exposure_s=split.exposure_s)
+    if isinstance(raw, MotionFieldNet) and not bool(raw.signed):  # scored up to one global sign
+        pred = align_sign(torch.from_numpy(pred), split.targets).numpy()
     if raw.n_outputs == 1:
         return regression_metrics(split.targets.numpy(), pred), pred
     return target_metrics(split.targets.numpy(), pred, cfg.data.targets, raw.target_std.cpu().numpy()), pred
@@ -237,10 +266,10 @@ def check_dataset(cfg: Config) -> None:
     dcfg = cfg.data
     labels = read_labels(dcfg.path)
     check_targets(labels, dcfg.targets, dcfg.path, "data.target")
-    if cfg.model.exposure_input:
+    if cfg.model.takes_exposure:
         e = labels["exposure_s"] if "exposure_s" in labels.columns else None
         if e is None or not pd.api.types.is_numeric_dtype(e) or not (np.isfinite(e) & (e > 0)).all():
-            raise VelnetError(f"model.exposure_input: {dcfg.path}/labels.csv needs an exposure_s column of positive "
+            raise VelnetError(f"model: {dcfg.path}/labels.csv needs an exposure_s column of positive "
                               "seconds on every row (a dataset rendered with exposure_s > 0 or auto_exposure)")
     for s in ("train", "val", "test"):
         if not (labels.split == s).any():
@@ -266,7 +295,9 @@ def init_or_resume(cfg: Config, out: Path, train_split: Split, world: int, devic
     """A fresh model (seeded, targets normalised on the training split), or the state in out/last.pt."""
     tcfg = cfg.train
     torch.manual_seed(tcfg.seed)
-    model = build_model(cfg.model, len(cfg.data.targets))
+    model = build_network(cfg.model, len(cfg.data.targets))
+    if isinstance(model, MotionFieldNet):
+        set_solve_camera(model, cfg, train_split)
     if tcfg.normalize_targets:
         y = train_split.targets
         if y.ndim == 1:
@@ -304,6 +335,32 @@ def init_or_resume(cfg: Config, out: Path, train_split: Split, world: int, devic
     return state
 
 
+def set_solve_camera(model: MotionFieldNet, cfg: Config, train_split: Split) -> None:
+    """The camera a motion_field model solves with (the dataset's, at the input size) and whether it trains signed."""
+    from data_tools.camera import Camera
+
+    from .data import dataset_render_config
+
+    cam = Camera.from_render_config(dataset_render_config(cfg.data.path))
+    cam = cam.at_size(cfg.data.image_width, cfg.data.image_height)
+    model.focal_px.fill_(cam.focal_px)
+    model.input_wh.copy_(torch.tensor([float(cam.width_px), float(cam.height_px)]))
+    model.signed.fill_(float(signed_data(train_split)))
+
+
+def signed_data(split: Split) -> bool:
+    """Whether a split's frames carry the sign of their motion: a rolling shutter (readout_s > 0)."""
+    return "readout_s" in split.labels.columns and bool((split.labels.readout_s.fillna(0) > 0).any())
+
+
+def with_dense(split: Split, cfg: Config) -> Split:
+    """The split with a motion_field model's dense targets loaded (velnet.motion_field.dense_targets)."""
+    from .data import load_motion_labels
+
+    size_hw = (cfg.data.image_height, cfg.data.image_width)
+    return replace(split, dense=dense_targets(load_motion_labels(cfg.data.path, split.labels), size_hw))
+
+
 def save_epoch(out: Path, cfg: Config, state: TrainState, val_mae_mps: float) -> None:
     """last.pt (and best.pt when validation improved) and metrics.csv after an epoch, each written atomically."""
     payload = {"model": state.model.state_dict(), "optimizer": state.opt.state_dict(),
@@ -334,6 +391,8 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
     check_dataset(cfg)
     train_split = load_split(dcfg.path, "train", size_hw, dcfg.targets, progress=progress and rank == 0)
     val_split = load_split(dcfg.path, "val", size_hw, dcfg.targets)
+    if cfg.model.head == "motion_field":
+        train_split = with_dense(train_split, cfg)
     if len(train_split) // world < max(1, tcfg.batch_size // world):
         raise VelnetError(f"train.batch_size: {tcfg.batch_size} is more than the {len(train_split)} training frames "
                           f"({world} process(es)); lower it or render more data")
