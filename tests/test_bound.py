@@ -110,3 +110,17 @@ def test_bound_refuses_what_it_cannot_bound(blurred_set, tmp_path, capsys):
         assert needle in err and len(err.strip().splitlines()) == 1
     assert main(["bound", str(blurred_set / "d"), "--out", str(blurred_set / "d")]) == 2
     assert "folder" in capsys.readouterr().err
+
+
+def test_the_six_axis_bound_of_a_hand_held_frame():
+    """The 6x6 Fisher matrix is symmetric positive definite, and an axis bounded with the other five unknown is no
+    tighter than with them known (1 / sqrt(F_kk))."""
+    from data_tools.bound import ego_fisher
+
+    cfg = preset_config("handheld", {"width": 32, "height": 32, "n_sequences": 3, "frames_per_sequence": 2})
+    info, crb = ego_fisher(FrameModel(cfg, sequence_context(cfg, 0), 1))
+    np.testing.assert_allclose(info, info.T, rtol=1e-9, atol=1e-9 * np.abs(info).max())
+    assert np.linalg.eigvalsh(info).min() > 0
+    known = 1 / np.sqrt(np.diag(info))
+    known[3:] = np.degrees(known[3:])
+    assert np.all(crb >= known * (1 - 1e-9)) and np.all(np.isfinite(crb))

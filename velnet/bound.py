@@ -16,6 +16,7 @@ from .errors import VelnetError
 COLUMNS = ("image", "speed_mps", "blur_speed_mps", "blur_px_max", "exposure_s", "fisher", "crb_mps", "crb_rel",
            "n_samples", "noise_model", "reason")
 ML_COLUMNS = ("ml_rmse_mps", "ml_bias_mps", "efficiency")
+EGO_COLUMNS = ("crb_vx_mps", "crb_vy_mps", "crb_vz_mps", "crb_wx_dps", "crb_wy_dps", "crb_wz_dps")
 
 
 def pick_frames(labels, split: str | None, n: int | None):
@@ -31,16 +32,17 @@ def pick_frames(labels, split: str | None, n: int | None):
 
 def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: int | None = None,
                 draws: int = 0, progress: bool = True, images: list[str] | None = None,
-                oracle_images: set[str] | None = None):
+                oracle_images: set[str] | None = None, ego: bool = False):
     """One row a frame (COLUMNS, and ML_COLUMNS with draws > 0); deterministic: draws from (seed, sequence, frame).
 
     images: bound only these frames (by their `image` path), in that order; oracle_images: the oracle reads only
-    these (None: every frame, where draws > 0).
+    these (None: every frame, where draws > 0). ego: also the per-axis bounds of the six ego-velocities from the
+    6x6 Fisher matrix (EGO_COLUMNS; data_tools.bound.ego_fisher).
     """
     import pandas as pd
     from tqdm import tqdm
 
-    from data_tools.bound import FrameModel, frame_bound, oracle_ml
+    from data_tools.bound import FrameModel, ego_fisher, frame_bound, oracle_ml
     from data_tools.render import sequence_context
 
     from .data import dataset_render_config, read_labels
@@ -71,8 +73,12 @@ def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: i
                 rmse = float(np.sqrt(np.mean((est - b.blur_speed_mps) ** 2)))
                 row.update(ml_rmse_mps=rmse, ml_bias_mps=float(est.mean() - b.blur_speed_mps),
                            efficiency=rmse / b.crb_mps)
+        if ego:
+            crb6 = ego_fisher(model)[1] if model.exposure_s > 0 else np.full(6, np.inf)
+            row.update(dict(zip(EGO_COLUMNS, map(float, crb6))))
         rows.append(row)
-    out = pd.DataFrame(rows, columns=list(COLUMNS) + (list(ML_COLUMNS) if draws else []))
+    out = pd.DataFrame(rows, columns=list(COLUMNS) + (list(ML_COLUMNS) if draws else [])
+                       + (list(EGO_COLUMNS) if ego else []))
     # An infinite bound is an empty cell with its reason, never a bare inf.
     return out.replace([np.inf, -np.inf], np.nan)
 
