@@ -99,12 +99,13 @@ def test_a_motion_field_model_trains_checkpoints_and_predicts(tmp_path, capsys):
     targets = "[" + ", ".join(f'"{t}"' for t in EGO_TARGETS) + "]"
     cfg = load_config(None, ["train.epochs=1", "train.batch_size=4", "model.width=0.125", "data.image_width=32",
                              "data.image_height=32", "train.precision=fp32", "train.channels_last=false",
-                             "train.threads=1", 'model.head="motion_field"', f"data.target={targets}",
-                             f'data.path="{data}"', f'train.out_dir="{tmp_path}"', 'train.name="mf"'])
+                             "train.threads=1", 'model.head="motion_field"', "model.sign_invariant=true",
+                             f"data.target={targets}", f'data.path="{data}"', f'train.out_dir="{tmp_path}"',
+                             'train.name="mf"'])
     summary = train(cfg, progress=False)
     assert set(summary["targets"]) == set(EGO_TARGETS)
     model, _ = model_from_checkpoint(tmp_path / "mf" / "best.pt")
-    assert isinstance(model, MotionFieldNet) and float(model.signed) == 0.0
+    assert isinstance(model, MotionFieldNet) and model.cfg.sign_invariant
     assert float(model.focal_px) == pytest.approx(16 / np.tan(np.radians(40)), rel=1e-6)
     img = sorted((data / "images").glob("*.png"))[0]
     assert main(["predict", str(img), "--checkpoint", str(tmp_path / "mf" / "best.pt"), "--json",
@@ -114,3 +115,14 @@ def test_a_motion_field_model_trains_checkpoints_and_predicts(tmp_path, capsys):
     # A regression config cannot name the motion-field head's targets wrongly: refused with the key.
     with pytest.raises(Exception, match="data.target"):
         load_config(None, ['model.head="motion_field"'])
+
+
+def test_a_sign_invariant_loss_is_the_lesser_of_both_signs():
+    from velnet.motion_field import velocity_loss
+
+    mean, std = torch.tensor([1.0, -2.0]), torch.tensor([2.0, 0.5])
+    y_units = torch.tensor([[3.0, -1.0]])
+    y = (y_units - mean) / std
+    flipped = (-y_units - mean) / std  # the negated velocity, normalised
+    assert velocity_loss(flipped, y, mean, std, signed=False) < 1e-9
+    assert velocity_loss(flipped, y, mean, std, signed=True) > 1.0

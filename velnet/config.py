@@ -102,6 +102,9 @@ class ModelConfig:
     # field and depth at 1/4 resolution and a least-squares solve for the six ego-velocities (velnet.motion_field);
     # its targets are EGO_TARGETS, its data rendered with motion_labels = true, and it takes each frame's exposure.
     head: str = "regression"
+    # Trained and scored up to one global sign of the whole output (the lesser loss of y and -y, the prediction or its
+    # negative, whichever is nearer): a global shutter's blur has no direction, so a signed velocity collapses to 0.
+    sign_invariant: bool = False
 
     @property
     def takes_exposure(self) -> bool:

@@ -47,8 +47,6 @@ class MotionFieldNet(VelocityVGG):
         # from the dataset, the checkpoint keeps it.
         self.register_buffer("focal_px", torch.tensor(38.0))
         self.register_buffer("input_wh", torch.tensor([64.0, 64.0]))
-        # 1 where the training data carried the sign (a rolling shutter): scored and predicted signed; 0 up to sign.
-        self.register_buffer("signed", torch.tensor(0.0))
 
     @property
     def fc7_dim(self) -> int:
@@ -178,15 +176,22 @@ def motion_field_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y_norm: t
     Unsigned (a global shutter): the velocity loss is the lesser of v and -v's, the field loss the lesser of f and -f's.
     """
     field, logz = dense_pred[:, :2].float(), dense_pred[:, 2:].float()
-    std, mean = model.target_std, model.target_mean
-    vhat = (model.solve(dense_pred.float(), exposure_s) - mean) / std
-    err = 0.5 * (vhat - y_norm).pow(2).sum(dim=1)
-    if not signed:  # -v in target units, normalised: (-(vhat std + mean) - mean) / std
-        err = torch.minimum(err, 0.5 * (-vhat - 2 * mean / std - y_norm).pow(2).sum(dim=1))
+    vhat = (model.solve(dense_pred.float(), exposure_s) - model.target_mean) / model.target_std
+    err = velocity_loss(vhat, y_norm, model.target_mean, model.target_std, signed)
     known = dense[:, 3:]
     if signed:
         loss_f = (field - dense[:, :2]).abs().mean()
     else:
         loss_f = sign_invariant_field_loss(field, dense[:, :2])
     loss_z = ((logz - dense[:, 2:3]).abs() * known).sum() / known.sum().clamp_min(1.0)
-    return err.mean() + FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z
+    return err + FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z
+
+
+def velocity_loss(pred_norm: torch.Tensor, y_norm: torch.Tensor, mean: torch.Tensor, std: torch.Tensor,
+                  signed: bool = True) -> torch.Tensor:
+    """The study's Euclidean loss on normalised outputs (N, D); unsigned: per frame the lesser of pred's and of the
+    loss of the negated prediction in target units ((-(p std + mean) - mean) / std once normalised)."""
+    err = 0.5 * (pred_norm - y_norm).pow(2).sum(dim=1)
+    if not signed:
+        err = torch.minimum(err, 0.5 * (-pred_norm - 2 * mean / std - y_norm).pow(2).sum(dim=1))
+    return err.mean()

@@ -43,6 +43,7 @@ from .motion_field import (
     dense_targets,
     mirror_dense,
     motion_field_loss,
+    velocity_loss,
 )
 from .scoring import mean_baseline, regression_metrics, target_metrics
 
@@ -140,16 +141,21 @@ def make_scheduler(opt, tcfg, steps_per_epoch: int):
 
 
 def train_step(model, opt, x: torch.Tensor, y: torch.Tensor, tcfg, device: torch.device,
-               exposure_s: torch.Tensor | None = None) -> torch.Tensor:
+               exposure_s: torch.Tensor | None = None, unsigned: tuple | None = None) -> torch.Tensor:
     """One optimiser step on a batch x (n, 3, H, W) in [0, 1] with normalised targets y (n,); returns the loss.
 
-    exposure_s (n,) in s goes to a model with the exposure input (None otherwise).
+    exposure_s (n,) in s goes to a model with the exposure input (None otherwise); unsigned (target mean, std):
+    the loss up to one global sign of the output (model.sign_invariant).
     """
     if tcfg.channels_last:
         x = x.contiguous(memory_format=torch.channels_last)
     with autocast(tcfg.precision, device):
         pred = model(x) if exposure_s is None else model(x, exposure_s)
-    loss = euclidean_loss(pred.float(), y)
+    if unsigned is None:
+        loss = euclidean_loss(pred.float(), y)
+    else:
+        pred = pred.float().reshape(len(y), -1)
+        loss = velocity_loss(pred, y.reshape(len(y), -1), unsigned[0].to(device), unsigned[1].to(device), signed=False)
     opt.zero_grad(set_to_none=True)
     loss.backward()
     opt.step()
@@ -202,9 +208,11 @@ def train_one_epoch(model, opt, sched, split: Split, cfg: Config, epoch: int, ra
         x, y = x.to(device), ((y - mean) / std).to(device)
         if split.dense is not None:  # a motion_field model: its field, depth and velocity losses
             dense = mirror_dense(split.dense[b], flip).to(device)
-            loss = motion_field_step(model, opt, x, y, dense, side[b].to(device), bool(raw.signed), tcfg, device)
+            loss = motion_field_step(model, opt, x, y, dense, side[b].to(device), not raw.cfg.sign_invariant, tcfg,
+                                     device)
         else:
-            loss = train_step(model, opt, x, y, tcfg, device, None if side is None else side[b].to(device))
+            loss = train_step(model, opt, x, y, tcfg, device, None if side is None else side[b].to(device),
+                              unsigned=(raw.target_mean, raw.target_std) if raw.cfg.sign_invariant else None)
         sched.step()
         total += loss.item() * len(b)
         count += len(b)
@@ -221,7 +229,7 @@ def evaluate(model, split: Split, cfg: Config, device: torch.device) -> tuple[di
     pred = predict_batches(raw, split.images, batch_size=max(cfg.train.batch_size, 32),
                            precision=cfg.train.precision, channels_last=cfg.train.channels_last, device=device,
                            exposure_s=split.exposure_s)
-    if isinstance(raw, MotionFieldNet) and not bool(raw.signed):  # scored up to one global sign
+    if raw.cfg.sign_invariant:  # scored up to one global sign
         pred = align_sign(torch.from_numpy(pred), split.targets).numpy()
     if raw.n_outputs == 1:
         return regression_metrics(split.targets.numpy(), pred), pred
@@ -336,7 +344,7 @@ def init_or_resume(cfg: Config, out: Path, train_split: Split, world: int, devic
 
 
 def set_solve_camera(model: MotionFieldNet, cfg: Config, train_split: Split) -> None:
-    """The camera a motion_field model solves with (the dataset's, at the input size) and whether it trains signed."""
+    """The camera a motion_field model solves with: the dataset's, at the network's input size."""
     from data_tools.camera import Camera
 
     from .data import dataset_render_config
@@ -345,12 +353,6 @@ def set_solve_camera(model: MotionFieldNet, cfg: Config, train_split: Split) -> 
     cam = cam.at_size(cfg.data.image_width, cfg.data.image_height)
     model.focal_px.fill_(cam.focal_px)
     model.input_wh.copy_(torch.tensor([float(cam.width_px), float(cam.height_px)]))
-    model.signed.fill_(float(signed_data(train_split)))
-
-
-def signed_data(split: Split) -> bool:
-    """Whether a split's frames carry the sign of their motion: a rolling shutter (readout_s > 0)."""
-    return "readout_s" in split.labels.columns and bool((split.labels.readout_s.fillna(0) > 0).any())
 
 
 def with_dense(split: Split, cfg: Config) -> Split:
