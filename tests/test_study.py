@@ -51,6 +51,9 @@ COLUMNS = {
                              "single_image_ground_blur_lo", "single_image_ground_blur_hi", "single_image_ground_blur_n",
                              "oracle_ml_over_crb", "oracle_ml_lo", "oracle_ml_hi", "oracle_ml_n",
                              "crb_share_of_cnn_mse"],
+    "exp10/ego_motion.csv": ["method", "domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo",
+                             "hi", "over_zero_velocity", "ratio_lo", "ratio_hi", "mae", "n_seeds", "n",
+                             "n_test_sequences", "test_set", "size_px"],
     "controls.csv": ["control", "measure", "value", "lo", "hi", "target", "met", "judged", "n_test_sequences",
                      "n_seeds"],
 }
@@ -62,7 +65,7 @@ def _argv(root):
             "study.frames_per_sequence=6", "study.probe_frames=30", "study.blur_probe_frames=60", "study.workers=1",
             "train.epochs=1", "study.seeds=2", "study.ladder_seeds=1",
             'study.experiments=["exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp8", '
-            '"exp9", "exp9_exposure", "exp11"]', "study.bound_draws=10", "study.bound_oracle_frames=2",
+            '"exp9", "exp9_exposure", "exp10", "exp11"]', "study.bound_draws=10", "study.bound_oracle_frames=2",
             "model.width=0.0625", "train.batch_size=6", f'study.data_dir="{root}/data"',
             f'study.runs_dir="{root}/runs"', f'study.reports_dir="{root}/reports"']
     return ["run", "experiments/quickstart.toml", "--quiet"] + sum([["--set", s] for s in sets], [])
@@ -96,7 +99,7 @@ def test_every_csv_has_columns_and_finite_values(study):
     assert c22.motion_blur.dtype == bool and c22.camera.dtype == bool
     assert set(zip(c22.motion_blur, c22.camera)) == {(False, False), (True, False), (False, True), (True, True)}
     for exp in ("exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp8", "exp9", "exp9_exposure",
-                "exp11"):
+                "exp10", "exp11"):
         text = (study / "reports" / exp / "README.md").read_text()
         assert "git revision" in text and "| " in text
         # where it was made, without the matmul figure that moves between runs on one host
@@ -109,7 +112,7 @@ def test_every_csv_has_columns_and_finite_values(study):
     assert "negative: no blur, no context (sharp_c0)" in top
     assert "positive: blur alone through the KITTI-like camera (kitti_camera_c0)" in top
     assert "positive: the exposure input under auto exposure (camera_ae_c0)" in top
-    assert "oracle ML reaches the bound" in top
+    assert "oracle ML reaches the bound" in top and "positive: the oracle's true field and depth" in top
     assert (study / "reports" / "exp1" / "predictions.png").stat().st_size > 1000
 
 

@@ -73,9 +73,8 @@ class MotionFieldNet(VelocityVGG):
     def solve(self, dense: torch.Tensor, exposure_s: torch.Tensor) -> torch.Tensor:
         """(N, 6) ego-velocity in target units (m/s, deg/s) from a dense prediction (N, 3, h, w) and exposures (N,) s."""
         w, h = (int(v) for v in self.input_wh.tolist())
-        vw = solve_ego_motion(dense[:, :2].float(), dense[:, 2:].float().clamp(-5, 8).exp(),
-                              exposure_s.float(), float(self.focal_px), w, h)
-        return torch.cat([vw[:, :3], torch.rad2deg(vw[:, 3:])], dim=1)
+        return ego_from_dense(dense[:, :2].float(), dense[:, 2:3].float(), exposure_s.float(), float(self.focal_px),
+                              w, h)
 
     def head(self, features: torch.Tensor, exposure_s: torch.Tensor | None = None) -> torch.Tensor:
         """The solve on a dense prediction, normalised as the targets are: (N, 6)."""
@@ -126,6 +125,14 @@ def solve_ego_motion(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: 
     AtA = torch.einsum("npi,np,npj->nij", A, wts, A) + RIDGE * torch.eye(6, device=A.device)
     Atb = torch.einsum("npi,np,np->ni", A, wts, b)
     return torch.linalg.solve(AtA, Atb)
+
+
+def ego_from_dense(field_px: torch.Tensor, log_depth: torch.Tensor, exposure_s: torch.Tensor, focal_px: float,
+                   width_px: int, height_px: int, weight: torch.Tensor | None = None) -> torch.Tensor:
+    """(N, 6) in the targets' units (vx, vy, vz m/s; wx, wy, wz deg/s) from a field (N, 2, h, w) px and log depth
+    (N, 1, h, w): the solve a motion_field model ends in, and the oracle's (the true field and depth)."""
+    vw = solve_ego_motion(field_px, log_depth.clamp(-5, 8).exp(), exposure_s, focal_px, width_px, height_px, weight)
+    return torch.cat([vw[:, :3], torch.rad2deg(vw[:, 3:])], dim=1)
 
 
 def sign_invariant_field_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:

@@ -25,6 +25,7 @@ MODULES = {
     "exp8": "exp8_ego_motion",
     "exp9": "exp9_camera",
     "exp9_exposure": "exp9_exposure_input",
+    "exp10": "exp10_motion_field",
     "exp11": "exp11_bound",
 }
 EXPERIMENT_NAMES = tuple(MODULES)

@@ -86,8 +86,16 @@ def _tag(domain: str) -> str:
 
 def _axis_rows(domain: str, y: np.ndarray, preds: np.ndarray, mean: np.ndarray, seqs: np.ndarray,
                seed: int, targets: tuple[str, ...] = EGO) -> list[dict]:
-    """Per target: seed-mean RMSE and MAE, both baselines' RMSE, RMSE / zero-velocity RMSE with its interval."""
-    kind, shutter = SETS[domain][:2]
+    """axis_rows of an exp8 set."""
+    return axis_rows(*SETS[domain][:2], domain, y, preds, mean, seqs, seed, targets)
+
+
+def axis_rows(kind: str, shutter: str, domain: str, y: np.ndarray, preds: np.ndarray, mean: np.ndarray,
+              seqs: np.ndarray, seed: int, targets: tuple[str, ...] = EGO) -> list[dict]:
+    """Per target: seed-mean RMSE and MAE, both baselines' RMSE, RMSE / zero-velocity RMSE with its interval.
+
+    y (N, D) true, preds (n_seeds, N, D); kind and shutter name the set, domain is its test set.
+    """
     rows = []
     for k, t in enumerate(targets):
         err = preds[:, :, k] - y[None, :, k]
@@ -263,8 +271,8 @@ def controls(res: dict) -> list[dict]:
     return res.get("controls", [])
 
 
-def _scatter_figure(res: dict, out: Path) -> None:
-    """Predicted against true, per axis (columns) and test set (rows)."""
+def _scatter_figure(res: dict, out: Path, name: str = "ego_motion_scatter.png") -> None:
+    """Predicted against true, per axis (columns) and test set (rows of res["scatter"]: {"true", "pred"} each)."""
     plt = pyplot()
     sets = list(res["scatter"])
     fig, axs = plt.subplots(len(sets), len(EGO), figsize=(2.2 * len(EGO), 2.1 * len(sets)), squeeze=False)
@@ -279,7 +287,7 @@ def _scatter_figure(res: dict, out: Path) -> None:
             ax.tick_params(labelsize=6)
     fig.supxlabel("true")
     fig.supylabel("predicted (seed mean)")
-    savefig(fig, out / "ego_motion_scatter.png")
+    savefig(fig, out / name)
 
 
 def _quiver_figure(res: dict, out: Path) -> bool:

@@ -1,0 +1,244 @@
+"""Experiment 10 (beyond the study): full ego-motion from one frame through its motion field.
+
+exp8's six-output network reads nothing of rotation, and a signed velocity through a global shutter collapses to
+zero. Here the motions blur by rotation (`handheld`: a walking hand-held camera, 1 rad/s RMS shake an axis;
+`car_turning`; `drone_agile`), and a network predicts the blur's motion field and depth, then solves the
+motion-field equations for (vx, vy, vz, wx, wy, wz) by least squares (velnet.motion_field). Rows, per axis as
+RMSE / zero-velocity RMSE with intervals over test sequences and seeds: the direct regression (exp8's head,
+trained with the same sign-invariant loss through a global shutter, so it is not exp8's collapse), the
+motion-field network, the oracle (the true field and depth through the same solve: the approach's ceiling), and
+two-frame ground-plane VO. Through a global shutter every method is scored up to one global sign of the
+six-vector; a rolling shutter is trained and scored signed. The still twin (the camera not moving during the
+exposure) is the negative control, the oracle the positive one.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from ..config import EGO_TARGETS
+from ..controls import NO_SKILL_RATIO, control_row
+from ..data import load_motion_labels
+from ..motion_field import align_sign, dense_targets, ego_from_dense
+from ..stats import hierarchical_bootstrap
+from ..tables import md_table, pyplot, savefig, write_csv
+from .context import StudyContext
+from .exp8_ego_motion import READOUT_S, _scatter_figure, axis_rows
+
+NAME = "exp10"
+TITLE = "Experiment 10: ego-motion from the motion field"
+
+EGO = EGO_TARGETS
+LABELS = {"motion_labels": True}
+# domain -> (kind, shutter, preset, overrides)
+SETS = {"mf_handheld": ("handheld", "global", "handheld", dict(LABELS)),
+        "mf_handheld_rs": ("handheld", "rolling", "handheld", {**LABELS, "readout_s": READOUT_S}),
+        "mf_car_turning": ("car_turning", "global", "car_turning", dict(LABELS)),
+        "mf_drone_agile": ("drone_agile", "global", "drone_agile", dict(LABELS)),
+        # the still twin: the shutter open as long, the camera not moving during it (no blur, no field)
+        "mf_handheld_still": ("handheld", "still", "handheld", {**LABELS, "blur_speed_scale": 0.0})}
+DOMAINS = {d: (preset, dict(over)) for d, (_, _, preset, over) in SETS.items()}
+DIRECT_SETS = ("mf_handheld", "mf_handheld_rs")  # the direct regression beside the network where the targets ask
+
+
+def _signed(domain: str) -> bool:
+    """Whether a set's frames carry the sign of their motion (a rolling shutter)."""
+    return SETS[domain][1] == "rolling"
+
+
+MODELS = {**{f"mfnet_{d[3:]}": (d, EGO, {"head": "motion_field", "sign_invariant": not _signed(d)}) for d in SETS},
+          **{f"mfdirect_{d[3:]}": (d, EGO, {"sign_invariant": not _signed(d)}) for d in DIRECT_SETS}}
+USES_MODELS = ()
+SEEDED_MODELS = tuple(MODELS)
+SIGN_BLUR_PX = 3.0
+TARGETS = {"rotation": 0.25, "translation": 0.5, "vs_direct": 0.7, "sign": 0.9, "oracle": 0.1}
+COLUMNS = ("method", "domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo", "hi",
+           "over_zero_velocity", "ratio_lo", "ratio_hi", "mae", "n_seeds", "n", "n_test_sequences", "test_set",
+           "size_px")
+
+
+def _aligned(preds: np.ndarray, y: np.ndarray, signed: bool) -> np.ndarray:
+    """preds (n_seeds, N, 6), each frame's six-vector or its negative, whichever is nearer y (N, 6), unless signed."""
+    if signed:
+        return preds
+    yt = torch.from_numpy(y)
+    return np.stack([align_sign(torch.from_numpy(p), yt).numpy() for p in preds])
+
+
+def _oracle(study: StudyContext, domain: str, s) -> np.ndarray:
+    """(N, 6) the true field and depth of a test split through the motion-field solve (m/s, deg/s)."""
+    cam = study.camera(domain)
+    dense = dense_targets(load_motion_labels(study.dataset(domain), s.labels), (cam.height_px, cam.width_px))
+    e = torch.tensor(s.labels.exposure_s.to_numpy(np.float32))
+    with torch.no_grad():
+        return ego_from_dense(dense[:, :2], dense[:, 2:3], e, cam.focal_px, cam.width_px, cam.height_px,
+                              dense[:, 3:]).double().numpy()
+
+
+def _sign_row(method: str, domain: str, y: np.ndarray, preds: np.ndarray, blur: np.ndarray, seqs: np.ndarray,
+              seed: int) -> dict:
+    """Share of frames blurred by >= SIGN_BLUR_PX whose predicted six-vector points the true one's way."""
+    right = (preds * y[None]).sum(axis=2) > 0
+    keep = blur >= SIGN_BLUR_PX
+    est, lo, hi = (hierarchical_bootstrap(lambda si, i: float(right[:, keep][np.ix_(si, i)].mean()), len(right),
+                                          seqs[keep], seed=seed) if keep.any() else (float("nan"),) * 3)
+    return {"method": method, "domain": SETS[domain][0], "shutter": SETS[domain][1], "sign_accuracy": est, "lo": lo,
+            "hi": hi, "n": int(keep.sum()), "min_blur_px": SIGN_BLUR_PX,
+            "n_test_sequences": int(len(np.unique(seqs[keep]))), "n_seeds": int(len(right)), "test_set": domain}
+
+
+def _vs_direct(domain: str, y: np.ndarray, mf: np.ndarray, direct: np.ndarray, seqs: np.ndarray, seed: int) -> list:
+    """Per axis: the motion-field network's RMSE over the direct regression's, on the same frames and seeds."""
+    rows = []
+    for k, t in enumerate(EGO):
+        def stat(si, i, k=k):
+            a = np.sqrt(((mf[np.ix_(si, i)][..., k] - y[i, k]) ** 2).mean())
+            return float(a / max(np.sqrt(((direct[np.ix_(si, i)][..., k] - y[i, k]) ** 2).mean()), 1e-12))
+
+        est, lo, hi = hierarchical_bootstrap(stat, min(len(mf), len(direct)), seqs, seed=seed)
+        rows.append({"test_set": domain, "target": t, "ratio": est, "lo": lo, "hi": hi, "n_seeds": min(len(mf),
+                     len(direct)), "n_test_sequences": int(len(np.unique(seqs)))})
+    return rows
+
+
+def run(study: StudyContext) -> dict:
+    """Every method on every set's test split: per-axis rows, the sign, the motion-field net against the direct one."""
+    axes, signs, vs, scatter, field_frames = [], [], [], {}, {}
+    for domain, (kind, shutter, _, _) in SETS.items():
+        signed = _signed(domain)
+        s, mf = study.predict_seeds(f"mfnet_{domain[3:]}", domain)
+        y = s.labels[list(EGO)].to_numpy(np.float64)
+        seqs, blur = s.labels.sequence.to_numpy(), s.labels.blur_px_max.to_numpy(float)
+        mean = study.split(domain, "train", EGO).targets.numpy().mean(axis=0)
+        size = study.camera(domain).width_px
+        mf = _aligned(mf, y, signed)
+        methods = {"motion_field": mf, "oracle": _aligned(_oracle(study, domain, s)[None], y, signed)}
+        if domain in DIRECT_SETS:
+            methods["direct"] = _aligned(study.predict_seeds(f"mfdirect_{domain[3:]}", domain)[1], y, signed)
+            vs += _vs_direct(domain, y, mf, methods["direct"], seqs, study.seed)
+        first = np.flatnonzero(s.labels.frame.to_numpy() == s.labels.groupby("sequence").frame.transform("min"))
+        for method, pred in study.ego_baselines(domain, first).items():
+            if method == "two_frame_ground_plane_vo":
+                ok = np.zeros(len(y), bool)
+                ok[first] = np.isfinite(pred[first]).all(axis=1)
+                if ok.any():
+                    axes += [{**r, "method": "two_frame_vo", "size_px": size}
+                             for r in axis_rows(kind, shutter, domain, y[ok], pred[None, ok], mean, seqs[ok],
+                                                study.seed)]
+        for method, pred in methods.items():
+            axes += [{**r, "method": method, "size_px": size}
+                     for r in axis_rows(kind, shutter, domain, y, pred, mean, seqs, study.seed)]
+            if method != "oracle":
+                signs.append(_sign_row(method, domain, y, pred, blur, seqs, study.seed))
+        scatter[domain] = {"true": y.tolist(), "pred": mf.mean(axis=0).tolist()}
+        if domain == "mf_handheld":
+            field_frames = _field_example(study, domain, s, blur)
+    return {"axes": axes, "sign": signs, "vs_direct": vs, "scatter": scatter, "field": field_frames,
+            "notes": ["The solve takes every row at the frame time: a rolling shutter's row timing is not yet in it, so "
+                      "its oracle is not the ceiling there (the network is trained signed on the field all the same)."]}
+
+
+def _field_example(study: StudyContext, domain: str, s, blur: np.ndarray) -> dict:
+    """The most blurred test frame of a set: its image, its true field and the first seed's predicted field (px)."""
+    i = int(np.argmax(blur))
+    model = study.model(f"mfnet_{domain[3:]}")
+    cam = study.camera(domain)
+    with torch.no_grad():
+        pred = model.dense(s.images[i:i + 1].float() / 255.0)[0][0].numpy()
+    true = dense_targets(load_motion_labels(study.dataset(domain), s.labels.iloc[i:i + 1]),
+                         (cam.height_px, cam.width_px))[0, :2].numpy()
+    return {"image": s.images[i].permute(1, 2, 0).numpy().tolist(), "true": true.tolist(), "pred": pred.tolist(),
+            "blur_px_max": float(blur[i])}
+
+
+def _controls(res: dict) -> list[dict]:
+    """The targets and controls on whole intervals (velnet.controls judges them at the powered scale)."""
+    out = []
+    for r in res["axes"]:
+        where = f"{r['test_set']}, {r['target']}"
+        if r["method"] == "motion_field" and r["test_set"] == "mf_handheld" and np.isfinite(r["ratio_hi"]):
+            kind = "rotation" if r["target"].startswith("w") else "translation"
+            out.append(control_row(f"target: motion field, {where} <= {TARGETS[kind]} x zero velocity",
+                                   "RMSE / zero-velocity RMSE", r["over_zero_velocity"], r["ratio_lo"],
+                                   r["ratio_hi"], "<=", TARGETS[kind], r["n_test_sequences"], r["n_seeds"]))
+        if r["method"] == "motion_field" and r["shutter"] == "still" and np.isfinite(r["ratio_lo"]):
+            out.append(control_row(f"negative: the still twin ({where})", "RMSE / zero-velocity RMSE",
+                                   r["over_zero_velocity"], r["ratio_lo"], r["ratio_hi"], ">=", NO_SKILL_RATIO,
+                                   r["n_test_sequences"], r["n_seeds"]))
+        if r["method"] == "oracle" and r["shutter"] != "still" and np.isfinite(r["ratio_hi"]):
+            out.append(control_row(f"positive: the oracle's true field and depth ({where})",
+                                   "RMSE / zero-velocity RMSE", r["over_zero_velocity"], r["ratio_lo"], r["ratio_hi"],
+                                   "<=", TARGETS["oracle"], r["n_test_sequences"], 0))
+    for r in res["vs_direct"]:
+        out.append(control_row(f"target: motion field over direct regression ({r['test_set']}, {r['target']})",
+                               "RMSE ratio", r["ratio"], r["lo"], r["hi"], "<=", TARGETS["vs_direct"],
+                               r["n_test_sequences"], r["n_seeds"]))
+    for r in res["sign"]:
+        if r["shutter"] == "rolling" and r["method"] == "motion_field" and r["n"]:
+            out.append(control_row(f"target: sign through a rolling shutter, blur >= {SIGN_BLUR_PX:g} px "
+                                   f"({r['test_set']})", "share of frames", r["sign_accuracy"], r["lo"], r["hi"],
+                                   ">=", TARGETS["sign"], r["n_test_sequences"], r["n_seeds"]))
+    return out
+
+
+def controls(res: dict) -> list[dict]:
+    """Rows of the controls table."""
+    return _controls(res)
+
+
+def _field_figure(res: dict, out: Path) -> bool:
+    """A frame, its true field and the predicted one (magnitude, px over the exposure, at 1/4 resolution)."""
+    f = res.get("field") or {}
+    if not f:
+        return False
+    plt = pyplot()
+    true, pred = np.asarray(f["true"]), np.asarray(f["pred"])
+    vmax = float(max(np.hypot(*true).max(), 1e-6))
+    fig, axs = plt.subplots(1, 3, figsize=(10, 3.4))
+    axs[0].imshow(np.asarray(f["image"], dtype=np.uint8))
+    axs[0].set_title(f"frame (blur_px_max {f['blur_px_max']:.1f} px)", fontsize=8)
+    for ax, fld, name in ((axs[1], true, "true field |f| (px)"), (axs[2], pred, "predicted field |f| (px)")):
+        im = ax.imshow(np.hypot(*fld), vmin=0, vmax=vmax, cmap="magma")
+        ax.set_title(name, fontsize=8)
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    for ax in axs:
+        ax.axis("off")
+    savefig(fig, out / "field.png")
+    return True
+
+
+def report(res: dict, out: Path) -> list[str]:
+    """The per-axis table (exp8's columns with method and size_px), the sign, against the direct regression."""
+    axes = pd.DataFrame(res["axes"]).reindex(columns=list(COLUMNS))
+    write_csv(out / "ego_motion.csv", axes)
+    sign = pd.DataFrame(res["sign"])
+    write_csv(out / "sign.csv", sign)
+    vs = pd.DataFrame(res["vs_direct"]).reindex(columns=["test_set", "target", "ratio", "lo", "hi", "n_seeds",
+                                                          "n_test_sequences"])
+    write_csv(out / "vs_direct.csv", vs)
+    _scatter_figure(res, out, "motion_field_scatter.png")
+    piv = axes.assign(cell=[f"{v:.2f} ({a:.2f}-{b:.2f})" if np.isfinite(a) else f"{v:.2f}" if np.isfinite(v) else "–"
+                            for v, a, b in zip(axes.over_zero_velocity, axes.ratio_lo, axes.ratio_hi)])
+    piv = piv.pivot_table(index=["test_set", "method"], columns="target", values="cell", aggfunc="first")
+    lines = ["## RMSE / zero-velocity RMSE per axis (95 % intervals; every column in ego_motion.csv)", "",
+             "Global shutter: every method scored up to one global sign of the six-vector; rolling shutter signed.",
+             "", md_table(piv.reindex(columns=list(EGO)).reset_index()), "",
+             "## The motion-field network over the direct regression (RMSE ratio, same frames and seeds)", "",
+             md_table(vs) if len(vs) else "(no set with both models)", "",
+             f"## Sign of the six-vector, frames blurred by >= {SIGN_BLUR_PX:g} px", "",
+             md_table(sign[["method", "test_set", "shutter", "sign_accuracy", "lo", "hi", "n", "n_seeds"]])
+             if len(sign) else "", "", "![predicted against true](motion_field_scatter.png)"]
+    if _field_figure(res, out):
+        lines += ["", "![a frame, its true field and the predicted one](field.png)"]
+    return lines + [""] + [f"- {n}" for n in res.get("notes", [])]
+
+
+def headline(res: dict) -> list[dict]:
+    """Headline rows: the motion-field network's rotation and translation on handheld, over zero velocity."""
+    rows = [r for r in res["axes"] if r["method"] == "motion_field" and r["test_set"] == "mf_handheld"]
+    return [{"experiment": "[exp10](exp10/README.md)", "result": f"motion-field network, handheld, {r['target']} "
+             "RMSE / zero velocity", "velnet": r["over_zero_velocity"], "study": None} for r in rows]
