@@ -277,7 +277,8 @@ def check_dataset(cfg: Config) -> None:
     if cfg.model.takes_exposure:
         e = labels["exposure_s"] if "exposure_s" in labels.columns else None
         if e is None or not pd.api.types.is_numeric_dtype(e) or not (np.isfinite(e) & (e > 0)).all():
-            raise VelnetError(f"model: {dcfg.path}/labels.csv needs an exposure_s column of positive "
+            key = "model.exposure_input" if cfg.model.exposure_input else "model.head = motion_field"
+            raise VelnetError(f"{key}: {dcfg.path}/labels.csv needs an exposure_s column of positive "
                               "seconds on every row (a dataset rendered with exposure_s > 0 or auto_exposure)")
     for s in ("train", "val", "test"):
         if not (labels.split == s).any():
