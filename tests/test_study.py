@@ -313,3 +313,13 @@ def test_exp8_sign_rows_and_controls():
     assert neg["target"] == f"<= {e8.SIGN_CHANCE_HI:g}" and not judged(neg["lo"], neg["hi"], "<=", e8.SIGN_CHANCE_HI)
     assert not neg["judged"] and neg["met"] is None  # 40 test sequences: too few to give a verdict
     assert f"target: sign of travel, rolling shutter, blur >= {e8.SIGN_BLUR_PX:g} px (driving, sign head)" in names
+
+
+def test_the_kitti_bound_joins_the_top_readme_where_it_was_generated(tmp_path):
+    from velnet.study import report
+
+    assert report._kitti_bound(tmp_path) == []
+    (tmp_path / "kitti_bound").mkdir()
+    (tmp_path / "kitti_bound" / "README.md").write_text("# The bound at KITTI\n\n| a |\n|---|\n| 1 |\n\nPer frame: table.csv.\n")
+    lines = report._kitti_bound(tmp_path)
+    assert lines[0] == "## The bound at KITTI" and "| 1 |" in lines and any("(kitti_bound/table.csv)" in x for x in lines)

@@ -162,10 +162,22 @@ def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
                  "the study's own numbers (seed 001) beside ours where one exists. Resolved config: "
                  f"`runs/{cfg_name}/config.json`; each experiment's README names its scale."
                  + _host_line(host, matmul=True), "",
-                 md_table(head), "", *_controls(controls, reports_dir), *_calibration(run_root)]
+                 md_table(head), "", *_kitti_bound(reports_dir), *_controls(controls, reports_dir),
+                 *_calibration(run_root)]
         atomic_write_text(reports_dir / "README.md", "\n".join(lines))
         written.append(reports_dir / "README.md")
     return written
+
+
+def _kitti_bound(reports_dir: Path) -> list[str]:
+    """Beside the study's Table 1: the bound on speed from blur at KITTI's camera, where benchmarks.kitti_bound wrote it
+    (reports_dir/kitti_bound/README.md, its title as this section's)."""
+    path = reports_dir / "kitti_bound" / "README.md"
+    if not path.is_file():
+        return []
+    body = path.read_text(encoding="utf-8").splitlines()
+    return ["## " + body[0].lstrip("# "), "", *[ln.replace("table.csv", "[table.csv](kitti_bound/table.csv)")
+                                                 for ln in body[1:]], ""]
 
 
 def report(names: list[str], runs_dir: str = "runs", reports_dir: str | None = None) -> list[Path]:
