@@ -89,8 +89,11 @@ def test_every_csv_has_columns_and_finite_values(study):
         # Intervals need two test sequences; the tiny study has one in some domains (tests/test_stats.py covers them).
         # exp8: an axis the tiny renders do not move has no ratio, a set without 3 px of blur no sign share.
         # controls: `met` is empty where a control is not judged (the tiny study: 2 seeds, a few sequences).
+        # exp11: at 32 px the ground-blur physics measures no frame, and a frame without 2 px of blur has no oracle.
         num = df[[c for c in cols if c not in ("study_mae_mps", "ratio_seed_sd", "r2_seed_sd", "lo", "hi",
-                                                "over_zero_velocity", "sign_accuracy", "met")
+                                                "over_zero_velocity", "sign_accuracy", "met",
+                                                "single_image_ground_blur_over_crb", "oracle_ml_over_crb",
+                                                "crb_share_of_cnn_mse")
                   and not c.endswith(("_lo", "_hi"))]].select_dtypes("number")
         assert np.isfinite(num.to_numpy(dtype=float)).all(), rel
     controls = pd.read_csv(study / "reports" / "controls.csv")
@@ -183,9 +186,10 @@ def test_models_trained_side_by_side_first(study):
     # in two worker processes, before any experiment runs (none is trained lazily afterwards).
     timings = json.loads((study / "first_timings.json").read_text())
     stages = timings["stages_s"]
-    # 37 tags; the tiny study's study.seeds = 2 trains the controls', exp7's, exp8's, exp9's and exp9_exposure's 24
-    # seeded tags twice (exp6's ladder-only rungs and exp6_size's sizes once: study.ladder_seeds = 1): 61 runs.
-    stage = "train (2 jobs, 61 models)"
+    # 44 tags; the tiny study's study.seeds = 2 trains the controls', exp7's, exp8's, exp9's, exp9_exposure's and
+    # exp10's 31 seeded tags twice (exp6's ladder-only rungs and exp6_size's sizes once: study.ladder_seeds = 1, which
+    # exp11 reads too, adding no model of its own): 75 runs.
+    stage = "train (2 jobs, 75 models)"
     assert stage in stages, sorted(stages)
     assert not any(k.startswith("train velocity") or k.startswith("train othertask") for k in stages)
     # The two training processes' CPU-seconds are counted in the stage that started them. The parent only waits

@@ -193,9 +193,28 @@ def config_from_dict(data: dict) -> Config:
     return from_dict(Config, data)
 
 
+# Model keys added after models were trained and cached: left out at their defaults, so a run folder's cache key
+# (velnet.study.store), a checkpoint's config and a resume's check stay what they were before the key existed.
+MODEL_KEYS_OMITTED_AT_DEFAULT = {"head": "regression", "sign_invariant": False}
+
+
+def model_dict(model: ModelConfig) -> dict:
+    """A ModelConfig as a plain dict, the keys of MODEL_KEYS_OMITTED_AT_DEFAULT only where they are set."""
+    d = to_dict(model)
+    for key, default in MODEL_KEYS_OMITTED_AT_DEFAULT.items():
+        if d.get(key) == default:
+            d.pop(key)
+    return d
+
+
 def config_to_dict(cfg) -> dict:
-    """Plain nested dict of any config dataclass."""
-    return to_dict(cfg)
+    """Plain nested dict of any config dataclass (a model's new keys only where set: model_dict)."""
+    if isinstance(cfg, ModelConfig):
+        return model_dict(cfg)
+    d = to_dict(cfg)
+    if isinstance(cfg, Config):
+        d["model"] = model_dict(cfg.model)
+    return d
 
 
 

@@ -42,6 +42,9 @@ DOMAINS = {d: LADDER_DOMAINS[d] for d, _ in SETS[:2]} | {CAMERA_C0: CONTROL_DOMA
 MODELS = {t: LADDER_MODELS[t] for _, t in SETS[:2]} | {f"velocity_{CAMERA_C0}": (CAMERA_C0, "speed_mps")}
 USES_MODELS = ()
 SEEDED_MODELS = tuple(tag for _, tag in SETS)
+# exp6's ladder seeds: exp11 adds no seeds to the models it shares (where exp4, exp6 or exp9 give them more, those
+# count: velnet.study.registry.seeds_of takes the most any experiment asks).
+SEEDS_KEY = "ladder_seeds"
 BLUR_BINS_PX = (0.0, 2.0, 5.0, 10.0, 20.0, 1e9)
 EFFICIENCY_RANGE = (0.8, 1.3)  # the oracle's RMSE / CRB on frames of >= 2 px blur (the positive control)
 
@@ -86,10 +89,18 @@ def run(study: StudyContext) -> dict:
 
 
 def _ratio(f: pd.DataFrame, column: str, seed: int) -> tuple[float, float, float, int]:
-    """(RMSE / RMS(CRB), lo, hi, n frames) of one estimator on frames f (its measured frames; seeds pooled)."""
+    """(RMSE / RMS(CRB), lo, hi, n frames) of one estimator on frames f (its measured frames; seeds pooled).
+
+    The CNN's interval resamples its seeds with the sequences where every frame has the same seeds (one domain);
+    pooled over domains of different seed counts, each frame's seed-mean squared error is resampled by sequence.
+    """
     if column == "cnn_mps":
-        pred = np.stack(f.cnn_mps.to_numpy())  # (N, seeds)
-        err2 = (pred - f.speed_mps.to_numpy()[:, None]) ** 2
+        per_frame = [np.asarray(p, float) for p in f.cnn_mps]
+        y = f.speed_mps.to_numpy()
+        if len({len(p) for p in per_frame}) == 1:
+            err2 = (np.stack(per_frame) - y[:, None]) ** 2  # (N, seeds): seeds resampled with the sequences
+        else:  # domains with different seed counts pooled (a blur bin): each frame's seed-mean squared error
+            err2 = np.array([[np.mean((p - t) ** 2)] for p, t in zip(per_frame, y)])
         ok = np.ones(len(f), bool)
     elif column == "ml_rmse_mps":
         ok = f.ml_rmse_mps.notna().to_numpy()

@@ -20,7 +20,7 @@ from data_tools.files import atomic_write_json, read_json
 from data_tools.presets import RenderConfig, render_config_dict
 from data_tools.render import RENDERER_VERSION
 
-from ..config import Config, ExperimentConfig
+from ..config import Config, ExperimentConfig, model_dict
 from ..train import run_dir
 
 
@@ -49,7 +49,7 @@ class Store:
     def place(self, tag: str, cfg: Config) -> Config:
         """cfg with its run folder set: models_dir/<tag>-<key of data, model and train settings but the place>."""
         unplaced = replace(cfg.train, name="", out_dir="")
-        key = cache_key([to_dict(cfg.data), to_dict(cfg.model), to_dict(unplaced)], 8)
+        key = cache_key([to_dict(cfg.data), model_dict(cfg.model), to_dict(unplaced)], 8)
         return replace(cfg, train=replace(cfg.train, name=f"{tag}-{key}", out_dir=str(self.models_dir)))
 
     @staticmethod
@@ -59,7 +59,7 @@ class Store:
 
     def untrained_name(self) -> str:
         """The features key of the untrained network: its model config and seed."""
-        return "untrained-" + cache_key([to_dict(self.cfg.model), self.cfg.train.seed], 8)
+        return "untrained-" + cache_key([model_dict(self.cfg.model), self.cfg.train.seed], 8)
 
     def features_path(self, model_name: str, dataset: Path, split: str | None, layer: str = "fc7") -> Path:
         """Cache file of a model's features of a layer (fc7: no suffix, as before layers) on one split of a dataset."""
