@@ -74,9 +74,9 @@ def blurred_set(tmp_path_factory):
 
 def test_bound_command_writes_a_deterministic_table(blurred_set, capsys):
     out1, out2 = blurred_set / "b1.csv", blurred_set / "b2.csv"
-    for out in (out1, out2):
+    for out, workers in ((out1, "1"), (out2, "2")):  # the same table whatever the worker count
         assert main(["bound", str(blurred_set / "d"), "--out", str(out), "--frames", "3", "--oracle-ml",
-                     "--draws", "5"]) == 0
+                     "--draws", "5", "--workers", workers]) == 0
     assert out1.read_bytes() == out2.read_bytes()
     t = pd.read_csv(out1)
     assert len(t) == 3 and {"crb_mps", "crb_rel", "fisher", "efficiency", "ml_bias_mps", "noise_model"} <= set(t)

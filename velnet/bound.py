@@ -32,18 +32,19 @@ def pick_frames(labels, split: str | None, n: int | None):
 
 def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: int | None = None,
                 draws: int = 0, progress: bool = True, images: list[str] | None = None,
-                oracle_images: set[str] | None = None, ego: bool = False):
+                oracle_images: set[str] | None = None, ego: bool = False, workers: int = 1):
     """One row a frame (COLUMNS, and ML_COLUMNS with draws > 0); deterministic: draws from (seed, sequence, frame).
 
     images: bound only these frames (by their `image` path), in that order; oracle_images: the oracle reads only
     these (None: every frame, where draws > 0). ego: also the per-axis bounds of the six ego-velocities from the
-    6x6 Fisher matrix (EGO_COLUMNS; data_tools.bound.ego_fisher).
+    6x6 Fisher matrix (EGO_COLUMNS; data_tools.bound.ego_fisher). workers: processes sharing the frames out by
+    sequence (the table is the same whatever their number: each frame depends only on itself).
     """
     import pandas as pd
     from tqdm import tqdm
 
-    from data_tools.bound import FrameModel, ego_fisher, frame_bound, oracle_ml
-    from data_tools.render import sequence_context
+    from data_tools.limits import spawn_pool, worker_count
+    from data_tools.render import one_thread_worker
 
     from .data import dataset_render_config, read_labels
 
@@ -55,32 +56,52 @@ def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: i
     df = pick_frames(read_labels(root), split, n_frames)
     if images is not None:
         df = df.set_index("image").loc[list(images)].reset_index()
-    rows, contexts = [], {}
-    for _, lab in tqdm(df.iterrows(), total=len(df), desc="bound", unit="frame", disable=not progress):
-        seq, frame = int(lab.sequence), int(lab.frame)
-        if seq not in contexts:
-            contexts = {seq: sequence_context(cfg, seq)}  # frames arrive by sequence: one context at a time
-        model = FrameModel(cfg, contexts[seq], frame)
-        b = frame_bound(model)
-        row = {"image": lab.image, "speed_mps": float(lab.speed_mps), "blur_speed_mps": b.blur_speed_mps,
-               "blur_px_max": float(lab.blur_px_max), "exposure_s": model.exposure_s, "fisher": b.fisher,
-               "crb_mps": b.crb_mps, "crb_rel": b.crb_rel, "n_samples": b.n_samples, "noise_model": b.noise_model,
-               "reason": b.reason}
-        if draws:
-            row.update(dict.fromkeys(ML_COLUMNS, math.nan))
-            if math.isfinite(b.crb_mps) and (oracle_images is None or lab.image in oracle_images):
-                est = oracle_ml(model, b, draws, np.random.default_rng([cfg.seed, seq, frame, 11]))
-                rmse = float(np.sqrt(np.mean((est - b.blur_speed_mps) ** 2)))
-                row.update(ml_rmse_mps=rmse, ml_bias_mps=float(est.mean() - b.blur_speed_mps),
-                           efficiency=rmse / b.crb_mps)
-        if ego:
-            crb6 = ego_fisher(model)[1] if model.exposure_s > 0 else np.full(6, np.inf)
-            row.update(dict(zip(EGO_COLUMNS, map(float, crb6))))
-        rows.append(row)
+    tasks = [(cfg, lab.image, int(lab.sequence), int(lab.frame), float(lab.speed_mps), float(lab.blur_px_max), draws,
+              draws > 0 and (oracle_images is None or lab.image in oracle_images), ego) for lab in df.itertuples()]
+    bar = tqdm(total=len(tasks), desc="bound", unit="frame", disable=not progress)
+    rows = []
+    if worker_count(workers, len(tasks)) == 1:
+        for t in tasks:
+            rows.append(_frame_row(t))
+            bar.update()
+    else:
+        with spawn_pool(worker_count(workers, len(tasks)), initializer=one_thread_worker) as pool:
+            for row in pool.imap(_frame_row, tasks):
+                rows.append(row)
+                bar.update()
+    bar.close()
     out = pd.DataFrame(rows, columns=list(COLUMNS) + (list(ML_COLUMNS) if draws else [])
                        + (list(EGO_COLUMNS) if ego else []))
     # An infinite bound is an empty cell with its reason, never a bare inf.
     return out.replace([np.inf, -np.inf], np.nan)
+
+
+_CONTEXT: dict = {}  # a worker's sequence context: frames arrive grouped by sequence
+
+
+def _frame_row(task: tuple) -> dict:
+    """One frame's row of the bound table (a task of bound_table, in this process or a worker)."""
+    from data_tools.bound import FrameModel, ego_fisher, frame_bound, oracle_ml
+    from data_tools.render import sequence_context
+
+    cfg, image, seq, frame, speed_mps, blur_px_max, draws, oracle, ego = task
+    if _CONTEXT.get("key") != (cfg, seq):
+        _CONTEXT.update(key=(cfg, seq), ctx=sequence_context(cfg, seq))
+    model = FrameModel(cfg, _CONTEXT["ctx"], frame)
+    b = frame_bound(model)
+    row = {"image": image, "speed_mps": speed_mps, "blur_speed_mps": b.blur_speed_mps, "blur_px_max": blur_px_max,
+           "exposure_s": model.exposure_s, "fisher": b.fisher, "crb_mps": b.crb_mps, "crb_rel": b.crb_rel,
+           "n_samples": b.n_samples, "noise_model": b.noise_model, "reason": b.reason}
+    if draws:
+        row.update(dict.fromkeys(ML_COLUMNS, math.nan))
+        if oracle and math.isfinite(b.crb_mps):
+            est = oracle_ml(model, b, draws, np.random.default_rng([cfg.seed, seq, frame, 11]))
+            rmse = float(np.sqrt(np.mean((est - b.blur_speed_mps) ** 2)))
+            row.update(ml_rmse_mps=rmse, ml_bias_mps=float(est.mean() - b.blur_speed_mps), efficiency=rmse / b.crb_mps)
+    if ego:
+        crb6 = ego_fisher(model)[1] if model.exposure_s > 0 else np.full(6, np.inf)
+        row.update(dict(zip(EGO_COLUMNS, map(float, crb6))))
+    return row
 
 
 def summary(table) -> str:

@@ -180,6 +180,7 @@ def add_bound_parser(sub) -> None:
     p.add_argument("--oracle-ml", action="store_true", dest="oracle_ml",
                    help="also read each frame by maximum likelihood with the scene known (efficiency = RMSE / CRB)")
     p.add_argument("--draws", type=int, default=100, help="noise draws a frame for --oracle-ml")
+    p.add_argument("--workers", type=int, default=1, help="processes sharing the frames (the table is the same)")
     p.add_argument("--ego", action="store_true",
                    help="also the bound on each of the six ego-velocities (the 6x6 Fisher matrix; crb_vx_mps ...)")
     p.set_defaults(func=_cmd_bound)
@@ -198,7 +199,7 @@ def _cmd_bound(args) -> int:
     except ConfigError as exc:
         raise VelnetError(str(exc)) from None
     table = bound_table(args.dataset, None if args.split == "all" else args.split, args.frames,
-                        args.draws if args.oracle_ml else 0, ego=args.ego)
+                        args.draws if args.oracle_ml else 0, ego=args.ego, workers=args.workers)
     write_csv(args.out, table)
     print(summary(table))
     print(f"wrote {args.out}")

@@ -14,6 +14,7 @@ class StudyContext(Protocol):
 
     seed: int  # the study's seed: probes, bootstrap intervals
     saliency_images: int  # how many saliency maps a figure shows
+    workers: int  # processes a CPU-bound step of an experiment may use (study.workers)
     bound_scale: tuple[int, int, int]  # exp11: (test sequences bounded, frames the oracle reads, its noise draws)
 
     def split(self, domain: str, part: str | None, target: str | tuple[str, ...] = "speed_mps") -> Split:

@@ -156,20 +156,22 @@ def _field_example(study: StudyContext, domain: str, s, blur: np.ndarray) -> dic
 
 
 def _controls(res: dict) -> list[dict]:
-    """The targets and controls on whole intervals (velnet.controls judges them at the powered scale)."""
+    """The targets and controls on whole intervals (velnet.controls judges them at the powered scale; an axis that
+    does not move, or one test sequence, gives no interval: listed, never met)."""
     out = []
+    res = {k: [_nan_for_none(r) for r in res.get(k, [])] for k in ("axes", "vs_direct", "sign")}
     for r in res["axes"]:
         where = f"{r['test_set']}, {r['target']}"
-        if r["method"] == "motion_field" and r["test_set"] == "mf_handheld" and np.isfinite(r["ratio_hi"]):
+        if r["method"] == "motion_field" and r["test_set"] == "mf_handheld":
             kind = "rotation" if r["target"].startswith("w") else "translation"
             out.append(control_row(f"target: motion field, {where} <= {TARGETS[kind]} x zero velocity",
                                    "RMSE / zero-velocity RMSE", r["over_zero_velocity"], r["ratio_lo"],
                                    r["ratio_hi"], "<=", TARGETS[kind], r["n_test_sequences"], r["n_seeds"]))
-        if r["method"] == "motion_field" and r["shutter"] == "still" and np.isfinite(r["ratio_lo"]):
+        if r["method"] == "motion_field" and r["shutter"] == "still":
             out.append(control_row(f"negative: the still twin ({where})", "RMSE / zero-velocity RMSE",
                                    r["over_zero_velocity"], r["ratio_lo"], r["ratio_hi"], ">=", NO_SKILL_RATIO,
                                    r["n_test_sequences"], r["n_seeds"]))
-        if r["method"] == "oracle" and r["shutter"] != "still" and np.isfinite(r["ratio_hi"]):
+        if r["method"] == "oracle" and r["shutter"] != "still":
             out.append(control_row(f"positive: the oracle's true field and depth ({where})",
                                    "RMSE / zero-velocity RMSE", r["over_zero_velocity"], r["ratio_lo"], r["ratio_hi"],
                                    "<=", TARGETS["oracle"], r["n_test_sequences"], 0))
@@ -183,6 +185,11 @@ def _controls(res: dict) -> list[dict]:
                                    f"({r['test_set']})", "share of frames", r["sign_accuracy"], r["lo"], r["hi"],
                                    ">=", TARGETS["sign"], r["n_test_sequences"], r["n_seeds"]))
     return out
+
+
+def _nan_for_none(row: dict) -> dict:
+    """A results row with JSON's nulls (no interval) back to NaN."""
+    return {k: float("nan") if v is None else v for k, v in row.items()}
 
 
 def controls(res: dict) -> list[dict]:

@@ -76,7 +76,7 @@ def run(study: StudyContext) -> dict:
         images = list(sub.labels.image)
         oracle = set(images[:: max(1, math.ceil(len(images) / max(n_oracle, 1)))][:n_oracle]) if n_oracle else set()
         b = bound_table(study.dataset(domain), "test", draws=draws, progress=False, images=images,
-                        oracle_images=oracle)
+                        oracle_images=oracle, workers=study.workers)
         phys = ground_blur_predictions(sub, study.camera(domain))
         for k, r in enumerate(rows):
             frames.append({"domain": domain, "model": tag, "exposure_ms": 1000.0 * study.exposure_s(domain),

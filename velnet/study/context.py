@@ -47,6 +47,7 @@ class Context:
         self.timed = timer or StageTimer()
         self.seed, self.saliency_images = self.s.seed, self.s.saliency_images
         self.bound_scale = (self.s.bound_sequences, self.s.bound_oracle_frames, self.s.bound_draws)
+        self.workers = self.s.workers
         self.built = {"rendered": [], "trained": [], "features": []}
         self.running: str | None = None  # the experiment being run, for the USES_MODELS check
         self._splits: dict = {}
