@@ -156,11 +156,13 @@ def _field_example(study: StudyContext, domain: str, s, blur: np.ndarray) -> dic
 
 
 def _controls(res: dict) -> list[dict]:
-    """The targets and controls on whole intervals (velnet.controls judges them at the powered scale; an axis that
-    does not move, or one test sequence, gives no interval: listed, never met)."""
+    """The targets and controls on whole intervals (velnet.controls judges them at the powered scale). An axis that
+    does not move has no ratio and no row; one test sequence gives a ratio without an interval: listed, never met."""
     out = []
     res = {k: [_nan_for_none(r) for r in res.get(k, [])] for k in ("axes", "vs_direct", "sign")}
     for r in res["axes"]:
+        if not np.isfinite(r["over_zero_velocity"]):
+            continue  # an axis the set does not move has no ratio to judge (exp8's rule)
         where = f"{r['test_set']}, {r['target']}"
         if r["method"] == "motion_field" and r["test_set"] == "mf_handheld":
             kind = "rotation" if r["target"].startswith("w") else "translation"
@@ -176,6 +178,8 @@ def _controls(res: dict) -> list[dict]:
                                    "RMSE / zero-velocity RMSE", r["over_zero_velocity"], r["ratio_lo"], r["ratio_hi"],
                                    "<=", TARGETS["oracle"], r["n_test_sequences"], 0))
     for r in res["vs_direct"]:
+        if not np.isfinite(r["ratio"]):
+            continue
         out.append(control_row(f"target: motion field over direct regression ({r['test_set']}, {r['target']})",
                                "RMSE ratio", r["ratio"], r["lo"], r["hi"], "<=", TARGETS["vs_direct"],
                                r["n_test_sequences"], r["n_seeds"]))

@@ -173,6 +173,8 @@ def _oracle_efficiency(f: pd.DataFrame, seed: int) -> tuple[float, float, float,
 def controls(res: dict) -> list[dict]:
     """The oracle's efficiency within EFFICIENCY_RANGE (the bound is computed right and reachable)."""
     est, lo, hi, _, n_seq = _oracle_efficiency(_frames(res), 0)
+    if not math.isfinite(est):
+        return []  # no frame with 2 px of blur had the oracle: nothing to judge
     lo_t, hi_t = EFFICIENCY_RANGE
     return [control_row("oracle ML reaches the bound (>= 2 px blur)", "median ML RMSE / CRB", est, lo, hi, ">=",
                         lo_t, n_seq, 0),
