@@ -13,7 +13,14 @@ import pandas as pd
 from data_tools.config import ConfigError, check_name
 from data_tools.files import atomic_write_text, nan_for_null, read_json
 
-from ..controls import CONTROL_COLUMNS, MIN_JUDGED_SEEDS, MIN_JUDGED_TEST_SEQUENCES, NO_SKILL_RATIO, at_scale
+from ..controls import (
+    CONTROL_COLUMNS,
+    MIN_JUDGED_SEEDS,
+    MIN_JUDGED_TEST_SEQUENCES,
+    NO_SKILL_RATIO,
+    at_scale,
+    can_judge,
+)
 from ..errors import VelnetError
 from ..experiments import EXPERIMENT_NAMES, experiment
 from ..tables import md_table, write_csv
@@ -153,7 +160,7 @@ def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
         head = pd.DataFrame([row for exp, res in results.items() for row in experiment(exp).headline(res)])
         cfg_name = any_meta["study"]["name"]
         controls = _control_rows(results)
-        smoke = ([] if controls.empty or controls.judged.any() else
+        smoke = ([] if controls.empty or controls.judged.any() or _powered(any_meta["study"]) else
                  ["**A smoke-scale run:** it shows every experiment working; its numbers are not findings (too few "
                   "test sequences and seeds to judge a control). The findings are the powered study's, in "
                   f"[reports/README.md]({_findings_link(reports_dir)}).", ""])
@@ -167,6 +174,13 @@ def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
         atomic_write_text(reports_dir / "README.md", "\n".join(lines))
         written.append(reports_dir / "README.md")
     return written
+
+
+def _powered(study: dict) -> bool:
+    """Whether a study's scale can judge a control (its seeds and test sequences a domain), whatever its rows say."""
+    shares = study.get("split_fractions") or (0.7, 0.15, 0.15)
+    n_test = round(study.get("n_sequences", 0) * shares[2])
+    return can_judge(n_test, min(study.get("seeds", 1), study.get("ladder_seeds") or study.get("seeds", 1)))
 
 
 def _kitti_bound(reports_dir: Path) -> list[str]:
