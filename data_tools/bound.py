@@ -149,12 +149,14 @@ class FrameModel:
         aa = self.cfg.aa_samples
         return int(min(aa * math.ceil(max(n, 1.0) / aa), aa * (MAX_BOUND_SAMPLES // aa)))
 
-    def measure(self, blur_speed_mps: float) -> Measurement:
-        """The frame's noise-free measurement with the camera moving at blur_speed_mps during the exposure."""
-        factor = blur_speed_mps / self.speed_mps
-        rad, _ = _render_linear(self.ctx, self.cfg, self.cam, self.dirs, self.t_s, self.exposure_s * factor,
+    def measure(self, blur_speed_mps: float, ctx: SequenceContext | None = None) -> Measurement:
+        """The frame's noise-free measurement with the camera moving at blur_speed_mps during the exposure (along
+        ctx's trajectory where given: ego_fisher's local motions), the sampling fixed."""
+        ctx = ctx or self.ctx
+        factor = blur_speed_mps / self.speed_mps if self.speed_mps > 0 else 1.0
+        rad, _ = _render_linear(ctx, self.cfg, self.cam, self.dirs, self.t_s, self.exposure_s * factor,
                                 self.centre, self.cfg.readout_s * factor, n_samples=self.n_samples)
-        light = sensor_light(rad, self.cfg, self.ctx.light_per_s)
+        light = sensor_light(rad, self.cfg, ctx.light_per_s)
         return measurement(self.cfg, light, self.exposure_s, self.gain)
 
     def noisy(self, m: Measurement, rng: np.random.Generator) -> np.ndarray:
@@ -326,10 +328,8 @@ def ego_fisher(model: FrameModel, rel_step: float = EPS) -> tuple[np.ndarray, np
     steps = np.maximum(rel_step * np.abs(theta), [0.05] * 3 + [0.01] * 3)
 
     def mean_at(th: np.ndarray) -> Measurement:
-        ctx = replace(model.ctx, trajectory=LocalMotion(R0, p0, t0, th[:3], th[3:]))
-        rad, _ = _render_linear(ctx, model.cfg, model.cam, model.dirs, t0, model.exposure_s, model.centre,
-                                model.cfg.readout_s, n_samples=model.n_samples)
-        return measurement(model.cfg, sensor_light(rad, model.cfg, ctx.light_per_s), model.exposure_s, model.gain)
+        """The frame rendered along constant (v, w) = th over its own exposure (factor 1: the frame's speed)."""
+        return model.measure(model.speed_mps, replace(model.ctx, trajectory=LocalMotion(R0, p0, t0, th[:3], th[3:])))
 
     moving = np.abs(theta) > 3 * steps
     for _ in range(3):  # as frame_bound: refine the sampling until it resolves a bound's change of blur

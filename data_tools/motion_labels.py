@@ -42,9 +42,9 @@ def motion_labels(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> np.nda
     t_s = T0_S + frame / cfg.frame_rate_hz
     centre = _centre_cast(ctx, cfg, cam, dirs, t_s)
     exposure_s, _ = _exposure_and_gain(ctx, cfg, cam, centre)
-    path_s = exposure_s * _blur_speed_scale(cfg, ctx, frame, t_s)
-    field = exposure_field_px(centre.points(), cam, ctx.trajectory, t_s, path_s,
-                              row_times_s(cam.height_px, cfg.readout_s * _blur_speed_scale(cfg, ctx, frame, t_s)))
+    scale = _blur_speed_scale(cfg, ctx, frame, t_s)  # path time, as the exposure integral takes it
+    field = exposure_field_px(centre.points(), cam, ctx.trajectory, t_s, exposure_s * scale,
+                              row_times_s(cam.height_px, cfg.readout_s * scale))
     depth = np.where(centre.obj == SKY, np.inf, centre.t_m * dirs[..., 2])
     return np.concatenate([field, depth[None]]).astype(LABEL_DTYPE)
 

@@ -20,6 +20,13 @@ def fmt_cell(v) -> str:
     return str(v)
 
 
+def interval_cell(v: float, lo: float, hi: float) -> str:
+    """'v (lo-hi)' with 2 decimals; 'v' alone without an interval; an en dash without a value."""
+    if not np.isfinite(v):
+        return "–"
+    return f"{v:.2f} ({lo:.2f}-{hi:.2f})" if np.isfinite(lo) else f"{v:.2f}"
+
+
 def md_table(df: pd.DataFrame) -> str:
     """A GitHub markdown table of a DataFrame."""
     cols = list(df.columns)

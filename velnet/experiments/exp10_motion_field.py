@@ -25,7 +25,7 @@ from ..controls import NO_SKILL_RATIO, control_row
 from ..data import load_motion_labels
 from ..motion_field import align_sign, dense_targets, ego_from_dense
 from ..stats import hierarchical_bootstrap
-from ..tables import md_table, pyplot, savefig, write_csv
+from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
 from .context import StudyContext
 from .exp8_ego_motion import READOUT_S, _scatter_figure, axis_rows
 
@@ -232,8 +232,7 @@ def report(res: dict, out: Path) -> list[str]:
                                                           "n_test_sequences"])
     write_csv(out / "vs_direct.csv", vs)
     _scatter_figure(res, out, "motion_field_scatter.png")
-    piv = axes.assign(cell=[f"{v:.2f} ({a:.2f}-{b:.2f})" if np.isfinite(a) else f"{v:.2f}" if np.isfinite(v) else "–"
-                            for v, a, b in zip(axes.over_zero_velocity, axes.ratio_lo, axes.ratio_hi)])
+    piv = axes.assign(cell=list(map(interval_cell, axes.over_zero_velocity, axes.ratio_lo, axes.ratio_hi)))
     piv = piv.pivot_table(index=["test_set", "method"], columns="target", values="cell", aggfunc="first")
     lines = ["## RMSE / zero-velocity RMSE per axis (95 % intervals; every column in ego_motion.csv)", "",
              "Global shutter: every method scored up to one global sign of the six-vector; rolling shutter signed.",

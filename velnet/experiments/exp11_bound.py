@@ -23,7 +23,7 @@ from ..bound import bound_table
 from ..controls import control_row
 from ..data import Split
 from ..stats import hierarchical_bootstrap, sequence_bootstrap
-from ..tables import md_table, pyplot, savefig, write_csv
+from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
 from .context import StudyContext
 from .exp6_blur_strength import DOMAINS as LADDER_DOMAINS
 from .exp6_blur_strength import MODELS as LADDER_MODELS
@@ -228,9 +228,7 @@ def _readable(t: pd.DataFrame, key: str) -> pd.DataFrame:
     """The table's ratios as 'value (lo-hi)' cells: one column an estimator."""
     out = t[[key, "n_frames", "n_sequences", "median_blur_px_max", "rms_crb_rel"]].copy()
     for name, _ in ESTIMATORS:
-        out[f"{name} / CRB"] = [("–" if not np.isfinite(v) else f"{v:.2f}" if not np.isfinite(a) else
-                                 f"{v:.2f} ({a:.2f}-{b:.2f})")
-                                for v, a, b in zip(t[f"{name}_over_crb"], t[f"{name}_lo"], t[f"{name}_hi"])]
+        out[f"{name} / CRB"] = list(map(interval_cell, t[f"{name}_over_crb"], t[f"{name}_lo"], t[f"{name}_hi"]))
     out["CRB share of CNN MSE"] = t.crb_share_of_cnn_mse
     return out
 
