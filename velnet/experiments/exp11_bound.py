@@ -74,7 +74,9 @@ def run(study: StudyContext) -> dict:
         rows = _middle_frames(s, n_seq)
         sub = _subset(s, rows)
         images = list(sub.labels.image)
-        oracle = set(images[:: max(1, math.ceil(len(images) / max(n_oracle, 1)))][:n_oracle]) if n_oracle else set()
+        # n_oracle frames spread evenly over the sequences (a stride would round 90 of 200 down to 67).
+        picks = np.linspace(0, len(images) - 1, min(n_oracle, len(images))).round().astype(int) if n_oracle else []
+        oracle = {images[i] for i in picks}
         b = bound_table(study.dataset(domain), "test", draws=draws, progress=False, images=images,
                         oracle_images=oracle, workers=study.workers)
         phys = ground_blur_predictions(sub, study.camera(domain))
