@@ -28,13 +28,13 @@ from data_tools.presets import preset_config
 from data_tools.render import render_dataset
 from velnet.config import load_experiment
 from velnet.study import registry
+from velnet.study.plan import EVAL_PASSES_AFTER_TRAINING, split_counts
 from velnet.study.timing import cpu_seconds, matmul_peak_gflops
 
 BASELINE_DOMAINS = ("blurred", "sharp", "dusk", "blurred_c0")  # the test splits exp4 runs the baselines on
 # Domains an experiment reads beyond its models' training domains (velnet/experiments/expN_*.py).
 READS = {"exp1": ("blurred",), "exp2": ("blur_probe", "blurred_c0"), "exp3": ("places",),
          "exp4": (*BASELINE_DOMAINS, "frame_avg", "drone")}
-EVAL_PASSES_AFTER_TRAINING = 3.5  # best.pt on test, OOD features of train and val, MC dropout on val and test
 WORKER_START_CPU_S = 2.5  # a spawned render worker: imports and its texture bank (measured once below)
 
 
@@ -116,14 +116,6 @@ def baseline_cost_per_frame(rc, ego: bool = False) -> float:
         return (cpu_seconds() - c0) / len(te)
     finally:
         shutil.rmtree(tmp)
-
-
-def split_counts(rc) -> dict[str, int]:
-    """Frames per split of a render config (whole sequences per split, as the renderer assigns them)."""
-    from data_tools.render import assign_splits
-
-    parts = list(assign_splits(rc).values())
-    return {p: parts.count(p) * rc.frames_per_sequence for p in ("train", "val", "test")}
 
 
 def project(cfg) -> dict:

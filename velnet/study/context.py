@@ -26,6 +26,8 @@ from ..model import build_model
 from ..train import train
 from . import registry
 from .baselines import baseline_scores, ego_motion_baselines
+from .plan import run_key
+from .progress import RunBar
 from .store import Store
 from .timing import StageTimer
 
@@ -45,6 +47,7 @@ class Context:
                 raise VelnetError(f"study.datasets: {path} (for '{domain}') is not a velnet dataset folder")
         self.store = Store(cfg)
         self.timed = timer or StageTimer()
+        self.bar = RunBar({}, enabled=False)  # velnet run sets the run's bar; inner bars show only without one
         self.seed, self.saliency_images = self.s.seed, self.s.saliency_images
         self.bound_scale = (self.s.bound_sequences, self.s.bound_oracle_frames, self.s.bound_draws)
         self.workers = self.s.workers
@@ -82,10 +85,12 @@ class Context:
         if not (path / "manifest.json").is_file():
             if path.exists() and not any(path.iterdir()):
                 path.rmdir()
+            self.bar.stage(f"render {domain}")
             with self.timed(f"render {domain}"):
-                render_dataset(self.render_config(domain), path, workers=self.s.workers, progress=self.progress,
+                render_dataset(self.render_config(domain), path, workers=self.s.workers, progress=self.inner_progress,
                                reuse_complete=True)
             self.built["rendered"].append(domain)
+            self.bar.done(f"render {domain}")
         return path
 
     def split(self, domain: str, part: str | None, target: str | tuple[str, ...] = "speed_mps") -> Split:
@@ -114,15 +119,23 @@ class Context:
         """How many training seeds a model tag gets in this study (velnet.study.registry.seeds_of)."""
         return registry.seeds_of(tag, self.experiments, self.s)
 
-    def train_config(self, tag: str, seed_index: int = 0) -> Config:
-        """The training Config of a model tag's seed `seed_index` at this study's scale, its run folder keyed by it."""
+    def train_config(self, tag: str, seed_index: int = 0, render: bool = True) -> Config:
+        """The training Config of a model tag's seed `seed_index` at this study's scale, its run folder keyed by it.
+
+        With render False a missing dataset is not rendered (the run folder's key holds its path, not its frames)."""
         domain, target, *model_overrides = self.models[tag]
-        cfg = registry.train_config(self.cfg, target, str(self.dataset(domain)), seed_index, *model_overrides)
-        return self.store.place(tag if seed_index == 0 else f"{tag}_s{seed_index}", cfg)
+        data = self.dataset(domain) if render else self.dataset_path(domain)
+        cfg = registry.train_config(self.cfg, target, str(data), seed_index, *model_overrides)
+        return self.store.place(run_key(tag, seed_index), cfg)
 
     def summary_path(self, tag: str, seed_index: int = 0) -> Path:
-        """Where a model's run writes summary.json."""
-        return self.store.run_dir(self.train_config(tag, seed_index)) / "summary.json"
+        """Where a model's run writes summary.json (nothing rendered to find it)."""
+        return self.store.run_dir(self.train_config(tag, seed_index, render=False)) / "summary.json"
+
+    @property
+    def inner_progress(self) -> bool:
+        """Whether a render or a training shows a bar of its own (only where no run bar is shown)."""
+        return self.progress and self.bar.bar.disable
 
     def model(self, tag: str, seed_index: int = 0):
         """A trained model (eval mode), training or resuming it when its run is incomplete."""
@@ -139,9 +152,11 @@ class Context:
                 if self.running and tag not in uses_models(experiment(self.running)):
                     # A programming error, not bad input: the runner trains only what is declared.
                     raise RuntimeError(f"{self.running} uses model '{tag}' without listing it in USES_MODELS")
+                self.bar.stage(f"train {run_key(tag, seed_index)}")
                 with self.timed(f"train {tag}"):
-                    train(cfg, resume=(run / "last.pt").is_file(), progress=self.progress)
+                    train(cfg, resume=(run / "last.pt").is_file(), progress=self.inner_progress)
                 self.built["trained"].append(cfg.train.name)
+                self.bar.done(f"train {run_key(tag, seed_index)}")
             m, _ = model_from_checkpoint(run / "best.pt")
         self._models[key] = m
         return m

@@ -17,7 +17,10 @@ from data_tools.files import output_lock
 
 from ..config import ExperimentConfig
 from ..experiments import experiment, uses_models
+from . import plan
 from .context import Context
+from .plan import run_key
+from .progress import RunBar
 from .report import write_reports
 from .schedule import train_side_by_side
 from .timing import cpu_ticks, matmul_peak_gflops, steal_share
@@ -47,15 +50,16 @@ def prepare_models(ctx: Context, experiments: list[str]) -> None:
     if jobs <= 1 or torch.cuda.is_available():
         return
     cfgs = [ctx.train_config(t, k) for t, k in todo]  # renders any missing dataset first
+    keys = {c.train.name: f"train {run_key(t, k)}" for c, (t, k) in zip(cfgs, todo)}
+    ctx.bar.stage(f"train {len(todo)} models, {jobs} side by side")
     with ctx.timed(f"train ({jobs} jobs, {len(todo)} models)"):
-        train_side_by_side(cfgs, jobs, progress=ctx.progress)
+        train_side_by_side(cfgs, jobs, progress=ctx.inner_progress, on_done=lambda name: ctx.bar.done(keys[name]))
     ctx.built["trained"].extend(c.train.name for c in cfgs)
 
 
 def run_experiment(ctx: Context, exp: str) -> None:
     """Run one experiment on the context and write its results JSON with provenance."""
-    if ctx.progress:
-        print(f"[{ctx.s.name}] {exp}", flush=True)
+    ctx.bar.stage(exp)
     with ctx.timed(f"{exp} (probes, metrics)"):
         ctx.running = exp
         try:
@@ -66,6 +70,33 @@ def run_experiment(ctx: Context, exp: str) -> None:
                       "git_revision": git_revision(),
                       "datasets": {d: str(ctx.dataset(d)) for d in ctx.used_domains()}}
     ctx.store.write_result(exp, result)
+    ctx.bar.done(exp)
+
+
+def pending_projection(ctx: Context, pending: list[str], gflops: float) -> dict[str, float]:
+    """Projected CPU-seconds of what is left to do: unrendered domains, untrained runs, pending experiments."""
+    work = plan.count(ctx.cfg, tuple(pending))
+    out = plan.project(work, gflops)
+    for d in work.render_frames:
+        if (ctx.dataset_path(d) / "manifest.json").is_file():
+            out.pop(f"render {d}")
+    for t, k in ctx.model_runs(dict.fromkeys(t for e in pending for t in uses_models(experiment(e)))):
+        if t != "untrained" and ctx.summary_path(t, k).is_file():
+            out.pop(f"train {run_key(t, k)}", None)
+    return out
+
+
+def projection_line(name: str, projected: dict[str, float], gflops: float, threads: int) -> str:
+    """What the run will take, by the plan: CPU-seconds per kind of stage and the wall time on these threads."""
+    kinds = {"render": 0.0, "train": 0.0, "experiments": 0.0}
+    for k, v in projected.items():
+        kinds[k.split(" ")[0] if k.split(" ")[0] in kinds else "experiments"] += v
+    total = sum(kinds.values())
+    wall_min = total / max(threads, 1) / 60
+    return (f"[{name}] projected {total:,.0f} CPU-s (render {kinds['render']:,.0f}, train {kinds['train']:,.0f}, "
+            f"experiments {kinds['experiments']:,.0f}): about {wall_min:.0f} min on {threads} threads at this sitting's "
+            f"{gflops:.0f} GFLOP/s (velnet.study.plan)" if wall_min >= 1 else f"[{name}] projected {total:,.0f} CPU-s: "
+            "under a minute")
 
 
 def run_study(cfg: ExperimentConfig, progress: bool = True) -> tuple[dict, list[str]]:
@@ -111,13 +142,19 @@ def _run_locked(ctx: Context) -> tuple[dict, list[str]]:
     start = host_reading()  # budgets are CPU-seconds at a stated machine speed: measured at both ends
     ctx.store.write("host.json", {**machine_description(cfg.train.precision),
                                   "matmul_fp32_gflops": round(start["matmul_fp32_gflops"])})
+    pending = [e for e in ctx.experiments if not ctx.store.result_is_current(e)]
+    projected = pending_projection(ctx, pending, start["matmul_fp32_gflops"])
     if ctx.progress:
         print(f"[{ctx.s.name}] fp32 matmul {start['matmul_fp32_gflops']:.0f} GFLOP/s on {start['threads']} threads",
               flush=True)
-    pending = [e for e in ctx.experiments if not ctx.store.result_is_current(e)]
-    prepare_models(ctx, pending)
-    for exp in pending:
-        run_experiment(ctx, exp)
+        print(projection_line(ctx.s.name, projected, start["matmul_fp32_gflops"], start["threads"]), flush=True)
+    ctx.bar = RunBar(projected, enabled=ctx.progress)
+    try:
+        prepare_models(ctx, pending)
+        for exp in pending:
+            run_experiment(ctx, exp)
+    finally:
+        ctx.bar.close()
     ctx.store.write("results/calibration.json", {"intervals": ctx.calibration_rows()})
     ctx.store.write("config.json", to_dict(cfg))
     with ctx.timed("reports"):

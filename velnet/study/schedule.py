@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -30,12 +31,14 @@ def rounds(cfgs: list[Config], jobs: int) -> list[tuple[list[Config], int]]:
     return [(group, n) for group, n in ((cfgs[:full], jobs), (cfgs[full:], len(cfgs) - full)) if group]
 
 
-def train_side_by_side(cfgs: list[Config], jobs: int, progress: bool = True) -> None:
+def train_side_by_side(cfgs: list[Config], jobs: int, progress: bool = True,
+                       on_done: Callable[[str], None] | None = None) -> None:
     """Train (or resume) every config, `jobs` at a time, each in its own process on threads // jobs threads.
 
     On a 2-core machine two one-thread runs train 1.4x the images per second of one two-thread run
     (small 64 px batches keep two threads half idle). Models left over after full rounds share all
-    the threads instead of leaving cores idle while one one-thread run finishes.
+    the threads instead of leaving cores idle while one one-thread run finishes. on_done(run name) is
+    called as each model finishes.
     """
     from tqdm import tqdm
 
@@ -44,6 +47,8 @@ def train_side_by_side(cfgs: list[Config], jobs: int, progress: bool = True) -> 
     for group, n in rounds(cfgs, jobs):
         args = [(c, (Path(run_dir(c)) / "last.pt").is_file(), max(1, total // n)) for c in group]
         with spawn_pool(n) as pool:
-            for _ in pool.imap_unordered(_star_train_job, args):
+            for name in pool.imap_unordered(_star_train_job, args):
                 bar.update(1)
+                if on_done:
+                    on_done(name)
     bar.close()

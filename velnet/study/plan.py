@@ -1,0 +1,115 @@
+"""What a study will do, counted from its config before it does it, and a CPU-seconds projection of it.
+
+Counts (frames to render per domain, training and inference images per model run, test frames the
+experiments read) are pure functions of the config: nothing here renders, trains or touches the disk.
+CPU-seconds per unit are the reference costs below, measured on one host and scaled by the sitting's
+fp32 matmul figure and by the network's arithmetic: a projection that sets expectations and paces the
+run's progress bar, not a measurement (`python -m benchmarks.study_cost` measures the unit costs in
+the sitting; `velnet run` reports what each stage took).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..config import ExperimentConfig, ModelConfig
+
+EVAL_PASSES_AFTER_TRAINING = 3.5  # best.pt on test, OOD features of train and val, MC dropout on val and test
+
+
+@dataclass(frozen=True)
+class UnitCosts:
+    """CPU-seconds per unit of work at `matmul_gflops` (fp32 2048² matmul on the host's threads)."""
+
+    matmul_gflops: float
+    render_frame_cpu_s: float  # one 64x64 frame (scaled by pixels)
+    train_gflop_cpu_s: float  # one GFLOP of a training step (forward + backward, fp32)
+    eval_gflop_cpu_s: float  # one GFLOP of inference
+    experiment_frame_cpu_s: float  # probes, baselines, features and reports per test frame a domain holds
+    worker_start_cpu_s: float = 2.5  # a spawned process: imports, its texture bank
+
+
+# Measured on an AMD EPYC (AVX2, fp32) at 140 GFLOP/s, velnet run experiments/quickstart.toml (docs/benchmarks.md).
+REFERENCE = UnitCosts(matmul_gflops=140.0, render_frame_cpu_s=0.012, train_gflop_cpu_s=0.0185,
+                      eval_gflop_cpu_s=0.012, experiment_frame_cpu_s=0.03)
+
+
+def forward_gflop(model: ModelConfig, height: int, width: int) -> float:
+    """GFLOP of one image's forward pass through the study's VGG (convolutions and the three FC layers)."""
+    from ..model import VGG16_CFG, _scaled_cfg
+
+    layers = VGG16_CFG if model.width == 1.0 else _scaled_cfg(model.width)
+    c_in, h, w, flop = 3, height, width, 0.0
+    for v in layers:
+        if v == "M":
+            h, w = max(1, h // 2), max(1, w // 2)
+        else:
+            flop += 2 * 9 * c_in * v * h * w
+            c_in = v
+    fc = 4096 if model.width == 1.0 else max(64, int(round(4096 * model.width)))
+    flop += 2 * (c_in * 49 * fc + fc * fc + fc)
+    return flop / 1e9
+
+
+def split_counts(rc) -> dict[str, int]:
+    """Frames per split of a render config (whole sequences per split, as the renderer assigns them)."""
+    from data_tools.render import assign_splits
+
+    parts = list(assign_splits(rc).values())
+    return {p: parts.count(p) * rc.frames_per_sequence for p in ("train", "val", "test")}
+
+
+def run_key(tag: str, seed_index: int) -> str:
+    """The name of a model tag's seed run: the tag for seed 0, tag_sK after it (the run folder's prefix)."""
+    return tag if seed_index == 0 else f"{tag}_s{seed_index}"
+
+
+@dataclass(frozen=True)
+class Work:
+    """A study's work in units: frames per rendered domain, (training, inference) images per model run."""
+
+    render_frames: dict[str, int]
+    train_images: dict[str, tuple[int, int]]
+    experiment_frames: dict[str, int]
+    forward_gflop: float
+    frame_pixels: int
+
+
+def count(cfg: ExperimentConfig, experiments: tuple[str, ...] | None = None) -> Work:
+    """The work of a study config's experiments (all of them by default), every domain and model from scratch."""
+    from ..experiments import experiment, uses_models
+    from . import registry
+
+    s = cfg.study
+    every = registry.experiment_names(s)
+    exps = every if experiments is None else tuple(experiments)
+    domains, models = registry.domains_and_models(every)
+    tags = list(dict.fromkeys(t for e in exps for t in uses_models(experiment(e))))
+    used = {models[t][0] for t in tags}
+    for e in exps:  # the domains experiments read directly (test sets, probes)
+        used |= set(getattr(experiment(e), "DOMAINS", {})) & set(domains)
+    render = {d: registry.render_config(domains[d], s).n_frames for d in sorted(used - set(s.dataset_paths()))}
+    train = {}
+    for t in (t for t in tags if t != "untrained"):
+        n = split_counts(registry.render_config(domains[models[t][0]], s))
+        for k in range(registry.seeds_of(t, every, s)):
+            steps = cfg.train.epochs * n["train"]
+            evals = cfg.train.epochs * n["val"] + n["train"] + EVAL_PASSES_AFTER_TRAINING * (n["val"] + n["test"])
+            train[run_key(t, k)] = (steps, int(evals))
+    test = split_counts(registry.render_config(domains["blurred"], s))["test"]
+    return Work(render, train, {e: test for e in exps}, forward_gflop(cfg.model, s.height, s.width),
+                s.height * s.width)
+
+
+def project(work: Work, gflops: float, costs: UnitCosts = REFERENCE) -> dict[str, float]:
+    """Projected CPU-seconds per stage ('render D', 'train TAG', the experiment's name) at a matmul figure."""
+    speed = costs.matmul_gflops / max(gflops, 1e-9)  # CPU-seconds scale inversely with the machine's speed
+    out = {}
+    for d, n in work.render_frames.items():
+        out[f"render {d}"] = speed * (n * costs.render_frame_cpu_s * work.frame_pixels / 4096 + costs.worker_start_cpu_s)
+    for t, (steps, evals) in work.train_images.items():
+        out[f"train {t}"] = speed * (work.forward_gflop * (3 * steps * costs.train_gflop_cpu_s
+                                                           + evals * costs.eval_gflop_cpu_s) + costs.worker_start_cpu_s)
+    for e, n in work.experiment_frames.items():
+        out[e] = speed * n * costs.experiment_frame_cpu_s
+    return out
