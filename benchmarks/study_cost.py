@@ -28,13 +28,9 @@ from data_tools.presets import preset_config
 from data_tools.render import render_dataset
 from velnet.config import load_experiment
 from velnet.study import registry
-from velnet.study.plan import EVAL_PASSES_AFTER_TRAINING, split_counts
+from velnet.study.plan import BASELINE_DOMAINS, EVAL_PASSES_AFTER_TRAINING, READS, split_counts
 from velnet.study.timing import cpu_seconds, matmul_peak_gflops
 
-BASELINE_DOMAINS = ("blurred", "sharp", "dusk", "blurred_c0")  # the test splits exp4 runs the baselines on
-# Domains an experiment reads beyond its models' training domains (velnet/experiments/expN_*.py).
-READS = {"exp1": ("blurred",), "exp2": ("blur_probe", "blurred_c0"), "exp3": ("places",),
-         "exp4": (*BASELINE_DOMAINS, "frame_avg", "drone")}
 WORKER_START_CPU_S = 2.5  # a spawned render worker: imports and its texture bank (measured once below)
 
 

@@ -62,3 +62,15 @@ def test_study_power_keys_are_checked(override, key):
         cfg = load_experiment("experiments/study.toml", [override])
         domains, _ = registry.domains_and_models(registry.experiment_names(cfg.study))
         registry.render_config(domains["blurred"], cfg.study)  # the shares are the renderer's to check
+
+
+def test_adamw_impl_is_checked_and_left_out_of_old_runs_keys():
+    from data_tools.config import to_dict
+    from velnet.config import TrainConfig, train_dict
+
+    with pytest.raises(ConfigError, match="train.adamw_impl"):
+        TrainConfig(adamw_impl="fast").validate()
+    old = to_dict(TrainConfig(adamw_impl="for-loop"))
+    old.pop("adamw_impl")
+    assert train_dict(TrainConfig(adamw_impl="for-loop")) == old  # a run made before the key keeps its folder
+    assert train_dict(TrainConfig())["adamw_impl"] == "fused"

@@ -228,3 +228,12 @@ def test_auto_precision_is_bf16_only_where_the_device_does_bf16(monkeypatch):
     monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: True, raising=False)
     assert inference.resolve_precision("auto") == "bf16" and inference.resolve_precision("fp32") == "fp32"
     assert isinstance(inference.autocast("auto"), torch.autocast)
+
+
+@pytest.mark.parametrize("impl", ["fused", "foreach", "for-loop"])
+def test_adamw_impl_reaches_the_optimizer(impl):
+    from velnet.config import TrainConfig
+    from velnet.train import make_optimizer
+
+    opt = make_optimizer(torch.nn.Linear(3, 2), TrainConfig(adamw_impl=impl))
+    assert bool(opt.defaults["fused"]) == (impl == "fused") and bool(opt.defaults["foreach"]) == (impl == "foreach")

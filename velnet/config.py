@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from data_tools.config import ConfigError, apply_overrides, check_name, check_range, from_dict, load_toml, to_dict
 
 OPTIMIZERS = ("sgd", "adamw")
+ADAMW_IMPLS = ("fused", "foreach", "for-loop")
 SCHEDULES = ("cosine", "step", "constant")
 PRECISIONS = ("auto", "fp32", "bf16")
 
@@ -133,6 +134,9 @@ class TrainConfig:
     epochs: int = 8
     batch_size: int = 32
     optimizer: str = "adamw"
+    # AdamW's fused kernel: 1.10-1.13x the for-loop's training step on an AVX2 core (benchmarks.optimizer);
+    # "for-loop" is the implementation runs before this key had, and their run folders' keys omit it.
+    adamw_impl: str = "fused"
     lr: float = 3e-4  # without warmup; the quickstart's 1e-3 needs its one warmup epoch (experiments/quickstart.toml)
     weight_decay: float = 1e-4
     momentum: float = 0.9  # SGD only
@@ -151,6 +155,8 @@ class TrainConfig:
         """Check choices and ranges, naming the key."""
         if self.optimizer not in OPTIMIZERS:
             raise ConfigError(f"train.optimizer: one of {', '.join(OPTIMIZERS)}, got '{self.optimizer}'")
+        if self.adamw_impl not in ADAMW_IMPLS:
+            raise ConfigError(f"train.adamw_impl: one of {', '.join(ADAMW_IMPLS)}, got '{self.adamw_impl}'")
         if self.schedule not in SCHEDULES:
             raise ConfigError(f"train.schedule: one of {', '.join(SCHEDULES)}, got '{self.schedule}'")
         if self.precision not in PRECISIONS:
@@ -207,13 +213,27 @@ def model_dict(model: ModelConfig) -> dict:
     return d
 
 
+TRAIN_KEYS_OMITTED_AT = {"adamw_impl": "for-loop"}  # the behaviour of runs made before the key
+
+
+def train_dict(train: TrainConfig) -> dict:
+    """A TrainConfig as a plain dict, the keys of TRAIN_KEYS_OMITTED_AT left out at the value runs had before them."""
+    d = to_dict(train)
+    for key, old in TRAIN_KEYS_OMITTED_AT.items():
+        if d.get(key) == old:
+            d.pop(key)
+    return d
+
+
 def config_to_dict(cfg) -> dict:
-    """Plain nested dict of any config dataclass (a model's new keys only where set: model_dict)."""
+    """Plain nested dict of any config dataclass (new model and train keys only where set: model_dict, train_dict)."""
     if isinstance(cfg, ModelConfig):
         return model_dict(cfg)
+    if isinstance(cfg, TrainConfig):
+        return train_dict(cfg)
     d = to_dict(cfg)
     if isinstance(cfg, Config):
-        d["model"] = model_dict(cfg.model)
+        d["model"], d["train"] = model_dict(cfg.model), train_dict(cfg.train)
     return d
 
 

@@ -112,14 +112,15 @@ def augment(x_u8: torch.Tensor, gen: torch.Generator, data_cfg) -> tuple[torch.T
 
 
 def make_optimizer(model: torch.nn.Module, tcfg) -> torch.optim.Optimizer:
-    """SGD with momentum or AdamW; no weight decay on biases and norm parameters."""
+    """SGD with momentum or AdamW (its implementation: train.adamw_impl); no weight decay on biases and norm parameters."""
     decay, no_decay = [], []
     for p in model.parameters():
         (decay if p.ndim > 1 else no_decay).append(p)
     groups = [{"params": decay, "weight_decay": tcfg.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
     if tcfg.optimizer == "sgd":
         return torch.optim.SGD(groups, lr=tcfg.lr, momentum=tcfg.momentum)
-    return torch.optim.AdamW(groups, lr=tcfg.lr)
+    impl = tcfg.adamw_impl
+    return torch.optim.AdamW(groups, lr=tcfg.lr, foreach=impl == "foreach", fused=impl == "fused")
 
 
 def make_scheduler(opt, tcfg, steps_per_epoch: int):

@@ -135,7 +135,7 @@ class Context:
     @property
     def inner_progress(self) -> bool:
         """Whether a render or a training shows a bar of its own (only where no run bar is shown)."""
-        return self.progress and self.bar.bar.disable
+        return self.progress and not self.bar.enabled
 
     def model(self, tag: str, seed_index: int = 0):
         """A trained model (eval mode), training or resuming it when its run is incomplete."""

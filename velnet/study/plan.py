@@ -14,6 +14,10 @@ from dataclasses import dataclass
 
 from ..config import ExperimentConfig, ModelConfig
 
+BASELINE_DOMAINS = ("blurred", "sharp", "dusk", "blurred_c0")  # the test splits exp4 runs the baselines on
+# Domains an experiment reads beyond its models' training domains and its own DOMAINS (velnet/experiments/).
+READS = {"exp1": ("blurred",), "exp2": ("blur_probe", "blurred_c0"), "exp3": ("places",),
+         "exp4": (*BASELINE_DOMAINS, "frame_avg", "drone")}
 EVAL_PASSES_AFTER_TRAINING = 3.5  # best.pt on test, OOD features of train and val, MC dropout on val and test
 
 
@@ -87,7 +91,7 @@ def count(cfg: ExperimentConfig, experiments: tuple[str, ...] | None = None) -> 
     tags = list(dict.fromkeys(t for e in exps for t in uses_models(experiment(e))))
     used = {models[t][0] for t in tags}
     for e in exps:  # the domains experiments read directly (test sets, probes)
-        used |= set(getattr(experiment(e), "DOMAINS", {})) & set(domains)
+        used |= (set(getattr(experiment(e), "DOMAINS", {})) | set(READS.get(e, ()))) & set(domains)
     render = {d: registry.render_config(domains[d], s).n_frames for d in sorted(used - set(s.dataset_paths()))}
     train = {}
     for t in (t for t in tags if t != "untrained"):

@@ -14,8 +14,11 @@ class RunBar:
         from tqdm import tqdm
 
         self.left = {k: max(0.0, float(v)) for k, v in projected.items()}
-        self.bar = tqdm(total=round(sum(self.left.values())), unit="CPU-s", desc="velnet run", disable=not enabled,
-                        dynamic_ncols=True, bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}")
+        self.total = round(sum(self.left.values()))
+        self.n = 0  # projected CPU-seconds of the stages done (kept here: a disabled tqdm counts nothing)
+        self.enabled = enabled
+        self.bar = tqdm(total=self.total, unit="CPU-s", desc="velnet run", disable=not enabled, dynamic_ncols=True,
+                        bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}")
 
     def stage(self, name: str) -> None:
         """Show the stage now running."""
@@ -23,11 +26,15 @@ class RunBar:
 
     def done(self, key: str) -> None:
         """Mark a projected stage finished (a key not in the projection moves nothing)."""
-        n = self.left.pop(key, 0.0)
-        if n:
-            self.bar.update(min(round(n), self.bar.total - self.bar.n))
+        self._advance(round(self.left.pop(key, 0.0)))
+
+    def _advance(self, n: int) -> None:
+        """Move the bar n projected CPU-seconds on, never past its total."""
+        n = max(0, min(n, self.total - self.n))
+        self.n += n
+        self.bar.update(n)
 
     def close(self) -> None:
         """Fill the bar (stages projected but skipped count as done) and close it."""
-        self.bar.update(max(0, self.bar.total - self.bar.n))
+        self._advance(self.total - self.n)
         self.bar.close()

@@ -20,7 +20,7 @@ from data_tools.files import atomic_write_json, read_json
 from data_tools.presets import RenderConfig, render_config_dict
 from data_tools.render import RENDERER_VERSION
 
-from ..config import Config, ExperimentConfig, model_dict
+from ..config import Config, ExperimentConfig, model_dict, train_dict
 from ..train import run_dir
 
 
@@ -49,7 +49,7 @@ class Store:
     def place(self, tag: str, cfg: Config) -> Config:
         """cfg with its run folder set: models_dir/<tag>-<key of data, model and train settings but the place>."""
         unplaced = replace(cfg.train, name="", out_dir="")
-        key = cache_key([to_dict(cfg.data), model_dict(cfg.model), to_dict(unplaced)], 8)
+        key = cache_key([to_dict(cfg.data), model_dict(cfg.model), train_dict(unplaced)], 8)
         return replace(cfg, train=replace(cfg.train, name=f"{tag}-{key}", out_dir=str(self.models_dir)))
 
     @staticmethod

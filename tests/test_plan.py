@@ -1,0 +1,75 @@
+"""velnet.study.plan and .progress: the work counted from a config, its projection and the run's bar."""
+
+from pathlib import Path
+
+import pytest
+
+from velnet.config import ModelConfig, load_experiment
+from velnet.study import plan
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_forward_gflop_is_vgg16s_arithmetic():
+    # torchvision's VGG16 at 224 px: 15.47 G multiply-adds.
+    assert plan.forward_gflop(ModelConfig(width=1.0), 224, 224) == pytest.approx(30.93, abs=0.01)
+    quick, half = plan.forward_gflop(ModelConfig(width=0.25), 64, 64), plan.forward_gflop(ModelConfig(width=0.125), 64, 64)
+    assert 3.5 < quick / half < 4.1  # channels halve: convolutions a quarter, the FC layers about so
+
+
+def test_count_follows_the_config():
+    cfg = load_experiment(ROOT / "experiments" / "study.toml", [])
+    work = plan.count(cfg)
+    assert work.render_frames["blurred_c0"] == 600 * 3
+    assert "swap_c0" in work.render_frames and "places" in work.render_frames
+    steps, evals = work.train_images["velocity_blurred_c0"]
+    assert steps == cfg.train.epochs * 1020 and evals > 1020
+    assert "velocity_blurred_c0_s4" in work.train_images and "velocity_blurred_c0_s5" not in work.train_images
+    only = plan.count(cfg, ("exp5",))
+    assert set(only.train_images) == {f"velocity_constrained{s}" for s in ("", "_s1", "_s2", "_s3", "_s4")} | {
+        f"velocity_constrained_sharp{s}" for s in ("", "_s1", "_s2", "_s3", "_s4")}
+    assert set(only.experiment_frames) == {"exp5"}
+
+
+def test_projection_scales_with_the_work_and_the_machine():
+    cfg = load_experiment(ROOT / "experiments" / "quickstart.toml", [])
+    work = plan.count(cfg)
+    slow, fast = plan.project(work, 70.0), plan.project(work, 140.0)
+    assert set(slow) == set(fast) and all(slow[k] == pytest.approx(2 * fast[k]) for k in fast)
+    longer = plan.project(plan.count(load_experiment(ROOT / "experiments" / "quickstart.toml", ["train.epochs=20"])), 140.0)
+    assert longer["train velocity_blurred"] > 1.8 * fast["train velocity_blurred"]
+    assert longer["render blurred"] == fast["render blurred"]
+
+
+def test_run_bar_advances_by_each_finished_stage():
+    from velnet.study.progress import RunBar
+
+    bar = RunBar({"render a": 10.0, "train b": 30.0, "exp1": 60.0}, enabled=False)
+    assert bar.total == 100
+    bar.done("train b")
+    bar.done("not projected")  # moves nothing
+    assert bar.n == 30
+    bar.done("train b")  # counted once
+    assert bar.n == 30
+    bar.close()
+    assert bar.n == 100
+
+
+def test_pending_projection_leaves_out_what_is_done(tmp_path, monkeypatch):
+    from velnet.study.context import Context
+    from velnet.study.runner import pending_projection
+
+    monkeypatch.chdir(tmp_path)
+    cfg = load_experiment(ROOT / "experiments" / "quickstart.toml", ['study.experiments=["exp5"]'])
+    ctx = Context(cfg, progress=False)
+    full = pending_projection(ctx, ["exp5"], 140.0)
+    assert {"render constrained", "train velocity_constrained", "exp5"} <= set(full)
+    d = ctx.dataset_path("constrained")
+    d.mkdir(parents=True)
+    (d / "manifest.json").write_text("{}")
+    run = ctx.summary_path("velocity_constrained").parent
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text("{}")
+    left = pending_projection(ctx, ["exp5"], 140.0)
+    assert set(full) - set(left) == {"render constrained", "train velocity_constrained"}
+    assert not any(p.name.startswith("constrained_sharp") for p in (tmp_path / "data" / "cache").iterdir())  # nothing rendered
