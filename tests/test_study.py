@@ -327,3 +327,29 @@ def test_the_kitti_bound_joins_the_top_readme_where_it_was_generated(tmp_path):
     (tmp_path / "kitti_bound" / "README.md").write_text("# The bound at KITTI\n\n| a |\n|---|\n| 1 |\n\nPer frame: table.csv.\n")
     lines = report._kitti_bound(tmp_path)
     assert lines[0] == "## The bound at KITTI" and "| 1 |" in lines and any("(kitti_bound/table.csv)" in x for x in lines)
+
+
+def test_a_run_from_empty_twice_reproduces_its_reports(tmp_path):
+    """Two runs from empty folders on one host write the same report bytes; only the sitting's matmul figure,
+    a measurement each run takes of the machine (the reports name it), may differ."""
+    import re
+    import shutil
+
+    argv = _argv(tmp_path) + ["--set", 'study.experiments=["exp5"]', "--set", "study.name=twice"]
+
+    def reports():
+        out = {}
+        for p in sorted((tmp_path / "reports").rglob("*")):
+            if p.is_file():
+                data = p.read_bytes()
+                if p.suffix == ".md":
+                    data = re.sub(rb"matmul \d+ GFLOP/s", b"matmul N GFLOP/s", data)
+                out[p.relative_to(tmp_path / "reports").as_posix()] = hashlib.sha256(data).hexdigest()
+        return out
+
+    assert main(argv) == 0
+    first = reports()
+    for d in ("data", "runs", "reports"):
+        shutil.rmtree(tmp_path / d)
+    assert main(argv) == 0
+    assert len(first) > 5 and reports() == first
