@@ -33,9 +33,11 @@ class UnitCosts:
     worker_start_cpu_s: float = 2.5  # a spawned process: imports, its texture bank
 
 
-# Measured on an AMD EPYC (AVX2, fp32) at 140 GFLOP/s, velnet run experiments/quickstart.toml (docs/benchmarks.md).
-REFERENCE = UnitCosts(matmul_gflops=140.0, render_frame_cpu_s=0.012, train_gflop_cpu_s=0.0185,
-                      eval_gflop_cpu_s=0.012, experiment_frame_cpu_s=0.03)
+# Fitted to a whole `velnet run experiments/quickstart.toml` from empty folders on an AMD EPYC (AVX2, fp32; 240 x 3
+# frames, width 0.125, 34 models): render 680, train 953, the rest 671 CPU-s at a matmul figure of 86 GFLOP/s
+# (docs/benchmarks.md#study-runs). Per-preset render costs differ (a rolling shutter's frame costs ~5x).
+REFERENCE = UnitCosts(matmul_gflops=140.0, render_frame_cpu_s=0.015, train_gflop_cpu_s=0.0197,
+                      eval_gflop_cpu_s=0.0128, experiment_frame_cpu_s=0.38, worker_start_cpu_s=3.1)
 
 
 def forward_gflop(model: ModelConfig, height: int, width: int) -> float:
