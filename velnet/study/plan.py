@@ -30,14 +30,15 @@ class UnitCosts:
     train_gflop_cpu_s: float  # one GFLOP of a training step (forward + backward, fp32)
     eval_gflop_cpu_s: float  # one GFLOP of inference
     experiment_frame_cpu_s: float  # probes, baselines, features and reports per test frame a domain holds
-    worker_start_cpu_s: float = 2.5  # a spawned process: imports, its texture bank
+    worker_start_cpu_s: float = 5.0  # a domain's or a model's spawned processes: imports, the texture bank
 
 
-# Fitted to a whole `velnet run experiments/quickstart.toml` from empty folders on an AMD EPYC (AVX2, fp32; 240 x 3
-# frames, width 0.125, 34 models): render 680, train 953, the rest 671 CPU-s at a matmul figure of 86 GFLOP/s
-# (docs/benchmarks.md#study-runs). Per-preset render costs differ (a rolling shutter's frame costs ~5x).
-REFERENCE = UnitCosts(matmul_gflops=140.0, render_frame_cpu_s=0.015, train_gflop_cpu_s=0.0197,
-                      eval_gflop_cpu_s=0.0128, experiment_frame_cpu_s=0.38, worker_start_cpu_s=3.1)
+# Fitted to a whole `velnet run experiments/quickstart.toml` from empty folders, nothing beside it, on an AMD EPYC
+# (AVX2, fp32; 240 x 3 frames, width 0.125, 34 models): render 609, train 799, the rest 428 CPU-s at a matmul
+# figure of 183 GFLOP/s (docs/benchmarks.md#study-runs). Per-preset render costs differ (a rolling shutter's
+# frame costs ~5x a global one's), so a config of other presets projects less well.
+REFERENCE = UnitCosts(matmul_gflops=183.0, render_frame_cpu_s=0.0198, train_gflop_cpu_s=0.0250,
+                      eval_gflop_cpu_s=0.0163, experiment_frame_cpu_s=0.396, worker_start_cpu_s=5.0)
 
 
 def forward_gflop(model: ModelConfig, height: int, width: int) -> float:
