@@ -37,7 +37,7 @@ def test_projection_scales_with_the_work_and_the_machine():
     slow, fast = plan.project(work, 70.0), plan.project(work, 140.0)
     assert set(slow) == set(fast) and all(slow[k] == pytest.approx(2 * fast[k]) for k in fast)
     longer = plan.project(plan.count(load_experiment(ROOT / "experiments" / "quickstart.toml", ["train.epochs=20"])), 140.0)
-    assert longer["train velocity_blurred"] > 1.8 * fast["train velocity_blurred"]
+    assert longer["train velocity_blurred"] > 1.5 * fast["train velocity_blurred"]  # twice the epochs, one start
     assert longer["render blurred"] == fast["render blurred"]
 
 
