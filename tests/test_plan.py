@@ -51,8 +51,11 @@ def test_run_bar_advances_by_each_finished_stage():
     assert bar.n == 30
     bar.done("train b")  # counted once
     assert bar.n == 30
+    bar.close(fill=False)  # a failed run: the bar stays where it stopped
+    assert bar.n == 30
+    bar = RunBar({"exp1": 60.0}, enabled=False)
     bar.close()
-    assert bar.n == 100
+    assert bar.n == 60
 
 
 def test_pending_projection_leaves_out_what_is_done(tmp_path, monkeypatch):
@@ -73,3 +76,11 @@ def test_pending_projection_leaves_out_what_is_done(tmp_path, monkeypatch):
     left = pending_projection(ctx, ["exp5"], 140.0)
     assert set(full) - set(left) == {"render constrained", "train velocity_constrained"}
     assert not any(p.name.startswith("constrained_sharp") for p in (tmp_path / "data" / "cache").iterdir())  # nothing rendered
+
+
+def test_projection_line_sums_the_kinds_of_stage():
+    from velnet.study.runner import projection_line
+
+    line = projection_line("qs", {"render a": 600.0, "train b": 1200.0, "exp1": 600.0}, 180.0, 2)
+    assert "projected 2,400 CPU-s (render 600, train 1,200, experiments 600)" in line and "about 20 min" in line
+    assert "under a minute" in projection_line("qs", {"exp1": 10.0}, 180.0, 2)

@@ -352,4 +352,4 @@ def test_a_run_from_empty_twice_reproduces_its_reports(tmp_path):
     for d in ("data", "runs", "reports"):
         shutil.rmtree(tmp_path / d)
     assert main(argv) == 0
-    assert len(first) > 5 and reports() == first
+    assert {"README.md", "controls.csv", "exp5/README.md", "exp5/constrained.csv"} <= set(first) and reports() == first

@@ -34,7 +34,8 @@ class RunBar:
         self.n += n
         self.bar.update(n)
 
-    def close(self) -> None:
-        """Fill the bar (stages projected but skipped count as done) and close it."""
-        self._advance(self.total - self.n)
+    def close(self, fill: bool = True) -> None:
+        """Close the bar, filled (stages projected but skipped count as done) unless the run failed."""
+        if fill:
+            self._advance(self.total - self.n)
         self.bar.close()

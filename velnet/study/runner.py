@@ -153,8 +153,10 @@ def _run_locked(ctx: Context) -> tuple[dict, list[str]]:
         prepare_models(ctx, pending)
         for exp in pending:
             run_experiment(ctx, exp)
-    finally:
-        ctx.bar.close()
+    except BaseException:
+        ctx.bar.close(fill=False)  # a failed run's bar stays where it stopped
+        raise
+    ctx.bar.close()
     ctx.store.write("results/calibration.json", {"intervals": ctx.calibration_rows()})
     ctx.store.write("config.json", to_dict(cfg))
     with ctx.timed("reports"):
