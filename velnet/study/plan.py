@@ -30,15 +30,16 @@ class UnitCosts:
     train_gflop_cpu_s: float  # one GFLOP of a training step (forward + backward, fp32)
     eval_gflop_cpu_s: float  # one GFLOP of inference
     experiment_frame_cpu_s: float  # probes, baselines, features and reports per test frame a domain holds
-    worker_start_cpu_s: float = 5.0  # a domain's or a model's spawned processes: imports, the texture bank
+    worker_start_cpu_s: float = 5.0  # a domain's render workers or a model's process: imports, the texture bank
 
 
-# Fitted to a whole `velnet run experiments/quickstart.toml` from empty folders, nothing beside it, on an AMD EPYC
-# (AVX2, fp32; 240 x 3 frames, width 0.125, 34 models): render 609, train 799, the rest 428 CPU-s at a matmul
-# figure of 183 GFLOP/s (docs/benchmarks.md#study-runs). Per-preset render costs differ (a rolling shutter's
-# frame costs ~5x a global one's), so a config of other presets projects less well.
-REFERENCE = UnitCosts(matmul_gflops=183.0, render_frame_cpu_s=0.0198, train_gflop_cpu_s=0.0250,
-                      eval_gflop_cpu_s=0.0163, experiment_frame_cpu_s=0.396, worker_start_cpu_s=5.0)
+# Fitted to whole `velnet run experiments/quickstart.toml` runs from empty folders, nothing beside them, on an AMD
+# EPYC (AVX2, fp32; 240 x 3 frames, width 0.125, 34 models) at a matmul figure of 181-184 GFLOP/s: in-process
+# (study.workers = 1) render 446, train 821, the rest 386 CPU-s; with 2 render workers a domain's render cost
+# 5 CPU-s more (docs/benchmarks.md#study-runs). Per-preset render costs differ (a rolling shutter's frame costs
+# ~5x a global one's), so a config of other presets projects less well.
+REFERENCE = UnitCosts(matmul_gflops=183.0, render_frame_cpu_s=0.0202, train_gflop_cpu_s=0.0257,
+                      eval_gflop_cpu_s=0.0167, experiment_frame_cpu_s=0.357, worker_start_cpu_s=5.0)
 
 
 def forward_gflop(model: ModelConfig, height: int, width: int) -> float:
@@ -80,6 +81,7 @@ class Work:
     experiment_frames: dict[str, int]
     forward_gflop: float
     frame_pixels: int
+    render_workers: int = 1
 
 
 def count(cfg: ExperimentConfig, experiments: tuple[str, ...] | None = None) -> Work:
@@ -105,7 +107,7 @@ def count(cfg: ExperimentConfig, experiments: tuple[str, ...] | None = None) -> 
             train[run_key(t, k)] = (steps, int(evals))
     test = split_counts(registry.render_config(domains["blurred"], s))["test"]
     return Work(render, train, {e: test for e in exps}, forward_gflop(cfg.model, s.height, s.width),
-                s.height * s.width)
+                s.height * s.width, s.workers)
 
 
 def project(work: Work, gflops: float, costs: UnitCosts = REFERENCE) -> dict[str, float]:
@@ -113,7 +115,8 @@ def project(work: Work, gflops: float, costs: UnitCosts = REFERENCE) -> dict[str
     speed = costs.matmul_gflops / max(gflops, 1e-9)  # CPU-seconds scale inversely with the machine's speed
     out = {}
     for d, n in work.render_frames.items():
-        out[f"render {d}"] = speed * (n * costs.render_frame_cpu_s * work.frame_pixels / 4096 + costs.worker_start_cpu_s)
+        start = costs.worker_start_cpu_s if work.render_workers > 1 else 0.0  # in-process: no workers to start
+        out[f"render {d}"] = speed * (n * costs.render_frame_cpu_s * work.frame_pixels / 4096 + start)
     for t, (steps, evals) in work.train_images.items():
         out[f"train {t}"] = speed * (work.forward_gflop * (3 * steps * costs.train_gflop_cpu_s
                                                            + evals * costs.eval_gflop_cpu_s) + costs.worker_start_cpu_s)
