@@ -204,25 +204,22 @@ def config_from_dict(data: dict) -> Config:
 MODEL_KEYS_OMITTED_AT_DEFAULT = {"head": "regression", "sign_invariant": False}
 
 
+TRAIN_KEYS_OMITTED_AT = {"adamw_impl": "for-loop"}  # the behaviour of runs made before the key
+
+
+def _omitting(cfg, omitted: dict) -> dict:
+    """A config dataclass as a plain dict without the keys of `omitted` that hold the value given there."""
+    return {k: v for k, v in to_dict(cfg).items() if k not in omitted or v != omitted[k]}
+
+
 def model_dict(model: ModelConfig) -> dict:
     """A ModelConfig as a plain dict, the keys of MODEL_KEYS_OMITTED_AT_DEFAULT only where they are set."""
-    d = to_dict(model)
-    for key, default in MODEL_KEYS_OMITTED_AT_DEFAULT.items():
-        if d.get(key) == default:
-            d.pop(key)
-    return d
-
-
-TRAIN_KEYS_OMITTED_AT = {"adamw_impl": "for-loop"}  # the behaviour of runs made before the key
+    return _omitting(model, MODEL_KEYS_OMITTED_AT_DEFAULT)
 
 
 def train_dict(train: TrainConfig) -> dict:
     """A TrainConfig as a plain dict, the keys of TRAIN_KEYS_OMITTED_AT left out at the value runs had before them."""
-    d = to_dict(train)
-    for key, old in TRAIN_KEYS_OMITTED_AT.items():
-        if d.get(key) == old:
-            d.pop(key)
-    return d
+    return _omitting(train, TRAIN_KEYS_OMITTED_AT)
 
 
 def config_to_dict(cfg) -> dict:
