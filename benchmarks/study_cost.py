@@ -4,8 +4,8 @@
 
 Render: every domain's frames x its CPU-seconds per frame (a few frames of that very render config, one
 worker), plus each render worker's start (imports, texture bank). Training: for every model run (tag x
-seed) epochs x training frames x CPU-seconds per training image (timed steps of the study's network at
-its size, batch and threads per job), plus the inference passes of validation, the final test and the
+seed, counted by velnet.study.plan) epochs x training frames x CPU-seconds per training image (timed steps of the
+study's network at its size, batch and threads per job), plus the inference passes of validation, the final test and the
 calibration. Baselines: the test frames of the domains exp4 scores x their CPU-seconds per frame.
 Probes, features and reports are left out (a few per cent of the quickstart). With --measured the
 projection is set beside a run's timings.json, stage by stage. The sitting's fp32 matmul figure is
@@ -27,8 +27,8 @@ import numpy as np
 from data_tools.presets import preset_config
 from data_tools.render import render_dataset
 from velnet.config import load_experiment
-from velnet.study import registry
-from velnet.study.plan import BASELINE_DOMAINS, EVAL_PASSES_AFTER_TRAINING, READS, split_counts
+from velnet.study import plan, registry
+from velnet.study.plan import BASELINE_DOMAINS, split_counts
 from velnet.study.timing import cpu_seconds, matmul_peak_gflops
 
 WORKER_START_CPU_S = 2.5  # a spawned render worker: imports and its texture bank (measured once below)
@@ -115,35 +115,22 @@ def baseline_cost_per_frame(rc, ego: bool = False) -> float:
 
 
 def project(cfg) -> dict:
-    """Projected CPU-seconds per stage (render per domain, train per model tag, baselines) of an experiment config."""
+    """Projected CPU-seconds per stage (render per domain, train per model run, baselines) of an experiment config.
+
+    The work is velnet.study.plan's count; the unit costs are measured here, in this sitting."""
     s = cfg.study
     exps = registry.experiment_names(s)
-    domains, models = registry.domains_and_models(exps)
-    from velnet.experiments import experiment, uses_models
-
-    tags = list(dict.fromkeys(t for e in exps for t in uses_models(experiment(e))))
-    used = {models[t][0] for t in tags}
-    for e in exps:  # the domains experiments read directly (test sets, probes)
-        used |= {d for d in getattr(experiment(e), "DOMAINS", {})}
-    for e in exps:
-        used |= set(READS.get(e, ())) & set(domains)
+    domains, _ = registry.domains_and_models(exps)
+    work = plan.count(cfg)
     render, per_frame = {}, {}
     render_cost_per_frame(preset_config("blurred", {"width": 32, "height": 32}), frames=2)  # textures, kernel
-    for d in sorted(used):
-        rc = registry.render_config(domains[d], s)
-        per_frame[d] = render_cost_per_frame(rc)
-        workers = min(s.workers, os.cpu_count() or 1)
-        render[d] = rc.n_frames * per_frame[d] + workers * WORKER_START_CPU_S
+    workers = min(s.workers, os.cpu_count() or 1)
+    for d, n_frames in work.render_frames.items():
+        per_frame[d] = render_cost_per_frame(registry.render_config(domains[d], s))
+        render[d] = n_frames * per_frame[d] + workers * WORKER_START_CPU_S
     threads = max(1, (os.cpu_count() or 1) // max(1, s.train_jobs))
     c_train, c_eval = train_cost_per_image(cfg, threads)
-    train = {}
-    for t in tags:
-        rc = registry.render_config(domains[models[t][0]], s)
-        n = split_counts(rc)
-        seeds = registry.seeds_of(t, exps, s)
-        one = (cfg.train.epochs * (n["train"] * c_train + n["val"] * c_eval)
-               + (n["train"] + EVAL_PASSES_AFTER_TRAINING * (n["val"] + n["test"])) * c_eval)
-        train[t] = seeds * one
+    train = {run: steps * c_train + evals * c_eval for run, (steps, evals) in work.train_images.items()}
     base = {}
     if "exp4" in exps:
         c_base = baseline_cost_per_frame(registry.render_config(domains["blurred"], s))
@@ -211,7 +198,7 @@ def main(argv=None) -> int:
     for k in ("train",):
         top = sorted(p[k].items(), key=lambda kv: -kv[1])[:5]
         print(f"  largest {k} items: " + ", ".join(f"{t} {v:.0f}" for t, v in top))
-    print(f"  models: {len(p['train'])} tags; domains rendered: {len(p['render'])}; "
+    print(f"  models: {len(p['train'])} runs; domains rendered: {len(p['render'])}; "
           f"{np.sum([v for v in p['render'].values()]):.0f} CPU-s of rendering")
     return 0
 
