@@ -39,6 +39,18 @@ def test_shapes_no_nan_and_every_parameter_gets_a_gradient(width):
         net.head(net.trunk(x))
 
 
+def test_a_state_dict_from_before_the_row_timing_loads_as_a_global_shutter():
+    net = MotionFieldNet(ModelConfig(width=0.125, head="motion_field"))
+    net.readout_s.fill_(0.09)
+    old = {k: v for k, v in net.state_dict().items() if k != "readout_s"}
+    fresh = MotionFieldNet(ModelConfig(width=0.125, head="motion_field"))
+    fresh.readout_s.fill_(0.5)
+    fresh.load_state_dict(old)
+    assert float(fresh.readout_s) == 0.0
+    fresh.load_state_dict(net.state_dict())
+    assert float(fresh.readout_s) == pytest.approx(0.09)
+
+
 def test_the_solve_recovers_a_known_velocity_from_an_exact_field():
     cam = Camera.from_fov(64, 64)
     h = w = 16
@@ -53,6 +65,31 @@ def test_the_solve_recovers_a_known_velocity_from_an_exact_field():
     got = solve_ego_motion(field, torch.tensor(depth[None, None], dtype=torch.float32), torch.tensor([exposure]),
                            cam.focal_px, 64, 64)[0].double().numpy()
     np.testing.assert_allclose(got, np.concatenate([v_mps, w_rps]), atol=2e-3)
+
+
+def test_the_solve_recovers_the_frame_time_velocity_through_a_rolling_shutter():
+    # Each grid row r is exposed about t_r and shows the motion then, (v, w) a cubic in time, at the place its
+    # (frame-time) point had moved to by t_r: a field built so, exactly, by iterating that place to its fixed point.
+    cam = Camera.from_fov(64, 64)
+    h = w = 16
+    readout = 0.09
+    x, y = grid_coords(h, w, 64, 64, cam.focal_px)
+    u0, v0 = x.numpy() * cam.focal_px + 32, y.numpy() * cam.focal_px + 32
+    t_r = np.repeat(((np.arange(h) + 0.5) / h - 0.5)[:, None] * readout, w, axis=1)
+    depth = np.random.default_rng(1).uniform(2.0, 40.0, (h, w))
+    coef = np.array([[0.4, -0.2, 1.5, 0.8, -1.1, 0.5], [3.0, 1.0, -2.0, 20.0, -15.0, 9.0],
+                     [-10.0, 5.0, 0.0, 150.0, 90.0, -60.0], [0.0, 30.0, 0.0, -900.0, 400.0, 700.0]])
+    vw = sum(coef[k][:, None, None] * t_r[None] ** k for k in range(4))  # (6, h, w) at each row's time
+    u, v = u0.copy(), v0.copy()
+    for _ in range(30):
+        du, dv = cam.motion_field_px_per_s(u, v, depth, vw[:3], vw[3:])
+        u, v = u0 + du * t_r, v0 + dv * t_r
+    exposure = 0.02
+    field = torch.tensor(np.stack([du, dv])[None] * exposure, dtype=torch.float32)
+    args = (field, torch.tensor(depth[None, None], dtype=torch.float32), torch.tensor([exposure]), cam.focal_px, 64, 64)
+    got = solve_ego_motion(*args, readout_s=readout)[0].double().numpy()
+    np.testing.assert_allclose(got, coef[0], atol=5e-3)
+    assert np.abs(solve_ego_motion(*args)[0].double().numpy() - coef[0]).max() > 0.1  # the global solve cannot
 
 
 def test_a_zero_weight_leaves_a_pixel_out_of_the_solve():

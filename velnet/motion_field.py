@@ -21,6 +21,9 @@ from .model import VelocityVGG, build_model
 
 OUTPUT_STRIDE = 4  # the decoder's output is 1/4 of the input resolution
 RIDGE = 1e-6  # keeps the normal equations solvable when the field is flat (a sky-only frame)
+# A rolling shutter's rows see the motion of their own times: (v, w) varies over a readout (hand-held shake of up to
+# 4 Hz turns by up to a radian of phase over 90 ms), so the solve takes it as a polynomial in the row time.
+ROW_TIME_DEGREE = 3  # the oracle's error falls to degree 3, little beyond (train and val of a 64 px hand-held set)
 
 
 class MotionFieldNet(VelocityVGG):
@@ -28,8 +31,8 @@ class MotionFieldNet(VelocityVGG):
 
     The study's VGG16 blocks 1-4 at the configured width; a light decoder on blocks 2-4 (1/4, 1/8, 1/16) to the
     field (2, px over the exposure at the input's scale) and log depth (1, log m) at 1/4 resolution (`dense`);
-    the solve of the motion-field equations with the camera's focal length (set from the training data) and the
-    frame's exposure. `trunk` is the dense output, `head` the solve: what calibration caches and reuses.
+    the solve of the motion-field equations with the camera's focal length and readout (set from the training data)
+    and the frame's exposure. `trunk` is the dense output, `head` the solve: what calibration caches and reuses.
     """
 
     def __init__(self, cfg: ModelConfig, n_outputs: int = 6):
@@ -47,6 +50,12 @@ class MotionFieldNet(VelocityVGG):
         # from the dataset, the checkpoint keeps it.
         self.register_buffer("focal_px", torch.tensor(38.0))
         self.register_buffer("input_wh", torch.tensor([64.0, 64.0]))
+        self.register_buffer("readout_s", torch.tensor(0.0))  # a rolling shutter's (0: global), from the data too
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        """A checkpoint from before the solve knew the row timing solves as it was trained: a global shutter's."""
+        state_dict.setdefault(prefix + "readout_s", torch.tensor(0.0))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @property
     def fc7_dim(self) -> int:
@@ -74,7 +83,7 @@ class MotionFieldNet(VelocityVGG):
         """(N, 6) ego-velocity in target units (m/s, deg/s) from a dense prediction (N, 3, h, w) and exposures (N,) s."""
         w, h = (int(v) for v in self.input_wh.tolist())
         return ego_from_dense(dense[:, :2].float(), dense[:, 2:3].float(), exposure_s.float(), float(self.focal_px),
-                              w, h)
+                              w, h, readout_s=float(self.readout_s))
 
     def head(self, features: torch.Tensor, exposure_s: torch.Tensor | None = None) -> torch.Tensor:
         """The solve on a dense prediction, normalised as the targets are: (N, 6)."""
@@ -106,32 +115,51 @@ def grid_coords(h: int, w: int, width_px: int, height_px: int, focal_px: float,
 
 
 def solve_ego_motion(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.Tensor, focal_px: float,
-                     width_px: int, height_px: int, weight: torch.Tensor | None = None) -> torch.Tensor:
-    """Least-squares (v, w) (N, 6) from a field (N, 2, h, w) in px over the exposure and depth (N, 1, h, w) in m.
+                     width_px: int, height_px: int, weight: torch.Tensor | None = None,
+                     readout_s: float = 0.0) -> torch.Tensor:
+    """Least-squares (v, w) (N, 6) at the frame time from a field (N, 2, h, w) in px over the exposure and depth
+    (N, 1, h, w) in m.
 
     exposure_s (N,) s; weight (N, 1, h, w) >= 0 per pixel (0 leaves a pixel out: the sky's depth is unknown).
-    Solved by the normal equations with a small ridge, so gradients flow to field and depth.
+    readout_s > 0 (a rolling shutter): grid row r was exposed about its own time t_r (data_tools.exposure.row_times_s)
+    and shows the motion of then, so (v, w) is solved as a polynomial of degree ROW_TIME_DEGREE in t_r and its value
+    at t = 0 (the frame time, the labels' time) returned. Solved by the normal equations with a small ridge, so
+    gradients flow to field and depth.
     """
     n, _, h, w = field_px.shape
     x, y = grid_coords(h, w, width_px, height_px, focal_px, field_px.device)
     x, y = x.expand(n, h, w), y.expand(n, h, w)
+    b = field_px / (focal_px * exposure_s.reshape(n, 1, 1, 1))  # (N, 2, h, w) the image velocity, rad/s
+    if readout_s > 0:
+        # Row r shows the point seen at the frame time (the pixel's) where it was at t_r: the field equations hold
+        # there, t_r times the image velocity away (1-2 px of hand-held shake over a 90 ms readout).
+        t_r = ((torch.arange(h, device=x.device, dtype=x.dtype) + 0.5) / h - 0.5).view(1, h, 1) * readout_s
+        x, y = x + b[:, 0] * t_r, y + b[:, 1] * t_r
     inv = 1.0 / depth_m[:, 0].clamp_min(1e-3)
     zero, one = torch.zeros_like(x), torch.ones_like(x)
     rows_x = torch.stack([-inv, zero, x * inv, x * y, -(one + x * x), y], dim=-1)
     rows_y = torch.stack([zero, -inv, y * inv, one + y * y, -x * y, -x], dim=-1)
-    A = torch.stack([rows_x, rows_y], dim=1).reshape(n, -1, 6)  # (N, 2hw, 6)
-    b = (field_px / (focal_px * exposure_s.reshape(n, 1, 1, 1))).reshape(n, -1)
+    A = torch.stack([rows_x, rows_y], dim=1)  # (N, 2, h, w, 6)
+    if readout_s > 0:
+        # Row times in readouts (-0.5..0.5) keep the columns of one scale; the grid row's time is its rows' mean.
+        tau = (torch.arange(h, device=A.device, dtype=A.dtype) + 0.5) / h - 0.5
+        A = torch.cat([A * tau.view(1, 1, h, 1, 1) ** k for k in range(ROW_TIME_DEGREE + 1)], dim=-1)
+    m = A.shape[-1]
+    A = A.reshape(n, -1, m)  # (N, 2hw, 6 (degree + 1))
+    b = b.reshape(n, -1)
     wts = torch.ones_like(b) if weight is None else weight.expand(n, 2, h, w).reshape(n, -1)
-    AtA = torch.einsum("npi,np,npj->nij", A, wts, A) + RIDGE * torch.eye(6, device=A.device)
+    AtA = torch.einsum("npi,np,npj->nij", A, wts, A) + RIDGE * torch.eye(m, device=A.device)
     Atb = torch.einsum("npi,np,np->ni", A, wts, b)
-    return torch.linalg.solve(AtA, Atb)
+    return torch.linalg.solve(AtA, Atb)[:, :6]
 
 
 def ego_from_dense(field_px: torch.Tensor, log_depth: torch.Tensor, exposure_s: torch.Tensor, focal_px: float,
-                   width_px: int, height_px: int, weight: torch.Tensor | None = None) -> torch.Tensor:
+                   width_px: int, height_px: int, weight: torch.Tensor | None = None,
+                   readout_s: float = 0.0) -> torch.Tensor:
     """(N, 6) in the targets' units (vx, vy, vz m/s; wx, wy, wz deg/s) from a field (N, 2, h, w) px and log depth
     (N, 1, h, w): the solve a motion_field model ends in, and the oracle's (the true field and depth)."""
-    vw = solve_ego_motion(field_px, log_depth.clamp(-5, 8).exp(), exposure_s, focal_px, width_px, height_px, weight)
+    vw = solve_ego_motion(field_px, log_depth.clamp(-5, 8).exp(), exposure_s, focal_px, width_px, height_px, weight,
+                          readout_s)
     return torch.cat([vw[:, :3], torch.rad2deg(vw[:, 3:])], dim=1)
 
 

@@ -346,15 +346,16 @@ def init_or_resume(cfg: Config, out: Path, train_split: Split, world: int, devic
 
 
 def set_solve_camera(model: MotionFieldNet, cfg: Config, train_split: Split) -> None:
-    """The camera a motion_field model solves with: the dataset's, at the network's input size."""
+    """The camera a motion_field model solves with: the dataset's, at the network's input size, and its readout."""
     from data_tools.camera import Camera
 
     from .data import dataset_render_config
 
-    cam = Camera.from_render_config(dataset_render_config(cfg.data.path))
-    cam = cam.at_size(cfg.data.image_width, cfg.data.image_height)
+    rc = dataset_render_config(cfg.data.path)
+    cam = Camera.from_render_config(rc).at_size(cfg.data.image_width, cfg.data.image_height)
     model.focal_px.fill_(cam.focal_px)
     model.input_wh.copy_(torch.tensor([float(cam.width_px), float(cam.height_px)]))
+    model.readout_s.fill_(rc.readout_s)
 
 
 def with_dense(split: Split, cfg: Config) -> Split:

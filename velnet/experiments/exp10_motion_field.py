@@ -22,8 +22,8 @@ import torch
 
 from ..config import EGO_TARGETS
 from ..controls import NO_SKILL_RATIO, control_row
-from ..data import load_motion_labels
-from ..motion_field import align_sign, dense_targets, ego_from_dense
+from ..data import dataset_render_config, load_motion_labels
+from ..motion_field import ROW_TIME_DEGREE, align_sign, dense_targets, ego_from_dense
 from ..stats import hierarchical_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
 from .context import StudyContext
@@ -74,9 +74,10 @@ def _oracle(study: StudyContext, domain: str, s) -> np.ndarray:
     cam = study.camera(domain)
     dense = dense_targets(load_motion_labels(study.dataset(domain), s.labels), (cam.height_px, cam.width_px))
     e = torch.tensor(s.labels.exposure_s.to_numpy(np.float32))
+    readout_s = dataset_render_config(study.dataset(domain)).readout_s
     with torch.no_grad():
         return ego_from_dense(dense[:, :2], dense[:, 2:3], e, cam.focal_px, cam.width_px, cam.height_px,
-                              dense[:, 3:]).double().numpy()
+                              dense[:, 3:], readout_s).double().numpy()
 
 
 def _sign_row(method: str, domain: str, y: np.ndarray, preds: np.ndarray, blur: np.ndarray, seqs: np.ndarray,
@@ -138,8 +139,11 @@ def run(study: StudyContext) -> dict:
         if domain == "mf_handheld":
             field_frames = _field_example(study, domain, s, blur)
     return {"axes": axes, "sign": signs, "vs_direct": vs, "scatter": scatter, "field": field_frames,
-            "notes": ["The solve takes every row at the frame time: a rolling shutter's row timing is not yet in it, so "
-                      "its oracle is not the ceiling there (the network is trained signed on the field all the same)."]}
+            "notes": ["A frame holds the mean motion over its exposure, the targets are the motion at the frame time: "
+                      "the oracle's ceiling is that difference (hand-held shake of 0.5-4 Hz averaged over 35-90 ms).",
+                      f"Through a rolling shutter each row shows the motion of its own time: the solve takes (v, w) "
+                      f"as a polynomial of degree {ROW_TIME_DEGREE} in the row time and each row's point where it "
+                      "was then (velnet.motion_field.solve_ego_motion)."]}
 
 
 def _field_example(study: StudyContext, domain: str, s, blur: np.ndarray) -> dict:
