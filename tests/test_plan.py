@@ -4,6 +4,8 @@ from pathlib import Path
 
 import pytest
 
+from data_tools.config import ConfigError
+
 from velnet.config import ModelConfig, load_experiment
 from velnet.study import plan
 
@@ -29,6 +31,19 @@ def test_count_follows_the_config():
     assert set(only.train_images) == {f"velocity_constrained{s}" for s in ("", "_s1", "_s2", "_s3", "_s4")} | {
         f"velocity_constrained_sharp{s}" for s in ("", "_s1", "_s2", "_s3", "_s4")}
     assert set(only.experiment_frames) == {"exp5"}
+
+
+def test_exp10_runs_the_sets_a_study_chooses():
+    cfg = load_experiment(ROOT / "experiments" / "exp10_motion_field_128.toml", [])
+    work = plan.count(cfg)
+    assert set(work.render_frames) == {"mf_handheld"}
+    assert {t.rsplit("_s", 1)[0] if t[-3:-1] == "_s" else t for t in work.train_images} == {
+        "mfnet_handheld", "mfdirect_handheld"}
+    every = plan.count(load_experiment(ROOT / "experiments" / "exp10_motion_field.toml", []))
+    assert "mf_car_turning" in every.render_frames and "mfnet_handheld_rs_s2" in every.train_images
+    with pytest.raises(ConfigError, match="study.exp10_sets: unknown set 'mf_nope'"):
+        plan.count(load_experiment(ROOT / "experiments" / "exp10_motion_field.toml",
+                                   ['study.exp10_sets=["mf_nope"]']))
 
 
 def test_projection_scales_with_the_work_and_the_machine():

@@ -277,6 +277,8 @@ class StudyConfig:
     bound_sequences: int = 200
     bound_oracle_frames: int = 50
     bound_draws: int = 50
+    # exp10's sets to run (velnet.experiments.exp10_motion_field.SETS, e.g. "mf_handheld"); empty: every one.
+    exp10_sets: tuple[str, ...] = ()
     # Real data in place of a render: "domain=PATH" items, e.g. "blurred=data/kitti" (from `velnet import`).
     datasets: tuple[str, ...] = ()
 

@@ -5,7 +5,8 @@ A module holds NAME, TITLE, `run(study) -> dict` (the results JSON), `report(res
 USES_MODELS (the trained model tags `run` reads, so `velnet run` can train them first), and
 optionally `controls(res)` (rows of the controls table), DOMAINS / MODELS it adds to the
 study's shared ones, and SEEDED_MODELS (tags trained with study.seeds seeds, or with the study key
-named by SEEDS_KEY; `run` reads them with study.predict_seeds). A new experiment is a new module
+named by SEEDS_KEY; `run` reads them with study.predict_seeds). A module that runs a subset of its sets by a
+study key says which by `models_used(s)` and `domains_used(s)` (exp10's study.exp10_sets). A new experiment is a new module
 and one line here.
 """
 
@@ -31,9 +32,19 @@ MODULES = {
 EXPERIMENT_NAMES = tuple(MODULES)
 
 
-def uses_models(mod) -> tuple[str, ...]:
-    """Every trained model tag an experiment module reads: USES_MODELS and SEEDED_MODELS."""
+def uses_models(mod, s=None) -> tuple[str, ...]:
+    """Every trained model tag an experiment module reads: USES_MODELS and SEEDED_MODELS, or, where the module
+    chooses them by the study's config (StudyConfig s), its `models_used(s)`."""
+    if s is not None and hasattr(mod, "models_used"):
+        return tuple(mod.models_used(s))
     return tuple(dict.fromkeys((*mod.USES_MODELS, *getattr(mod, "SEEDED_MODELS", ()))))
+
+
+def own_domains(mod, s=None) -> tuple[str, ...]:
+    """The domains an experiment module adds and reads (its DOMAINS, or `domains_used(s)` at a study's config)."""
+    if s is not None and hasattr(mod, "domains_used"):
+        return tuple(mod.domains_used(s))
+    return tuple(getattr(mod, "DOMAINS", {}))
 
 
 def experiment(name: str):

@@ -51,6 +51,7 @@ class Context:
         self.seed, self.saliency_images = self.s.seed, self.s.saliency_images
         self.bound_scale = (self.s.bound_sequences, self.s.bound_oracle_frames, self.s.bound_draws)
         self.workers = self.s.workers
+        self.exp10_sets = tuple(self.s.exp10_sets)
         self.built = {"rendered": [], "trained": [], "features": []}
         self.running: str | None = None  # the experiment being run, for the USES_MODELS check
         self._splits: dict = {}
@@ -149,7 +150,7 @@ class Context:
             cfg = self.train_config(tag, seed_index)
             run = self.store.run_dir(cfg)
             if not (run / "summary.json").is_file():
-                if self.running and tag not in uses_models(experiment(self.running)):
+                if self.running and tag not in uses_models(experiment(self.running), self.s):
                     # A programming error, not bad input: the runner trains only what is declared.
                     raise RuntimeError(f"{self.running} uses model '{tag}' without listing it in USES_MODELS")
                 self.bar.stage(f"train {run_key(tag, seed_index)}")

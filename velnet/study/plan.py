@@ -86,17 +86,17 @@ class Work:
 
 def count(cfg: ExperimentConfig, experiments: tuple[str, ...] | None = None) -> Work:
     """The work of a study config's experiments (all of them by default), every domain and model from scratch."""
-    from ..experiments import experiment, uses_models
+    from ..experiments import experiment, own_domains, uses_models
     from . import registry
 
     s = cfg.study
     every = registry.experiment_names(s)
     exps = every if experiments is None else tuple(experiments)
     domains, models = registry.domains_and_models(every)
-    tags = list(dict.fromkeys(t for e in exps for t in uses_models(experiment(e))))
+    tags = list(dict.fromkeys(t for e in exps for t in uses_models(experiment(e), s)))
     used = {models[t][0] for t in tags}
     for e in exps:  # the domains experiments read directly (test sets, probes)
-        used |= (set(getattr(experiment(e), "DOMAINS", {})) | set(READS.get(e, ()))) & set(domains)
+        used |= (set(own_domains(experiment(e), s)) | set(READS.get(e, ()))) & set(domains)
     render = {d: registry.render_config(domains[d], s).n_frames for d in sorted(used - set(s.dataset_paths()))}
     train = {}
     for t in (t for t in tags if t != "untrained"):

@@ -44,7 +44,7 @@ def prepare_models(ctx: Context, experiments: list[str]) -> None:
     With study.train_jobs > 1 on a CPU the models train side by side (velnet.study.schedule); otherwise
     each model is trained on first use, in this process.
     """
-    tags = list(dict.fromkeys(t for e in experiments for t in uses_models(experiment(e))))
+    tags = list(dict.fromkeys(t for e in experiments for t in uses_models(experiment(e), ctx.s)))
     todo = [(t, k) for t, k in ctx.model_runs(tags) if not ctx.summary_path(t, k).is_file()]
     jobs = min(ctx.s.train_jobs, len(todo))
     if jobs <= 1 or torch.cuda.is_available():
@@ -80,7 +80,7 @@ def pending_projection(ctx: Context, pending: list[str], gflops: float) -> dict[
     for d in work.render_frames:
         if (ctx.dataset_path(d) / "manifest.json").is_file():
             out.pop(f"render {d}")
-    for t, k in ctx.model_runs(dict.fromkeys(t for e in pending for t in uses_models(experiment(e)))):
+    for t, k in ctx.model_runs(dict.fromkeys(t for e in pending for t in uses_models(experiment(e), ctx.s))):
         if t != "untrained" and ctx.summary_path(t, k).is_file():
             out.pop(f"train {run_key(t, k)}", None)
     return out
