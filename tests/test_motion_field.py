@@ -15,17 +15,22 @@ from velnet.motion_field import (
     MotionFieldNet,
     align_sign,
     dense_targets,
+    doubled,
+    ego_from_dense,
     grid_coords,
     mirror_dense,
     sign_invariant_field_loss,
     solve_ego_motion,
+    solve_lifted,
+    undouble,
 )
 
 
-@pytest.mark.parametrize("width", [0.125, 0.25])
-def test_shapes_no_nan_and_every_parameter_gets_a_gradient(width):
+@pytest.mark.parametrize("width,sign_invariant", [(0.125, False), (0.25, False), (0.125, True)])
+def test_shapes_no_nan_and_every_parameter_gets_a_gradient(width, sign_invariant):
     torch.manual_seed(0)
-    net = MotionFieldNet(ModelConfig(width=width, head="motion_field"))
+    net = MotionFieldNet(ModelConfig(width=width, head="motion_field", sign_invariant=sign_invariant))
+    assert bool(net.doubled_angle) == sign_invariant  # the lifted solve of the field's lines
     x = torch.rand(2, 3, 64, 64)
     field, log_depth = net.dense(x)
     assert field.shape == (2, 2, 16, 16) and log_depth.shape == (2, 1, 16, 16)
@@ -92,6 +97,27 @@ def test_the_solve_recovers_the_frame_time_velocity_through_a_rolling_shutter():
     assert np.abs(solve_ego_motion(*args)[0].double().numpy() - coef[0]).max() > 0.1  # the global solve cannot
 
 
+def test_the_lifted_solve_recovers_a_velocity_up_to_sign_from_the_fields_lines():
+    # Through a global shutter only the field's lines (its doubled-angle form) are in the frame: the lifted solve
+    # gives (v, w) up to one global sign, and the signed re-solve after it the same as from the signed field.
+    cam = Camera.from_fov(64, 64)
+    x, y = grid_coords(16, 16, 64, 64, cam.focal_px)
+    depth = np.random.default_rng(3).uniform(2.0, 40.0, (16, 16))
+    truth = np.array([0.4, -0.2, 1.5, 0.8, -1.1, 0.5])
+    du, dv = cam.motion_field_px_per_s(x.numpy() * cam.focal_px + 32, y.numpy() * cam.focal_px + 32, depth,
+                                       truth[:3], truth[3:])
+    field = torch.tensor(np.stack([du, dv])[None] * 0.02, dtype=torch.float32)
+    g, z = doubled(field), torch.tensor(depth[None, None], dtype=torch.float32)
+    got = solve_lifted(g, z, torch.tensor([0.02]), cam.focal_px, 64, 64)[0].double().numpy()
+    assert min(np.abs(got - truth).max(), np.abs(got + truth).max()) < 5e-3
+    full = ego_from_dense(g, z.log(), torch.tensor([0.02]), cam.focal_px, 64, 64, lifted=True)[0].double().numpy()
+    want = np.concatenate([truth[:3], np.degrees(truth[3:])])
+    assert min(np.abs(full - want).max(), np.abs(full + want).max()) < 5e-2
+    # A frame that does not move gives a short answer, never a long one (the floor of the eigenvalue).
+    still = solve_lifted(torch.zeros_like(g), z, torch.tensor([0.02]), cam.focal_px, 64, 64)
+    assert torch.isfinite(still).all() and still.abs().max() < 1e-3
+
+
 def test_a_zero_weight_leaves_a_pixel_out_of_the_solve():
     cam = Camera.from_fov(64, 64)
     x, y = grid_coords(8, 8, 64, 64, cam.focal_px)
@@ -109,6 +135,13 @@ def test_field_loss_and_scoring_are_sign_invariant():
     f = torch.randn(3, 2, 4, 4)
     assert sign_invariant_field_loss(-f, f) == 0 and sign_invariant_field_loss(f, f) == 0
     assert sign_invariant_field_loss(torch.zeros_like(f), f) > 0
+    g = doubled(f)
+    torch.testing.assert_close(doubled(-f), g)
+    torch.testing.assert_close(g.norm(dim=1), f.norm(dim=1))  # |g| = |f|, the angle doubled
+    back = undouble(g)
+    assert (back[:, 0] >= 0).all()
+    torch.testing.assert_close(torch.minimum((back - f).abs().amax(1), (back + f).abs().amax(1)),
+                               torch.zeros(3, 4, 4), atol=1e-5, rtol=0)
     t = torch.randn(3, 6)
     assert torch.equal(align_sign(-t, t), t) and torch.equal(align_sign(t, t), t)
 
@@ -117,12 +150,15 @@ def test_dense_targets_pool_the_field_and_mirror_it():
     labels = torch.zeros(1, 3, 8, 8)
     labels[0, 0] = torch.arange(8.0)[None].expand(8, 8)  # du grows to the right
     labels[0, 2] = 4.0
-    labels[0, 2, :3] = float("inf")  # sky on the top three rows: a quarter of the top cells known
+    labels[0, 2, :3] = float("inf")  # sky on the top three rows: a quarter of the top cells at a finite depth
+    labels[0, 2, 7, :4] = 2.0  # a near point in the bottom-left cell
     d = dense_targets(labels, (8, 8))
-    assert d.shape == (1, 4, 2, 2)
+    assert d.shape == (1, 3, 2, 2)
     np.testing.assert_allclose(d[0, 0].numpy(), [[1.5, 5.5], [1.5, 5.5]])
-    np.testing.assert_allclose(d[0, 2, 1].numpy(), np.log(4.0), rtol=1e-6)
-    assert d[0, 3].tolist() == [[0.0, 0.0], [1.0, 1.0]]  # a cell's depth is known where most of it is
+    np.testing.assert_allclose(d[0, 2, 1, 1].numpy(), np.log(4.0), rtol=1e-6)
+    # A cell's depth is its mean inverse depth's: the sky at 1/Z = 0 and the near point weigh as the field does.
+    np.testing.assert_allclose(d[0, 2, 0, 0].numpy(), -np.log(0.25 / 4.0), rtol=1e-6)
+    np.testing.assert_allclose(d[0, 2, 1, 0].numpy(), -np.log((12 / 4.0 + 4 / 2.0) / 16), rtol=1e-6)
     m = mirror_dense(d, torch.tensor([True]))
     np.testing.assert_allclose(m[0, 0].numpy(), [[-5.5, -1.5], [-5.5, -1.5]])
 
@@ -132,7 +168,8 @@ def test_a_motion_field_model_trains_checkpoints_and_predicts(tmp_path, capsys):
 
     data = tmp_path / "hh"
     render_dataset(preset_config("handheld", {"width": 32, "height": 32, "n_sequences": 8, "frames_per_sequence": 3,
-                                              "motion_labels": True, "seed": 2}), data, progress=False)
+                                              "motion_labels": True, "seed": 2, "readout_s": 0.03}), data,
+                   progress=False)
     targets = "[" + ", ".join(f'"{t}"' for t in EGO_TARGETS) + "]"
     cfg = load_config(None, ["train.epochs=1", "train.batch_size=4", "model.width=0.125", "data.image_width=32",
                              "data.image_height=32", "train.precision=fp32", "train.channels_last=false",
@@ -144,11 +181,18 @@ def test_a_motion_field_model_trains_checkpoints_and_predicts(tmp_path, capsys):
     model, _ = model_from_checkpoint(tmp_path / "mf" / "best.pt")
     assert isinstance(model, MotionFieldNet) and model.cfg.sign_invariant
     assert float(model.focal_px) == pytest.approx(16 / np.tan(np.radians(40)), rel=1e-6)
+    assert float(model.readout_s) == pytest.approx(0.03)  # the data's rolling shutter, for the solve
     img = sorted((data / "images").glob("*.png"))[0]
     assert main(["predict", str(img), "--checkpoint", str(tmp_path / "mf" / "best.pt"), "--json",
-                 "--exposure-s", "0.02"]) == 0
+                 "--exposure-s", "0.02", "--explain", str(tmp_path / "field.png")]) == 0
     out = capsys.readouterr().out
     assert all(t in out for t in EGO_TARGETS)
+    from PIL import Image
+
+    with Image.open(tmp_path / "field.png") as im:  # frame, field and depth, 4x
+        assert im.size == (3 * 32 * 4, 32 * 4)
+        panels = np.asarray(im.convert("RGB")).reshape(128, 3, 128, 3)
+    assert panels[:, 1].std() > 0 and panels[:, 2].std() > 0
     # A regression config cannot name the motion-field head's targets wrongly: refused with the key.
     with pytest.raises(Exception, match="data.target"):
         load_config(None, ['model.head="motion_field"'])

@@ -5,7 +5,6 @@ from pathlib import Path
 import pytest
 
 from data_tools.config import ConfigError
-
 from velnet.config import ModelConfig, load_experiment
 from velnet.study import plan
 

@@ -160,7 +160,8 @@ def add_predict_parser(sub) -> None:
     p.add_argument("--exposure-s", type=float, help="exposure of the images (default: EXIF ExposureTime)")
     p.add_argument("--focal-px", type=float, help="focal length in px of the full image (default: EXIF)")
     p.add_argument("--fov-deg", type=float, help="horizontal field of view, in place of --focal-px")
-    p.add_argument("--explain", metavar="OUT.png", help="write input-gradient saliency over the input image")
+    p.add_argument("--explain", metavar="OUT.png", help="write input-gradient saliency over the input image (a "
+                   "motion_field model: its predicted field and depth)")
     g = p.add_argument_group("footage (a video, a folder of frames, a glob, or images with --out/--plot)")
     g.add_argument("--out", metavar="TRACK.csv", help="write the speed track as CSV")
     g.add_argument("--plot", metavar="TRACK.png", help="draw the speed track")

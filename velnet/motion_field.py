@@ -6,10 +6,16 @@ The field is the image displacement over the exposure (data_tools.motion_labels)
 image coordinates (x, y) and depth Z, field / (f T) = A(x, y, Z) [v; w] with, per pixel, the rows
   [-1/Z, 0, x/Z, x y, -(1 + x^2), y] and [0, -1/Z, y/Z, 1 + y^2, -x y, -x]
 (data_tools.camera.Camera.motion_field_px_per_s). Through a global shutter a blur streak has no direction: the
-field's sign is unobservable, so its loss is sign-invariant and the velocity is scored up to one global sign.
+field's sign is unobservable: a sign-invariant model predicts the field's doubled-angle form g = |f| (cos 2a,
+sin 2a) (a the field's angle: the same for f and -f, so each pixel is read locally, with no sign to agree on across
+the frame) and the solve is lifted: the outer products f f^T, recovered from g, are linear in Theta = (v, w) (v, w)^T,
+whose leading eigenvector gives (v, w) up to one global sign, the sign the velocity is scored up to. (A signed field
+with a sign-invariant loss collapsed: a pixel that cannot see the sign predicts 0, the L1 loss's median of +-f.)
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 import torch.nn.functional as F
@@ -20,9 +26,14 @@ from .errors import VelnetError
 from .model import VelocityVGG, build_model
 
 OUTPUT_STRIDE = 4  # the decoder's output is 1/4 of the input resolution
-RIDGE = 1e-6  # keeps the normal equations solvable when the field is flat (a sky-only frame)
+# The normal equations' ridge, relative to their mean diagonal: keeps them solvable where a frame cannot show a
+# direction (all far, or a flat field), which then goes to 0 rather than to thousands of m/s.
+RIDGE = 1e-6
 # A rolling shutter's rows see the motion of their own times: (v, w) varies over a readout (hand-held shake of up to
 # 4 Hz turns by up to a radian of phase over 90 ms), so the solve takes it as a polynomial in the row time.
+LOG_DEPTH_MIN, LOG_DEPTH_MAX = -5.0, 8.0  # the depths the solve takes, log m: 7 mm to 3 km (the sky)
+LIFTED_STEPS = 8
+RESIGN_STEPS = 3  # Gauss-Newton steps of the lifted solve after its linear start
 ROW_TIME_DEGREE = 3  # the oracle's error falls to degree 3, little beyond (train and val of a 64 px hand-held set)
 
 
@@ -51,10 +62,14 @@ class MotionFieldNet(VelocityVGG):
         self.register_buffer("focal_px", torch.tensor(38.0))
         self.register_buffer("input_wh", torch.tensor([64.0, 64.0]))
         self.register_buffer("readout_s", torch.tensor(0.0))  # a rolling shutter's (0: global), from the data too
+        # 1: the dense field is the doubled-angle form and the solve lifted (a sign-invariant model); 0: signed.
+        self.register_buffer("doubled_angle", torch.tensor(int(cfg.sign_invariant)))
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        """A checkpoint from before the solve knew the row timing solves as it was trained: a global shutter's."""
+        """A checkpoint from before the solve knew the row timing or the doubled angle solves as it was trained:
+        a global shutter's solve of a signed field."""
         state_dict.setdefault(prefix + "readout_s", torch.tensor(0.0))
+        state_dict.setdefault(prefix + "doubled_angle", torch.tensor(0))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @property
@@ -67,7 +82,8 @@ class MotionFieldNet(VelocityVGG):
         return self.fc7_dim
 
     def dense(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Field (N, 2, h, w) px over the exposure at the input's scale and log depth (N, 1, h, w), h = H / 4."""
+        """Field (N, 2, h, w) px over the exposure at the input's scale (its doubled-angle form where
+        `doubled_angle`) and log depth (N, 1, h, w), h = H / 4."""
         b2, b3, b4 = self.block_outputs(x)[1:4]
         size = b2.shape[-2:]
         h = sum(F.interpolate(lat(b), size=size, mode="bilinear", align_corners=False) if b.shape[-2:] != size
@@ -83,7 +99,12 @@ class MotionFieldNet(VelocityVGG):
         """(N, 6) ego-velocity in target units (m/s, deg/s) from a dense prediction (N, 3, h, w) and exposures (N,) s."""
         w, h = (int(v) for v in self.input_wh.tolist())
         return ego_from_dense(dense[:, :2].float(), dense[:, 2:3].float(), exposure_s.float(), float(self.focal_px),
-                              w, h, readout_s=float(self.readout_s))
+                              w, h, readout_s=float(self.readout_s), lifted=bool(self.doubled_angle))
+
+    def field_px(self, dense: torch.Tensor) -> torch.Tensor:
+        """The field (N, 2, h, w) px of a dense prediction; from the doubled-angle form, each pixel's of its two signs
+        that points rightwards (what a global shutter can tell)."""
+        return undouble(dense[:, :2]) if bool(self.doubled_angle) else dense[:, :2]
 
     def head(self, features: torch.Tensor, exposure_s: torch.Tensor | None = None) -> torch.Tensor:
         """The solve on a dense prediction, normalised as the targets are: (N, 6)."""
@@ -135,11 +156,7 @@ def solve_ego_motion(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: 
         # there, t_r times the image velocity away (1-2 px of hand-held shake over a 90 ms readout).
         t_r = ((torch.arange(h, device=x.device, dtype=x.dtype) + 0.5) / h - 0.5).view(1, h, 1) * readout_s
         x, y = x + b[:, 0] * t_r, y + b[:, 1] * t_r
-    inv = 1.0 / depth_m[:, 0].clamp_min(1e-3)
-    zero, one = torch.zeros_like(x), torch.ones_like(x)
-    rows_x = torch.stack([-inv, zero, x * inv, x * y, -(one + x * x), y], dim=-1)
-    rows_y = torch.stack([zero, -inv, y * inv, one + y * y, -x * y, -x], dim=-1)
-    A = torch.stack([rows_x, rows_y], dim=1)  # (N, 2, h, w, 6)
+    A = torch.stack(_flow_rows(x, y, 1.0 / depth_m[:, 0].clamp_min(1e-3)), dim=1)  # (N, 2, h, w, 6)
     if readout_s > 0:
         # Row times in readouts (-0.5..0.5) keep the columns of one scale; the grid row's time is its rows' mean.
         tau = (torch.arange(h, device=A.device, dtype=A.dtype) + 0.5) / h - 0.5
@@ -148,19 +165,158 @@ def solve_ego_motion(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: 
     A = A.reshape(n, -1, m)  # (N, 2hw, 6 (degree + 1))
     b = b.reshape(n, -1)
     wts = torch.ones_like(b) if weight is None else weight.expand(n, 2, h, w).reshape(n, -1)
-    AtA = torch.einsum("npi,np,npj->nij", A, wts, A) + RIDGE * torch.eye(m, device=A.device)
+    AtA = torch.einsum("npi,np,npj->nij", A, wts, A)
+    AtA = AtA + _ridge(AtA) * torch.eye(m, device=A.device, dtype=A.dtype)
     Atb = torch.einsum("npi,np,np->ni", A, wts, b)
     return torch.linalg.solve(AtA, Atb)[:, :6]
 
 
 def ego_from_dense(field_px: torch.Tensor, log_depth: torch.Tensor, exposure_s: torch.Tensor, focal_px: float,
                    width_px: int, height_px: int, weight: torch.Tensor | None = None,
-                   readout_s: float = 0.0) -> torch.Tensor:
-    """(N, 6) in the targets' units (vx, vy, vz m/s; wx, wy, wz deg/s) from a field (N, 2, h, w) px and log depth
-    (N, 1, h, w): the solve a motion_field model ends in, and the oracle's (the true field and depth)."""
-    vw = solve_ego_motion(field_px, log_depth.clamp(-5, 8).exp(), exposure_s, focal_px, width_px, height_px, weight,
-                          readout_s)
+                   readout_s: float = 0.0, lifted: bool = False) -> torch.Tensor:
+    """(N, 6) in the targets' units (vx, vy, vz m/s; wx, wy, wz deg/s) from a field (N, 2, h, w) px (its doubled-
+    angle form where `lifted`) and log depth (N, 1, h, w): the solve a motion_field model ends in, and the oracle's
+    (the true field and depth)."""
+    depth = log_depth.clamp(LOG_DEPTH_MIN, LOG_DEPTH_MAX).exp()
+    if not lifted:
+        vw = solve_ego_motion(field_px, depth, exposure_s, focal_px, width_px, height_px, weight, readout_s)
+    else:  # each pixel's sign from the lifted solve's field, then the linear solve on the signed field, re-signed
+        vw = solve_lifted(field_px, depth, exposure_s, focal_px, width_px, height_px, weight)
+        for _ in range(RESIGN_STEPS):
+            signed = signed_by(field_px, vw, depth, focal_px, width_px, height_px)
+            vw = solve_ego_motion(signed, depth, exposure_s, focal_px, width_px, height_px, weight)
     return torch.cat([vw[:, :3], torch.rad2deg(vw[:, 3:])], dim=1)
+
+
+def signed_by(g_px: torch.Tensor, vw: torch.Tensor, depth_m: torch.Tensor, focal_px: float, width_px: int,
+              height_px: int) -> torch.Tensor:
+    """The field (N, 2, h, w) px of a doubled-angle form g, each pixel's sign the one nearer the field of (v, w)
+    (N, 6, rad/s): the lifted solve sets the frame's one sign, the linear solve then reads the signed field (the
+    lifted fit of f f^T weighs the faint translation part far below the rotation's; measured on true fields
+    and predicted depths, translation 1.4-2.1x zero velocity lifted, 0.35-0.53x so)."""
+    n, _, h, w = g_px.shape
+    x, y = grid_coords(h, w, width_px, height_px, focal_px, g_px.device)
+    ax, ay = _flow_rows(x.expand(n, h, w), y.expand(n, h, w), 1.0 / depth_m[:, 0].clamp_min(1e-3))
+    guide = torch.stack([torch.einsum("nhwi,ni->nhw", a, vw.to(a.dtype)) for a in (ax, ay)], dim=1)
+    f = undouble(g_px)
+    flip = (f * guide).sum(dim=1, keepdim=True) < 0
+    return torch.where(flip, -f, f)
+
+
+def doubled(field_px: torch.Tensor) -> torch.Tensor:
+    """A field (N, 2, h, w) -> its doubled-angle form |f| (cos 2a, sin 2a) (N, 2, h, w): the same for f and -f."""
+    du, dv = field_px[:, 0], field_px[:, 1]
+    r = (du * du + dv * dv + 1e-12).sqrt()
+    return torch.stack([(du * du - dv * dv) / r, 2 * du * dv / r], dim=1)
+
+
+def undouble(g_px: torch.Tensor) -> torch.Tensor:
+    """The doubled-angle form (N, 2, h, w) -> the field of its two signs whose x component is >= 0 (N, 2, h, w)."""
+    r = g_px.norm(dim=1)
+    a = 0.5 * torch.atan2(g_px[:, 1], g_px[:, 0])  # in (-pi/2, pi/2]
+    return torch.stack([r * torch.cos(a), r * torch.sin(a)], dim=1)
+
+
+def _flow_rows(x: torch.Tensor, y: torch.Tensor, inv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The motion-field equations' rows (..., 6) for u and v at normalised coordinates x, y and inverse depth."""
+    zero, one = torch.zeros_like(x), torch.ones_like(x)
+    return (torch.stack([-inv, zero, x * inv, x * y, -(one + x * x), y], dim=-1),
+            torch.stack([zero, -inv, y * inv, one + y * y, -x * y, -x], dim=-1))
+
+
+def solve_lifted(g_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.Tensor, focal_px: float,
+                 width_px: int, height_px: int, weight: torch.Tensor | None = None) -> torch.Tensor:
+    """(v, w) (N, 6), up to one global sign, from a field's doubled-angle form g (N, 2, h, w) px over the exposure.
+
+    Per pixel f f^T (from g: |f|^2 (1 + cos 2a) / 2, |f|^2 (1 - cos 2a) / 2, |f|^2 sin 2a / 2) = A Theta A^T with
+    Theta = (v, w) (v, w)^T, linear in Theta's entries (the off-diagonal pixel term counted twice, as in a Frobenius
+    norm). One direction of Theta never shows: v . w (A [[0, I], [I, 0]] A^T = 0 at every pixel), so its vz-wz entry
+    is left out and v w^T is read from the v-w block up to a multiple of I. v and w are the leading eigenvectors of
+    their diagonal blocks, v = B u / sqrt(u^T B u) with u held fixed for the gradient (the Rayleigh quotient is
+    stationary there; eigh's own gradient is unbounded when eigenvalues meet, as in a frame that does not move), and
+    w's sign relative to v is the one whose field's outer products fit the frame's better.
+    """
+    n, _, h, w = g_px.shape
+    out_dtype, dt = g_px.dtype, torch.float64  # 20 unknowns whose normal equations square the conditioning
+    x, y = grid_coords(h, w, width_px, height_px, focal_px, g_px.device)
+    ax, ay = _flow_rows(x.to(dt).expand(n, h, w), y.to(dt).expand(n, h, w),
+                        1.0 / depth_m[:, 0].to(dt).clamp_min(1e-3))
+    g = g_px.to(dt) / (focal_px * exposure_s.to(dt).reshape(n, 1, 1, 1))
+    r2 = g.pow(2).sum(dim=1)
+    r = (r2 + 1e-18).sqrt()
+    m = torch.stack([(r2 + r * g[:, 0]) / 2, (r2 - r * g[:, 0]) / 2, r * g[:, 1] / 2], dim=1)  # xx, yy, xy
+    iu = torch.triu_indices(6, 6, device=g.device)
+    keep = ~((iu[0] == 2) & (iu[1] == 5))  # vz-wz: fixed at 0, the invisible v . w direction taken out
+    iu = iu[:, keep]
+    half = torch.where(iu[0] == iu[1], 0.5, 1.0).to(dt)
+
+    def coef(a, b):  # a^T Theta b as a row over Theta's upper triangle
+        outer = a[..., :, None] * b[..., None, :]
+        return (outer + outer.transpose(-1, -2))[..., iu[0], iu[1]] * half
+
+    D = torch.stack([coef(ax, ax), coef(ay, ay), coef(ax, ay)], dim=1).reshape(n, -1, iu.shape[1])
+    wts = torch.ones(n, 1, h, w, device=g.device, dtype=dt) if weight is None else weight.to(dt)
+    wts = (wts.expand(n, 1, h, w) * torch.tensor([1.0, 1.0, 2.0], dtype=dt, device=g.device).view(1, 3, 1, 1))
+    wts = wts.reshape(n, -1)
+    DtD = torch.einsum("npi,np,npj->nij", D, wts, D)
+    DtD = DtD + _ridge(DtD) * torch.eye(iu.shape[1], dtype=dt, device=g.device)
+    theta = torch.linalg.solve(DtD, torch.einsum("npi,np,np->ni", D, wts, m.reshape(n, -1)))
+    T = torch.zeros(n, 6, 6, device=g.device, dtype=dt)
+    T[:, iu[0], iu[1]] = theta
+    T = T + T.transpose(1, 2) - torch.diag_embed(torch.diagonal(T, dim1=1, dim2=2))
+    floor = 1e-4 * T.diagonal(dim1=1, dim2=2).abs().sum(dim=1).detach() + 1e-12  # (N,): a block that barely moves
+    v, w_ = _leading(T[:, :3, :3], floor), _leading(T[:, 3:, 3:], floor)
+    with torch.no_grad():  # w's sign relative to v: the one whose field's lines fit the frame's better
+        fits = []
+        for sgn in (1.0, -1.0):
+            b = torch.stack([torch.einsum("nhwi,ni->nhw", a, torch.cat([v, sgn * w_], dim=1)) for a in (ax, ay)], 1)
+            pred = torch.stack([b[:, 0] ** 2, b[:, 1] ** 2, b[:, 0] * b[:, 1]], dim=1).reshape(n, -1)
+            fits.append((wts * (pred - m.reshape(n, -1)) ** 2).sum(dim=1))
+        sign = torch.where(fits[1] < fits[0], -1.0, 1.0).to(dt)
+    theta = torch.cat([v, w_ * sign[:, None]], dim=1)
+    # Gauss-Newton on the lines themselves, (A theta)(A theta)^T against f f^T: the rank-one structure the linear
+    # step leaves out, and so v . w too (unrolled: the gradient goes through every step).
+    A = torch.stack([ax, ay], dim=1).reshape(n, 2, -1, 6)  # (N, 2, hw, 6)
+    wp = wts.reshape(n, 3, -1)
+    target = m.reshape(n, 3, -1)
+    def residual(th):
+        b = torch.einsum("nkpi,ni->nkp", A, th)  # (N, 2, hw)
+        return b, torch.stack([b[:, 0] ** 2, b[:, 1] ** 2, b[:, 0] * b[:, 1]], dim=1) - target
+
+    lam = torch.full((n, 1, 1), 1e-3, dtype=dt, device=g.device)
+    b, res = residual(theta)
+    cost = (wp * res ** 2).sum(dim=(1, 2))
+    for _ in range(LIFTED_STEPS):  # Levenberg-Marquardt: a step is taken only where it lowers the cost
+        J = torch.stack([2 * b[:, 0, :, None] * A[:, 0], 2 * b[:, 1, :, None] * A[:, 1],
+                         b[:, 1, :, None] * A[:, 0] + b[:, 0, :, None] * A[:, 1]], dim=1)  # (N, 3, hw, 6)
+        JtJ = torch.einsum("nkpi,nkp,nkpj->nij", J, wp, J)
+        damp = lam * JtJ.diagonal(dim1=1, dim2=2).mean(dim=1)[:, None, None] + 1e-12
+        step = torch.linalg.solve(JtJ + damp * torch.eye(6, dtype=dt, device=g.device),
+                                  torch.einsum("nkpi,nkp,nkp->ni", J, wp, res))
+        b_new, res_new = residual(theta - step)
+        cost_new = (wp * res_new ** 2).sum(dim=(1, 2))
+        ok = cost_new < cost
+        theta = torch.where(ok[:, None], theta - step, theta)
+        b = torch.where(ok[:, None, None], b_new, b)
+        res = torch.where(ok[:, None, None], res_new, res)
+        cost = torch.where(ok, cost_new, cost)
+        lam = torch.where(ok[:, None, None], lam / 3, lam * 10)
+    return theta.to(out_dtype)
+
+
+def _ridge(AtA: torch.Tensor) -> torch.Tensor:
+    """(N, 1, 1) the ridge of normal equations (N, k, k): RIDGE times their mean diagonal (and never 0)."""
+    return RIDGE * AtA.diagonal(dim1=1, dim2=2).mean(dim=1)[:, None, None].detach() + 1e-12
+
+
+def _leading(B: torch.Tensor, floor: torch.Tensor) -> torch.Tensor:
+    """(N, k) b with b b^T the best rank-one fit of symmetric B (N, k, k): B u / sqrt(u^T B u), u its leading
+    eigenvector held fixed for the gradient, the eigenvalue floored at floor (N,) so a block with no positive
+    direction gives a short b, never a long one."""
+    with torch.no_grad():
+        u = torch.linalg.eigh(B)[1][..., -1]
+    Bu = torch.einsum("nij,nj->ni", B, u)
+    return Bu / torch.maximum((u * Bu).sum(dim=1), floor)[:, None].sqrt()
 
 
 def sign_invariant_field_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
@@ -178,48 +334,59 @@ def align_sign(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return torch.where(flip[:, None], -pred, pred)
 
 
-FIELD_WEIGHT = 1.0  # px of field error against one normalised unit of velocity error
+# The velocity's loss through the solve, against one normalised unit of error. Off: with it the field never forms
+# (its correlation with the true field 0.04-0.22 at weights 1 and 0.1, 0.82 without, the depth as poor as a
+# constant's; a 64 px hand-held render's validation split, width 0.25, 20 epochs): the dense losses train the
+# network and the solve reads its output.
+VELOCITY_WEIGHT = 0.0
+FIELD_WEIGHT = 1.0  # px^2 of field error
 DEPTH_WEIGHT = 1.0  # log-depth error
 
 
 def dense_targets(labels: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:
-    """Dense labels (N, 3, H, W) (du_px, dv_px, depth_m at render size) -> (N, 4, h, w) at 1/4 of the input size:
-    field in input px, log depth, and where the depth is known (the sky's is not)."""
+    """Dense labels (N, 3, H, W) (du_px, dv_px, depth_m at render size) -> (N, 3, h, w) at 1/4 of the input size:
+    the field in input px and the log depth of the block's mean inverse depth (the field is linear in 1/Z, so that
+    is the depth the block's mean field obeys; the sky, at 1/Z = 0, gets the far end LOG_DEPTH_MAX and its
+    rotation-only field counts in the solve like any other block's)."""
     n, _, H, W = labels.shape
     h, w = max(1, size_hw[0] // OUTPUT_STRIDE), max(1, size_hw[1] // OUTPUT_STRIDE)
     field = labels[:, :2] * torch.tensor([size_hw[1] / W, size_hw[0] / H]).view(1, 2, 1, 1)
     depth = labels[:, 2:]
-    known = torch.isfinite(depth) & (depth > 0)
-    logz = torch.where(known, depth.clamp_min(1e-3).log(), torch.zeros_like(depth))
-    cover = F.adaptive_avg_pool2d(known.float(), (h, w))
-    logz = F.adaptive_avg_pool2d(logz, (h, w)) / cover.clamp_min(1e-6)
-    return torch.cat([F.adaptive_avg_pool2d(field, (h, w)), logz, (cover > 0.5).float()], dim=1)
+    inv = torch.where(torch.isfinite(depth) & (depth > 0), 1.0 / depth.clamp_min(1e-3), torch.zeros_like(depth))
+    logz = -F.adaptive_avg_pool2d(inv, (h, w)).clamp_min(math.exp(-LOG_DEPTH_MAX)).log()
+    return torch.cat([F.adaptive_avg_pool2d(field, (h, w)), logz], dim=1)
 
 
 def mirror_dense(dense: torch.Tensor, flip: torch.Tensor) -> torch.Tensor:
-    """Dense targets (N, 4, h, w) of a batch with the mirrored frames (flip (N,) bool) mirrored: x flipped, du negated."""
+    """Dense targets (N, 3, h, w) of a batch with the mirrored frames (flip (N,) bool) mirrored: x flipped, du negated."""
     if not flip.any():
         return dense
-    m = dense.flip(-1) * torch.tensor([-1.0, 1.0, 1.0, 1.0]).view(1, 4, 1, 1)
+    m = dense.flip(-1) * torch.tensor([-1.0, 1.0, 1.0]).view(1, 3, 1, 1)
     return torch.where(flip.view(-1, 1, 1, 1), m, dense)
 
 
 def motion_field_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y_norm: torch.Tensor, dense: torch.Tensor,
                       exposure_s: torch.Tensor, signed: bool) -> torch.Tensor:
-    """Velocity (normalised, Euclidean), field (px, L1) and log-depth (L1 where known) losses of a batch.
+    """Velocity (normalised, Euclidean; VELOCITY_WEIGHT), field (px^2, squared error) and log-depth (L1) losses.
 
-    Unsigned (a global shutter): the velocity loss is the lesser of v and -v's, the field loss the lesser of f and -f's.
+    The field's loss is a squared error: under L1 a pixel whose blur is faint predicts the median of its
+    possibilities, 0, and the field never forms (measured: a correlation of 0.07 with the true field after 30
+    epochs, 0.84 under L2). Unsigned (a global shutter): the velocity loss is the lesser of v and -v's, the field's
+    on its doubled-angle form (or, for a model from before it, the lesser of f's and -f's).
     """
     field, logz = dense_pred[:, :2].float(), dense_pred[:, 2:].float()
-    vhat = (model.solve(dense_pred.float(), exposure_s) - model.target_mean) / model.target_std
-    err = velocity_loss(vhat, y_norm, model.target_mean, model.target_std, signed)
-    known = dense[:, 3:]
-    if signed:
-        loss_f = (field - dense[:, :2]).abs().mean()
+    err = 0.0
+    if VELOCITY_WEIGHT:
+        vhat = (model.solve(dense_pred.float(), exposure_s) - model.target_mean) / model.target_std
+        err = velocity_loss(vhat, y_norm, model.target_mean, model.target_std, signed)
+    if bool(model.doubled_angle):
+        loss_f = (field - doubled(dense[:, :2])).pow(2).mean()
+    elif signed:
+        loss_f = (field - dense[:, :2]).pow(2).mean()
     else:
         loss_f = sign_invariant_field_loss(field, dense[:, :2])
-    loss_z = ((logz - dense[:, 2:3]).abs() * known).sum() / known.sum().clamp_min(1.0)
-    return err + FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z
+    loss_z = (logz - dense[:, 2:3]).abs().mean()
+    return VELOCITY_WEIGHT * err + FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z
 
 
 def velocity_loss(pred_norm: torch.Tensor, y_norm: torch.Tensor, mean: torch.Tensor, std: torch.Tensor,

@@ -25,7 +25,7 @@ from data_tools.config import ConfigError
 from ..config import EGO_TARGETS
 from ..controls import NO_SKILL_RATIO, control_row
 from ..data import dataset_render_config, load_motion_labels
-from ..motion_field import ROW_TIME_DEGREE, align_sign, dense_targets, ego_from_dense
+from ..motion_field import ROW_TIME_DEGREE, align_sign, dense_targets, doubled, ego_from_dense
 from ..stats import hierarchical_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
 from .context import StudyContext
@@ -90,14 +90,17 @@ def _aligned(preds: np.ndarray, y: np.ndarray, signed: bool) -> np.ndarray:
 
 
 def _oracle(study: StudyContext, domain: str, s) -> np.ndarray:
-    """(N, 6) the true field and depth of a test split through the motion-field solve (m/s, deg/s)."""
+    """(N, 6) the true field and depth of a test split through the network's solve (m/s, deg/s): through a global
+    shutter the field's doubled-angle form through the lifted solve, through a rolling one the signed field."""
     cam = study.camera(domain)
     dense = dense_targets(load_motion_labels(study.dataset(domain), s.labels), (cam.height_px, cam.width_px))
     e = torch.tensor(s.labels.exposure_s.to_numpy(np.float32))
     readout_s = dataset_render_config(study.dataset(domain)).readout_s
+    lifted = not _signed(domain)
+    field = doubled(dense[:, :2]) if lifted else dense[:, :2]
     with torch.no_grad():
-        return ego_from_dense(dense[:, :2], dense[:, 2:3], e, cam.focal_px, cam.width_px, cam.height_px,
-                              dense[:, 3:], readout_s).double().numpy()
+        return ego_from_dense(field, dense[:, 2:3], e, cam.focal_px, cam.width_px, cam.height_px, None, readout_s,
+                              lifted).double().numpy()
 
 
 def _sign_row(method: str, domain: str, y: np.ndarray, preds: np.ndarray, blur: np.ndarray, seqs: np.ndarray,
@@ -173,7 +176,7 @@ def _field_example(study: StudyContext, domain: str, s, blur: np.ndarray) -> dic
     model = study.model(f"mfnet_{domain[3:]}")
     cam = study.camera(domain)
     with torch.no_grad():
-        pred = model.dense(s.images[i:i + 1].float() / 255.0)[0][0].numpy()
+        pred = model.field_px(model.trunk(s.images[i:i + 1].float() / 255.0))[0].numpy()
     true = dense_targets(load_motion_labels(study.dataset(domain), s.labels.iloc[i:i + 1]),
                          (cam.height_px, cam.width_px))[0, :2].numpy()
     return {"image": s.images[i].permute(1, 2, 0).numpy().tolist(), "true": true.tolist(), "pred": pred.tolist(),
