@@ -10,6 +10,7 @@ from data_tools.render import render_dataset
 from velnet.checkpoint import model_from_checkpoint
 from velnet.cli import main
 from velnet.config import EGO_TARGETS, ModelConfig, load_config
+from velnet.ego_track import EGO_TRACK_COLUMNS
 from velnet.errors import VelnetError
 from velnet.motion_field import (
     MotionFieldNet,
@@ -19,6 +20,7 @@ from velnet.motion_field import (
     ego_from_dense,
     grid_coords,
     mirror_dense,
+    photometric_sign,
     sign_invariant_field_loss,
     solve_ego_motion,
     solve_lifted,
@@ -193,9 +195,29 @@ def test_a_motion_field_model_trains_checkpoints_and_predicts(tmp_path, capsys):
         assert im.size == (3 * 32 * 4, 32 * 4)
         panels = np.asarray(im.convert("RGB")).reshape(128, 3, 128, 3)
     assert panels[:, 1].std() > 0 and panels[:, 2].std() > 0
+    # The clip's track: six velocities, intervals, the sign from the previous frame (none for the first frame).
+    assert main(["predict", str(data / "images"), "--checkpoint", str(tmp_path / "mf" / "best.pt"), "--exposure-s",
+                 "0.02", "--out", str(tmp_path / "track.csv"), "--plot", str(tmp_path / "track.png"), "--quiet"]) == 0
+    import pandas as pd
+
+    track = pd.read_csv(tmp_path / "track.csv")
+    assert list(track.columns) == list(EGO_TRACK_COLUMNS) and len(track) == 24
+    assert track.sign.iloc[0] == "unresolved" and set(track.sign) <= {"neighbour", "unresolved"}
+    assert np.isfinite(track[list(EGO_TARGETS)].to_numpy()).all() and (tmp_path / "track.png").stat().st_size > 0
+    assert main(["predict", str(data / "images"), "--checkpoint", str(tmp_path / "mf" / "best.pt"), "--quiet"]) == 2
+    assert "--exposure-s" in capsys.readouterr().err
     # A regression config cannot name the motion-field head's targets wrongly: refused with the key.
     with pytest.raises(Exception, match="data.target"):
         load_config(None, ['model.head="motion_field"'])
+
+
+def test_the_previous_frame_tells_the_sign_of_the_motion():
+    prev = torch.nn.functional.avg_pool2d(torch.rand(1, 3, 40, 40), 3, 1, 1)  # a smooth random texture
+    cur = torch.roll(prev, shifts=3, dims=-1)  # every point 3 px to the right a frame later
+    flow = torch.zeros(1, 2, 40, 40)
+    flow[:, 0] = 3.0
+    assert photometric_sign(cur, prev, flow) == 1 and photometric_sign(cur, prev, -flow) == -1
+    assert photometric_sign(cur, prev, torch.zeros_like(flow)) == 0  # no motion: nothing to tell
 
 
 def test_a_sign_invariant_loss_is_the_lesser_of_both_signs():

@@ -40,9 +40,13 @@ def test_exp10_runs_the_sets_a_study_chooses():
         "mfnet_handheld", "mfdirect_handheld"}
     every = plan.count(load_experiment(ROOT / "experiments" / "exp10_motion_field.toml", []))
     assert "mf_car_turning" in every.render_frames and "mfnet_handheld_rs_s2" in every.train_images
-    with pytest.raises(ConfigError, match="study.exp10_sets: unknown set 'mf_nope'"):
+    with pytest.raises(ConfigError, match="study.skip_domains: unknown domain 'mf_nope'"):
         plan.count(load_experiment(ROOT / "experiments" / "exp10_motion_field.toml",
-                                   ['study.exp10_sets=["mf_nope"]']))
+                                   ['study.skip_domains=["mf_nope"]']))
+    with pytest.raises(ConfigError, match="study.skip_domains: leaves exp10 no set"):
+        plan.count(load_experiment(ROOT / "experiments" / "exp10_motion_field_128.toml",
+                                   ['study.skip_domains=["mf_handheld", "mf_handheld_rs", "mf_car_turning", '
+                                    '"mf_drone_agile", "mf_handheld_still"]']))
 
 
 def test_projection_scales_with_the_work_and_the_machine():

@@ -60,13 +60,13 @@ COLUMNS = {
 
 
 def _argv(root):
-    """`velnet run` on the quickstart config shrunk to seconds."""
+    """`velnet run` on the quickstart config shrunk to seconds, every set of every experiment in it."""
     sets = ["study.name=tiny", "study.width=32", "study.height=32", "study.n_sequences=4",
             "study.frames_per_sequence=6", "study.probe_frames=30", "study.blur_probe_frames=60", "study.workers=1",
             "train.epochs=1", "study.seeds=2", "study.ladder_seeds=1",
             'study.experiments=["exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp6_size", "exp7", "exp8", '
             '"exp9", "exp9_exposure", "exp10", "exp11"]', "study.bound_draws=10", "study.bound_oracle_frames=2",
-            "model.width=0.0625", "train.batch_size=6", f'study.data_dir="{root}/data"',
+            "model.width=0.0625", "train.batch_size=6", "study.skip_domains=[]", f'study.data_dir="{root}/data"',
             f'study.runs_dir="{root}/runs"', f'study.reports_dir="{root}/reports"']
     return ["run", "experiments/quickstart.toml", "--quiet"] + sum([["--set", s] for s in sets], [])
 
@@ -225,6 +225,23 @@ def test_a_study_of_one_experiment_renders_only_its_domains(tmp_path, capsys):
     built = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("built this time"))
     assert f"rendered {len(needed)}," in built, built
     assert len([p for p in (tmp_path / "data").iterdir() if p.is_dir()]) == len(needed)
+
+
+def test_a_study_leaves_out_the_sets_it_skips(tmp_path, capsys):
+    """study.skip_domains: exp8 on one of its six sets renders that set, trains its one model, reports its rows."""
+    from velnet.experiments import exp8_ego_motion
+
+    keep = "ego_car_sharp"
+    skip = "[" + ", ".join(f'"{d}"' for d in exp8_ego_motion.SETS if d != keep) + "]"
+    assert main(_argv(tmp_path) + ["--set", 'study.experiments=["exp8"]', "--set", "study.name=skip8",
+                                   "--set", f"study.skip_domains={skip}"]) == 0
+    built = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("built this time"))
+    assert "rendered 1, trained 2," in built, built  # its two seeds (study.seeds = 2)
+    reports = next(p for p in tmp_path.rglob("ego_motion.csv") if "exp8" in str(p))
+    assert set(pd.read_csv(reports).test_set) == {keep}
+    assert main(_argv(tmp_path) + ["--set", 'study.experiments=["exp8"]', "--set", "study.name=skip8b",
+                                   "--set", 'study.skip_domains=["nope"]']) == 2
+    assert "study.skip_domains: unknown domain 'nope'" in capsys.readouterr().err
 
 
 def test_stage_cpu_seconds_are_exclusive_and_count_children():

@@ -204,11 +204,34 @@ def _cmd_predict(args) -> int:
     return EXIT_USAGE if any(r.error for r in results) else 0
 
 
+def _ego_footage(args, sel) -> int:
+    """velnet predict CLIP --checkpoint MOTION_FIELD_CKPT --exposure-s T: the six-velocity track."""
+    from .ego_track import ego_summary_lines, ego_track, plot_ego_track, write_ego_track_csv
+    from .track import json_lines
+
+    track = ego_track(args.images, args.checkpoint, sel, dt_s=args.dt, coverage=args.coverage, method=args.interval,
+                      exposure_s=args.exposure_s, progress=not args.quiet)
+    if args.out:
+        write_ego_track_csv(args.out, track)
+    if args.plot:
+        plot_ego_track(args.plot, track, title=Path(args.images[0]).name)
+    print(json_lines(track) if args.json else "\n".join(ego_summary_lines(track) + [
+        f"written: {p}" for p in (args.out, args.plot) if p]))
+    for r in track.rows:
+        if r["error"]:
+            print(f"velnet: warning: {r['error']}", file=sys.stderr)
+    for w in track.warnings:
+        print(f"velnet: warning: {w}", file=sys.stderr)
+    return 0
+
+
 def _predict_footage(args) -> int:
     """velnet predict CLIP|FOLDER|GLOB --checkpoint CKPT [--out track.csv] [--plot track.png] [--json]."""
     from data_tools import camera
 
+    from .checkpoint import checkpoint_config, load_checkpoint
     from .config import SPEED, unit_of, value_keys
+    from .ego_track import is_ego_checkpoint
     from .footage import Selection
     from .track import (
         VOCamera,
@@ -230,6 +253,8 @@ def _predict_footage(args) -> int:
     vo = None if args.no_vo else VOCamera(args.camera_height_m, args.pitch_deg, args.fov_deg, args.focal_px,
                                           args.reverse, args.vo_max_side)
     sel = Selection(args.every, args.fps, args.start, args.end)
+    if is_ego_checkpoint(checkpoint_config(load_checkpoint(args.checkpoint), args.checkpoint)):
+        return _ego_footage(args, sel)
     track = speed_track(args.images, args.checkpoint, sel, dt_s=args.dt, coverage=args.coverage,
                         method=args.interval, exposure_s=args.exposure_s, vo=vo, progress=not args.quiet)
     if args.out:

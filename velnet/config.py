@@ -277,8 +277,9 @@ class StudyConfig:
     bound_sequences: int = 200
     bound_oracle_frames: int = 50
     bound_draws: int = 50
-    # exp10's sets to run (velnet.experiments.exp10_motion_field.SETS, e.g. "mf_handheld"); empty: every one.
-    exp10_sets: tuple[str, ...] = ()
+    # Domains left out, with the models trained on them, where an experiment can do without them: exp6's inner
+    # rungs, exp8's and exp10's sets (e.g. "mf_car_turning"). An experiment keeps what it cannot do without.
+    skip_domains: tuple[str, ...] = ()
     # Real data in place of a render: "domain=PATH" items, e.g. "blurred=data/kitti" (from `velnet import`).
     datasets: tuple[str, ...] = ()
 

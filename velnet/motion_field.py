@@ -101,6 +101,17 @@ class MotionFieldNet(VelocityVGG):
         return ego_from_dense(dense[:, :2].float(), dense[:, 2:3].float(), exposure_s.float(), float(self.focal_px),
                               w, h, readout_s=float(self.readout_s), lifted=bool(self.doubled_angle))
 
+    def signed_field_px(self, dense: torch.Tensor, exposure_s: torch.Tensor) -> torch.Tensor:
+        """The field (N, 2, h, w) px of a dense prediction with one sign a frame: the signed field, or the doubled-
+        angle form's re-signed to agree with the frame's solve (of its two signs, the one solve() returns)."""
+        if not bool(self.doubled_angle):
+            return dense[:, :2]
+        vw = self.solve(dense, exposure_s)
+        vw = torch.cat([vw[:, :3], torch.deg2rad(vw[:, 3:])], dim=1)
+        w, h = (int(v) for v in self.input_wh.tolist())
+        depth = dense[:, 2:3].clamp(LOG_DEPTH_MIN, LOG_DEPTH_MAX).exp()
+        return signed_by(dense[:, :2], vw, depth, float(self.focal_px), w, h)
+
     def field_px(self, dense: torch.Tensor) -> torch.Tensor:
         """The field (N, 2, h, w) px of a dense prediction; from the doubled-angle form, each pixel's of its two signs
         that points rightwards (what a global shutter can tell)."""
@@ -326,6 +337,30 @@ def sign_invariant_field_loss(pred: torch.Tensor, target: torch.Tensor, mask: to
     plus = ((pred - target).abs() * m).sum(dim=(1, 2, 3)) / denom
     minus = ((pred + target).abs() * m).sum(dim=(1, 2, 3)) / denom
     return torch.minimum(plus, minus).mean()
+
+
+SIGN_MARGIN = 0.02  # the relative difference of the two warps' photometric errors below which no sign is read
+
+
+def photometric_sign(cur: torch.Tensor, prev: torch.Tensor, flow_px: torch.Tensor) -> int:
+    """+1 when the previous frame, sampled where cur's points were a frame interval before (u - flow), matches cur
+    better than sampled at u + flow; -1 the other way; 0 when the two are within SIGN_MARGIN of each other.
+
+    cur, prev (1, C, H, W); flow_px (1, 2, H, W): the image motion between the frames (px), of one sign or the other.
+    """
+    _, _, H, W = cur.shape
+    v, u = torch.meshgrid(torch.arange(H, dtype=torch.float32), torch.arange(W, dtype=torch.float32), indexing="ij")
+    errs = []
+    for s in (1.0, -1.0):
+        gx = (u - s * flow_px[0, 0]) / (W - 1) * 2 - 1
+        gy = (v - s * flow_px[0, 1]) / (H - 1) * 2 - 1
+        grid = torch.stack([gx, gy], dim=-1)[None]
+        warped = F.grid_sample(prev.float(), grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+        inside = ((gx.abs() <= 1) & (gy.abs() <= 1)).float()
+        errs.append(float(((warped - cur.float()).abs().mean(dim=1)[0] * inside).sum() / inside.sum().clamp_min(1)))
+    if abs(errs[0] - errs[1]) <= SIGN_MARGIN * max(errs[0], errs[1], 1e-12):
+        return 0
+    return 1 if errs[0] < errs[1] else -1
 
 
 def align_sign(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

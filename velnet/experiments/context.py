@@ -16,7 +16,7 @@ class StudyContext(Protocol):
     saliency_images: int  # how many saliency maps a figure shows
     workers: int  # processes a CPU-bound step of an experiment may use (study.workers)
     bound_scale: tuple[int, int, int]  # exp11: (test sequences bounded, frames the oracle reads, its noise draws)
-    exp10_sets: tuple[str, ...]  # exp10's sets to run (empty: every one)
+    skip_domains: tuple[str, ...]  # domains an experiment leaves out where it can (study.skip_domains)
 
     def split(self, domain: str, part: str | None, target: str | tuple[str, ...] = "speed_mps") -> Split:
         """One split ('train', 'val', 'test', None for all) of a domain's dataset, in memory (targets (N,) or (N, D))."""

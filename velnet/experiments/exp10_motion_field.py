@@ -20,14 +20,13 @@ import numpy as np
 import pandas as pd
 import torch
 
-from data_tools.config import ConfigError
-
 from ..config import EGO_TARGETS
 from ..controls import NO_SKILL_RATIO, control_row
 from ..data import dataset_render_config, load_motion_labels
 from ..motion_field import ROW_TIME_DEGREE, align_sign, dense_targets, doubled, ego_from_dense
 from ..stats import hierarchical_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
+from . import kept
 from .context import StudyContext
 from .exp8_ego_motion import READOUT_S, _scatter_figure, axis_rows
 
@@ -56,24 +55,7 @@ MODELS = {**{f"mfnet_{d[3:]}": (d, EGO, {"head": "motion_field", "sign_invariant
           **{f"mfdirect_{d[3:]}": (d, EGO, {"sign_invariant": not _signed(d)}) for d in DIRECT_SETS}}
 USES_MODELS = ()
 SEEDED_MODELS = tuple(MODELS)
-
-
-def chosen_sets(names: tuple[str, ...]) -> tuple[str, ...]:
-    """The sets a study runs (study.exp10_sets; empty: every one, in SETS' order); an unknown one refused."""
-    for n in names:
-        if n not in SETS:
-            raise ConfigError(f"study.exp10_sets: unknown set '{n}' (choose from {', '.join(SETS)})")
-    return tuple(d for d in SETS if not names or d in names)
-
-
-def models_used(s) -> tuple[str, ...]:
-    """The model tags run() reads at a StudyConfig: those trained on its chosen sets."""
-    return tuple(t for t, (d, *_) in MODELS.items() if d in chosen_sets(s.exp10_sets))
-
-
-def domains_used(s) -> tuple[str, ...]:
-    """The domains run() reads at a StudyConfig: its chosen sets."""
-    return chosen_sets(s.exp10_sets)
+SKIPPABLE = tuple(SETS)  # a study may leave out any but one (study.skip_domains)
 SIGN_BLUR_PX = 3.0
 TARGETS = {"rotation": 0.25, "translation": 0.5, "vs_direct": 0.7, "sign": 0.9, "oracle": 0.1}
 COLUMNS = ("method", "domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo", "hi",
@@ -132,7 +114,7 @@ def _vs_direct(domain: str, y: np.ndarray, mf: np.ndarray, direct: np.ndarray, s
 def run(study: StudyContext) -> dict:
     """Every method on every set's test split: per-axis rows, the sign, the motion-field net against the direct one."""
     axes, signs, vs, scatter, field_frames = [], [], [], {}, {}
-    for domain in chosen_sets(study.exp10_sets):
+    for domain in kept(SKIPPABLE, study.skip_domains, NAME):
         kind, shutter = SETS[domain][:2]
         signed = _signed(domain)
         s, mf = study.predict_seeds(f"mfnet_{domain[3:]}", domain)

@@ -21,6 +21,7 @@ from data_tools.presets import preset_config
 from ..scoring import score
 from ..stats import sequence_bootstrap
 from ..tables import md_table, pyplot, savefig, write_csv
+from . import kept
 from .context import StudyContext
 
 NAME = "exp6"
@@ -47,6 +48,7 @@ USES_MODELS = ()
 # Every rung with study.ladder_seeds seeds (the ends get the controls' study.seeds where those are more).
 SEEDED_MODELS = tuple(tag for _, _, tag in LADDER)
 SEEDS_KEY = "ladder_seeds"
+SKIPPABLE = tuple(DOMAINS)  # the inner rungs a study may leave out (study.skip_domains); the ends stay
 HALF_WIDTH_TARGET = 0.08  # what a rung's ratio interval must reach to tell rungs 0.1 apart
 SPEED_BINS_MPS = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0)
 BLUR_BINS_PX = (0.0, 0.5, 1.0, 2.0, 3.0, 4.5, 6.0, 9.0, 13.0, 20.0, 1e9)
@@ -55,7 +57,8 @@ BLUR_BINS_PX = (0.0, 0.5, 1.0, 2.0, 3.0, 4.5, 6.0, 9.0, 13.0, 20.0, 1e9)
 def run(study: StudyContext) -> dict:
     """MAE / mean baseline of each exposure's model on its own test split, with blur statistics."""
     rows, bins, frames = [], [], []
-    for frac, domain, tag in LADDER:
+    inner = kept(SKIPPABLE, study.skip_domains, NAME)
+    for frac, domain, tag in (r for r in LADDER if r[1] in inner or r[1] not in SKIPPABLE):
         s, preds = study.predict_seeds(tag, domain)
         y, seqs = s.targets.numpy(), s.labels.sequence.to_numpy()
         m = score(y, preds, study.train_mean(domain), seqs, seed=study.seed)

@@ -33,6 +33,7 @@ import pandas as pd
 from ..controls import NO_SKILL_RATIO, control_row
 from ..stats import hierarchical_bootstrap
 from ..tables import md_table, pyplot, savefig, write_csv
+from . import kept
 from .context import StudyContext
 
 NAME = "exp8"
@@ -60,6 +61,9 @@ SIGN_MODELS = {"egomotion_car_sign": "ego_car", "egomotion_car_rs_sign": "ego_ca
 MODELS = {**{f"egomotion_{d[4:]}": (d, EGO) for d in SETS}, **{t: (d, SIGN_HEAD) for t, d in SIGN_MODELS.items()}}
 USES_MODELS = ()
 SEEDED_MODELS = tuple(MODELS)
+SKIPPABLE = tuple(SETS)  # a study may leave out any but one (study.skip_domains)
+
+
 MOVING_MPS = 0.5  # a translation axis "moves" where its zero-velocity RMSE is at least this
 MIN_SPEED_MPS = 1.0  # frames slower than this have no travel direction to get right
 SIGN_BLUR_PX = 3.0
@@ -190,7 +194,8 @@ def run(study: StudyContext) -> dict:
     """Every exp8 model on its own domain's test split: per-axis errors, the sign, heading and yaw by blur; the
     physics baselines on the driving sets."""
     axes, signs, by_blur, scatter, quiver, base_axes = [], [], [], {}, {}, []
-    for domain in SETS:
+    sets = kept(SKIPPABLE, study.skip_domains, NAME)
+    for domain in sets:
         s, preds = study.predict_seeds(_tag(domain), domain)  # (n_seeds, N, 6)
         y = s.labels[list(EGO)].to_numpy(np.float64)
         seqs, blur = s.labels.sequence.to_numpy(), s.labels.blur_px_max.to_numpy(float)
@@ -212,7 +217,7 @@ def run(study: StudyContext) -> dict:
                               "frames": [{"true": y[i].tolist(), "pred": preds[:, i].mean(axis=0).tolist(),
                                           "exposure_s": float(s.labels.exposure_s.iloc[i]),
                                           "image": str(s.labels.image.iloc[i])} for i in fastest]}
-    for tag, domain in SIGN_MODELS.items():
+    for tag, domain in ((t, d) for t, d in SIGN_MODELS.items() if d in sets):
         head_axes, head_signs = _sign_head_rows(study, tag, domain)
         axes += head_axes
         signs += head_signs

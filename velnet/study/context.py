@@ -51,7 +51,7 @@ class Context:
         self.seed, self.saliency_images = self.s.seed, self.s.saliency_images
         self.bound_scale = (self.s.bound_sequences, self.s.bound_oracle_frames, self.s.bound_draws)
         self.workers = self.s.workers
-        self.exp10_sets = tuple(self.s.exp10_sets)
+        self.skip_domains = registry.checked_skips(self.s, self.domains)
         self.built = {"rendered": [], "trained": [], "features": []}
         self.running: str | None = None  # the experiment being run, for the USES_MODELS check
         self._splits: dict = {}

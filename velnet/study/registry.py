@@ -64,6 +64,14 @@ def domains_and_models(experiments: tuple[str, ...]) -> tuple[dict, dict]:
     return domains, models
 
 
+def checked_skips(s: StudyConfig, domains: dict) -> tuple[str, ...]:
+    """study.skip_domains, each a domain of the study's experiments (ConfigError naming the key otherwise)."""
+    for d in s.skip_domains:
+        if d not in domains:
+            raise ConfigError(f"study.skip_domains: unknown domain '{d}' (the study's: {', '.join(domains)})")
+    return tuple(s.skip_domains)
+
+
 def render_config(spec: tuple[str, dict], s: StudyConfig) -> RenderConfig:
     """The RenderConfig of a domain spec (preset, overrides) at the study's scale.
 
