@@ -51,7 +51,7 @@ class Context:
         self.seed, self.saliency_images = self.s.seed, self.s.saliency_images
         self.bound_scale = (self.s.bound_sequences, self.s.bound_oracle_frames, self.s.bound_draws)
         self.workers = self.s.workers
-        self.skip_domains = registry.checked_skips(self.s, self.domains)
+        self.skip_domains = registry.checked_skips(self.s)
         self.built = {"rendered": [], "trained": [], "features": []}
         self.running: str | None = None  # the experiment being run, for the USES_MODELS check
         self._splits: dict = {}

@@ -93,7 +93,7 @@ def count(cfg: ExperimentConfig, experiments: tuple[str, ...] | None = None) -> 
     every = registry.experiment_names(s)
     exps = every if experiments is None else tuple(experiments)
     domains, models = registry.domains_and_models(every)
-    registry.checked_skips(s, domains)
+    registry.checked_skips(s)
     tags = list(dict.fromkeys(t for e in exps for t in uses_models(experiment(e), s)))
     used = {models[t][0] for t in tags}
     for e in exps:  # the domains experiments read directly (test sets, probes)

@@ -64,11 +64,13 @@ def domains_and_models(experiments: tuple[str, ...]) -> tuple[dict, dict]:
     return domains, models
 
 
-def checked_skips(s: StudyConfig, domains: dict) -> tuple[str, ...]:
-    """study.skip_domains, each a domain of the study's experiments (ConfigError naming the key otherwise)."""
+def checked_skips(s: StudyConfig) -> tuple[str, ...]:
+    """study.skip_domains, each a domain of some experiment (ConfigError naming the key otherwise: a config that
+    skips another experiment's sets still runs a study of fewer experiments)."""
+    every = domains_and_models(EXPERIMENT_NAMES)[0]
     for d in s.skip_domains:
-        if d not in domains:
-            raise ConfigError(f"study.skip_domains: unknown domain '{d}' (the study's: {', '.join(domains)})")
+        if d not in every:
+            raise ConfigError(f"study.skip_domains: unknown domain '{d}' (choose from {', '.join(every)})")
     return tuple(s.skip_domains)
 
 
