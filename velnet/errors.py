@@ -8,3 +8,4 @@ class VelnetError(ValueError):
 
 
 USER_ERRORS = (VelnetError, ConfigError)
+EXIT_USAGE = 2  # the exit code of a one-line error
