@@ -9,8 +9,9 @@ image coordinates (x, y) and depth Z, field / (f T) = A(x, y, Z) [v; w] with, pe
 field's sign is unobservable: a sign-invariant model predicts the field's doubled-angle form g = |f| (cos 2a,
 sin 2a) (a the field's angle: the same for f and -f, so each pixel is read locally, with no sign to agree on across
 the frame) and the solve is lifted: the outer products f f^T, recovered from g, are linear in Theta = (v, w) (v, w)^T,
-whose leading eigenvector gives (v, w) up to one global sign, the sign the velocity is scored up to. (A signed field
-with a sign-invariant loss collapsed: a pixel that cannot see the sign predicts 0, the L1 loss's median of +-f.)
+which gives (v, w) up to one global sign (solve_lifted); each pixel's field is then signed by it and solved as a
+signed one (signed_by), and the velocity is scored up to that one sign. (A signed field with a sign-invariant loss
+collapsed: a pixel that cannot see the sign predicts 0, the L1 loss's median of +-f.)
 """
 
 from __future__ import annotations
@@ -29,12 +30,13 @@ OUTPUT_STRIDE = 4  # the decoder's output is 1/4 of the input resolution
 # The normal equations' ridge, relative to their mean diagonal: keeps them solvable where a frame cannot show a
 # direction (all far, or a flat field), which then goes to 0 rather than to thousands of m/s.
 RIDGE = 1e-6
-# A rolling shutter's rows see the motion of their own times: (v, w) varies over a readout (hand-held shake of up to
-# 4 Hz turns by up to a radian of phase over 90 ms), so the solve takes it as a polynomial in the row time.
 LOG_DEPTH_MIN, LOG_DEPTH_MAX = -5.0, 8.0  # the depths the solve takes, log m: 7 mm to 3 km (the sky)
-LIFTED_STEPS = 8
-RESIGN_STEPS = 3  # Gauss-Newton steps of the lifted solve after its linear start
-ROW_TIME_DEGREE = 3  # the oracle's error falls to degree 3, little beyond (train and val of a 64 px hand-held set)
+LIFTED_STEPS = 8  # Levenberg-Marquardt steps of the lifted solve after its linear start
+RESIGN_STEPS = 3  # re-sign the field by the last solve and solve it signed, this many times
+# A rolling shutter's rows see the motion of their own times: (v, w) varies over a readout (hand-held shake of up to
+# 4 Hz turns by up to a radian of phase over 90 ms), so the solve takes it as a polynomial in the row time. The
+# oracle's error falls to degree 3, little beyond (python -m benchmarks.motion_field_solve on a 64 px hand-held set).
+ROW_TIME_DEGREE = 3
 
 
 class MotionFieldNet(VelocityVGG):
