@@ -20,9 +20,10 @@ import pandas as pd
 import torch
 
 from data_tools.camera import Camera
-from velnet import motion_field as mf
+from velnet import ego_solve as mf
 from velnet.config import EGO_TARGETS
 from velnet.data import dataset_render_config, load_motion_labels
+from velnet.motion_field import dense_targets
 
 
 def ratios(pred: torch.Tensor, y: np.ndarray) -> np.ndarray:
@@ -43,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
         labels = labels[labels.split == args.split]
     rc = dataset_render_config(root)
     cam = Camera.from_render_config(rc)
-    dense = mf.dense_targets(load_motion_labels(root, labels), (cam.height_px, cam.width_px))
+    dense = dense_targets(load_motion_labels(root, labels), (cam.height_px, cam.width_px))
     field, logz = dense[:, :2], dense[:, 2:3]
     e = torch.tensor(labels.exposure_s.to_numpy(np.float32))
     y = labels[list(EGO_TARGETS)].to_numpy(np.float64)

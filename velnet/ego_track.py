@@ -19,9 +19,10 @@ import torch.nn.functional as F
 from data_tools.files import atomic_write_text, csv_text
 
 from .config import EGO_TARGETS, unit_of, value_keys
+from .ego_solve import photometric_sign
 from .errors import VelnetError
 from .footage import Selection, open_footage
-from .motion_field import MotionFieldNet, photometric_sign
+from .motion_field import MotionFieldNet
 from .predict import check_request, load_predictor, model_input, ood_warning, qualify
 from .track import Track
 

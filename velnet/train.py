@@ -33,12 +33,12 @@ from .calibration import fit_calibration, interval_report
 from .checkpoint import RESUME_ONLY, load_checkpoint, model_from_checkpoint, require_resumable, save_checkpoint
 from .config import Config, config_to_dict, unit_of, unit_suffix
 from .data import Split, check_targets, load_split, read_labels
+from .ego_solve import align_sign
 from .errors import VelnetError
 from .inference import autocast, exposure_side, predict_batches, to_unit
 from .model import euclidean_loss
 from .motion_field import (
     MotionFieldNet,
-    align_sign,
     build_network,
     dense_targets,
     mirror_dense,

@@ -23,7 +23,8 @@ import torch
 from ..config import EGO_TARGETS
 from ..controls import NO_SKILL_RATIO, control_row
 from ..data import dataset_render_config, load_motion_labels
-from ..motion_field import ROW_TIME_DEGREE, align_sign, dense_targets, doubled, ego_from_dense
+from ..ego_solve import ROW_TIME_DEGREE, align_sign, doubled, ego_from_dense
+from ..motion_field import dense_targets
 from ..stats import hierarchical_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
 from . import kept
