@@ -83,6 +83,10 @@ def ego_from_dense(field_px: torch.Tensor, log_depth: torch.Tensor, exposure_s: 
         vw = solve_ego_motion(field_px, depth, exposure_s, focal_px, width_px, height_px, weight, readout_s)
     else:  # each pixel's sign from the lifted solve's field, then the linear solve on the signed field, re-signed
         vw = solve_lifted(field_px, depth, exposure_s, focal_px, width_px, height_px, weight)
+        # The first signs from the rotation alone: the lines fix it well, while their faint translation can be far
+        # off (a frame at 122 deg/s solved to 10.6 m/s sideways for 0.2), and a translation that large signs a
+        # frame's pixels into a consistent wrong answer.
+        vw = torch.cat([torch.zeros_like(vw[:, :3]), vw[:, 3:]], dim=1)
         for _ in range(RESIGN_STEPS):
             signed = signed_by(field_px, vw, depth, focal_px, width_px, height_px)
             vw = solve_ego_motion(signed, depth, exposure_s, focal_px, width_px, height_px, weight)

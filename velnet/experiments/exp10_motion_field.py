@@ -123,10 +123,15 @@ def run(study: StudyContext) -> dict:
         seqs, blur = s.labels.sequence.to_numpy(), s.labels.blur_px_max.to_numpy(float)
         mean = study.split(domain, "train", EGO).targets.numpy().mean(axis=0)
         size = study.camera(domain).width_px
-        mf = _aligned(mf, y, signed)
-        methods = {"motion_field": mf, "oracle": _aligned(_oracle(study, domain, s)[None], y, signed)}
+        # The sign rows read each model's own sign (through a global shutter: chance, what the frame can tell);
+        # the axis rows score up to it.
+        raw = {"motion_field": mf}
         if domain in DIRECT_SETS:
-            methods["direct"] = _aligned(study.predict_seeds(f"mfdirect_{domain[3:]}", domain)[1], y, signed)
+            raw["direct"] = study.predict_seeds(f"mfdirect_{domain[3:]}", domain)[1]
+        methods = {"oracle": _aligned(_oracle(study, domain, s)[None], y, signed),
+                   **{m: _aligned(p, y, signed) for m, p in raw.items()}}
+        mf = methods["motion_field"]
+        if "direct" in methods:
             vs += _vs_direct(domain, y, mf, methods["direct"], seqs, study.seed)
         first = np.flatnonzero(s.labels.frame.to_numpy() == s.labels.groupby("sequence").frame.transform("min"))
         for method, pred in study.ego_baselines(domain, first).items():
@@ -140,8 +145,8 @@ def run(study: StudyContext) -> dict:
         for method, pred in methods.items():
             axes += [{**r, "method": method, "size_px": size}
                      for r in axis_rows(kind, shutter, domain, y, pred, mean, seqs, study.seed)]
-            if method != "oracle":
-                signs.append(_sign_row(method, domain, y, pred, blur, seqs, study.seed))
+            if method in raw:
+                signs.append(_sign_row(method, domain, y, raw[method], blur, seqs, study.seed))
         scatter[domain] = {"true": y.tolist(), "pred": mf.mean(axis=0).tolist()}
         if domain == "mf_handheld":
             field_frames = _field_example(study, domain, s, blur)
