@@ -82,15 +82,38 @@ def ego_from_dense(field_px: torch.Tensor, log_depth: torch.Tensor, exposure_s: 
     if not lifted:
         vw = solve_ego_motion(field_px, depth, exposure_s, focal_px, width_px, height_px, weight, readout_s)
     else:  # each pixel's sign from the lifted solve's field, then the linear solve on the signed field, re-signed
-        vw = solve_lifted(field_px, depth, exposure_s, focal_px, width_px, height_px, weight)
-        # The first signs from the rotation alone: the lines fix it well, while their faint translation can be far
-        # off (a frame at 122 deg/s solved to 10.6 m/s sideways for 0.2), and a translation that large signs a
-        # frame's pixels into a consistent wrong answer.
-        vw = torch.cat([torch.zeros_like(vw[:, :3]), vw[:, 3:]], dim=1)
-        for _ in range(RESIGN_STEPS):
-            signed = signed_by(field_px, vw, depth, focal_px, width_px, height_px)
-            vw = solve_ego_motion(signed, depth, exposure_s, focal_px, width_px, height_px, weight)
+        lifted_vw = solve_lifted(field_px, depth, exposure_s, focal_px, width_px, height_px, weight)
+        # Two starts for the signs: the lifted answer, and its rotation alone (the lines fix the rotation well, while
+        # their faint translation can be far off: a frame at 122 deg/s solved to 10.6 m/s sideways for 0.2, which
+        # signs its pixels into a consistent wrong answer; a car's field is its translation's, which the rotation
+        # alone signs wrong). Each frame keeps the one whose signed field its solve fits better.
+        best, best_cost = None, None
+        for start in (lifted_vw, torch.cat([torch.zeros_like(lifted_vw[:, :3]), lifted_vw[:, 3:]], dim=1)):
+            vw = start
+            for _ in range(RESIGN_STEPS):
+                signed = signed_by(field_px, vw, depth, focal_px, width_px, height_px)
+                vw = solve_ego_motion(signed, depth, exposure_s, focal_px, width_px, height_px, weight)
+            cost = _fit_cost(signed, vw, depth, focal_px, width_px, height_px, exposure_s, weight)
+            if best is None:
+                best, best_cost = vw, cost
+            else:
+                better = cost < best_cost
+                best = torch.where(better[:, None], vw, best)
+                best_cost = torch.where(better, cost, best_cost)
+        vw = best
     return torch.cat([vw[:, :3], torch.rad2deg(vw[:, 3:])], dim=1)
+
+
+def _fit_cost(field_px: torch.Tensor, vw: torch.Tensor, depth_m: torch.Tensor, focal_px: float, width_px: int,
+              height_px: int, exposure_s: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
+    """(N,) the weighted squared misfit (normalised units) of a field (N, 2, h, w) px and (v, w) (N, 6, rad/s)."""
+    n, _, h, w = field_px.shape
+    x, y = grid_coords(h, w, width_px, height_px, focal_px, field_px.device)
+    ax, ay = _flow_rows(x.expand(n, h, w), y.expand(n, h, w), 1.0 / depth_m[:, 0].clamp_min(1e-3))
+    model = torch.stack([torch.einsum("nhwi,ni->nhw", a, vw.to(a.dtype)) for a in (ax, ay)], dim=1)
+    b = field_px / (focal_px * exposure_s.reshape(n, 1, 1, 1))
+    wts = torch.ones_like(b[:, :1]) if weight is None else weight
+    return ((b - model) ** 2 * wts).sum(dim=(1, 2, 3)).detach()
 
 
 def signed_by(g_px: torch.Tensor, vw: torch.Tensor, depth_m: torch.Tensor, focal_px: float, width_px: int,
