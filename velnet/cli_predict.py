@@ -84,12 +84,7 @@ def _ego_footage(args, sel) -> int:
         plot_ego_track(args.plot, track, title=Path(args.images[0]).name)
     print(json_lines(track) if args.json else "\n".join(ego_summary_lines(track) + [
         f"written: {p}" for p in (args.out, args.plot) if p]))
-    for r in track.rows:
-        if r["error"]:
-            print(f"velnet: warning: {r['error']}", file=sys.stderr)
-    for w in track.warnings:
-        print(f"velnet: warning: {w}", file=sys.stderr)
-    return 0
+    return _track_warnings(track)
 
 
 def _predict_footage(args) -> int:
@@ -143,6 +138,11 @@ def _predict_footage(args) -> int:
         for path in (args.out, args.plot):
             if path:
                 print(f"written: {path}")
+    return _track_warnings(track)
+
+
+def _track_warnings(track) -> int:
+    """Print a track's unreadable frames and its warnings to stderr, one line each; exit code 0."""
     for r in track.rows:
         if r["error"]:
             print(f"velnet: warning: {r['error']}", file=sys.stderr)
