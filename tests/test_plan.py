@@ -49,6 +49,17 @@ def test_exp10_runs_the_sets_a_study_chooses():
                                     '"mf_drone_agile", "mf_handheld_still"]']))
 
 
+def test_exp11_at_128_px_reads_the_ladder_alone():
+    cfg = load_experiment(ROOT / "experiments" / "exp11_bound_128.toml", [])
+    work = plan.count(cfg)
+    assert set(work.render_frames) == {"blurred_c0", "blurred_c0_x250", "blurred_c0_x500"}
+    assert set(work.train_images) == {f"velocity_{d}{s}" for d in ("blurred_c0", "blurred_c0_x250", "blurred_c0_x500")
+                                      for s in ("", "_s1")}
+    with pytest.raises(ConfigError, match="study.skip_domains: leaves exp11 no set"):
+        plan.count(load_experiment(ROOT / "experiments" / "exp11_bound_128.toml",
+                                   ['study.skip_domains=["blurred_c0_x250", "blurred_c0_x500", "kitti_camera_c0"]']))
+
+
 def test_projection_scales_with_the_work_and_the_machine():
     cfg = load_experiment(ROOT / "experiments" / "quickstart.toml", [])
     work = plan.count(cfg)

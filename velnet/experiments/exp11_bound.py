@@ -24,6 +24,7 @@ from ..controls import control_row
 from ..data import Split
 from ..stats import hierarchical_bootstrap, sequence_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
+from . import kept
 from .context import StudyContext
 from .exp6_blur_strength import DOMAINS as LADDER_DOMAINS
 from .exp6_blur_strength import MODELS as LADDER_MODELS
@@ -42,6 +43,9 @@ DOMAINS = {d: LADDER_DOMAINS[d] for d, _ in SETS[:2]} | {CAMERA_C0: CONTROL_DOMA
 MODELS = {t: LADDER_MODELS[t] for _, t in SETS[:2]} | {f"velocity_{CAMERA_C0}": (CAMERA_C0, "speed_mps")}
 USES_MODELS = ()
 SEEDED_MODELS = tuple(tag for _, tag in SETS)
+# The sets a study may leave out (study.skip_domains): the ladder's 9 and 18 ms rungs and the camera; its 36 ms
+# end rung (the study's blurred_c0) stays.
+SKIPPABLE = (*(d for d, _ in SETS[:2]), CAMERA_C0)
 # exp6's ladder seeds: exp11 adds no seeds to the models it shares (where exp4, exp6 or exp9 give them more, those
 # count: velnet.study.registry.seeds_of takes the most any experiment asks).
 SEEDS_KEY = "ladder_seeds"
@@ -69,7 +73,8 @@ def run(study: StudyContext) -> dict:
     """Per test frame: the bound, the CNN's seed predictions, the physics baseline and the oracle (JSON rows)."""
     n_seq, n_oracle, draws = study.bound_scale
     frames = []
-    for domain, tag in SETS:
+    keep = kept(SKIPPABLE, study.skip_domains, NAME)
+    for domain, tag in ((d, t) for d, t in SETS if d in keep or d not in SKIPPABLE):
         s, preds = study.predict_seeds(tag, domain)
         rows = _middle_frames(s, n_seq)
         sub = _subset(s, rows)
