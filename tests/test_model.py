@@ -27,6 +27,30 @@ def test_small_variants_forward_backward(width, bn):
     assert len(convs) == 13 and len(fcs) == 3 and fcs[-1].out_features == 1
 
 
+@pytest.mark.parametrize("width, bn", VARIANTS)
+def test_small_variants_initialise_their_convs_as_torchvision_does(width, bn):
+    """The scaled VGG skips torchvision's full-size classifier (built on the meta device), not its conv init:
+    kaiming-normal weights over fan-out, zero biases, batch norms at 1 and 0."""
+    from torchvision.models import vgg as tv_vgg
+
+    from velnet.model import _scaled_cfg
+
+    torch.manual_seed(3)
+    model = build_model(ModelConfig(width=width, batch_norm=bn))
+    assert not any(t.is_meta for t in (*model.parameters(), *model.buffers()))
+    for m in model.vgg.features.modules():
+        if isinstance(m, torch.nn.Conv2d):
+            fan_out = m.out_channels * m.kernel_size[0] * m.kernel_size[1]
+            assert m.weight.std().item() == pytest.approx((2.0 / fan_out) ** 0.5, rel=0.1)
+            assert m.weight.mean().abs().item() < 0.1 * m.weight.std().item() and not m.bias.any()
+        elif isinstance(m, torch.nn.BatchNorm2d):
+            assert (m.weight == 1).all() and not m.bias.any()
+    with torch.device("meta"):  # torchvision's, for its layer names and its size (no memory)
+        ref = tv_vgg.VGG(tv_vgg.make_layers(_scaled_cfg(width), batch_norm=bn), num_classes=1, init_weights=False)
+    assert [k for k in model.vgg.features.state_dict()] == [k for k in ref.features.state_dict()]
+    assert sum(p.numel() for p in model.parameters()) < 0.1 * sum(p.numel() for p in ref.parameters())
+
+
 @pytest.mark.parametrize("bn", [False, True])
 def test_width_one_is_torchvision_vgg16(bn):
     model = build_model(ModelConfig(width=1.0, batch_norm=bn))

@@ -31,6 +31,7 @@ from .inference import batched_forward, batches, exposure_side, predict_batches
 MC_PASSES = 8
 OOD_COMPONENTS = 32
 OOD_PERCENTILE = 99.0
+OOD_SPREAD_FLOOR = 0.1  # a feature's training spread counts as at least this share of the median feature's
 METHODS = ("absolute", "mc_dropout")
 
 
@@ -126,7 +127,10 @@ def fit_ood(train_feats: np.ndarray, val_feats: np.ndarray, train_sequences=None
     how much scenes vary); the threshold is their 99th percentile.
     """
     X = np.asarray(train_feats, np.float64)
-    mu, sd = X.mean(axis=0), X.std(axis=0) + 1e-6
+    # A channel that never fires on the training images has a spread of 0: a held-out image that stirs it would
+    # stand thousands of spreads away and set the threshold alone. Spreads are floored at a tenth of the median's.
+    sd = X.std(axis=0)
+    mu, sd = X.mean(axis=0), np.maximum(sd, OOD_SPREAD_FLOOR * float(np.median(sd))) + 1e-6
     X = (X - mu) / sd
     val_feats = (np.asarray(val_feats, np.float64) - mu) / sd
     pca = _pca(X, k)

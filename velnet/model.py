@@ -32,6 +32,26 @@ def _scaled_cfg(width: float) -> list:
     return [v if v == "M" else max(8, int(round(v * width))) for v in VGG16_CFG]
 
 
+def _scaled_vgg(layers: list, cfg: ModelConfig) -> tv_vgg.VGG:
+    """torchvision's VGG on a scaled layer list, its conv layers initialised as torchvision does, no classifier yet.
+
+    VGG's constructor always builds the full-size classifier (25088 x 4096 and 4096 x 4096, 120 M weights) and
+    initialises it: 4-5 CPU-s a model, thrown away, for a classifier that is replaced. It is built on the meta
+    device instead (no memory, no initialisation); the caller sets the classifier.
+    """
+    features = tv_vgg.make_layers(layers, batch_norm=cfg.batch_norm)
+    with torch.device("meta"):
+        vgg = tv_vgg.VGG(features, num_classes=1, init_weights=False, dropout=cfg.dropout)
+    for m in features.modules():  # torchvision's init_weights, on the conv layers
+        if isinstance(m, nn.Conv2d):
+            nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+            nn.init.zeros_(m.bias)
+        elif isinstance(m, nn.BatchNorm2d):
+            nn.init.ones_(m.weight)
+            nn.init.zeros_(m.bias)
+    return vgg
+
+
 class VelocityVGG(nn.Module):
     """VGG16 regressor; forward(x (N, 3, H, W) in [0, 1]) -> (N,) normalised target, or (N, D) for D targets."""
 
@@ -46,8 +66,7 @@ class VelocityVGG(nn.Module):
         else:
             layers = _scaled_cfg(cfg.width)
             fc = max(64, int(round(4096 * cfg.width)))
-            self.vgg = tv_vgg.VGG(tv_vgg.make_layers(layers, batch_norm=cfg.batch_norm), num_classes=1,
-                                  init_weights=True, dropout=cfg.dropout)
+            self.vgg = _scaled_vgg(layers, cfg)
             c = [v for v in layers if v != "M"][-1]
             self.vgg.classifier = nn.Sequential(
                 nn.Linear(c * 7 * 7, fc), nn.ReLU(True), nn.Dropout(cfg.dropout),
