@@ -73,3 +73,13 @@ def test_gpu_benchmark_runs_its_code_on_the_cpu(capsys):
                      "--frames", "1"]) == 0
     out = capsys.readouterr().out
     assert "training:" in out and "inference:" in out and "frames/s" in out
+
+
+def test_model_build_reference_is_the_same_model():
+    """benchmarks.model_build times two recipes of one model: the same layers, shapes and names."""
+    from benchmarks.model_build import reference_build
+    from velnet.config import ModelConfig
+    from velnet.model import build_model
+
+    ours = {k: tuple(v.shape) for k, v in build_model(ModelConfig(width=0.0625)).vgg.state_dict().items()}
+    assert ours == {k: tuple(v.shape) for k, v in reference_build(ModelConfig(width=0.0625)).state_dict().items()}
