@@ -49,6 +49,12 @@ def test_exp10_runs_the_sets_a_study_chooses():
                                     '"mf_drone_agile", "mf_handheld_still"]']))
 
 
+@pytest.mark.parametrize("path", sorted((ROOT / "experiments").glob("*.toml")), ids=lambda p: p.stem)
+def test_every_experiment_config_loads_and_plans(path):
+    work = plan.count(load_experiment(path, []))
+    assert work.render_frames and work.train_images and work.experiment_frames
+
+
 def test_exp11_at_128_px_reads_the_ladder_alone():
     cfg = load_experiment(ROOT / "experiments" / "exp11_bound_128.toml", [])
     work = plan.count(cfg)
