@@ -32,7 +32,8 @@ def test_run_outputs(tiny_run):
     for f in ("config.json", "metrics.csv", "last.pt", "best.pt", "predictions.csv", "summary.json"):
         assert (tiny_run / f).is_file(), f
     m = pd.read_csv(tiny_run / "metrics.csv")
-    assert list(m.columns) == ["epoch", "train_loss", "val_mae_mps", "val_rmse_mps", "lr", "epoch_time_s"]
+    assert list(m.columns) == ["epoch", "train_loss", "val_mae_mps", "val_rmse_mps", "lr", "epoch_time_s",
+                                "epoch_cpu_s"]
     assert len(m) == 2
     p = pd.read_csv(tiny_run / "predictions.csv")
     assert list(p.columns) == ["image", "sequence", "frame", "speed_mps", "pred_mps"]

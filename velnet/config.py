@@ -106,6 +106,10 @@ class ModelConfig:
     # Trained and scored up to one global sign of the whole output (the lesser loss of y and -y, the prediction or its
     # negative, whichever is nearer): a global shutter's blur has no direction, so a signed velocity collapses to 0.
     sign_invariant: bool = False
+    # The dilation of the second convolution of blocks 1 and 2 (padding alike, so sizes and weights are VGG16's):
+    # 1 is VGG16. At 4 the receptive field before the second pooling grows from 16 to 34 px, so a long streak
+    # is seen whole before it is pooled away (exp12's architectural intervention; the same FLOPs).
+    dilation: int = 1
 
     @property
     def takes_exposure(self) -> bool:
@@ -118,6 +122,7 @@ class ModelConfig:
             raise ConfigError(f"model.width: must be in (0, 1], got {self.width}")
         if not 0 <= self.dropout < 1:
             raise ConfigError(f"model.dropout: must be in [0, 1), got {self.dropout}")
+        check_range("model.dilation", self.dilation, 1, 16)
         if self.head not in HEADS:
             raise ConfigError(f"model.head: one of {', '.join(HEADS)}, got '{self.head}'")
         if self.head == "motion_field" and (self.exposure_input or self.pretrained):
@@ -201,7 +206,7 @@ def config_from_dict(data: dict) -> Config:
 
 # Model keys added after models were trained and cached: left out at their defaults, so a run folder's cache key
 # (velnet.study.store), a checkpoint's config and a resume's check stay what they were before the key existed.
-MODEL_KEYS_OMITTED_AT_DEFAULT = {"head": "regression", "sign_invariant": False}
+MODEL_KEYS_OMITTED_AT_DEFAULT = {"head": "regression", "sign_invariant": False, "dilation": 1}
 
 
 TRAIN_KEYS_OMITTED_AT = {"adamw_impl": "for-loop"}  # the behaviour of runs made before the key

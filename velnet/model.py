@@ -52,6 +52,19 @@ def _scaled_vgg(layers: list, cfg: ModelConfig) -> tv_vgg.VGG:
     return vgg
 
 
+def dilate_early_blocks(features: nn.Sequential, dilation: int) -> None:
+    """Dilate the second convolution of VGG blocks 1 and 2 in place (padding = dilation: same sizes, same weights)."""
+    convs, block = [], 0
+    for layer in features:
+        if isinstance(layer, nn.MaxPool2d):
+            block += 1
+        elif isinstance(layer, nn.Conv2d) and block < 2:
+            convs.append((block, layer))
+    for b in (0, 1):
+        conv = [c for k, c in convs if k == b][-1]
+        conv.dilation, conv.padding = (dilation, dilation), (dilation, dilation)
+
+
 class VelocityVGG(nn.Module):
     """VGG16 regressor; forward(x (N, 3, H, W) in [0, 1]) -> (N,) normalised target, or (N, D) for D targets."""
 
@@ -75,6 +88,8 @@ class VelocityVGG(nn.Module):
                 if isinstance(m, nn.Linear):
                     nn.init.normal_(m.weight, 0, 0.01)
                     nn.init.zeros_(m.bias)
+        if cfg.dilation != 1:
+            dilate_early_blocks(self.vgg.features, cfg.dilation)
         # torchvision's in-place ReLUs would overwrite fc6/fc7 outputs; keep them so probes can read them.
         for i in (1, 4):
             self.vgg.classifier[i].inplace = False

@@ -419,13 +419,15 @@ def _train_locked(cfg: Config, out: Path, train_split: Split, val_split: Split, 
     if tcfg.compile:
         net = torch.compile(net)
     for epoch in range(state.epoch, tcfg.epochs):
-        t0 = time.time()
+        t0, c0 = time.time(), time.process_time()
         loss = train_one_epoch(net, state.opt, state.sched, train_split, cfg, epoch, rank, world, device, progress)
         state.epoch, state.step = epoch + 1, state.step + state.steps_per_epoch
         if rank == 0:
             metrics, _ = evaluate(state.model, val_split, cfg, device)
             row = {"epoch": epoch + 1, "train_loss": loss, **history_row(metrics),
-                   "lr": state.opt.param_groups[0]["lr"], "epoch_time_s": time.time() - t0}
+                   "lr": state.opt.param_groups[0]["lr"], "epoch_time_s": time.time() - t0,
+                   # this process's CPU-seconds (user + sys, every thread) of the epoch and its validation
+                   "epoch_cpu_s": time.process_time() - c0}
             state.history.append(row)
             save_epoch(out, cfg, state, selection_score(metrics))
             if progress:

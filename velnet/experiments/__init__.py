@@ -30,6 +30,7 @@ MODULES = {
     "exp9_exposure": "exp9_exposure_input",
     "exp10": "exp10_motion_field",
     "exp11": "exp11_bound",
+    "exp12": "exp12_scaling",
 }
 EXPERIMENT_NAMES = tuple(MODULES)
 

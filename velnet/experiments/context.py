@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from ..data import Split
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 class StudyContext(Protocol):
@@ -51,6 +54,9 @@ class StudyContext(Protocol):
     def fc7(self, tag: str, domain: str, part: str | None, layer: str = "fc7") -> np.ndarray:
         """Features (N, D) of a model on a domain's split (cached): post-ReLU fc7, or a pooled conv block
         ('conv3', 'conv4', 'conv5')."""
+
+    def run_history(self, tag: str, seed_index: int = 0) -> pd.DataFrame:
+        """metrics.csv of a model's run: one row an epoch (validation error, epoch_cpu_s)."""
 
     def intervals(self, tag: str) -> dict:
         """Test coverage and width of a model's calibrated prediction intervals (its summary.json)."""

@@ -21,14 +21,14 @@ import pandas as pd
 from ..baselines.apply import ground_blur_predictions
 from ..bound import bound_table
 from ..controls import control_row
-from ..data import Split
-from ..stats import hierarchical_bootstrap, sequence_bootstrap
+from ..stats import sequence_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
 from . import kept
+from .common import BLUR_BINS_PX, blur_bin_label, middle_frames, rmse_over_crb, subset
 from .context import StudyContext
 from .exp6_blur_strength import DOMAINS as LADDER_DOMAINS
 from .exp6_blur_strength import MODELS as LADDER_MODELS
-from .exp6_blur_strength import _domain
+from .exp6_blur_strength import rung_domain
 from .exp9_camera import CONTROL_DOMAINS
 
 NAME = "exp11"
@@ -37,7 +37,7 @@ TITLE = "Experiment 11: the bound on speed from blur"
 CAMERA_C0 = "kitti_camera_c0"
 # (domain, model tag): exp6's rungs with blur worth bounding, and exp9's blur-alone camera: their domains and
 # models, shared (one definition each, where those experiments make them).
-SETS = ((_domain(1 / 4), f"velocity_{_domain(1 / 4)}"), (_domain(1 / 2), f"velocity_{_domain(1 / 2)}"),
+SETS = ((rung_domain(1 / 4), f"velocity_{rung_domain(1 / 4)}"), (rung_domain(1 / 2), f"velocity_{rung_domain(1 / 2)}"),
         ("blurred_c0", "velocity_blurred_c0"), (CAMERA_C0, f"velocity_{CAMERA_C0}"))
 DOMAINS = {d: LADDER_DOMAINS[d] for d, _ in SETS[:2]} | {CAMERA_C0: CONTROL_DOMAINS[CAMERA_C0]}
 MODELS = {t: LADDER_MODELS[t] for _, t in SETS[:2]} | {f"velocity_{CAMERA_C0}": (CAMERA_C0, "speed_mps")}
@@ -49,24 +49,7 @@ SKIPPABLE = (*(d for d, _ in SETS[:2]), CAMERA_C0)
 # exp6's ladder seeds: exp11 adds no seeds to the models it shares (where exp4, exp6 or exp9 give them more, those
 # count: velnet.study.registry.seeds_of takes the most any experiment asks).
 SEEDS_KEY = "ladder_seeds"
-BLUR_BINS_PX = (0.0, 2.0, 5.0, 10.0, 20.0, 1e9)
 EFFICIENCY_RANGE = (0.8, 1.3)  # the oracle's RMSE / CRB on frames of >= 2 px blur (the positive control)
-
-
-def _middle_frames(s: Split, n_sequences: int) -> np.ndarray:
-    """Row indices of the middle frame of each of the first n_sequences test sequences (sorted by sequence)."""
-    lab = s.labels
-    rows = []
-    for seq in sorted(lab.sequence.unique())[:n_sequences]:
-        idx = np.nonzero(lab.sequence.to_numpy() == seq)[0]
-        rows.append(idx[np.argsort(lab.frame.to_numpy()[idx])][len(idx) // 2])
-    return np.asarray(rows, dtype=int)
-
-
-def _subset(s: Split, rows: np.ndarray) -> Split:
-    """The split's frames `rows`."""
-    return Split(s.images[rows], s.targets[rows], s.labels.iloc[rows].reset_index(drop=True),
-                 None if s.exposure_s is None else s.exposure_s[rows])
 
 
 def run(study: StudyContext) -> dict:
@@ -76,8 +59,8 @@ def run(study: StudyContext) -> dict:
     keep = kept(SKIPPABLE, study.skip_domains, NAME)
     for domain, tag in ((d, t) for d, t in SETS if d in keep or d not in SKIPPABLE):
         s, preds = study.predict_seeds(tag, domain)
-        rows = _middle_frames(s, n_seq)
-        sub = _subset(s, rows)
+        rows = middle_frames(s, n_seq)
+        sub = subset(s, rows)
         images = list(sub.labels.image)
         # n_oracle frames spread evenly over the sequences (a stride would round 90 of 200 down to 67).
         picks = np.linspace(0, len(images) - 1, min(n_oracle, len(images))).round().astype(int) if n_oracle else []
@@ -95,39 +78,6 @@ def run(study: StudyContext) -> dict:
     return {"frames": frames, "n_seeds": int(preds.shape[0])}
 
 
-def _ratio(f: pd.DataFrame, column: str, seed: int) -> tuple[float, float, float, int]:
-    """(RMSE / RMS(CRB), lo, hi, n frames) of one estimator on frames f (its measured frames; seeds pooled).
-
-    The CNN's interval resamples its seeds with the sequences where every frame has the same seeds (one domain);
-    pooled over domains of different seed counts, each frame's seed-mean squared error is resampled by sequence.
-    """
-    if column == "cnn_mps":
-        per_frame = [np.asarray(p, float) for p in f.cnn_mps]
-        y = f.speed_mps.to_numpy()
-        if len({len(p) for p in per_frame}) == 1:
-            err2 = (np.stack(per_frame) - y[:, None]) ** 2  # (N, seeds): seeds resampled with the sequences
-        else:  # domains with different seed counts pooled (a blur bin): each frame's seed-mean squared error
-            err2 = np.array([[np.mean((p - t) ** 2)] for p, t in zip(per_frame, y)])
-        ok = np.ones(len(f), bool)
-    elif column == "ml_rmse_mps":
-        ok = f.ml_rmse_mps.notna().to_numpy()
-        err2 = (f.ml_rmse_mps.to_numpy() ** 2)[:, None]
-    else:
-        ok = f[column].notna().to_numpy()
-        err2 = ((f[column].to_numpy() - f.speed_mps.to_numpy()) ** 2)[:, None]
-    crb2 = f.crb_mps.to_numpy() ** 2
-    ok = ok.copy() & np.isfinite(crb2)
-    if not ok.any():
-        return math.nan, math.nan, math.nan, 0
-    err2, crb2, seqs = err2[ok], crb2[ok], (f.domain + "/" + f.sequence.astype(str)).to_numpy()[ok]
-
-    def stat(si, fi):
-        return float(np.sqrt(err2[fi][:, si % err2.shape[1]].mean() / crb2[fi].mean()))
-
-    est, lo, hi = hierarchical_bootstrap(stat, err2.shape[1], seqs, seed=seed)
-    return est, lo, hi, int(ok.sum())
-
-
 ESTIMATORS = (("cnn", "cnn_mps"), ("single_image_ground_blur", "physics_mps"), ("oracle_ml", "ml_rmse_mps"))
 
 
@@ -142,7 +92,7 @@ def _table(f: pd.DataFrame, by: str, groups, seed: int) -> pd.DataFrame:
                "median_blur_px_max": float(g.blur_px_max.median()),
                "rms_crb_rel": float(np.sqrt(np.nanmean((g.crb_mps / g.speed_mps) ** 2)))}
         for name, col in ESTIMATORS:
-            est, lo, hi, n = _ratio(g, col, seed)
+            est, lo, hi, n = rmse_over_crb(g, col, seed)
             row.update({f"{name}_over_crb": est, f"{name}_lo": lo, f"{name}_hi": hi, f"{name}_n": n})
         row["crb_share_of_cnn_mse"] = row["cnn_over_crb"] ** -2 if row["cnn_over_crb"] > 0 else math.nan
         out.append(row)
@@ -161,7 +111,7 @@ def _tables(res: dict, seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(per domain, per blur bin) tables of RMSE / RMS(CRB)."""
     f = _frames(res)
     per_domain = _table(f, "domain", [(d, f.domain == d) for d in dict.fromkeys(f.domain)], seed)
-    bins = [(f"{lo:g}-{hi:g} px" if hi < 1e8 else f">= {lo:g} px", (f.blur_px_max >= lo) & (f.blur_px_max < hi))
+    bins = [(blur_bin_label(lo, hi), (f.blur_px_max >= lo) & (f.blur_px_max < hi))
             for lo, hi in zip(BLUR_BINS_PX[:-1], BLUR_BINS_PX[1:])]
     return per_domain, _table(f, "blur_bin", bins, seed)
 
@@ -199,8 +149,7 @@ def report(res: dict, out: Path) -> list[str]:
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     mid = [np.sqrt(max(lo, 0.5) * min(hi, 40.0)) for lo, hi in zip(BLUR_BINS_PX[:-1], BLUR_BINS_PX[1:])]
-    labels = [f"{lo:g}-{hi:g} px" if hi < 1e8 else f">= {lo:g} px" for lo, hi in zip(BLUR_BINS_PX[:-1],
-                                                                                   BLUR_BINS_PX[1:])]
+    labels = [blur_bin_label(lo, hi) for lo, hi in zip(BLUR_BINS_PX[:-1], BLUR_BINS_PX[1:])]
     x = [mid[labels.index(b)] for b in per_bin.blur_bin]
     ax.plot(x, per_bin.rms_crb_rel, "k-", lw=2, label="Cramér–Rao bound (RMS, relative)")
     for name, _ in ESTIMATORS:

@@ -33,16 +33,16 @@ FRACTIONS = (1 / 24, 1 / 12, 1 / 8, 1 / 6, 1 / 4, 1 / 2)
 BLURRED_EXPOSURE_S = preset_config("blurred").exposure_s
 
 
-def _domain(f: float) -> str:
+def rung_domain(f: float) -> str:
     """Domain name of a rung: per mille of the blurred exposure."""
     return f"blurred_c0_x{round(f * 1000):03d}"
 
 
-DOMAINS = {_domain(f): ("blurred", {"context_coupling": 0.0, "exposure_s": BLURRED_EXPOSURE_S * f}) for f in FRACTIONS}
+DOMAINS = {rung_domain(f): ("blurred", {"context_coupling": 0.0, "exposure_s": BLURRED_EXPOSURE_S * f}) for f in FRACTIONS}
 MODELS = {f"velocity_{d}": (d, "speed_mps") for d in DOMAINS}
 # (fraction of the blurred exposure, domain, model tag), the ends shared with exp4.
 LADDER = ((0.0, "sharp_c0", "velocity_sharp_c0"),
-          *((f, _domain(f), f"velocity_{_domain(f)}") for f in FRACTIONS),
+          *((f, rung_domain(f), f"velocity_{rung_domain(f)}") for f in FRACTIONS),
           (1.0, "blurred_c0", "velocity_blurred_c0"))
 USES_MODELS = ()
 # Every rung with study.ladder_seeds seeds (the ends get the controls' study.seeds where those are more).

@@ -133,6 +133,13 @@ class Context:
         """Where a model's run writes summary.json (nothing rendered to find it)."""
         return self.store.run_dir(self.train_config(tag, seed_index, render=False)) / "summary.json"
 
+    def run_history(self, tag: str, seed_index: int = 0):
+        """metrics.csv of a model's run (one row an epoch: validation error, epoch_cpu_s), training it first if needed."""
+        import pandas as pd
+
+        self.model(tag, seed_index)
+        return pd.read_csv(self.summary_path(tag, seed_index).parent / "metrics.csv")
+
     @property
     def inner_progress(self) -> bool:
         """Whether a render or a training shows a bar of its own (only where no run bar is shown)."""

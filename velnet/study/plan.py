@@ -102,9 +102,11 @@ def count(cfg: ExperimentConfig, experiments: tuple[str, ...] | None = None) -> 
     train = {}
     for t in (t for t in tags if t != "untrained"):
         n = split_counts(registry.render_config(domains[models[t][0]], s))
+        over = models[t][2] if len(models[t]) > 2 else None
+        epochs = registry.split_overrides(over, cfg.train.epochs)[1].get("epochs", cfg.train.epochs)
         for k in range(registry.seeds_of(t, every, s)):
-            steps = cfg.train.epochs * n["train"]
-            evals = cfg.train.epochs * n["val"] + n["train"] + EVAL_PASSES_AFTER_TRAINING * (n["val"] + n["test"])
+            steps = epochs * n["train"]
+            evals = epochs * n["val"] + n["train"] + EVAL_PASSES_AFTER_TRAINING * (n["val"] + n["test"])
             train[run_key(t, k)] = (steps, int(evals))
     test = split_counts(registry.render_config(domains["blurred"], s))["test"]
     return Work(render, train, {e: test for e in exps}, forward_gflop(cfg.model, s.height, s.width),

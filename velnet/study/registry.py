@@ -123,11 +123,26 @@ def train_config(cfg: ExperimentConfig, target: str, dataset: str, seed_index: i
                  model_overrides: dict | None = None) -> Config:
     """The training Config of one model, seed `seed_index` of its seeds (run folder not yet placed: Store.place).
 
-    model_overrides: ModelConfig keys a model tag changes from the study's model (e.g. exposure_input).
+    model_overrides: what a model tag changes from the study's settings: ModelConfig keys (e.g. exposure_input), and
+    TrainConfig keys prefixed "train.", and "train.epochs_scale": the study's epochs times it (exp12's, which
+    change with its training set's size).
     """
+    model_keys, train_keys = split_overrides(model_overrides, cfg.train.epochs)
     data = replace(cfg.data, path=dataset, image_width=cfg.study.width, image_height=cfg.study.height, target=target)
-    return validated(Config(data=data, model=replace(cfg.model, **(model_overrides or {})),
-                            train=replace(cfg.train, seed=cfg.train.seed + seed_index)))
+    warmup = min(cfg.train.warmup_epochs, train_keys.get("epochs", cfg.train.epochs))
+    return validated(Config(data=data, model=replace(cfg.model, **model_keys),
+                            train=replace(cfg.train, **{"warmup_epochs": warmup, **train_keys},
+                                          seed=cfg.train.seed + seed_index)))
+
+
+def split_overrides(overrides: dict | None, epochs: int) -> tuple[dict, dict]:
+    """(ModelConfig keys, TrainConfig keys) of a model tag's overrides at the study's `epochs`: "train.KEY" entries
+    are the train section's; "train.epochs_scale" becomes epochs = max(1, round(epochs x scale))."""
+    over = dict(overrides or {})
+    train_keys = {k.removeprefix("train."): over.pop(k) for k in list(over) if k.startswith("train.")}
+    if "epochs_scale" in train_keys:
+        train_keys["epochs"] = max(1, round(epochs * train_keys.pop("epochs_scale")))
+    return over, train_keys
 
 
 def seeds_of(tag: str, experiments: tuple[str, ...], s: StudyConfig) -> int:
@@ -136,5 +151,7 @@ def seeds_of(tag: str, experiments: tuple[str, ...], s: StudyConfig) -> int:
     for name in experiments:
         mod = experiment(name)
         if tag in getattr(mod, "SEEDED_MODELS", ()):
-            n = max(n, getattr(s, getattr(mod, "SEEDS_KEY", "seeds")) or s.seeds)
+            # SEEDS_KEYS: a study key per tag, where an experiment's points need different seed counts (exp12).
+            key = getattr(mod, "SEEDS_KEYS", {}).get(tag, getattr(mod, "SEEDS_KEY", "seeds"))
+            n = max(n, getattr(s, key) or s.seeds)
     return n

@@ -1,0 +1,69 @@
+"""What several experiments share: the bounded test frames and an estimator's RMSE over their Cramér–Rao bound."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from ..data import Split
+from ..stats import hierarchical_bootstrap
+
+BLUR_BINS_PX = (0.0, 2.0, 5.0, 10.0, 20.0, 1e9)  # exp11's and exp12's bins of a frame's blur_px_max
+
+
+def blur_bin_label(lo: float, hi: float) -> str:
+    """The name of a blur bin [lo, hi) px ('>= lo px' for the open last one)."""
+    return f"{lo:g}-{hi:g} px" if hi < 1e8 else f">= {lo:g} px"
+
+
+def middle_frames(s: Split, n_sequences: int) -> np.ndarray:
+    """Row indices of the middle frame of each of the first n_sequences test sequences (sorted by sequence)."""
+    lab = s.labels
+    rows = []
+    for seq in sorted(lab.sequence.unique())[:n_sequences]:
+        idx = np.nonzero(lab.sequence.to_numpy() == seq)[0]
+        rows.append(idx[np.argsort(lab.frame.to_numpy()[idx])][len(idx) // 2])
+    return np.asarray(rows, dtype=int)
+
+
+def subset(s: Split, rows: np.ndarray) -> Split:
+    """The split's frames `rows`."""
+    return Split(s.images[rows], s.targets[rows], s.labels.iloc[rows].reset_index(drop=True),
+                 None if s.exposure_s is None else s.exposure_s[rows])
+
+
+def rmse_over_crb(f: pd.DataFrame, column: str, seed: int) -> tuple[float, float, float, int]:
+    """(RMSE / RMS(CRB), lo, hi, n frames) of one estimator on frames f (its measured frames; seeds pooled).
+
+    f has speed_mps, crb_mps, domain, sequence and the estimator's column: 'cnn_mps' (a list of seed predictions a
+    frame), 'ml_rmse_mps' (the oracle's RMSE a frame) or point predictions (NaN where it measured nothing).
+    The CNN's interval resamples its seeds with the sequences where every frame has the same seeds (one domain);
+    pooled over domains of different seed counts, each frame's seed-mean squared error is resampled by sequence.
+    """
+    if column == "cnn_mps":
+        per_frame = [np.asarray(p, float) for p in f.cnn_mps]
+        y = f.speed_mps.to_numpy()
+        if len({len(p) for p in per_frame}) == 1:
+            err2 = (np.stack(per_frame) - y[:, None]) ** 2  # (N, seeds): seeds resampled with the sequences
+        else:  # domains with different seed counts pooled (a blur bin): each frame's seed-mean squared error
+            err2 = np.array([[np.mean((p - t) ** 2)] for p, t in zip(per_frame, y)])
+        ok = np.ones(len(f), bool)
+    elif column == "ml_rmse_mps":
+        ok = f.ml_rmse_mps.notna().to_numpy()
+        err2 = (f.ml_rmse_mps.to_numpy() ** 2)[:, None]
+    else:
+        ok = f[column].notna().to_numpy()
+        err2 = ((f[column].to_numpy() - f.speed_mps.to_numpy()) ** 2)[:, None]
+    crb2 = f.crb_mps.to_numpy() ** 2
+    ok = ok.copy() & np.isfinite(crb2)
+    if not ok.any():
+        return math.nan, math.nan, math.nan, 0
+    err2, crb2, seqs = err2[ok], crb2[ok], (f.domain + "/" + f.sequence.astype(str)).to_numpy()[ok]
+
+    def stat(si, fi):
+        return float(np.sqrt(err2[fi][:, si % err2.shape[1]].mean() / crb2[fi].mean()))
+
+    est, lo, hi = hierarchical_bootstrap(stat, err2.shape[1], seqs, seed=seed)
+    return est, lo, hi, int(ok.sum())
