@@ -173,6 +173,9 @@ class FrameModel:
         return np.round(255.0 * tone_curve(r, cfg.tone))
 
 
+SATURATED_SHARE = 0.5  # a frame whose values are mostly clipped: its bound names saturation as the reason
+
+
 def frame_bound(model: FrameModel, eps: float = EPS) -> FrameBound:
     """The Cramér–Rao bound on a frame's blur speed (module doc); infinite, with the reason, where it holds no blur."""
     cfg, v = model.cfg, model.blur_speed_mps
@@ -186,8 +189,11 @@ def frame_bound(model: FrameModel, eps: float = EPS) -> FrameBound:
         m = model.measure(v)
         info = fisher_information(lambda s: model.measure(s).mean_dn, m.var_dn2, m.usable, v, eps)
         if info <= 0:
-            return FrameBound(v, 0.0, math.inf, math.inf, noise, "no pixel changes with the blur speed",
-                              model.n_samples)
+            saturated = 1.0 - float(np.mean(m.usable))
+            reason = (f"{100 * saturated:.0f} % of the pixels are saturated (clipped at full scale): lower the "
+                      "exposure or the light" if saturated >= SATURATED_SHARE
+                      else "no pixel changes with the blur speed")
+            return FrameBound(v, 0.0, math.inf, math.inf, noise, reason, model.n_samples)
         crb = 1.0 / math.sqrt(info)
         need = model.samples(SAMPLES_PER_CRB / (crb / v))
         if need <= model.n_samples:

@@ -75,14 +75,32 @@ def label_bytes(labels: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def read_motion_labels(path) -> np.ndarray:
-    """A frame's dense labels (3, H, W) float32 from its .npy file; refuses any other shape or dtype in one line."""
-    from .config import ConfigError
+def read_motion_labels(path, shape_hw: tuple[int, int] | None = None) -> np.ndarray:
+    """A frame's dense labels (3, H, W) float32 from its .npy file, read as a bounded regular file (a FIFO or a huge
+    file is refused, not waited on or loaded); its header is checked before its data: float16 of shape (3, H, W), of
+    (H, W) = shape_hw where given (its image's size). Anything else is refused in one line."""
+    from .config import ConfigError, read_bounded
+    from .limits import MAX_RENDER_PIXELS
 
+    cap = 2 * len(CHANNELS) * MAX_RENDER_PIXELS + 4096  # the largest render's labels and the .npy header
+    f = io.BytesIO(read_bounded(path, "motion label file", cap))
     try:
-        arr = np.load(path, allow_pickle=False)
+        version = np.lib.format.read_magic(f)
+        shape, fortran, dtype = (np.lib.format.read_array_header_1_0(f) if version == (1, 0)
+                                 else np.lib.format.read_array_header_2_0(f))
     except (OSError, ValueError) as exc:
-        raise ConfigError(f"{path}: not a velnet motion label file ({exc})") from None
-    if arr.dtype != LABEL_DTYPE or arr.ndim != 3 or arr.shape[0] != len(CHANNELS):
-        raise ConfigError(f"{path}: motion labels must be float16 of shape (3, H, W), got {arr.dtype} {arr.shape}")
-    return arr.astype(np.float32)
+        raise ConfigError(f"{path}: not a velnet motion label file ({' '.join(str(exc).split())[:100]})") from None
+    if dtype != LABEL_DTYPE or len(shape) != 3 or shape[0] != len(CHANNELS) or fortran:
+        raise ConfigError(f"{path}: motion labels must be float16 of shape (3, H, W), got {dtype} {shape}")
+    if shape_hw is not None and tuple(shape[1:]) != tuple(shape_hw):
+        raise ConfigError(f"{path}: motion labels of {shape[2]}x{shape[1]} px for an image of {shape_hw[1]}x"
+                          f"{shape_hw[0]} px")
+    need = int(np.prod(shape)) * np.dtype(LABEL_DTYPE).itemsize
+    data = f.read()
+    if len(data) != need:
+        raise ConfigError(f"{path}: motion label file holds {len(data)} bytes of data, its header says {need}")
+    arr = np.frombuffer(data, dtype=LABEL_DTYPE).reshape(shape).astype(np.float32)
+    if not np.isfinite(arr[:2]).all() or np.isnan(arr[2]).any() or (arr[2] <= 0).any():
+        raise ConfigError(f"{path}: motion labels must have a finite field and a positive depth (+inf only for the "
+                          "sky); this file holds NaN, inf or non-positive values")
+    return arr

@@ -1108,3 +1108,232 @@ def test_json_error_paths_print_their_line(tmp_path, capsys, monkeypatch):
         err = cap.err.strip().splitlines()
         assert rc == 2 and len(err) == 1 and err[0].startswith("velnet: error:") and "cannot" in err[0], cap.err
         assert json.loads(cap.out)["speed_mps"] is None  # the record still says why, on stdout
+
+
+# ================================================================== round four: the bound, motion-field models,
+# the six-axis track, motion label files, non-speed targets and reports
+
+@pytest.fixture(scope="module")
+def bound_source(tmp_path_factory):
+    """A rendered 3-sequence x 2-frame dataset at 32 px (the bound re-renders it from its manifest)."""
+    from data_tools.presets import preset_config
+    from data_tools.render import render_dataset
+
+    root = tmp_path_factory.mktemp("bound_src") / "d"
+    render_dataset(preset_config("blurred", {"width": 32, "height": 32, "n_sequences": 3, "frames_per_sequence": 2,
+                                             "split_fractions": (0.0, 0.0, 1.0)}), root, progress=False)
+    return root
+
+
+def _copied(src: Path, dst: Path) -> Path:
+    """A copy of a dataset folder to mutate."""
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _edit_labels(root: Path, column: str, row: int, value) -> None:
+    """labels.csv of root with one cell replaced (or the column dropped where value is None)."""
+    import pandas as pd
+
+    df = pd.read_csv(root / "labels.csv", dtype=str, keep_default_na=False)
+    if value is None:
+        df = df.drop(columns=[column])
+    else:
+        df.loc[row, column] = str(value)
+    df.to_csv(root / "labels.csv", index=False)
+
+
+# 1. velnet bound checks label rows against the manifest, and the manifest's config as a config
+@pytest.mark.parametrize("column, value, words", [
+    ("speed_mps", None, "speed_mps"), ("frame", None, "frame"), ("speed_mps", "fast", "speed_mps"),
+    ("sequence", "s1", "sequence"), ("frame", "nan", "frame"), ("sequence", "-1", "sequence"),
+    ("speed_mps", "-5", "speed_mps"), ("speed_mps", "1e300", "speed_mps"), ("sequence", "99", "sequence"),
+    ("frame", "7", "frame"),
+])
+def test_bound_checks_label_rows_against_the_manifest(bound_source, tmp_path, capsys, column, value, words):
+    root = _copied(bound_source, tmp_path / "d")
+    _edit_labels(root, column, 1, value)
+    before = (root / "labels.csv").read_bytes()
+    _refused(tmp_path, capsys, ["bound", str(root), "--out", str(tmp_path / "b.csv"), "--quiet"], words)
+    assert (root / "labels.csv").read_bytes() == before
+
+
+def test_bound_refuses_a_manifest_whose_config_is_not_a_table(bound_source, tmp_path, capsys):
+    root = _copied(bound_source, tmp_path / "d")
+    m = json.loads((root / "manifest.json").read_text())
+    (root / "manifest.json").write_text(json.dumps({**m, "config": [1, 2]}))
+    _refused(tmp_path, capsys, ["bound", str(root), "--out", str(tmp_path / "b.csv")], "config")
+
+
+# 2. bound's own options are checked as render's are
+@pytest.mark.parametrize("opts, words", [(["--oracle-ml", "--draws", "0"], "--draws"),
+                                         (["--oracle-ml", "--draws", "1000000000"], "--draws"),
+                                         (["--workers", "0"], "--workers"), (["--workers", "-1"], "--workers")])
+def test_bound_checks_its_options(bound_source, tmp_path, capsys, opts, words):
+    _refused(tmp_path, capsys, ["bound", str(bound_source), "--out", str(tmp_path / "b.csv"), *opts], words)
+
+
+@pytest.fixture(scope="module")
+def mf_runs(tmp_path_factory):
+    """Two one-epoch motion-field models on a global-shutter hand-held set at 32 px: sign-invariant and signed."""
+    from data_tools.presets import preset_config
+    from data_tools.render import render_dataset
+    from velnet.config import EGO_TARGETS, load_config
+    from velnet.train import train
+
+    root = tmp_path_factory.mktemp("mf")
+    data = root / "hh"
+    render_dataset(preset_config("handheld", {"width": 32, "height": 32, "n_sequences": 6, "frames_per_sequence": 2,
+                                              "motion_labels": True, "seed": 4, "readout_s": 0.0}), data,
+                   progress=False)
+    targets = "[" + ", ".join(f'"{t}"' for t in EGO_TARGETS) + "]"
+    runs = {}
+    for name, inv in (("lines", "true"), ("signed", "false")):
+        cfg = load_config(None, ["train.epochs=1", "train.batch_size=4", "model.width=0.125", "data.image_width=32",
+                                 "data.image_height=32", "train.precision=fp32", "train.channels_last=false",
+                                 "train.threads=1", 'model.head="motion_field"', f"model.sign_invariant={inv}",
+                                 f"data.target={targets}", f'data.path="{data}"', f'train.out_dir="{root}"',
+                                 f'train.name="{name}"'])
+        train(cfg, progress=False)
+        runs[name] = root / name / "best.pt"
+    return data, runs
+
+
+# 3. the six-axis track checks --exposure-s as predict does for one image
+@pytest.mark.parametrize("exposure", ["1e9", "5"])
+def test_the_ego_track_checks_the_exposure(mf_runs, tmp_path, capsys, exposure):
+    data, runs = mf_runs
+    _refused(tmp_path, capsys, ["predict", str(data / "images"), "--checkpoint", str(runs["lines"]), "--exposure-s",
+                                exposure, "--out", str(tmp_path / "t.csv"), "--quiet"], "--exposure-s")
+
+
+# 4. a motion-field checkpoint's camera is range-checked when it is loaded
+@pytest.mark.parametrize("key, value, words", [("focal_px", -38.0, "focal_px"), ("readout_s", 1e6, "readout_s"),
+                                               ("input_wh", [0.0, 0.0], "input_wh"),
+                                               ("doubled_angle", 7, "doubled_angle"),
+                                               ("doubled_angle", 0, "sign_invariant")])
+def test_a_motion_field_checkpoints_camera_is_checked(mf_runs, tmp_path, capsys, key, value, words):
+    data, runs = mf_runs
+    ckpt = torch.load(runs["lines"], weights_only=True)
+    old = ckpt["model"][key]
+    ckpt["model"][key] = torch.tensor(value, dtype=old.dtype).reshape(old.shape)
+    bad = tmp_path / "bad.pt"
+    torch.save(ckpt, bad)
+    img = sorted((data / "images").glob("*.png"))[0]
+    _refused(tmp_path, capsys, ["predict", str(img), "--checkpoint", str(bad), "--exposure-s", "0.02"], words)
+
+
+# 5 and 6. the sign: no "rolling" through a global shutter; no sign read where nothing moved between the frames
+def test_the_ego_tracks_sign_is_read_only_where_the_frames_hold_it(mf_runs, tmp_path):
+    import pandas as pd
+
+    data, runs = mf_runs
+    assert main(["predict", str(data / "images"), "--checkpoint", str(runs["signed"]), "--exposure-s", "0.02",
+                 "--out", str(tmp_path / "signed.csv"), "--quiet"]) == 0
+    assert "rolling" not in set(pd.read_csv(tmp_path / "signed.csv").sign)  # a global shutter's frames
+    clip = tmp_path / "still"
+    clip.mkdir()
+    frame = sorted((data / "images").glob("*.png"))[0].read_bytes()
+    for k in range(4):
+        (clip / f"f{k}.png").write_bytes(frame)  # one frame repeated: nothing moves between them
+    for name in ("lines", "signed"):
+        assert main(["predict", str(clip), "--checkpoint", str(runs[name]), "--exposure-s", "0.02",
+                     "--out", str(tmp_path / f"{name}.csv"), "--quiet"]) == 0
+        assert set(pd.read_csv(tmp_path / f"{name}.csv").sign) == {"unresolved"}
+
+
+# 7. motion label files are read bounded, their header checked against their image before their data
+def _label_case(root: Path, case: str) -> None:
+    """One of the dataset's motion label files made hostile."""
+    from data_tools.motion_labels import MOTION_DIR
+
+    first = sorted((root / MOTION_DIR).glob("*.npy"))[0]
+    first.unlink()
+    if case == "fifo":
+        os.mkfifo(first)
+    elif case == "huge":  # a header that claims 3 x 100000 x 100000 float16
+        header = np.lib.format.header_data_from_array_1_0(np.zeros((3, 2, 2), np.float16))
+        header["shape"] = (3, 100000, 100000)
+        with open(first, "wb") as f:
+            np.lib.format.write_array_header_1_0(f, header)
+            f.write(b"\0" * 24)
+    elif case == "small":  # labels of another size than their image
+        np.save(first, np.zeros((3, 8, 8), np.float16))
+    elif case == "nan":
+        np.save(first, np.full((3, 32, 32), np.nan, np.float16))
+
+
+@pytest.mark.parametrize("case, words", [("fifo", "not a regular file"), ("huge", "100000x100000 px"), ("small", "8x8 px"),
+                                         ("nan", "NaN")])
+def test_training_reads_motion_labels_bounded_and_checked(mf_runs, tmp_path, capsys, case, words):
+    import signal
+
+    data, _ = mf_runs
+    root = _copied(data, tmp_path / "hh")
+    _label_case(root, case)
+    targets = "[" + ", ".join(f'"{t}"' for t in ("vx_mps", "vy_mps", "vz_mps", "wx_dps", "wy_dps", "wz_dps")) + "]"
+    signal.alarm(120)  # a FIFO read would block: fail the test, not hang the suite
+    try:
+        _refused(tmp_path, capsys, ["train", "--data", str(root), "--out", str(tmp_path / "run"), "--set",
+                                    'model.head="motion_field"', "--set", f"data.target={targets}", "--set",
+                                    "model.width=0.125", "--set", "data.image_width=32", "--set",
+                                    "data.image_height=32", "--set", "train.epochs=1", "--set", "train.batch_size=4",
+                                    "--quiet"],
+                 words)
+    finally:
+        signal.alarm(0)
+
+
+# 8. a target's metrics and predictions are named by the target, in train as in evaluate
+def test_train_names_a_targets_metrics_by_the_target(tiny_dataset, tmp_path):
+    import pandas as pd
+    from conftest import TINY_TRAIN
+
+    from velnet.config import load_config
+    from velnet.train import train
+
+    cfg = load_config(None, [*TINY_TRAIN, "train.epochs=1", f'data.path="{tiny_dataset}"',
+                             'data.target="median_depth_m"', f'train.out_dir="{tmp_path}"', 'train.name="depth"'])
+    summary = train(cfg, progress=False)
+    assert "mae_m" in summary and "mae_mps" not in summary and summary["unit"] == "m"
+    assert "mae_m" in summary["baseline_mean"] and "best_val_mae_m" in summary
+    assert list(pd.read_csv(tmp_path / "depth" / "predictions.csv").columns)[-2:] == ["median_depth_m",
+                                                                                     "pred_median_depth_m"]
+    assert {"val_mae_m", "val_rmse_m"} <= set(pd.read_csv(tmp_path / "depth" / "metrics.csv").columns)
+
+
+# 9. a study refuses a key that one of its models would silently replace
+def test_a_study_refuses_a_key_its_models_set_otherwise(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _refused(tmp_path, capsys, ["run", str(ROOT / "experiments" / "exp10_motion_field.toml"), "--set",
+                                'model.head="regression"'], "model.head")
+
+
+# 10 and 11. report names a result it cannot read, and never writes into its own input
+@pytest.mark.parametrize("case", ["missing", "folder", "fifo", "device"])
+def test_report_names_a_result_it_cannot_read(tmp_path, capsys, monkeypatch, case):
+    monkeypatch.chdir(tmp_path)
+    root = tmp_path / "runs" / "s"
+    (root / "results").mkdir(parents=True)
+    (root / "config.json").write_text(json.dumps({"study": {"name": "s", "experiments": ["exp5"],
+                                                            "reports_dir": str(tmp_path / "rep")}}))
+    res = root / "results" / "exp5.json"
+    if case == "folder":
+        res.mkdir()
+    elif case == "fifo":
+        os.mkfifo(res)
+    elif case == "device":
+        res.symlink_to("/dev/zero")
+    _refused(tmp_path, capsys, ["report", "s", "--runs-dir", str(tmp_path / "runs")],
+             "exp5" if case == "missing" else "regular file")
+
+
+def test_report_never_writes_into_its_runs(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    root = tmp_path / "runs" / "s"
+    (root / "results").mkdir(parents=True)
+    (root / "config.json").write_text(json.dumps({"study": {"name": "s", "reports_dir": "rep"}}))
+    _refused(tmp_path, capsys, ["report", "s", "--runs-dir", str(tmp_path / "runs"), "--reports-dir", str(root)],
+             "--reports-dir")

@@ -17,6 +17,37 @@ COLUMNS = ("image", "speed_mps", "blur_speed_mps", "blur_px_max", "exposure_s", 
            "n_samples", "noise_model", "reason")
 ML_COLUMNS = ("ml_rmse_mps", "ml_bias_mps", "efficiency")
 EGO_COLUMNS = ("crb_vx_mps", "crb_vy_mps", "crb_vz_mps", "crb_wx_dps", "crb_wy_dps", "crb_wz_dps")
+MAX_DRAWS = 10_000  # noise draws a frame for the oracle (the study's study.bound_draws cap)
+ORACLE_MIN_DRAWS = 2  # an RMSE needs two draws
+
+
+def checked_rows(labels, cfg, root) -> None:
+    """VelnetError naming the first label row a bound cannot stand on: the columns it reads missing or not numbers,
+    a sequence or frame the manifest's render does not have, a speed that is not finite in [0, MAX_SPEED_MPS]."""
+    import pandas as pd
+
+    from data_tools.limits import MAX_SPEED_MPS
+
+    path = f"{root}/labels.csv"
+    for col in ("sequence", "frame", "speed_mps", "blur_px_max"):
+        if col not in labels.columns:
+            raise VelnetError(f"{path} has no '{col}' column (a bound reads it)")
+        if not pd.api.types.is_numeric_dtype(labels[col]):
+            raise VelnetError(f"{path}: column '{col}' is not all numbers")
+    limits = {"sequence": cfg.n_sequences, "frame": cfg.frames_per_sequence}
+    for col, n in limits.items():
+        v = labels[col].to_numpy(float)
+        bad = ~np.isfinite(v) | (v != np.round(v)) | (v < 0) | (v >= n)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise VelnetError(f"{path}:{k + 2}: {col} {labels[col].iloc[k]} is not one of the render's {n} "
+                              f"({col} 0-{n - 1} in its manifest)")
+    for col, hi in (("speed_mps", MAX_SPEED_MPS), ("blur_px_max", math.inf)):
+        v = labels[col].to_numpy(float)
+        bad = ~np.isfinite(v) | (v < 0) | (v > hi)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise VelnetError(f"{path}:{k + 2}: {col} must be a finite number in [0, {hi:g}], got {labels[col].iloc[k]}")
 
 
 def pick_frames(labels, split: str | None, n: int | None):
@@ -51,25 +82,29 @@ def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: i
     cfg = dataset_render_config(root)
     if n_frames is not None and n_frames < 1:
         raise VelnetError(f"--frames must be at least 1, got {n_frames}")
-    if draws < 0:
-        raise VelnetError(f"--draws must be at least 0, got {draws}")
-    df = pick_frames(read_labels(root), split, n_frames)
+    if draws != 0 and not ORACLE_MIN_DRAWS <= draws <= MAX_DRAWS:
+        raise VelnetError(f"--draws must be in {ORACLE_MIN_DRAWS}-{MAX_DRAWS} for the oracle (0: none), got {draws}")
+    if workers < 1:
+        raise VelnetError(f"--workers must be at least 1, got {workers}")
+    labels = read_labels(root)
+    checked_rows(labels, cfg, root)
+    df = pick_frames(labels, split, n_frames)
     if images is not None:
         df = df.set_index("image").loc[list(images)].reset_index()
     tasks = [(cfg, lab.image, int(lab.sequence), int(lab.frame), float(lab.speed_mps), float(lab.blur_px_max), draws,
               draws > 0 and (oracle_images is None or lab.image in oracle_images), ego) for lab in df.itertuples()]
-    bar = tqdm(total=len(tasks), desc="bound", unit="frame", disable=not progress)
     rows = []
-    if worker_count(workers, len(tasks)) == 1:
-        for t in tasks:
-            rows.append(_frame_row(t))
-            bar.update()
-    else:
-        with spawn_pool(worker_count(workers, len(tasks)), initializer=one_thread_worker) as pool:
-            for row in pool.imap(_frame_row, tasks):
-                rows.append(row)
+    # Closed on any exit (an interrupt too), so no bar is redrawn after velnet's own last line.
+    with tqdm(total=len(tasks), desc="bound", unit="frame", disable=not progress) as bar:
+        if worker_count(workers, len(tasks)) == 1:
+            for t in tasks:
+                rows.append(_frame_row(t))
                 bar.update()
-    bar.close()
+        else:
+            with spawn_pool(worker_count(workers, len(tasks)), initializer=one_thread_worker) as pool:
+                for row in pool.imap(_frame_row, tasks):
+                    rows.append(row)
+                    bar.update()
     out = pd.DataFrame(rows, columns=list(COLUMNS) + (list(ML_COLUMNS) if draws else [])
                        + (list(EGO_COLUMNS) if ego else []))
     # An infinite bound is an empty cell with its reason, never a bare inf.

@@ -138,5 +138,8 @@ def model_from_checkpoint(path: str | os.PathLike, return_checkpoint: bool = Fal
     except RuntimeError as exc:
         first = " ".join(str(exc).split())[:160]
         raise VelnetError(f"checkpoint {path}: weights do not match its model config ({first})") from None
+    why = model.camera_error(cfg) if hasattr(model, "camera_error") else None
+    if why:
+        raise VelnetError(f"checkpoint {path}: {why}; the file was altered")
     model.eval()
     return (model, cfg, ckpt) if return_checkpoint else (model, cfg)

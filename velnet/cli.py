@@ -153,10 +153,10 @@ def add_run_parser(sub) -> None:
 
 def _cmd_run(args) -> int:
     """velnet run EXPERIMENT.toml [--set ...]"""
-    from .config import load_experiment
+    from .study.registry import load_study
     from .study.runner import run_study
 
-    cfg = load_experiment(args.config, args.set or [])
+    cfg = load_study(args.config, args.set or [])
     actions, timings = run_study(cfg, progress=not args.quiet)
     print(f"study {cfg.study.name}: results in {cfg.study.runs_dir}/{cfg.study.name}/results, "
           f"reports in {cfg.study.reports_dir}/")

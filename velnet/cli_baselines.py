@@ -183,6 +183,7 @@ def add_bound_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=1, help="processes sharing the frames (the table is the same)")
     p.add_argument("--ego", action="store_true",
                    help="also the bound on each of the six ego-velocities (the 6x6 Fisher matrix; crb_vx_mps ...)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_bound)
 
 
@@ -198,8 +199,11 @@ def _cmd_bound(args) -> int:
         check_outputs([("--out", args.out)], [("dataset", args.dataset)])
     except ConfigError as exc:
         raise VelnetError(str(exc)) from None
+    if args.oracle_ml and args.draws < 2:
+        raise VelnetError(f"--draws must be at least 2 with --oracle-ml (its RMSE needs two draws), got {args.draws}")
     table = bound_table(args.dataset, None if args.split == "all" else args.split, args.frames,
-                        args.draws if args.oracle_ml else 0, ego=args.ego, workers=args.workers)
+                        args.draws if args.oracle_ml else 0, progress=not args.quiet, ego=args.ego,
+                        workers=args.workers)
     write_csv(args.out, table)
     print(summary(table))
     print(f"wrote {args.out}")

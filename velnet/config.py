@@ -344,6 +344,14 @@ def load_experiment(path: str | None, overrides: list[str] | tuple[str, ...] = (
     return from_dict(ExperimentConfig, data)
 
 
+def given_keys(path: str | None, overrides: list[str] | tuple[str, ...] = ()) -> frozenset[str]:
+    """The "section.key" names an experiment file and its overrides set in [data], [model] and [train] (what a
+    study must honour or refuse by name, never replace: velnet.study.registry.load_study)."""
+    data = apply_overrides(load_toml(path) if path else {}, overrides)
+    return frozenset(f"{sec}.{k}" for sec in ("data", "model", "train") if isinstance(data.get(sec), dict)
+                     for k in data[sec])
+
+
 def validated(cfg: Config) -> Config:
     """cfg after every section's validate(): for configs built with dataclasses.replace (a study's models)."""
     for part in (cfg.data, cfg.model, cfg.train, cfg):

@@ -147,8 +147,10 @@ def dataset_render_config(root: str | os.PathLike):
         if manifest.get("renderer_version") != RENDERER_VERSION:
             raise VelnetError(f"{root} was rendered by renderer version {manifest.get('renderer_version')}, this is "
                               f"{RENDERER_VERSION}: its frames would not re-render; render it again")
+        if not isinstance(manifest.get("config"), dict):
+            raise VelnetError(f"{root}/manifest.json: 'config' is not a table of render settings")
         return from_dict(RenderConfig, manifest["config"])
-    except (ConfigError, KeyError, TypeError) as exc:
+    except (ConfigError, KeyError, TypeError, ValueError) as exc:
         raise VelnetError(f"{root}/manifest.json: {exc}") from None
 
 
@@ -163,11 +165,12 @@ def load_motion_labels(root: str | os.PathLike, labels) -> torch.Tensor:
     root = Path(root)
     if not (root / MOTION_DIR).is_dir():
         raise VelnetError(f"{root} has no dense motion labels ({MOTION_DIR}/); render it with motion_labels = true")
+    rc = dataset_render_config(root)  # the labels are the render's size: each file is checked against it
     out = []
     for rel in labels.image:
         path = root / MOTION_DIR / (Path(rel).stem + ".npy")
         try:
-            out.append(torch.from_numpy(read_motion_labels(path)))
+            out.append(torch.from_numpy(read_motion_labels(path, (rc.height, rc.width))))
         except ConfigError as exc:
             raise VelnetError(str(exc)) from None
     return torch.stack(out) if out else torch.zeros((0, 3, 1, 1))

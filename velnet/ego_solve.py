@@ -256,14 +256,15 @@ SIGN_MARGIN = 0.02  # the relative difference of the two warps' photometric erro
 
 def photometric_sign(cur: torch.Tensor, prev: torch.Tensor, flow_px: torch.Tensor) -> int:
     """+1 when the previous frame, sampled where cur's points were a frame interval before (u - flow), matches cur
-    better than sampled at u + flow; -1 the other way; 0 when the two are within SIGN_MARGIN of each other.
+    better than sampled at u + flow; -1 the other way; 0 when the two are within SIGN_MARGIN of each other, or where
+    neither warp fits cur better than the previous frame as it is (nothing moved between them: no sign to read).
 
     cur, prev (1, C, H, W); flow_px (1, 2, H, W): the image motion between the frames (px), of one sign or the other.
     """
     _, _, H, W = cur.shape
     v, u = torch.meshgrid(torch.arange(H, dtype=torch.float32), torch.arange(W, dtype=torch.float32), indexing="ij")
     errs = []
-    for s in (1.0, -1.0):
+    for s in (1.0, -1.0, 0.0):  # 0: the previous frame unwarped
         gx = (u - s * flow_px[0, 0]) / (W - 1) * 2 - 1
         gy = (v - s * flow_px[0, 1]) / (H - 1) * 2 - 1
         grid = torch.stack([gx, gy], dim=-1)[None]
@@ -271,6 +272,8 @@ def photometric_sign(cur: torch.Tensor, prev: torch.Tensor, flow_px: torch.Tenso
         inside = ((gx.abs() <= 1) & (gy.abs() <= 1)).float()
         errs.append(float(((warped - cur.float()).abs().mean(dim=1)[0] * inside).sum() / inside.sum().clamp_min(1)))
     if abs(errs[0] - errs[1]) <= SIGN_MARGIN * max(errs[0], errs[1], 1e-12):
+        return 0
+    if min(errs[:2]) >= errs[2] * (1 - SIGN_MARGIN):  # no warp beats standing still
         return 0
     return 1 if errs[0] < errs[1] else -1
 

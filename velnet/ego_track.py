@@ -23,7 +23,7 @@ from .ego_solve import photometric_sign
 from .errors import VelnetError
 from .footage import Selection, open_footage
 from .motion_field import MotionFieldNet
-from .predict import check_request, load_predictor, model_input, ood_warning, qualify
+from .predict import check_request, exposure_input_error, load_predictor, model_input, ood_warning, qualify
 from .track import Track
 
 # sign: "neighbour" (read from the previous frame), "rolling" (a rolling shutter's frame carries it), "unresolved"
@@ -56,11 +56,15 @@ def ego_track(inputs: list[str], checkpoint: str, sel: Selection | None = None, 
         raise VelnetError(f"checkpoint {checkpoint} is not a motion_field model; its track is the speed track")
     if exposure_s is None:
         raise VelnetError("a motion_field model solves with the exposure time: give the footage's --exposure-s")
+    if why := exposure_input_error(cal, exposure_s):
+        raise VelnetError(f"--exposure-s: {why}")
     W, H = cfg.data.image_width, cfg.data.image_height
     frames, _ = open_footage(inputs, sel, dt_s)
     rows, prev = [], None
     warnings = [] if cal is not None else [f"{no_cal}: no interval, no OOD score"]
-    signed = not bool(model.doubled_angle)
+    # A rolling shutter's frame carries the sign (its rows' times shear the field); through a global shutter a
+    # signed model's sign is its guess as much as a lifted one's, so both read it from the previous frame.
+    rolling = not bool(model.doubled_angle) and float(model.readout_s) > 0
     bar = tqdm(desc="track", unit="frame", disable=not progress, dynamic_ncols=True, leave=False)
     try:
         for fr in frames:
@@ -73,7 +77,7 @@ def ego_track(inputs: list[str], checkpoint: str, sel: Selection | None = None, 
             x = model_input(fr.image, W, H)[0][None]
             q = qualify(model, cal, x, coverage, method, [exposure_s], EGO_TARGETS)
             sign = 1
-            if signed:
+            if rolling:
                 row["sign"] = "rolling"
             else:
                 sign = _neighbour_sign(model, x, prev, exposure_s, fr.time_s - prev[1] if prev else None)

@@ -25,6 +25,9 @@ from .model import VelocityVGG, build_model
 OUTPUT_STRIDE = 4  # the decoder's output is 1/4 of the input resolution
 
 
+MAX_FOCAL_PX = 1e5  # a checkpoint's focal length: beyond any camera velnet reads (a 2048 px frame at 1 deg)
+
+
 class MotionFieldNet(VelocityVGG):
     """forward(x (N, 3, H, W) in [0, 1], exposure_s (N,) s) -> (N, 6) normalised ego-velocities (the study's targets).
 
@@ -59,6 +62,23 @@ class MotionFieldNet(VelocityVGG):
         state_dict.setdefault(prefix + "readout_s", torch.tensor(0.0))
         state_dict.setdefault(prefix + "doubled_angle", torch.tensor(0))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def camera_error(self, cfg) -> str | None:
+        """Why the camera buffers cannot be the ones training set for a model of Config cfg, or None: the solve reads
+        them as they are, so a flipped focal length or a lifted solve of a signed field would answer silently."""
+        f, readout, doubled = float(self.focal_px), float(self.readout_s), float(self.doubled_angle)
+        wh = [float(v) for v in self.input_wh.tolist()]
+        if not math.isfinite(f) or not 1.0 <= f <= MAX_FOCAL_PX:
+            return f"focal_px {f:g} is not a focal length in [1, {MAX_FOCAL_PX:g}] px"
+        if wh != [float(cfg.data.image_width), float(cfg.data.image_height)]:
+            return (f"input_wh {wh} is not the input size {cfg.data.image_width}x{cfg.data.image_height} of its "
+                    "config")
+        if not math.isfinite(readout) or not 0.0 <= readout <= 1.0:
+            return f"readout_s {readout:g} is not a readout time in [0, 1] s"
+        if doubled != float(cfg.model.sign_invariant):
+            return (f"doubled_angle {doubled:g} contradicts the config's sign_invariant = "
+                    f"{str(cfg.model.sign_invariant).lower()}")
+        return None
 
     @property
     def fc7_dim(self) -> int:

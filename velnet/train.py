@@ -242,10 +242,13 @@ def selection_score(metrics: dict) -> float:
     return metrics["nmae"] if "nmae" in metrics else metrics["mae_mps"]
 
 
-def history_row(metrics: dict) -> dict:
-    """The validation columns of metrics.csv: MAE and RMSE (one target), nmae and each target's MAE (several)."""
+def history_row(metrics: dict, targets: tuple[str, ...] = ("speed_mps",)) -> dict:
+    """The validation columns of metrics.csv: MAE and RMSE in the target's unit (val_mae_mps for the speed, val_mae_m
+    for a depth), or nmae and each target's MAE (several)."""
     if "nmae" not in metrics:
-        return {"val_mae_mps": metrics["mae_mps"], "val_rmse_mps": metrics["rmse_mps"]}
+        named = in_target_units(metrics, targets[:1])
+        sfx = f"_{unit_suffix(targets[0])}" if unit_suffix(targets[0]) else ""
+        return {f"val_mae{sfx}": named[f"mae{sfx}"], f"val_rmse{sfx}": named[f"rmse{sfx}"]}
     return {"val_nmae": metrics["nmae"], **{f"val_mae_{t}": m["mae_mps"] for t, m in metrics["targets"].items()}}
 
 
@@ -424,15 +427,15 @@ def _train_locked(cfg: Config, out: Path, train_split: Split, val_split: Split, 
         state.epoch, state.step = epoch + 1, state.step + state.steps_per_epoch
         if rank == 0:
             metrics, _ = evaluate(state.model, val_split, cfg, device)
-            row = {"epoch": epoch + 1, "train_loss": loss, **history_row(metrics),
+            row = {"epoch": epoch + 1, "train_loss": loss, **history_row(metrics, cfg.data.targets),
                    "lr": state.opt.param_groups[0]["lr"], "epoch_time_s": time.time() - t0,
                    # this process's CPU-seconds (user + sys, every thread) of the epoch and its validation
                    "epoch_cpu_s": time.process_time() - c0}
             state.history.append(row)
             save_epoch(out, cfg, state, selection_score(metrics))
             if progress:
-                val = (f"val_mae {metrics['mae_mps']:.3f} m/s" if "nmae" not in metrics
-                       else f"val_nmae {metrics['nmae']:.3f}")
+                val = (f"val_mae {metrics['mae_mps']:.3f} {unit_of(cfg.data.targets[0])}".rstrip()
+                       if "nmae" not in metrics else f"val_nmae {metrics['nmae']:.3f}")
                 print(f"epoch {epoch + 1}/{tcfg.epochs}  train_loss {loss:.4f}  {val}  ({row['epoch_time_s']:.0f} s)",
                       flush=True)
         if world > 1:
@@ -475,20 +478,26 @@ def _final_test(cfg: Config, out: Path, train_split: Split, val_split: Split, de
     metrics, pred = evaluate(model, test_split, cfg, device)
     df, y = test_split.labels, test_split.targets.numpy()
     ids = {"image": df.image, "sequence": df.sequence, "frame": df.frame}
-    if model.n_outputs == 1:
-        mean = float(train_split.targets.mean())
-        extra = {"baseline_mean": regression_metrics(y, mean_baseline(mean, len(test_split))), "train_mean_mps": mean}
-        preds = pd.DataFrame({**ids, "speed_mps": y, "pred_mps": pred})
+    targets = cfg.data.targets
+    if model.n_outputs == 1:  # named by the target and its unit (the speed's as ever: speed_mps, pred_mps)
+        t, mean = targets[0], float(train_split.targets.mean())
+        extra = {"baseline_mean": in_target_units(regression_metrics(y, mean_baseline(mean, len(test_split))),
+                                                  targets),
+                 "train_mean_mps" if t == "speed_mps" else f"train_mean_{t}": mean}
+        preds = pd.DataFrame({**ids, t: y, "pred_mps" if t == "speed_mps" else f"pred_{t}": pred})
     else:  # each target beside its prediction, and each target's own training-mean baseline
         means = train_split.targets.numpy().mean(axis=0)
-        extra = {"baseline_mean": {t: regression_metrics(y[:, k], mean_baseline(means[k], len(y)))
+        extra = {"baseline_mean": {t: in_target_units(regression_metrics(y[:, k], mean_baseline(means[k], len(y))),
+                                                      (t,))
                                    for k, t in enumerate(cfg.data.targets)},
                  "train_mean": dict(zip(cfg.data.targets, map(float, means)))}
         preds = pd.DataFrame({**ids, **{c: v for k, t in enumerate(cfg.data.targets)
                                         for c, v in ((t, y[:, k]), (f"pred_{t}", pred[:, k]))}})
     atomic_write_text(out / "predictions.csv", csv_text(preds))
-    summary = {**metrics, "split": "test", "data": str(cfg.data.path), **extra,
-               "best_val_mae_mps" if model.n_outputs == 1 else "best_val_nmae": ckpt["best_val_mae_mps"],
+    best_key = ("best_val_nmae" if model.n_outputs > 1 else
+                "best_val_mae" + (f"_{unit_suffix(targets[0])}" if unit_suffix(targets[0]) else ""))
+    summary = {**in_target_units(metrics, targets), "split": "test",
+               "data": str(cfg.data.path), **extra, best_key: ckpt["best_val_mae_mps"],
                "intervals": interval_report(cal, model.cpu(), test_split, 0.9, seed=cfg.train.seed,
                                             targets=cfg.data.targets),
                "ood_threshold": cal["ood"]["threshold"]}

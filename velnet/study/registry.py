@@ -10,7 +10,7 @@ from dataclasses import replace
 from data_tools.config import ConfigError
 from data_tools.presets import RenderConfig, preset_config
 
-from ..config import Config, ExperimentConfig, StudyConfig, validated
+from ..config import Config, ExperimentConfig, StudyConfig, given_keys, load_experiment, validated
 from ..experiments import EXPERIMENT_NAMES, experiment
 
 # Shared by several experiments; an experiment module adds its own in its DOMAINS / MODELS.
@@ -143,6 +143,23 @@ def split_overrides(overrides: dict | None, epochs: int) -> tuple[dict, dict]:
     if "epochs_scale" in train_keys:
         train_keys["epochs"] = max(1, round(epochs * train_keys.pop("epochs_scale")))
     return over, train_keys
+
+
+def load_study(path: str | None, overrides: list[str] | tuple[str, ...] = ()) -> ExperimentConfig:
+    """A study's ExperimentConfig (velnet.config.load_experiment), refused by name where a key the user set is one
+    that one of its experiments' models sets otherwise (exp10's model.head, exp9_exposure's model.exposure_input):
+    the model would be trained with the experiment's value, not the user's."""
+    cfg = load_experiment(path, overrides)
+    given = given_keys(path, overrides)
+    _, models = domains_and_models(experiment_names(cfg.study))
+    for tag, (_, _, *over) in models.items():
+        model_keys, train_keys = split_overrides(over[0] if over else None, cfg.train.epochs)
+        for section, keys, have in (("model", model_keys, cfg.model), ("train", train_keys, cfg.train)):
+            for k, v in keys.items():
+                if f"{section}.{k}" in given and getattr(have, k) != v:
+                    raise ConfigError(f"{section}.{k}: model '{tag}' of this study is trained with {k} = {v!r}, "
+                                      f"not {getattr(have, k)!r}; remove the key or the experiment")
+    return cfg
 
 
 def seeds_of(tag: str, experiments: tuple[str, ...], s: StudyConfig) -> int:

@@ -11,7 +11,7 @@ from pathlib import Path
 import pandas as pd
 
 from data_tools.config import ConfigError, check_name
-from data_tools.files import atomic_write_text, nan_for_null, read_json
+from data_tools.files import atomic_write_text, check_apart, nan_for_null, read_json
 
 from ..controls import (
     CONTROL_COLUMNS,
@@ -142,19 +142,22 @@ def _findings_link(reports_dir: Path) -> str:
 def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
     """Write reports_dir/<exp>/ and reports_dir/README.md from run_root/results/*.json; returns files written."""
     run_root, reports_dir = Path(run_root), Path(reports_dir)
-
-    results = {exp: _read_result(run_root / "results" / f"{exp}.json") for exp in EXPERIMENT_NAMES
-               if (run_root / "results" / f"{exp}.json").is_file()}
+    try:
+        check_apart([("--reports-dir", reports_dir)], [("study's runs folder", run_root)])
+    except ConfigError as exc:
+        raise VelnetError(str(exc)) from None
+    results = {exp: _read_result(run_root / "results" / f"{exp}.json") for exp in _expected(run_root)}
     host = read_json(run_root / "host.json", "host.json") if (run_root / "host.json").exists() else None
     written = []
     for exp, res in results.items():
-        out = reports_dir / exp
-        out.mkdir(parents=True, exist_ok=True)
         mod = experiment(exp)
-        body = mod.report(res, out)
-        text = "\n".join([f"# {mod.TITLE}", "", *_meta_lines(res, host), "", *body, ""])
-        atomic_write_text(out / "README.md", text)
-        written.append(out / "README.md")
+
+        def fill(out: Path, mod=mod, res=res) -> None:
+            body = mod.report(res, out)
+            atomic_write_text(out / "README.md", "\n".join([f"# {mod.TITLE}", "", *_meta_lines(res, host), "", *body, ""]))
+
+        _write_folder(reports_dir / exp, fill)
+        written.append(reports_dir / exp / "README.md")
     if results:
         any_meta = next(iter(results.values()))["meta"]
         head = pd.DataFrame([row for exp, res in results.items() for row in experiment(exp).headline(res)])
@@ -174,6 +177,42 @@ def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
         atomic_write_text(reports_dir / "README.md", "\n".join(lines))
         written.append(reports_dir / "README.md")
     return written
+
+
+def _expected(run_root: Path) -> list[str]:
+    """The experiments whose results a study's report reads: those its config.json lists (every registered one where
+    it lists none, as the study ran them), each result's path checked to be there, so none is skipped unsaid."""
+    listed = []
+    if (run_root / "config.json").exists():
+        cfg = read_json(run_root / "config.json", "study config")
+        listed = list(cfg.get("study", {}).get("experiments") or []) if isinstance(cfg, dict) else []
+    names = [e for e in listed if e in EXPERIMENT_NAMES] or [
+        e for e in EXPERIMENT_NAMES if os.path.lexists(run_root / "results" / f"{e}.json")]
+    missing = [e for e in names if not os.path.lexists(run_root / "results" / f"{e}.json")]
+    if missing or not names:
+        raise VelnetError(f"{run_root}/results: no results of {', '.join(missing) or 'any experiment'}; "
+                          "run 'velnet run' for the study first")
+    return names
+
+
+def _write_folder(out: Path, fill) -> None:
+    """fill(folder) writes a report's files into a fresh folder beside `out`, which then replaces `out` whole: a
+    report that fails leaves the one before it as it was, and no table of a half-made one."""
+    import shutil
+
+    tmp, old = out.with_name(f".{out.name}.partial"), out.with_name(f".{out.name}.old")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        fill(tmp)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+    if out.exists():
+        os.replace(out, old)
+    os.replace(tmp, out)
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def _powered(study: dict) -> bool:
