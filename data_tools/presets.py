@@ -198,6 +198,10 @@ class RenderConfig:
         if self.sensor == "photon" and self.exposure_s <= 0 and not self.auto_exposure:
             raise ConfigError("sensor: 'photon' collects light over the exposure; set exposure_s > 0 or "
                               "auto_exposure = true (blur_speed_scale = 0 gives a still exposure)")
+        if self.motion_labels and (self.frame_avg or self.blur_probe):
+            raise ConfigError("motion_labels: the labels are the exposure's motion field, and a "
+                              f"{'frame_avg' if self.frame_avg else 'blur_probe'} frame's blur is not the camera's "
+                              "motion over an exposure (two frames averaged, or a synthetic PSF); render it without")
         if self.sensor == "photon" and self.frame_avg:
             raise ConfigError("sensor: 'photon' cannot average frames of an instantaneous shutter (frame_avg)")
 

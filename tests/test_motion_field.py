@@ -118,9 +118,10 @@ def test_a_motion_field_model_trains_checkpoints_and_predicts(tmp_path, capsys):
     assert np.isfinite(track[list(EGO_TARGETS)].to_numpy()).all() and (tmp_path / "track.png").stat().st_size > 0
     assert main(["predict", str(data / "images"), "--checkpoint", str(tmp_path / "mf" / "best.pt"), "--quiet"]) == 2
     assert "--exposure-s" in capsys.readouterr().err
-    # A regression config cannot name the motion-field head's targets wrongly: refused with the key.
+    # The motion-field head's targets are the six ego-velocities by default; any other is refused with the key.
+    assert load_config(None, ['model.head="motion_field"']).data.targets == EGO_TARGETS
     with pytest.raises(Exception, match="data.target"):
-        load_config(None, ['model.head="motion_field"'])
+        load_config(None, ['model.head="motion_field"', 'data.target="speed_mps"'])
 
 
 def test_a_sign_invariant_loss_is_the_lesser_of_both_signs():

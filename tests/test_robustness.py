@@ -1337,3 +1337,34 @@ def test_report_never_writes_into_its_runs(tmp_path, capsys, monkeypatch):
     (root / "config.json").write_text(json.dumps({"study": {"name": "s", "reports_dir": "rep"}}))
     _refused(tmp_path, capsys, ["report", "s", "--runs-dir", str(tmp_path / "runs"), "--reports-dir", str(root)],
              "--reports-dir")
+
+
+# What a user trips over: refused with the reason, or said where it happens
+@pytest.mark.parametrize("preset", ["frame_avg", "blur_probe"])
+def test_motion_labels_are_refused_where_they_would_not_be_the_motion(tmp_path, capsys, monkeypatch, preset):
+    monkeypatch.chdir(tmp_path)
+    _refused(tmp_path, capsys, ["render", preset, "--out", "d", "--n-sequences", "2", "--frames-per-sequence", "1",
+                                "--size", "32x32", "--set", "motion_labels=true"], "motion_labels")
+
+
+def test_flow_speed_refuses_a_field_of_view_and_a_focal_length_together(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    a, b = _frame(tmp_path / "a.png", (96, 64)), _frame(tmp_path / "b.png", (96, 64), seed=1)
+    _refused(tmp_path, capsys, ["flow-speed", str(a), str(b), "--fov-deg", "60", "--focal-px", "500"], "not both")
+
+
+def test_a_study_refuses_real_data_where_an_experiment_re_renders_it(tmp_path, capsys, monkeypatch, tiny_dataset):
+    monkeypatch.chdir(tmp_path)
+    _refused(tmp_path, capsys, ["run", str(ROOT / "experiments" / "exp12_scaling.toml"), "--set",
+                                f'study.datasets=["blurred_c0_x500={tiny_dataset}"]'], "re-renders")
+
+
+def test_a_saturated_frame_names_saturation_as_the_bounds_reason():
+    from data_tools.bound import FrameModel, frame_bound
+    from data_tools.exposure import sequence_context
+    from data_tools.presets import preset_config
+
+    cfg = preset_config("blurred", {"width": 32, "height": 32, "n_sequences": 1, "frames_per_sequence": 1,
+                                    "sensor": "photon", "exposure_s": 0.03})  # the default light: every pixel full
+    b = frame_bound(FrameModel(cfg, sequence_context(cfg, 0), 0))
+    assert b.crb_mps == np.inf and "saturated" in b.reason

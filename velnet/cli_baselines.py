@@ -58,7 +58,8 @@ def _add_camera_flags(p) -> None:
     from data_tools import camera
 
     p.add_argument("--camera-height-m", type=float, default=camera.HEIGHT_M, dest="camera_height_m")
-    p.add_argument("--fov-deg", type=float, default=camera.FOV_DEG, dest="fov_deg", help="horizontal field of view")
+    p.add_argument("--fov-deg", type=float, dest="fov_deg",
+                   help=f"horizontal field of view (default {camera.FOV_DEG:g}, velnet's render camera)")
     p.add_argument("--focal-px", type=float, dest="focal_px",
                    help="focal length in px, in place of --fov-deg (KITTI: 721.5 with --camera-height-m 1.65)")
     p.add_argument("--pitch-deg", type=float, default=camera.PITCH_DEG, dest="pitch_deg",
@@ -66,9 +67,17 @@ def _add_camera_flags(p) -> None:
 
 
 def check_camera_flags(args) -> None:
-    """One-line errors for non-finite or unphysical --camera-height-m, --pitch-deg, --fov-deg, --focal-px."""
+    """One-line errors for non-finite or unphysical --camera-height-m, --pitch-deg, --fov-deg, --focal-px, and for
+    --fov-deg with --focal-px (one would silently override the other); --fov-deg takes its default where neither is
+    given."""
     import math
 
+    from data_tools import camera
+
+    if args.fov_deg is not None and args.focal_px is not None:
+        raise VelnetError("give --fov-deg or --focal-px, not both: each sets the focal length")
+    if args.fov_deg is None:
+        args.fov_deg = camera.FOV_DEG
     for name in ("camera_height_m", "pitch_deg", "fov_deg", "focal_px"):
         v = getattr(args, name)
         if v is not None and not math.isfinite(v):

@@ -89,7 +89,6 @@ def _ego_footage(args, sel) -> int:
 
 def _predict_footage(args) -> int:
     """velnet predict CLIP|FOLDER|GLOB --checkpoint CKPT [--out track.csv] [--plot track.png] [--json]."""
-    from data_tools import camera
 
     from .checkpoint import checkpoint_config, load_checkpoint
     from .config import SPEED, unit_of, value_keys
@@ -107,8 +106,7 @@ def _predict_footage(args) -> int:
 
     if args.explain:
         raise VelnetError("--explain takes single images, not footage")
-    args.fov_deg = camera.FOV_DEG if args.fov_deg is None else args.fov_deg
-    check_camera_flags(args)
+    check_camera_flags(args)  # --fov-deg defaults there, where --focal-px is not given
     track_outputs_apart(args.images, args.checkpoint, [("--out", args.out), ("--plot", args.plot)])
     if not 32 <= args.vo_max_side <= 4096:
         raise VelnetError(f"--vo-max-side must be in [32, 4096] px, got {args.vo_max_side}")

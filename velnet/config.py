@@ -196,6 +196,11 @@ def load_config(path: str | None = None, overrides: list[str] | tuple[str, ...] 
     """Config from an optional TOML file plus `section.key=value` overrides."""
     data = load_toml(path) if path else {}
     data = apply_overrides(data, overrides)
+    model, given = data.get("model"), data.get("data")
+    if isinstance(model, dict) and model.get("head") == "motion_field" and not (isinstance(given, dict)
+                                                                                and "target" in given):
+        # The six ego-velocities are the only targets a motion_field model can have: its default.
+        data = {**data, "data": {**(given if isinstance(given, dict) else {}), "target": list(EGO_TARGETS)}}
     return from_dict(Config, data)
 
 

@@ -46,6 +46,9 @@ class Prediction:
     # lo, hi may be None), in the target's own unit (velnet.config.unit_of).
     values: dict[str, tuple[float, float | None, float | None]] | None = None
     predicts_speed: bool = True  # the model has a speed_mps output: the record carries speed_mps, lo_mps, hi_mps
+    # A motion-field model's answer through a global shutter is the six-vector or its negative: one frame does not
+    # say which (False); True through a rolling shutter; None for other models.
+    sign_known: bool | None = None
 
     def as_json(self) -> dict:
         """The --json record (finite numbers or null only); speed keys only where the model predicts a speed."""
@@ -59,6 +62,8 @@ class Prediction:
                     "error": self.error, "preprocess": self.preprocess, "exposure_s": num(self.exposure_s)})
         for t, (v, lo, hi) in (self.values or {}).items():
             out.update({t: num(v), f"{t}_lo": num(lo), f"{t}_hi": num(hi)})
+        if self.sign_known is not None:
+            out["sign_known"] = self.sign_known
         return out
 
     def as_text(self) -> str:
@@ -67,7 +72,7 @@ class Prediction:
             line = self.path + "".join(f"  {t} {v:.2f}" + (f" {unit_of(t)}" if unit_of(t) else "")
                                        + (f" [{lo:.2f}, {hi:.2f}]" if lo is not None else "")
                                        for t, (v, lo, hi) in self.values.items())
-            if self.coverage is not None:
+            if self.coverage is not None and any(lo is not None for _, lo, _ in self.values.values()):
                 line += f"  ({self.coverage * 100:.0f}% intervals)"
         else:
             line = f"{self.path}  speed {self.speed_mps:.1f} m/s"
@@ -115,6 +120,8 @@ def read_exif_camera(path: str | Path, width_px: int) -> dict:
     exposure = number(tags.get(0x829A))  # ExposureTime
     if exposure is not None and exposure < 60:
         out["exposure_s"] = exposure
+    elif tags.get(0x829A) is not None:  # there, but not a time a frame was exposed for: say so, not "no tag"
+        out["exposure_note"] = f"has an EXIF ExposureTime of {tags.get(0x829A)} s, which is not an exposure time"
     f35 = number(tags.get(0xA405))  # FocalLengthIn35mmFilm: a 36 mm wide frame
     if f35 is not None:
         out["focal_px"] = f35 / 36.0 * width_px
@@ -304,8 +311,9 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
         exif = read_exif_camera(p, arr.shape[1])
         exposure = camera.exposure_s or exif["exposure_s"]
         if cfg.model.takes_exposure and exposure is None:
+            what = exif.get("exposure_note") or "has no EXIF ExposureTime"
             out.append(Prediction(str(p), error=f"{p}: the model takes the exposure time as an input and the image "
-                                                 "has no EXIF ExposureTime; give --exposure-s", predicts_speed=speedy))
+                                                 f"{what}; give --exposure-s", predicts_speed=speedy))
             continue
         if cfg.model.takes_exposure and (why := exposure_input_error(cal, exposure)):
             out.append(Prediction(str(p), error=f"{p}: {why}", predicts_speed=speedy))
@@ -318,6 +326,11 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
             continue
         pr = Prediction(str(p), speed_mps=float(vals[0]) if only_speed else None, preprocess=how,
                         exposure_s=exposure if cfg.model.takes_exposure else None, predicts_speed=speedy)
+        if cfg.model.head == "motion_field":
+            pr.sign_known = float(model.readout_s) > 0 and not bool(model.doubled_angle)
+            if not pr.sign_known:
+                pr.warnings.append("global shutter: one frame gives the six velocities up to one sign (this answer or "
+                                   "its negative); a clip's track reads it from the previous frame")
         lo = hi = [None] * len(names)
         if cal is None:
             pr.warnings.append(f"{no_cal}: no interval, no OOD score")

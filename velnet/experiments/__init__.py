@@ -6,7 +6,9 @@ USES_MODELS (the trained model tags `run` reads, so `velnet run` can train them 
 optionally `controls(res)` (rows of the controls table), DOMAINS / MODELS it adds to the
 study's shared ones, and SEEDED_MODELS (tags trained with study.seeds seeds, or with the study key
 named by SEEDS_KEY; `run` reads them with study.predict_seeds). SKIPPABLE names the domains a study may
-leave out of it (study.skip_domains), with the models trained on them; `run` reads `kept(...)`. A new experiment is a new module
+leave out of it (study.skip_domains), with the models trained on them; `run` reads `kept(...)`. RENDERED_DOMAINS
+names the domains whose frames it re-renders from their scene (a bound): a study refuses real data there.
+A new experiment is a new module
 and one line here.
 """
 

@@ -49,6 +49,7 @@ SKIPPABLE = (*(d for d, _ in SETS[:2]), CAMERA_C0)
 # exp6's ladder seeds: exp11 adds no seeds to the models it shares (where exp4, exp6 or exp9 give them more, those
 # count: velnet.study.registry.seeds_of takes the most any experiment asks).
 SEEDS_KEY = "ladder_seeds"
+RENDERED_DOMAINS = tuple(d for d, _ in SETS)  # the bound re-renders their frames: never an imported dataset
 EFFICIENCY_RANGE = (0.8, 1.3)  # the oracle's RMSE / CRB on frames of >= 2 px blur (the positive control)
 
 
@@ -90,13 +91,19 @@ def _table(f: pd.DataFrame, by: str, groups, seed: int) -> pd.DataFrame:
             continue
         row = {by: label, "n_frames": len(g), "n_sequences": int((g.domain + g.sequence.astype(str)).nunique()),
                "median_blur_px_max": float(g.blur_px_max.median()),
-               "rms_crb_rel": float(np.sqrt(np.nanmean((g.crb_mps / g.speed_mps) ** 2)))}
+               "rms_crb_rel": _rms_finite((g.crb_mps / g.speed_mps).to_numpy(float))}
         for name, col in ESTIMATORS:
             est, lo, hi, n = rmse_over_crb(g, col, seed)
             row.update({f"{name}_over_crb": est, f"{name}_lo": lo, f"{name}_hi": hi, f"{name}_n": n})
         row["crb_share_of_cnn_mse"] = row["cnn_over_crb"] ** -2 if row["cnn_over_crb"] > 0 else math.nan
         out.append(row)
     return pd.DataFrame(out)
+
+
+def _rms_finite(v: np.ndarray) -> float:
+    """The RMS of the finite values of v (NaN, without numpy's empty-slice warning, where none is)."""
+    v = v[np.isfinite(v)]
+    return float(np.sqrt(np.mean(v ** 2))) if len(v) else math.nan
 
 
 def _frames(res: dict) -> pd.DataFrame:
@@ -168,9 +175,10 @@ def report(res: dict, out: Path) -> list[str]:
              "shrinks towards its training mean can sit below it on frames near that mean.", "",
              md_table(_readable(per_domain, "domain")), "", "## Per blur bin (all domains pooled)", "",
              md_table(_readable(per_bin, "blur_bin")), "", "![error against blur](bound.png)", "",
-             f"- Oracle ML (scene known) over the bound on frames of >= 2 px blur: median {est:.3f} "
-             f"(CI {lo:.3f}-{hi:.3f}; {n} frames of {n_seq} sequences), target {EFFICIENCY_RANGE[0]}-"
-             f"{EFFICIENCY_RANGE[1]}."]
+             "- Oracle ML (scene known) over the bound on frames of >= 2 px blur: median "
+             + (f"{interval_cell(est, lo, hi)} ({n} frames of {n_seq} sequences)" if n else
+                "– (no frame of >= 2 px blur was read by the oracle)")
+             + f", target {EFFICIENCY_RANGE[0]}-{EFFICIENCY_RANGE[1]}."]
     above = per_domain[per_domain.cnn_over_crb >= 1]
     if len(above):
         share = above.crb_share_of_cnn_mse

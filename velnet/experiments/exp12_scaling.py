@@ -75,6 +75,7 @@ SEEDED_MODELS = (*(t for _, _, t, _ in POINTS), SHARP_TAG)
 SEEDS_KEYS = {**{t: ("seeds" if f in CLAIM_SCALES else "ladder_seeds") for v, f, t, _ in POINTS if v == "plain"},
               _tag("dilated", LARGEST): "ladder_seeds", SHARP_TAG: "seeds"}
 N_BOOT_FIT = 200
+RENDERED_DOMAINS = (RUNG,)  # the bound re-renders its test frames: never an imported dataset
 
 
 def run(study: StudyContext) -> dict:

@@ -45,6 +45,10 @@ class Context:
         for domain, path in self.s.dataset_paths().items():  # checked now, not when the last experiment reads it
             if not (Path(path) / "labels.csv").is_file():
                 raise VelnetError(f"study.datasets: {path} (for '{domain}') is not a velnet dataset folder")
+        for name in self.experiments:  # checked now, not after the renders and trainings before the experiment
+            for domain in set(getattr(experiment(name), "RENDERED_DOMAINS", ())) & set(self.s.dataset_paths()):
+                raise VelnetError(f"study.datasets: {name} re-renders the frames of '{domain}' from their scene (the "
+                                  f"bound), which only a velnet render has; leave '{domain}' to be rendered")
         self.store = Store(cfg)
         self.timed = timer or StageTimer()
         self.bar = RunBar({}, enabled=False)  # velnet run sets the run's bar; inner bars show only without one

@@ -154,6 +154,8 @@ def load_study(path: str | None, overrides: list[str] | tuple[str, ...] = ()) ->
     _, models = domains_and_models(experiment_names(cfg.study))
     for tag, (_, _, *over) in models.items():
         model_keys, train_keys = split_overrides(over[0] if over else None, cfg.train.epochs)
+        if over and "train.epochs_scale" in over[0]:
+            train_keys.pop("epochs")  # the user's train.epochs, scaled: honoured, not replaced
         for section, keys, have in (("model", model_keys, cfg.model), ("train", train_keys, cfg.train)):
             for k, v in keys.items():
                 if f"{section}.{k}" in given and getattr(have, k) != v:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from data_tools.config import ConfigError, check_name
@@ -23,7 +24,7 @@ from ..controls import (
 )
 from ..errors import VelnetError
 from ..experiments import EXPERIMENT_NAMES, experiment
-from ..tables import md_table, write_csv
+from ..tables import interval_cell, md_table, write_csv
 
 
 def _host_line(host: dict | None, matmul: bool = False) -> str:
@@ -68,9 +69,10 @@ def _controls(df: pd.DataFrame, reports_dir: Path) -> list[str]:
     write_csv(reports_dir / "controls.csv", df[list(CONTROL_COLUMNS)])
     show = pd.DataFrame({
         "experiment": [f"[{e}]({e}/README.md)" for e in df.experiment], "control": df.control, "measure": df.measure,
-        "value (95 % CI)": [f"{v:.2f} ({lo:.2f}-{hi:.2f})" for v, lo, hi in zip(df.value, df.lo, df.hi)],
+        # an interval that cannot be had (one test sequence) is a dash, never "nan-nan"
+        "value (95 % CI)": [interval_cell(v, lo, hi) for v, lo, hi in zip(df.value, df.lo, df.hi)],
         "seed sd": [f"{x:.3f}" if x == x else "–" for x in df.get("seed_sd", pd.Series([float("nan")] * len(df)))],
-        "half-width": [f"{(hi - lo) / 2:.3f}" for lo, hi in zip(df.lo, df.hi)],
+        "half-width": [f"{(hi - lo) / 2:.3f}" if np.isfinite(hi - lo) else "–" for lo, hi in zip(df.lo, df.hi)],
         "target": df.target, "met": [_verdict_cell(r) for r in df.itertuples()],
         "test sequences": df.n_test_sequences, "seeds": df.n_seeds})
     interval = ("(test sequences and training seeds resampled together) " if df.judged.all() else "")
