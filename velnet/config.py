@@ -110,6 +110,10 @@ class ModelConfig:
     # 1 is VGG16. At 4 the receptive field before the second pooling grows from 16 to 34 px, so a long streak
     # is seen whole before it is pooled away (exp12's architectural intervention; the same FLOPs).
     dilation: int = 1
+    # The frame's true depth map as a fourth input channel (from its motion labels: a dataset rendered with
+    # motion_labels = true). An oracle for studies (exp12: does knowing the geometry close the gap to the bound?),
+    # never a model for images: `velnet predict` refuses it.
+    depth_input: bool = False
 
     @property
     def takes_exposure(self) -> bool:
@@ -123,6 +127,9 @@ class ModelConfig:
         if not 0 <= self.dropout < 1:
             raise ConfigError(f"model.dropout: must be in [0, 1), got {self.dropout}")
         check_range("model.dilation", self.dilation, 1, 16)
+        if self.depth_input and (self.head != "regression" or self.pretrained):
+            raise ConfigError("model.depth_input: a regression head trained from scratch only (ImageNet's first "
+                              "layer has three channels)")
         if self.head not in HEADS:
             raise ConfigError(f"model.head: one of {', '.join(HEADS)}, got '{self.head}'")
         if self.head == "motion_field" and (self.exposure_input or self.pretrained):
@@ -211,7 +218,8 @@ def config_from_dict(data: dict) -> Config:
 
 # Model keys added after models were trained and cached: left out at their defaults, so a run folder's cache key
 # (velnet.study.store), a checkpoint's config and a resume's check stay what they were before the key existed.
-MODEL_KEYS_OMITTED_AT_DEFAULT = {"head": "regression", "sign_invariant": False, "dilation": 1}
+MODEL_KEYS_OMITTED_AT_DEFAULT = {"head": "regression", "sign_invariant": False, "dilation": 1,
+                                 "depth_input": False}
 
 
 TRAIN_KEYS_OMITTED_AT = {"adamw_impl": "for-loop"}  # the behaviour of runs made before the key

@@ -182,11 +182,20 @@ def image_to_input(arr: np.ndarray, size_hw: tuple[int, int]) -> torch.Tensor:
     return resize_batch(x, size_hw).clamp(0, 1)
 
 
+def depth_code(depth_m: torch.Tensor) -> torch.Tensor:
+    """Depth (N, 1, H, W) m (+inf for the sky) -> its code in [0, 1]: sqrt(min(1, 1 m / depth)), 0 for the sky.
+
+    The square root of inverse depth keeps a uint8 step under 6 % of the depth out to 50 m."""
+    inv = torch.where(torch.isfinite(depth_m), 1.0 / depth_m.clamp_min(1.0), torch.zeros_like(depth_m))
+    return inv.sqrt()
+
+
 def load_split(root: str | os.PathLike, split: str | None, size_hw: tuple[int, int],
-               target: str | tuple[str, ...] = "speed_mps", progress: bool = False) -> Split:
+               target: str | tuple[str, ...] = "speed_mps", progress: bool = False, depth: bool = False) -> Split:
     """Load one split ('train', 'val', 'test', or None for all) into memory at the input size.
 
-    `target` is one label column (targets (N,)) or a list of them (targets (N, D)).
+    `target` is one label column (targets (N,)) or a list of them (targets (N, D)). With `depth` the images have a
+    fourth channel, the frame's true depth (depth_code, from its motion labels; model.depth_input).
     """
     from tqdm import tqdm
 
@@ -203,6 +212,10 @@ def load_split(root: str | os.PathLike, split: str | None, size_hw: tuple[int, i
         x = image_to_input(arr, size_hw)
         imgs.append((x[0] * 255.0).round().to(torch.uint8))
     images = torch.stack(imgs) if imgs else torch.zeros((0, 3, *size_hw), dtype=torch.uint8)
+    if depth:
+        z = load_motion_labels(root, df)[:, 2:3]
+        code = resize_batch(depth_code(z), size_hw).clamp(0, 1) if len(df) else torch.zeros((0, 1, *size_hw))
+        images = torch.cat([images, (code * 255.0).round().to(torch.uint8)], dim=1)
     cols = target if isinstance(target, str) else list(target)
     targets = torch.tensor(df[cols].to_numpy(dtype=np.float32))
     if targets.ndim == 2 and targets.shape[1] == 1:

@@ -25,6 +25,7 @@ from .errors import VelnetError
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 VGG16_CFG = tv_vgg.cfgs["D"]  # 13 conv layers in 5 blocks
+DEPTH_CODE_MEAN, DEPTH_CODE_STD = 0.3, 0.2  # the depth channel's standardisation (its code in [0, 1])
 
 
 def _scaled_cfg(width: float) -> list:
@@ -90,6 +91,13 @@ class VelocityVGG(nn.Module):
                     nn.init.zeros_(m.bias)
         if cfg.dilation != 1:
             dilate_early_blocks(self.vgg.features, cfg.dilation)
+        channels = 3
+        if cfg.depth_input:  # a fourth input channel: the depth code (velnet.data.depth_code)
+            first = self.vgg.features[0]
+            self.vgg.features[0] = nn.Conv2d(4, first.out_channels, 3, padding=1)
+            nn.init.kaiming_normal_(self.vgg.features[0].weight, mode="fan_out", nonlinearity="relu")
+            nn.init.zeros_(self.vgg.features[0].bias)
+            channels = 4
         # torchvision's in-place ReLUs would overwrite fc6/fc7 outputs; keep them so probes can read them.
         for i in (1, 4):
             self.vgg.classifier[i].inplace = False
@@ -101,8 +109,9 @@ class VelocityVGG(nn.Module):
             # log-exposure standardisation, set from the training split like the target's (train.init_or_resume)
             self.register_buffer("exposure_log_mean", torch.zeros(()))
             self.register_buffer("exposure_log_std", torch.ones(()))
-        self.register_buffer("pixel_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("pixel_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        mean, std = (*IMAGENET_MEAN, DEPTH_CODE_MEAN)[:channels], (*IMAGENET_STD, DEPTH_CODE_STD)[:channels]
+        self.register_buffer("pixel_mean", torch.tensor(mean).view(1, channels, 1, 1), persistent=False)
+        self.register_buffer("pixel_std", torch.tensor(std).view(1, channels, 1, 1), persistent=False)
         # One number for one target (the study's checkpoints), one per target otherwise.
         shape = () if self.n_outputs == 1 else (self.n_outputs,)
         self.register_buffer("target_mean", torch.zeros(shape))
@@ -114,7 +123,8 @@ class VelocityVGG(nn.Module):
         return self.vgg.classifier[3].out_features
 
     def normalize(self, x: torch.Tensor) -> torch.Tensor:
-        """RGB (N, 3, H, W) in [0, 1] -> ImageNet-normalised input of the first convolution."""
+        """RGB (N, 3, H, W) in [0, 1] (and the depth code, channel 4, with depth_input) -> the first convolution's
+        input, ImageNet-normalised."""
         return (x - self.pixel_mean) / self.pixel_std
 
     def block_outputs(self, x: torch.Tensor) -> list[torch.Tensor]:

@@ -202,6 +202,9 @@ def load_predictor(checkpoint: str | Path):
     from .checkpoint import RESUME_ONLY, model_from_checkpoint
 
     model, cfg, ckpt = model_from_checkpoint(checkpoint, return_checkpoint=True)
+    if cfg.model.depth_input:
+        raise VelnetError(f"checkpoint {checkpoint} reads each frame's true depth map as a fourth input "
+                          "(model.depth_input: a study's oracle); an image alone cannot be predicted with it")
     if "calibration" not in ckpt:
         why = (f"{Path(checkpoint).name} is a resume checkpoint and carries no calibration; use the run's best.pt"
                if all(k in ckpt for k in RESUME_ONLY) else "checkpoint has no calibration (trained by an older velnet)")

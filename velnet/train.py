@@ -103,11 +103,12 @@ def augment(x_u8: torch.Tensor, gen: torch.Generator, data_cfg) -> tuple[torch.T
     if data_cfg.hflip:
         flip = torch.rand(n, generator=gen) < 0.5
         x = torch.where(flip.view(n, 1, 1, 1), x.flip(-1), x)
-    if data_cfg.brightness > 0 or data_cfg.contrast > 0:
+    if data_cfg.brightness > 0 or data_cfg.contrast > 0:  # on the colours alone (a depth channel is not light)
         b = 1 + (torch.rand(n, 1, 1, 1, generator=gen) * 2 - 1) * data_cfg.brightness
         c = 1 + (torch.rand(n, 1, 1, 1, generator=gen) * 2 - 1) * data_cfg.contrast
-        mean = x.mean(dim=(1, 2, 3), keepdim=True)
-        x = ((x - mean) * c + mean) * b
+        rgb = x[:, :3]
+        mean = rgb.mean(dim=(1, 2, 3), keepdim=True)
+        x = torch.cat([((rgb - mean) * c + mean) * b, x[:, 3:]], dim=1)
     return x.clamp(0, 1), flip
 
 
@@ -397,8 +398,9 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
     check_apart([("train.out_dir/train.name", out)], [("dataset", dcfg.path)])
     size_hw = (dcfg.image_height, dcfg.image_width)
     check_dataset(cfg)
-    train_split = load_split(dcfg.path, "train", size_hw, dcfg.targets, progress=progress and rank == 0)
-    val_split = load_split(dcfg.path, "val", size_hw, dcfg.targets)
+    depth = cfg.model.depth_input
+    train_split = load_split(dcfg.path, "train", size_hw, dcfg.targets, progress=progress and rank == 0, depth=depth)
+    val_split = load_split(dcfg.path, "val", size_hw, dcfg.targets, depth=depth)
     if cfg.model.head == "motion_field":
         train_split = with_dense(train_split, cfg)
     if len(train_split) // world < max(1, tcfg.batch_size // world):
@@ -471,7 +473,7 @@ def calibrate_checkpoint(path: Path, ckpt: dict, model, train_split: Split, val_
 def _final_test(cfg: Config, out: Path, train_split: Split, val_split: Split, device) -> dict:
     """Calibrate and test the best checkpoint: predictions.csv and summary.json (baseline, interval coverage)."""
     size_hw = (cfg.data.image_height, cfg.data.image_width)
-    test_split = load_split(cfg.data.path, "test", size_hw, cfg.data.targets)
+    test_split = load_split(cfg.data.path, "test", size_hw, cfg.data.targets, depth=cfg.model.depth_input)
     model, _, ckpt = model_from_checkpoint(out / "best.pt", return_checkpoint=True)
     cal = calibrate_checkpoint(out / "best.pt", ckpt, model, train_split, val_split, cfg)
     model.to(device)
@@ -518,7 +520,7 @@ def evaluate_checkpoint(checkpoint: str, data: str, split: str = "test", out: st
     if len(part) == 0:
         raise VelnetError(f"{data}: split '{split}' is empty")
     check_targets(part, cfg.data.targets, data, "the checkpoint's target")
-    s = load_split(data, None if split == "all" else split, size_hw, cfg.data.targets)
+    s = load_split(data, None if split == "all" else split, size_hw, cfg.data.targets, depth=cfg.model.depth_input)
     metrics, _ = evaluate(model, s, replace(cfg, train=replace(cfg.train, channels_last=False)),
                           torch.device("cpu"))
     result = {**in_target_units(metrics, cfg.data.targets), "split": split, "data": str(data),

@@ -7,7 +7,9 @@ on the rung's own test split, against the bound of the same frames (velnet.bound
 steps grow as the square root of its training set (train.epochs_scale): every point gets more steps than a smaller
 one, and none sees its data fewer than a few times. The law RMSE / CRB = c + a N^-alpha is fitted to the plain
 points (c the floor), with intervals from the same bootstrap. Interventions beside the plain model at the largest
-size: the early blocks dilated (a long streak seen whole before it is pooled away: model.dilation). Controls: the
+size: the early blocks dilated (a long streak seen whole before it is pooled away: model.dilation), and a depth
+oracle at 1x and the largest size (the frame's true depth map as a fourth input, model.depth_input: where it
+falls toward 1 the floor is not knowing the geometry; where not, it is reading the blur itself). Controls: the
 oracle ML reaching the bound (positive) and the sharp twin (coupling 0, no blur) trained on the largest set staying
 at the mean (negative).
 """
@@ -19,9 +21,11 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import torch
 
 from ..bound import bound_table
 from ..controls import NO_SKILL_RATIO, control_row, ratio_control
+from ..errors import VelnetError
 from ..scoring import score
 from ..stats import hierarchical_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
@@ -58,22 +62,34 @@ def _over(scale: float, **model) -> dict:
     return {**({} if scale == 1.0 else {"train.epochs_scale": scale ** -0.5}), **model}
 
 
-# (variant, scale, tag, the model's training domain); every point is tested on RUNG's test split.
-POINTS = (*(("plain", f, _tag("plain", f), _domain(RUNG, f)) for f in SCALES),
-          ("dilated", LARGEST, _tag("dilated", LARGEST), _domain(RUNG, LARGEST)))
+# The depth oracle's sets: the rung rendered with its motion labels (the frames the same, their true depth beside).
+RUNG_ML = f"{RUNG}_ml"
+DEPTH_SCALES = (1.0, LARGEST)
+# (variant, scale, tag, the model's training domain, its test domain): every test domain holds RUNG's test frames.
+POINTS = (*(("plain", f, _tag("plain", f), _domain(RUNG, f), RUNG) for f in SCALES),
+          ("dilated", LARGEST, _tag("dilated", LARGEST), _domain(RUNG, LARGEST), RUNG),
+          *(("depth_oracle", f, _tag("depth_oracle", f), _domain(RUNG_ML, f), RUNG_ML) for f in DEPTH_SCALES))
 SHARP_TAG = _tag("plain", LARGEST, SHARP)
 
 DOMAINS = {RUNG: LADDER_DOMAINS[RUNG], SHARP: ("sharp", {"context_coupling": 0.0}),
            **{_domain(RUNG, f): ("blurred", {"context_coupling": 0.0, "exposure_s": LADDER_DOMAINS[RUNG][1]["exposure_s"],
                                              "train_scale": f}) for f in SCALES if f != 1.0},
+           **{_domain(RUNG_ML, f): ("blurred", {"context_coupling": 0.0, "motion_labels": True,
+                                                "exposure_s": LADDER_DOMAINS[RUNG][1]["exposure_s"],
+                                                **({} if f == 1.0 else {"train_scale": f})}) for f in DEPTH_SCALES},
            _domain(SHARP, LARGEST): ("sharp", {"context_coupling": 0.0, "train_scale": LARGEST})}
 MODELS = {**{_tag("plain", f): (_domain(RUNG, f), "speed_mps", _over(f)) for f in SCALES},
           _tag("dilated", LARGEST): (_domain(RUNG, LARGEST), "speed_mps", _over(LARGEST, dilation=DILATION)),
+          **{_tag("depth_oracle", f): (_domain(RUNG_ML, f), "speed_mps", _over(f, depth_input=True))
+             for f in DEPTH_SCALES},
           SHARP_TAG: (_domain(SHARP, LARGEST), "speed_mps", _over(LARGEST))}
 USES_MODELS = ()
-SEEDED_MODELS = (*(t for _, _, t, _ in POINTS), SHARP_TAG)
-SEEDS_KEYS = {**{t: ("seeds" if f in CLAIM_SCALES else "ladder_seeds") for v, f, t, _ in POINTS if v == "plain"},
-              _tag("dilated", LARGEST): "ladder_seeds", SHARP_TAG: "seeds"}
+SEEDED_MODELS = (*(p[2] for p in POINTS), SHARP_TAG)
+# study.seeds where a claim rests (the plain model at 1x and the largest size, the depth oracle at 1x, the sharp
+# twin); study.ladder_seeds where a point shapes a curve or an intervention is a first look.
+SEEDS_KEYS = {**{t: ("seeds" if f in CLAIM_SCALES else "ladder_seeds") for v, f, t, *_ in POINTS if v == "plain"},
+              _tag("dilated", LARGEST): "ladder_seeds", _tag("depth_oracle", 1.0): "seeds",
+              _tag("depth_oracle", LARGEST): "ladder_seeds", SHARP_TAG: "seeds"}
 N_BOOT_FIT = 200
 RENDERED_DOMAINS = (RUNG,)  # the bound re-renders its test frames: never an imported dataset
 
@@ -92,8 +108,19 @@ def run(study: StudyContext) -> dict:
                "blur_px_max": float(b.blur_px_max[k]), "crb_mps": float(b.crb_mps[k]),
                "ml_rmse_mps": float(b.ml_rmse_mps[k]), "efficiency": float(b.efficiency[k])} for k in range(len(rows))]
     points = []
-    for variant, scale, tag, domain in POINTS:
-        _, preds = study.predict_seeds(tag, RUNG)
+    for variant, scale, tag, domain, test_domain in POINTS:
+        ts, preds = study.predict_seeds(tag, test_domain)
+        if test_domain != RUNG:  # the same frames (checked), found by their image names
+            at = {name: k for k, name in enumerate(ts.labels.image)}
+            if any(i not in at for i in images):
+                raise VelnetError(f"exp12: {test_domain}'s test split lacks frames of {RUNG}'s")
+            same = bool(torch.equal(ts.images[[at[i] for i in images], :3], sub.images))
+            if not same:
+                raise VelnetError(f"exp12: {test_domain}'s test frames differ from {RUNG}'s: not the same frames")
+            preds = preds[:, [at[i] for i in images]]
+            pick = slice(None)
+        else:
+            pick = rows
         hist = [study.run_history(tag, k) for k in range(preds.shape[0])]
         model = study.model(tag)
         points.append({"variant": variant, "scale": scale, "tag": tag,
@@ -103,7 +130,7 @@ def run(study: StudyContext) -> dict:
                        "best_epoch_is_last": float(np.mean([h.val_mae_mps.idxmin() == len(h) - 1 for h in hist])),
                        "train_cpu_s": float(np.mean([h.epoch_cpu_s.sum() if "epoch_cpu_s" in h else math.nan
                                                      for h in hist])),
-                       "cnn_mps": [[float(v) for v in p[rows]] for p in preds]})
+                       "cnn_mps": [[float(v) for v in p[pick]] for p in preds]})
     st, sharp_preds = study.predict_seeds(SHARP_TAG, SHARP)
     m = score(st.targets.numpy(), sharp_preds, study.train_mean(SHARP), st.labels.sequence.to_numpy(), seed=study.seed)
     sharp = {**{k: m[k] for k in ("mae_over_baseline", "ratio_lo", "ratio_hi", "n_seeds")},
@@ -259,7 +286,7 @@ def report(res: dict, out: Path) -> list[str]:
     plain = table[table.variant == "plain"].sort_values("n_train_sequences")
     ax.errorbar(plain.n_train_sequences, plain.rmse_over_crb, capsize=3, fmt="o", label="VGG16 (plain)",
                 yerr=[plain.rmse_over_crb - plain.lo, plain.hi - plain.rmse_over_crb])
-    for v, mk in (("dilated", "s"),):
+    for v, mk in (("dilated", "s"), ("depth_oracle", "D")):
         t = table[table.variant == v]
         if len(t):
             ax.errorbar(t.n_train_sequences * 1.05, t.rmse_over_crb, yerr=[t.rmse_over_crb - t.lo, t.hi - t.rmse_over_crb],
@@ -308,7 +335,7 @@ def report(res: dict, out: Path) -> list[str]:
         lines.append(f"- Target: the plain VGG16 at N = {r.n_train_sequences} at most {target:g}x the bound over "
                      f"frames of >= {lo_px:g} px: {interval_cell(r.rmse_over_crb, r.lo, r.hi)} on {r.n_frames} frames, "
                      f"{r.n_seeds} seeds: **{verdict}**.")
-    for v in ("dilated",):
+    for v in ("dilated", "depth_oracle"):
         for lo_px, _ in TARGETS[1:]:
             a = per_bin[(per_bin.variant == v) & (per_bin.blur_bin == f"all >= {lo_px:g} px")]
             b = big[big.blur_bin == f"all >= {lo_px:g} px"]

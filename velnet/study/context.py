@@ -98,13 +98,14 @@ class Context:
             self.bar.done(f"render {domain}")
         return path
 
-    def split(self, domain: str, part: str | None, target: str | tuple[str, ...] = "speed_mps") -> Split:
-        """A loaded split of a domain's dataset (memoised)."""
-        key = (domain, part, target)
+    def split(self, domain: str, part: str | None, target: str | tuple[str, ...] = "speed_mps",
+              depth: bool = False) -> Split:
+        """A loaded split of a domain's dataset (memoised); with `depth` its frames' true depth as a fourth channel."""
+        key = (domain, part, target, depth)
         if key not in self._splits:
             root = self.dataset(domain)
             with self.timed("load images"):
-                self._splits[key] = load_split(root, part, (self.s.height, self.s.width), target)
+                self._splits[key] = load_split(root, part, (self.s.height, self.s.width), target, depth=depth)
         return self._splits[key]
 
     def train_mean(self, domain: str) -> float:
@@ -180,14 +181,15 @@ class Context:
 
     def predict(self, tag: str, domain: str, part: str | None = "test", seed_index: int = 0) -> tuple[Split, np.ndarray]:
         """(split, predictions in the model's target units) of a model on a domain."""
-        s = self.split(domain, part)
-        return s, predict_batches(self.model(tag, seed_index), s.images, batch_size=128, precision="auto",
+        model = self.model(tag, seed_index)
+        s = self.split(domain, part, depth=bool(model.cfg.depth_input))  # a depth oracle reads the true depth too
+        return s, predict_batches(model, s.images, batch_size=128, precision="auto",
                                   channels_last=True, exposure_s=s.exposure_s)
 
     def predict_seeds(self, tag: str, domain: str, part: str | None = "test") -> tuple[Split, np.ndarray]:
         """(split, predictions (n_seeds, N)) of every training seed of a model tag on a domain."""
-        s = self.split(domain, part)
-        return s, np.stack([self.predict(tag, domain, part, k)[1] for k in range(self.n_seeds(tag))])
+        preds = [self.predict(tag, domain, part, k) for k in range(self.n_seeds(tag))]
+        return preds[0][0], np.stack([p for _, p in preds])
 
     def model_runs(self, tags) -> list[tuple[str, int]]:
         """(tag, seed index) of every run the given tags need in this study."""
