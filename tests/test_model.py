@@ -158,3 +158,54 @@ def test_one_output_per_target(width):
     for name, p in model.named_parameters():
         assert p.grad is not None and torch.isfinite(p.grad).all(), name
     assert model.to_mps(torch.zeros(2, 6)).shape == (2, 6)
+
+
+@pytest.mark.parametrize("width", [0.0625, 0.125, 1.0])
+def test_the_dilated_variant_keeps_vgg16s_weights_and_sizes(width):
+    """model.dilation dilates the second conv of blocks 1 and 2 only: same weights, same output size, a wider field."""
+    torch.manual_seed(0)
+    plain, dil = build_model(ModelConfig(width=width)), build_model(ModelConfig(width=width, dilation=4))
+    assert [p.shape for p in plain.parameters()] == [p.shape for p in dil.parameters()]
+    convs = [m for m in dil.vgg.features if isinstance(m, torch.nn.Conv2d)]
+    assert [c.dilation[0] for c in convs] == [1, 4, 1, 4] + [1] * 9 and convs[1].padding == (4, 4)
+    if width < 1.0:
+        x = torch.rand(2, 3, 48, 48)
+        y = dil(x)
+        assert y.shape == (2,) and torch.isfinite(y).all()
+        euclidean_loss(y, torch.randn(2)).backward()
+        assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in dil.parameters())
+        # a pixel 10 px from the centre reaches block 2's output only through the dilated convs' wider field
+        x = torch.rand(1, 3, 48, 48, requires_grad=True)
+        plain.eval(), dil.eval()
+        for m, reach in ((plain, False), (dil, True)):
+            out = m.block_outputs(x)[0][0, :, 12, 12].sum()  # block 1's output at (24, 24) of the input
+            (g,) = torch.autograd.grad(out, x)
+            assert bool(g[0, :, 24, 30].abs().sum() > 0) == reach
+
+
+@pytest.mark.parametrize("width", [0.0625, 0.125])
+def test_the_depth_input_variant_takes_a_fourth_channel(width):
+    torch.manual_seed(0)
+    model = build_model(ModelConfig(width=width, depth_input=True))
+    x = torch.rand(3, 4, 48, 48)
+    y = model(x)
+    assert y.shape == (3,) and torch.isfinite(y).all()
+    euclidean_loss(y, torch.randn(3)).backward()
+    for name, p in model.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+    assert model.vgg.features[0].in_channels == 4
+    with pytest.raises(RuntimeError):
+        model(torch.rand(1, 3, 48, 48))  # three channels are not its input
+    from data_tools.config import ConfigError
+
+    with pytest.raises(ConfigError, match="depth_input"):
+        ModelConfig(depth_input=True, head="motion_field").validate()
+
+
+def test_the_depth_code_is_monotone_and_the_sky_is_zero():
+    from velnet.data import depth_code
+
+    z = torch.tensor([0.5, 1.0, 2.0, 10.0, 50.0, float("inf")]).view(1, 1, 1, 6)
+    c = depth_code(z).flatten()
+    assert c[0] == 1.0 and c[1] == 1.0 and c[-1] == 0.0 and bool((c[1:].diff() < 0).all())
+    assert float(c[4]) == pytest.approx(50 ** -0.5)

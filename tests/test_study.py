@@ -370,3 +370,39 @@ def test_a_run_from_empty_twice_reproduces_its_reports(tmp_path):
         shutil.rmtree(tmp_path / d)
     assert main(argv) == 0
     assert {"README.md", "controls.csv", "exp5/README.md", "exp5/constrained.csv"} <= set(first) and reports() == first
+
+
+def test_exp12s_law_recovers_a_known_floor_and_exponent():
+    """fit_law on constructed predictions whose RMSE / CRB follows c + a N^-alpha exactly (one seed, no noise)."""
+    from velnet.experiments.exp12_scaling import fit_law
+
+    rng = np.random.default_rng(0)
+    n_frames, crb = 400, 0.1
+    speeds = rng.uniform(1, 30, n_frames)
+    sign = rng.choice([-1.0, 1.0], n_frames)
+    points = []
+    for n in (170, 340, 680, 1360, 2720):
+        ratio = 2.5 + 40.0 * n ** -0.6
+        points.append({"variant": "plain", "n_train_sequences": n, "width": 0.25,
+                       "cnn_mps": [list(speeds + sign * ratio * crb)]})
+    res = {"frames": [{"speed_mps": float(v), "crb_mps": crb, "sequence": k} for k, v in enumerate(speeds)],
+           "points": points, "size_px": 128}
+    law = fit_law(res, n_boot=20)
+    assert law["c"] == pytest.approx(2.5, abs=0.1) and law["alpha"] == pytest.approx(0.6, abs=0.05)
+    assert law["n_at_2x"] == np.inf  # a floor above 2 never reaches 2x
+    for p in points:  # a floor below 2: the scale at which the fit reaches 2x
+        p["cnn_mps"] = [list(speeds + sign * (1.0 + 40.0 * p["n_train_sequences"] ** -0.6) * crb)]
+    law = fit_law(res, n_boot=20)
+    assert law["n_at_2x"] == pytest.approx(40.0 ** (1 / 0.6), rel=0.1)
+
+
+def test_a_models_train_overrides_scale_the_studys_epochs():
+    from pathlib import Path
+
+    from velnet.config import load_experiment
+    from velnet.study.registry import train_config
+
+    cfg = load_experiment(str(Path(__file__).resolve().parents[1] / "experiments" / "exp12_scaling.toml"))
+    assert train_config(cfg, "speed_mps", "d", 0, {"train.epochs_scale": 8 ** -0.5}).train.epochs == 6
+    assert train_config(cfg, "speed_mps", "d", 0, {"train.epochs_scale": 2.0}).train.epochs == 32
+    assert train_config(cfg, "speed_mps", "d", 1, {"dilation": 4}).model.dilation == 4
