@@ -59,6 +59,10 @@ def _png_bytes(img: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
+CLIPPED_KEY = "_clipped_share"  # a frame record's share of clipped pixels: read by _finalise, never a label
+CLIPPED_WARN_SHARE = 0.5  # a frame at least this clipped is saturated; a render whose median frame is warns
+
+
 # Worker state: one sequence context cached, since tasks arrive grouped by sequence.
 _WORKER: dict = {}
 
@@ -80,6 +84,8 @@ def _render_task(args: tuple) -> list[dict]:
         # No fsync per file (two a frame, ~6 ms of waiting on this disk): the render syncs once before
         # its manifest (_finalise), and a resume checks every frame is whole (_frames_done).
         atomic_write_bytes(Path(partial) / "images" / f"{name}.png", _png_bytes(img), durable=False)
+        # the share of pixels clipped at full scale, for the render's warning (kept out of labels.csv)
+        row = {**row, CLIPPED_KEY: float((np.asarray(img) >= 255).any(axis=-1).mean())}
         atomic_write_json(Path(partial) / "rows" / f"{name}.json", row, durable=False)
         rows.append(row)
     return rows
@@ -263,10 +269,15 @@ def _finalise(cfg: RenderConfig, cfg_dict: dict, partial: Path, out: Path) -> di
     (partial / PARTIAL_MARKER).unlink()
     sync_all()  # the frames of every worker (one page cache) on disk before the manifest says they are there
     columns = LABEL_COLUMNS + [c for c in OPTIONAL_LABEL_COLUMNS if rows and c in rows[0]]
+    clipped = [r.pop(CLIPPED_KEY, 0.0) for r in rows]
+    warn = {}
+    if rows and float(np.median(clipped)) >= CLIPPED_WARN_SHARE:
+        warn = {"warnings": [f"the frames are saturated: the median frame has {100 * float(np.median(clipped)):.0f} % "
+                             "of its pixels clipped at full scale (lower exposure_s or light_per_s)"]}
     return finish_dataset(partial, out, rows, columns, {
         "velnet_version": _version(), "renderer_version": RENDERER_VERSION, "source": "render",
         "preset": cfg.preset, "seed": cfg.seed, "config": cfg_dict, "n_sequences": cfg.n_sequences,
-        "size": [cfg.width, cfg.height]})
+        "size": [cfg.width, cfg.height], **warn})
 
 
 def summarise(manifest: dict, labels_csv: str | os.PathLike) -> str:

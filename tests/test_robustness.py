@@ -1368,3 +1368,15 @@ def test_a_saturated_frame_names_saturation_as_the_bounds_reason():
                                     "sensor": "photon", "exposure_s": 0.03})  # the default light: every pixel full
     b = frame_bound(FrameModel(cfg, sequence_context(cfg, 0), 0))
     assert b.crb_mps == np.inf and "saturated" in b.reason
+
+
+def test_a_saturated_render_warns(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["render", "blurred", "--out", "d", "--n-sequences", "2", "--frames-per-sequence", "1", "--size",
+                 "32x32", "--quiet", "--set", 'sensor="photon"', "--set", "exposure_s=0.03"]) == 0
+    err = capsys.readouterr().err
+    assert "velnet: warning:" in err and "saturated" in err
+    assert "_clipped_share" not in (tmp_path / "d" / "labels.csv").read_text()
+    assert main(["render", "blurred", "--out", "e", "--n-sequences", "2", "--frames-per-sequence", "1", "--size",
+                 "32x32", "--quiet"]) == 0
+    assert "saturated" not in capsys.readouterr().err

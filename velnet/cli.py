@@ -68,6 +68,8 @@ def _cmd_render(args) -> int:
     if int(os.environ.get("RANK", 0)) == 0:  # under torchrun, rank 0 speaks for all
         print(f"dataset written to {args.out}")
         print(summarise(manifest, f"{args.out}/labels.csv"))
+        for w in manifest.get("warnings", []):
+            print(f"velnet: warning: {w}", file=sys.stderr)
     return 0
 
 
