@@ -236,10 +236,11 @@ def fit_law(res: dict, seed: int = 0, n_boot: int = N_BOOT_FIT) -> dict:
         return (a_ / (2.0 - c_)) ** (1.0 / al_) if c_ < 2.0 and a_ > 0 else math.inf
 
     q = lambda v: (float(np.percentile(v, 2.5)), float(np.percentile(v, 97.5)))  # noqa: E731
-    reaches = np.array([reach(*b) for b in boots])
+    reaches = np.sort([reach(*b) for b in boots])  # inf where a replicate's floor is at 2 or above
+    r_lo, r_hi = reaches[int(0.025 * (len(reaches) - 1))], reaches[int(np.ceil(0.975 * (len(reaches) - 1)))]
     return {"c": c, "c_lo": q(boots[:, 0])[0], "c_hi": q(boots[:, 0])[1], "a": a, "alpha": alpha,
             "alpha_lo": q(boots[:, 2])[0], "alpha_hi": q(boots[:, 2])[1], "n_at_2x": reach(c, a, alpha),
-            "n_at_2x_lo": q(reaches)[0], "n_at_2x_hi": q(reaches)[1], "n_points": len(plain),
+            "n_at_2x_lo": float(r_lo), "n_at_2x_hi": float(r_hi), "n_points": len(plain),
             "n_boot": n_boot, "size_px": res["size_px"], "width": plain[0]["width"]}
 
 
@@ -318,9 +319,11 @@ def report(res: dict, out: Path) -> list[str]:
                             "mae_over_baseline", "n_seeds", "n_test_sequences", "epochs", "best_epoch_is_last"]]), "",
              "![scaling](scaling.png)", ""]
     if law:
+        hi = law["n_at_2x_hi"]
+        hi = f"{hi:.3g}" if math.isfinite(hi) else "never: the floor's interval reaches 2"
         reach = ("the floor c lies at or above 2 (no data scale reaches 2x)" if not math.isfinite(law["n_at_2x"])
-                 else f"2x the bound at N = {law['n_at_2x']:.3g} training sequences (CI {law['n_at_2x_lo']:.3g}-"
-                      f"{law['n_at_2x_hi']:.3g})")
+                 else f"2x the bound at N = {law['n_at_2x']:.3g} training sequences (CI {law['n_at_2x_lo']:.3g} to "
+                      f"{hi})")
         lines.append(f"- The law on the {law['n_points']} plain points: RMSE / CRB = {law['c']:.2f} "
                      f"(CI {law['c_lo']:.2f}-{law['c_hi']:.2f}) + {law['a']:.3g} N^-{law['alpha']:.2f} "
                      f"(α CI {law['alpha_lo']:.2f}-{law['alpha_hi']:.2f}; {law['n_boot']} bootstrap fits); {reach}.")
@@ -335,15 +338,17 @@ def report(res: dict, out: Path) -> list[str]:
         lines.append(f"- Target: the plain VGG16 at N = {r.n_train_sequences} at most {target:g}x the bound over "
                      f"frames of >= {lo_px:g} px: {interval_cell(r.rmse_over_crb, r.lo, r.hi)} on {r.n_frames} frames, "
                      f"{r.n_seeds} seeds: **{verdict}**.")
-    for v in ("dilated", "depth_oracle"):
-        for lo_px, _ in TARGETS[1:]:
+    for v in ("dilated", "depth_oracle"):  # each intervention against the plain model at the same N
+        for lo_px, _ in TARGETS:
             a = per_bin[(per_bin.variant == v) & (per_bin.blur_bin == f"all >= {lo_px:g} px")]
-            b = big[big.blur_bin == f"all >= {lo_px:g} px"]
-            if len(a) and len(b):
-                a, b = a.iloc[0], b.iloc[0]
-                lines.append(f"- {v} against plain at N = {a.n_train_sequences}, frames of >= {lo_px:g} px: "
-                             f"{interval_cell(a.rmse_over_crb, a.lo, a.hi)} against "
-                             f"{interval_cell(b.rmse_over_crb, b.lo, b.hi)}.")
+            for r in a.itertuples():
+                b = per_bin[(per_bin.variant == "plain") & (per_bin.n_train_sequences == r.n_train_sequences)
+                            & (per_bin.blur_bin == r.blur_bin)]
+                if len(b):
+                    b = b.iloc[0]
+                    lines.append(f"- {v} against plain at N = {r.n_train_sequences}, frames of >= {lo_px:g} px: "
+                                 f"{interval_cell(r.rmse_over_crb, r.lo, r.hi)} against "
+                                 f"{interval_cell(b.rmse_over_crb, b.lo, b.hi)}.")
     if math.isfinite(oracle):
         lines.append(f"- Oracle ML (scene known) over the bound, frames of >= 2 px: median {oracle:.2f} "
                      f"(CI {o_lo:.2f}-{o_hi:.2f}, {o_n} sequences).")
