@@ -28,6 +28,11 @@ def unit_suffix(target: str) -> str:
     return tail if "_" in target and tail in UNITS else ""
 
 
+def unit_tail(target: str) -> str:
+    """The suffix a metric of the target takes ('_mps' for speed_mps, '_m' for median_depth_m), '' without a unit."""
+    return f"_{unit_suffix(target)}" if unit_suffix(target) else ""
+
+
 def unit_of(target: str) -> str:
     """The unit a label column is in, as printed ('m/s', 'm', 'deg/s'), '' if its name carries none."""
     return UNITS.get(unit_suffix(target), "")

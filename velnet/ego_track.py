@@ -62,9 +62,9 @@ def ego_track(inputs: list[str], checkpoint: str, sel: Selection | None = None, 
     frames, _ = open_footage(inputs, sel, dt_s)
     rows, prev = [], None
     warnings = [] if cal is not None else [f"{no_cal}: no interval, no OOD score"]
-    # A rolling shutter's frame carries the sign (its rows' times shear the field); through a global shutter a
-    # signed model's sign is its guess as much as a lifted one's, so both read it from the previous frame.
-    rolling = not bool(model.doubled_angle) and float(model.readout_s) > 0
+    # Through a global shutter a signed model's sign is its guess as much as a lifted one's: both read it from the
+    # previous frame.
+    rolling = model.sign_in_frame
     bar = tqdm(desc="track", unit="frame", disable=not progress, dynamic_ncols=True, leave=False)
     try:
         for fr in frames:

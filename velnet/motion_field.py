@@ -63,6 +63,12 @@ class MotionFieldNet(VelocityVGG):
         state_dict.setdefault(prefix + "doubled_angle", torch.tensor(0))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
+    @property
+    def sign_in_frame(self) -> bool:
+        """Whether one frame holds the six-vector's sign: a signed field through a rolling shutter (its rows' times
+        shear the field); through a global shutter the answer is the vector or its negative."""
+        return not bool(self.doubled_angle) and float(self.readout_s) > 0
+
     def camera_error(self, cfg) -> str | None:
         """Why the camera buffers cannot be the ones training set for a model of Config cfg, or None: the solve reads
         them as they are, so a flipped focal length or a lifted solve of a signed field would answer silently."""

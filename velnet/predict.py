@@ -330,7 +330,7 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
         pr = Prediction(str(p), speed_mps=float(vals[0]) if only_speed else None, preprocess=how,
                         exposure_s=exposure if cfg.model.takes_exposure else None, predicts_speed=speedy)
         if cfg.model.head == "motion_field":
-            pr.sign_known = float(model.readout_s) > 0 and not bool(model.doubled_angle)
+            pr.sign_known = model.sign_in_frame
             if not pr.sign_known:
                 pr.warnings.append("global shutter: one frame gives the six velocities up to one sign (this answer or "
                                    "its negative); a clip's track reads it from the previous frame")

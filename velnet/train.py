@@ -31,7 +31,7 @@ from data_tools.files import (
 
 from .calibration import fit_calibration, interval_report
 from .checkpoint import RESUME_ONLY, load_checkpoint, model_from_checkpoint, require_resumable, save_checkpoint
-from .config import Config, config_to_dict, unit_of, unit_suffix
+from .config import Config, config_to_dict, unit_of, unit_tail
 from .data import Split, check_targets, load_split, read_labels
 from .ego_solve import align_sign
 from .errors import VelnetError
@@ -247,8 +247,7 @@ def history_row(metrics: dict, targets: tuple[str, ...] = ("speed_mps",)) -> dic
     """The validation columns of metrics.csv: MAE and RMSE in the target's unit (val_mae_mps for the speed, val_mae_m
     for a depth), or nmae and each target's MAE (several)."""
     if "nmae" not in metrics:
-        named = in_target_units(metrics, targets[:1])
-        sfx = f"_{unit_suffix(targets[0])}" if unit_suffix(targets[0]) else ""
+        named, sfx = in_target_units(metrics, targets[:1]), unit_tail(targets[0])
         return {f"val_mae{sfx}": named[f"mae{sfx}"], f"val_rmse{sfx}": named[f"rmse{sfx}"]}
     return {"val_nmae": metrics["nmae"], **{f"val_mae_{t}": m["mae_mps"] for t, m in metrics["targets"].items()}}
 
@@ -496,8 +495,7 @@ def _final_test(cfg: Config, out: Path, train_split: Split, val_split: Split, de
         preds = pd.DataFrame({**ids, **{c: v for k, t in enumerate(cfg.data.targets)
                                         for c, v in ((t, y[:, k]), (f"pred_{t}", pred[:, k]))}})
     atomic_write_text(out / "predictions.csv", csv_text(preds))
-    best_key = ("best_val_nmae" if model.n_outputs > 1 else
-                "best_val_mae" + (f"_{unit_suffix(targets[0])}" if unit_suffix(targets[0]) else ""))
+    best_key = "best_val_nmae" if model.n_outputs > 1 else "best_val_mae" + unit_tail(targets[0])
     summary = {**in_target_units(metrics, targets), "split": "test",
                "data": str(cfg.data.path), **extra, best_key: ckpt["best_val_mae_mps"],
                "intervals": interval_report(cal, model.cpu(), test_split, 0.9, seed=cfg.train.seed,
@@ -534,7 +532,7 @@ def in_target_units(metrics: dict, targets: tuple[str, ...]) -> dict:
     """evaluate()'s metrics named by the model's own target and unit: mae_<unit> / rmse_<unit> (mae_mps for the
     speed, mae_m for median_depth_m), with `target` and `unit` beside them (per target for several)."""
     def named(m: dict, t: str) -> dict:
-        sfx = f"_{unit_suffix(t)}" if unit_suffix(t) else ""
+        sfx = unit_tail(t)
         return {("mae" + sfx if k == "mae_mps" else "rmse" + sfx if k == "rmse_mps" else k): v for k, v in m.items()}
 
     if len(targets) == 1:
