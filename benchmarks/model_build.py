@@ -19,12 +19,12 @@ from torch import nn
 from torchvision.models import vgg as tv_vgg
 
 from velnet.config import ModelConfig
-from velnet.model import _scaled_cfg, build_model
+from velnet.model import build_model, scaled_cfg
 
 
 def reference_build(cfg: ModelConfig) -> nn.Module:
     """A scaled VGG16 the way torchvision's constructor makes it: the full-size classifier built, then replaced."""
-    layers = _scaled_cfg(cfg.width)
+    layers = scaled_cfg(cfg.width)
     vgg = tv_vgg.VGG(tv_vgg.make_layers(layers, batch_norm=cfg.batch_norm), num_classes=1, init_weights=True)
     c, fc = [v for v in layers if v != "M"][-1], max(64, int(round(4096 * cfg.width)))
     vgg.classifier = nn.Sequential(nn.Linear(c * 7 * 7, fc), nn.ReLU(), nn.Dropout(), nn.Linear(fc, fc), nn.ReLU(),

@@ -20,8 +20,8 @@ import torch
 from velnet.config import load_experiment
 from velnet.inference import CPU
 from velnet.model import build_model
+from velnet.steps import make_optimizer, train_step
 from velnet.study.timing import cpu_seconds
-from velnet.train import make_optimizer, train_step
 
 VARIANTS = ("for-loop", "foreach", "fused")  # velnet.config.ADAMW_IMPLS, the reference first
 

@@ -55,7 +55,7 @@ def train_cost_per_image(cfg, threads: int, steps: int = 6) -> tuple[float, floa
 
     from velnet.inference import CPU, predict_batches
     from velnet.model import build_model
-    from velnet.train import train_step
+    from velnet.steps import train_step
 
     old = torch.get_num_threads()
     torch.set_num_threads(threads)

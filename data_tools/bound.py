@@ -30,16 +30,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import Camera
-from .exposure import (
-    T0_S,
+from .exposure import T0_S, sensor_light
+from .frame_model import (
     SequenceContext,
-    _blur_extent_px,
-    _blur_speed_scale,
-    _centre_cast,
-    _exposure_and_gain,
-    _ray_dirs,
-    _render_linear,
-    sensor_light,
+    blur_extent_px,
+    blur_speed_scale,
+    centre_cast,
+    exposure_and_gain,
+    ray_dirs,
+    render_linear,
 )
 from .imaging import tone_curve
 from .presets import RenderConfig
@@ -127,20 +126,20 @@ class FrameModel:
         """Set up frame `frame` of ctx: its pose, exposure and gain, and a first sample count (frame_bound refines it)."""
         self.cfg, self.ctx = cfg, ctx
         self.cam = Camera.from_render_config(cfg)
-        self.dirs = _ray_dirs(self.cam, (0.5, 0.5))
+        self.dirs = ray_dirs(self.cam, (0.5, 0.5))
         self.t_s = T0_S + frame / cfg.frame_rate_hz
-        self.centre = _centre_cast(ctx, cfg, self.cam, self.dirs, self.t_s)
-        self.exposure_s, self.gain = _exposure_and_gain(ctx, cfg, self.cam, self.centre)
+        self.centre = centre_cast(ctx, cfg, self.cam, self.dirs, self.t_s)
+        self.exposure_s, self.gain = exposure_and_gain(ctx, cfg, self.cam, self.centre)
         if cfg.frame_avg:
             self.exposure_s = 0.0
-        self.scale = _blur_speed_scale(cfg, ctx, frame, self.t_s)
+        self.scale = blur_speed_scale(cfg, ctx, frame, self.t_s)
         self.speed_mps = float(np.linalg.norm(ctx.trajectory.velocity(self.t_s)))
         self.blur_speed_mps = self.speed_mps * self.scale if self.exposure_s > 0 else 0.0
         path = self.exposure_s * self.scale * (1 + EPS)
         self.blur_px = 0.0
         if path > 0:
             tr = self.ctx.trajectory
-            self.blur_px = float(_blur_extent_px(self.centre, self.cam, tr, self.t_s - path / 2,
+            self.blur_px = float(blur_extent_px(self.centre, self.cam, tr, self.t_s - path / 2,
                                                  self.t_s + path / 2).max())
         self.n_samples = self.samples(self.blur_px / BOUND_SUBFRAME_PX)
 
@@ -154,7 +153,7 @@ class FrameModel:
         ctx's trajectory where given: ego_fisher's local motions), the sampling fixed."""
         ctx = ctx or self.ctx
         factor = blur_speed_mps / self.speed_mps if self.speed_mps > 0 else 1.0
-        rad, _ = _render_linear(ctx, self.cfg, self.cam, self.dirs, self.t_s, self.exposure_s * factor,
+        rad, _ = render_linear(ctx, self.cfg, self.cam, self.dirs, self.t_s, self.exposure_s * factor,
                                 self.centre, self.cfg.readout_s * factor, n_samples=self.n_samples)
         light = sensor_light(rad, self.cfg, ctx.light_per_s)
         return measurement(self.cfg, light, self.exposure_s, self.gain)

@@ -18,13 +18,13 @@ import io
 import numpy as np
 
 from .camera import Camera
-from .exposure import (
-    T0_S,
+from .exposure import T0_S
+from .frame_model import (
     SequenceContext,
-    _blur_speed_scale,
-    _centre_cast,
-    _exposure_and_gain,
-    _ray_dirs,
+    blur_speed_scale,
+    centre_cast,
+    exposure_and_gain,
+    ray_dirs,
     row_times_s,
 )
 from .presets import RenderConfig
@@ -38,11 +38,11 @@ CHANNELS = ("du_px", "dv_px", "depth_m")
 def motion_labels(cfg: RenderConfig, ctx: SequenceContext, frame: int) -> np.ndarray:
     """Frame `frame` of sequence ctx's dense labels: (3, H, W) float16 of du_px, dv_px, depth_m (see module doc)."""
     cam = Camera.from_render_config(cfg)
-    dirs = _ray_dirs(cam, (0.5, 0.5))
+    dirs = ray_dirs(cam, (0.5, 0.5))
     t_s = T0_S + frame / cfg.frame_rate_hz
-    centre = _centre_cast(ctx, cfg, cam, dirs, t_s)
-    exposure_s, _ = _exposure_and_gain(ctx, cfg, cam, centre)
-    scale = _blur_speed_scale(cfg, ctx, frame, t_s)  # path time, as the exposure integral takes it
+    centre = centre_cast(ctx, cfg, cam, dirs, t_s)
+    exposure_s, _ = exposure_and_gain(ctx, cfg, cam, centre)
+    scale = blur_speed_scale(cfg, ctx, frame, t_s)  # path time, as the exposure integral takes it
     field = exposure_field_px(centre.points(), cam, ctx.trajectory, t_s, exposure_s * scale,
                               row_times_s(cam.height_px, cfg.readout_s * scale))
     depth = np.where(centre.obj == SKY, np.inf, centre.t_m * dirs[..., 2])

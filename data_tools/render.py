@@ -26,8 +26,9 @@ from .dataset import (
     finish_dataset,
     open_partial,
 )
-from .exposure import RENDERER_VERSION, T0_S, SequenceContext, assign_splits, render_frame, sequence_context
+from .exposure import RENDERER_VERSION, T0_S, assign_splits, render_frame, sequence_context
 from .files import atomic_write_bytes, atomic_write_json, output_lock, read_json, sync_all
+from .frame_model import SequenceContext
 from .limits import spawn_pool, worker_count
 from .motion_labels import MOTION_DIR, label_bytes, motion_labels
 from .presets import RenderConfig, render_config_dict

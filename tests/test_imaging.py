@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from data_tools.config import ConfigError
-from data_tools.exposure import _sensor, render_frame, sequence_context
+from data_tools.exposure import camera_stage, render_frame, sequence_context
 from data_tools.imaging import (
     GAUSS_EDGE_WIDTH_PER_SIGMA,
     auto_exposure,
@@ -153,7 +153,7 @@ def test_default_camera_keys_are_the_clean_sensor_operation_for_operation():
     signal = np.clip(radiance.astype(np.float64) * 1.6 * cfg.gain * wb, 0, None)
     sigma = cfg.gain * np.sqrt(cfg.read_noise ** 2 + cfg.shot_noise * signal / cfg.gain)
     expected = np.clip(signal + sigma * np.random.default_rng(5).standard_normal(signal.shape), 0, 1) ** (1 / 2.2)
-    np.testing.assert_array_equal(_sensor(radiance, cfg, np.random.default_rng(5)), expected)
+    np.testing.assert_array_equal(camera_stage(radiance, cfg, np.random.default_rng(5)), expected)
 
 
 def test_tone_curves_and_jpeg():

@@ -23,7 +23,7 @@ def _img(path, seed=0, size=(40, 24), fmt=None):
     Image.fromarray(arr).save(path, format=fmt)
 
 
-def _oxts_line(vf, vl, vu, wu):
+def oxts_line(vf, vl, vu, wu):
     """A 30-field oxts line with the given velocities (m/s) and yaw rate (rad/s)."""
     vals = dict.fromkeys(OXTS_FIELDS, 0.0)
     vals.update(lat=49.0, lon=8.4, alt=110.0, vf=vf, vl=vl, vu=vu, wf=0.01, wl=-0.03, wu=wu, navstat=4, numsats=8,
@@ -43,7 +43,7 @@ def _kitti_drive(raw, name, n=6, speeds=None, gap=None, ts_bad=False):
         _img(d / "image_02" / "data" / f"{i:010d}.png", seed=i)
         p = d / "oxts" / "data" / f"{i:010d}.txt"
         p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text("" if i == gap else _oxts_line(speeds[i], 0.5, 0.1, 0.02) + "\n")
+        p.write_text("" if i == gap else oxts_line(speeds[i], 0.5, 0.1, 0.02) + "\n")
     (d / "image_02" / "timestamps.txt").write_text("\n".join(ts) + "\n")
     (d / "oxts" / "timestamps.txt").write_text("\n".join(ts) + "\n")
     return d

@@ -25,3 +25,45 @@ def test_import_layers_hold():
 def test_ruff_is_clean():
     r = subprocess.run([_tool("ruff"), "check", "."], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
+
+
+PACKAGES = ("velnet", "data_tools", "benchmarks")
+MAX_MODULE_LINES = 420  # "about 400": a module past it is split along its seams
+
+
+def _modules():
+    """Every Python file of the packages (tests may reach into the module they test; library code may not)."""
+    return sorted(p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py"))
+
+
+def _private_imports(path: Path, root: Path = ROOT) -> list[str]:
+    """'file:line name' of each private name (one leading underscore) that path takes from another module."""
+    import ast
+
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        names = []
+        if isinstance(node, ast.ImportFrom):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id not in ("self", "cls"):
+            names = [node.attr]
+        out += [f"{path.relative_to(root)}:{node.lineno} {n}" for n in names
+                if n.startswith("_") and not n.startswith("__")]
+    return out
+
+
+def test_no_private_name_is_imported_across_modules():
+    found = [hit for p in _modules() for hit in _private_imports(p)]
+    assert not found, "private names taken across modules (give them a public name and a home): " + ", ".join(found)
+
+
+def test_the_private_import_check_sees_both_forms(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text("from velnet.model import _hidden\nimport velnet.model as m\nm._other(1)\nself._fine = 1\n")
+    hits = _private_imports(bad, tmp_path)
+    assert [h.split()[-1] for h in hits] == ["_hidden", "_other"]
+
+
+def test_no_module_is_over_about_400_lines():
+    long = {str(p.relative_to(ROOT)): n for p in _modules() if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert not long, f"modules over {MAX_MODULE_LINES} lines (split them along their seams): {long}"

@@ -33,7 +33,7 @@ def test_small_variants_initialise_their_convs_as_torchvision_does(width, bn):
     kaiming-normal weights over fan-out, zero biases, batch norms at 1 and 0."""
     from torchvision.models import vgg as tv_vgg
 
-    from velnet.model import _scaled_cfg
+    from velnet.model import scaled_cfg
 
     torch.manual_seed(3)
     model = build_model(ModelConfig(width=width, batch_norm=bn))
@@ -46,7 +46,7 @@ def test_small_variants_initialise_their_convs_as_torchvision_does(width, bn):
         elif isinstance(m, torch.nn.BatchNorm2d):
             assert (m.weight == 1).all() and not m.bias.any()
     with torch.device("meta"):  # torchvision's, for its layer names and its size (no memory)
-        ref = tv_vgg.VGG(tv_vgg.make_layers(_scaled_cfg(width), batch_norm=bn), num_classes=1, init_weights=False)
+        ref = tv_vgg.VGG(tv_vgg.make_layers(scaled_cfg(width), batch_norm=bn), num_classes=1, init_weights=False)
     assert [k for k in model.vgg.features.state_dict()] == [k for k in ref.features.state_dict()]
     assert sum(p.numel() for p in model.parameters()) < 0.1 * sum(p.numel() for p in ref.parameters())
 

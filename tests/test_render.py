@@ -509,7 +509,8 @@ def _row_shifts(a, b, max_shift=10):
 def test_rolling_shutter_rows_are_global_frames_at_their_own_times():
     """Row r of a rolling-shutter frame is row r of a global frame at its row time; zero speed changes nothing."""
     from data_tools.camera import Camera
-    from data_tools.exposure import T0_S, _ray_dirs, _render_linear, row_times_s
+    from data_tools.exposure import T0_S
+    from data_tools.frame_model import ray_dirs, render_linear, row_times_s
 
     base = {"width": 48, "height": 40, "n_sequences": 2, "frames_per_sequence": 3, "seed": 5, "context_coupling": 0.0}
     still = {**base, "global_speed_mps": (0.0, 0.0), "speed_variation": 0.0}
@@ -520,13 +521,13 @@ def test_rolling_shutter_rows_are_global_frames_at_their_own_times():
     assert np.array_equal(a, b) and row_b["readout_s"] == 0.03 and "readout_s" not in row_a
     cfg = preset_config("sharp", {**base, "readout_s": 0.05})
     ctx, cam = sequence_context(cfg, 0), Camera.from_render_config(cfg)
-    dirs, t = _ray_dirs(cam, (0.5, 0.5)), T0_S + 1 / cfg.frame_rate_hz
-    rolling, _ = _render_linear(ctx, cfg, cam, dirs, t, 0.0, None, cfg.readout_s)
+    dirs, t = ray_dirs(cam, (0.5, 0.5)), T0_S + 1 / cfg.frame_rate_hz
+    rolling, _ = render_linear(ctx, cfg, cam, dirs, t, 0.0, None, cfg.readout_s)
     rows = row_times_s(cam.height_px, cfg.readout_s)
     for k in (0, 7, 19, cam.height_px - 1):
-        frame, _ = _render_linear(ctx, cfg, cam, dirs, t + rows[k], 0.0)
+        frame, _ = render_linear(ctx, cfg, cam, dirs, t + rows[k], 0.0)
         assert np.array_equal(frame[k], rolling[k]), k
-    glob, _ = _render_linear(ctx, cfg, cam, dirs, t, 0.0)
+    glob, _ = render_linear(ctx, cfg, cam, dirs, t, 0.0)
     assert np.abs(glob - rolling).max() > 0.05  # the camera moves 12 m/s: the rows do differ
     assert rows[0] < 0 < rows[-1] and rows[-1] - rows[0] == pytest.approx(0.05 * (1 - 1 / cam.height_px))
 
@@ -536,7 +537,8 @@ def test_rolling_shutter_shears_a_pure_yaw_by_f_omega_readout_per_row():
     from dataclasses import replace
 
     from data_tools.camera import Camera
-    from data_tools.exposure import T0_S, _ray_dirs, _render_linear
+    from data_tools.exposure import T0_S
+    from data_tools.frame_model import ray_dirs, render_linear
 
     cfg = preset_config("sharp", {"width": 128, "height": 96, "n_sequences": 1, "frames_per_sequence": 2, "seed": 4,
                                   "scene_classes": ("city",), "readout_s": 0.03})
@@ -544,16 +546,16 @@ def test_rolling_shutter_shears_a_pure_yaw_by_f_omega_readout_per_row():
     ctx = sequence_context(cfg, 0)
     ctx = replace(ctx, trajectory=_pure_yaw(ctx.trajectory, t, rate))
     cam = Camera.from_render_config(cfg)
-    dirs = _ray_dirs(cam, (0.5, 0.5))
-    glob, _ = _render_linear(ctx, cfg, cam, dirs, t, 0.0)
-    rolling, _ = _render_linear(ctx, cfg, cam, dirs, t, 0.0, None, cfg.readout_s)
+    dirs = ray_dirs(cam, (0.5, 0.5))
+    glob, _ = render_linear(ctx, cfg, cam, dirs, t, 0.0)
+    rolling, _ = render_linear(ctx, cfg, cam, dirs, t, 0.0, None, cfg.readout_s)
     shifts = _row_shifts(rolling.mean(axis=2), glob.mean(axis=2))
     slope = np.polyfit(np.arange(cam.height_px), shifts, 1)[0]
     expected = cam.focal_px * rate * cfg.readout_s / cam.height_px  # 0.072 px per row here
     assert slope == pytest.approx(expected, rel=0.10)
     # the opposite turn shears the other way: the shutter writes the sign of the motion into the frame
     ctx = replace(ctx, trajectory=_pure_yaw(ctx.trajectory, t, -rate))
-    rolling, _ = _render_linear(ctx, cfg, cam, dirs, t, 0.0, None, cfg.readout_s)
+    rolling, _ = render_linear(ctx, cfg, cam, dirs, t, 0.0, None, cfg.readout_s)
     assert np.polyfit(np.arange(cam.height_px), _row_shifts(rolling.mean(axis=2), glob.mean(axis=2)), 1)[0] \
         == pytest.approx(-expected, rel=0.10)
 

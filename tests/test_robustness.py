@@ -206,14 +206,14 @@ def test_import_on_a_full_disk_says_so(tmp_path, capsys, monkeypatch):
 
 def _kitti(raw, name, n=5, ts=None, oxts_bad=()):
     """A minimal KITTI raw drive."""
-    from test_importers import _oxts_line
+    from test_importers import oxts_line
 
     d = raw / "2011_09_26" / f"2011_09_26_drive_{name}_sync"
     for i in range(n):
         _frame(d / "image_02" / "data" / f"{i:010d}.png", (40, 24), seed=i)
         p = d / "oxts" / "data" / f"{i:010d}.txt"
         p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_bytes(b"\xff\xfe garbage" if i in oxts_bad else (_oxts_line(10.0 + i, 0, 0, 0) + "\n").encode())
+        p.write_bytes(b"\xff\xfe garbage" if i in oxts_bad else (oxts_line(10.0 + i, 0, 0, 0) + "\n").encode())
     lines = ts or [f"2011-09-26 13:02:{25 + i:02d}.000000000" for i in range(n)]
     (d / "image_02" / "timestamps.txt").write_bytes("\n".join(lines).encode() if isinstance(lines[0], str)
                                                      else b"\n".join(lines))

@@ -17,7 +17,7 @@ from conftest import TINY_TRAIN
 
 from velnet.checkpoint import load_checkpoint
 from velnet.cli import main
-from velnet.train import shard_indices
+from velnet.steps import shard_indices
 
 
 def _args(data, out, name, extra=()):
@@ -170,7 +170,7 @@ def test_exposure_input_trains_on_its_dataset_and_refuses_one_without_exposures(
 
 def test_mirrored_frames_mirror_the_lateral_targets():
     """hflip negates vx and the y, z rotation rates of a mirrored frame, and nothing else."""
-    from velnet.train import mirror_targets
+    from velnet.steps import mirror_targets
 
     y = torch.tensor([[1.0, 2.0, 3.0, 4.0], [1.0, 2.0, 3.0, 4.0]])
     out = mirror_targets(y, torch.tensor([True, False]), ("vx_mps", "vz_mps", "wx_dps", "wy_dps"))
@@ -234,7 +234,7 @@ def test_auto_precision_is_bf16_only_where_the_device_does_bf16(monkeypatch):
 @pytest.mark.parametrize("impl", ["fused", "foreach", "for-loop"])
 def test_adamw_impl_reaches_the_optimizer(impl):
     from velnet.config import TrainConfig
-    from velnet.train import make_optimizer
+    from velnet.steps import make_optimizer
 
     opt = make_optimizer(torch.nn.Linear(3, 2), TrainConfig(adamw_impl=impl))
     assert bool(opt.defaults["fused"]) == (impl == "fused") and bool(opt.defaults["foreach"]) == (impl == "foreach")

@@ -43,7 +43,7 @@ def solve_ego_motion(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: 
     (N, 1, h, w) in m.
 
     exposure_s (N,) s; weight (N, 1, h, w) >= 0 per pixel (0 leaves a pixel out: the sky's depth is unknown).
-    readout_s > 0 (a rolling shutter): grid row r was exposed about its own time t_r (data_tools.exposure.row_times_s)
+    readout_s > 0 (a rolling shutter): grid row r was exposed about its own time t_r (data_tools.frame_model.row_times_s)
     and shows the motion of then, so (v, w) is solved as a polynomial of degree ROW_TIME_DEGREE in t_r and its value
     at t = 0 (the frame time, the labels' time) returned. Solved by the normal equations with a small ridge, so
     gradients flow to field and depth.

@@ -28,7 +28,7 @@ VGG16_CFG = tv_vgg.cfgs["D"]  # 13 conv layers in 5 blocks
 DEPTH_CODE_MEAN, DEPTH_CODE_STD = 0.3, 0.2  # the depth channel's standardisation (its code in [0, 1])
 
 
-def _scaled_cfg(width: float) -> list:
+def scaled_cfg(width: float) -> list:
     """VGG16's layer list with conv channels scaled by `width` (at least 8)."""
     return [v if v == "M" else max(8, int(round(v * width))) for v in VGG16_CFG]
 
@@ -78,7 +78,7 @@ class VelocityVGG(nn.Module):
             self.vgg = ctor(weights=None, dropout=cfg.dropout)
             self.vgg.classifier[6] = nn.Linear(4096, self.n_outputs)
         else:
-            layers = _scaled_cfg(cfg.width)
+            layers = scaled_cfg(cfg.width)
             fc = max(64, int(round(4096 * cfg.width)))
             self.vgg = _scaled_vgg(layers, cfg)
             c = [v for v in layers if v != "M"][-1]

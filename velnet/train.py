@@ -8,10 +8,8 @@ Resumable: last.pt after every epoch holds everything needed to continue; with
 from __future__ import annotations
 
 import contextlib
-import math
-import os
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -30,153 +28,19 @@ from data_tools.files import (
 )
 
 from .calibration import fit_calibration, interval_report
-from .checkpoint import RESUME_ONLY, load_checkpoint, model_from_checkpoint, require_resumable, save_checkpoint
+from .checkpoint import model_from_checkpoint, save_checkpoint
 from .config import Config, config_to_dict, unit_of, unit_tail
 from .data import Split, check_targets, load_split, read_labels
 from .ego_solve import align_sign
 from .errors import VelnetError
-from .inference import autocast, exposure_side, predict_batches, to_unit
-from .model import euclidean_loss
+from .inference import exposure_side, predict_batches
 from .motion_field import (
-    MotionFieldNet,
-    build_network,
     dense_targets,
     mirror_dense,
-    motion_field_loss,
-    velocity_loss,
 )
 from .scoring import mean_baseline, regression_metrics, target_metrics
-
-# ---------------------------------------------------------------- distribution
-
-def dist_info() -> tuple[int, int]:
-    """(rank, world size) from torchrun's environment; (0, 1) when not distributed."""
-    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
-
-
-def setup_distributed() -> tuple[int, int, torch.device]:
-    """Initialise the process group under torchrun (gloo on CPU, nccl on GPU)."""
-    rank, world = dist_info()
-    if torch.cuda.is_available():
-        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
-        torch.cuda.set_device(device)
-    else:
-        device = torch.device("cpu")
-    if world > 1 and not dist.is_initialized():
-        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
-    return rank, world, device
-
-
-def shard_indices(n: int, epoch: int, seed: int, rank: int, world: int) -> torch.Tensor:
-    """This rank's training indices for an epoch: a (seed, epoch) permutation, dealt round-robin, equal lengths."""
-    g = torch.Generator().manual_seed(seed * 100_003 + epoch)
-    perm = torch.randperm(n, generator=g)
-    per_rank = n // world
-    return perm[rank::world][:per_rank]
-
-
-# ---------------------------------------------------------------- pieces
-
-# What a mirror image (x -> -x in the camera frame) does to a label: the x component of a velocity changes
-# sign, and of an angular velocity (a pseudovector) the y and z components do. Every other label keeps its value.
-MIRROR_SIGN = {"vx_mps": -1.0, "wy_dps": -1.0, "wz_dps": -1.0, "yaw_rate_dps": -1.0}
-
-
-def mirror_targets(y: torch.Tensor, flip: torch.Tensor, targets: tuple[str, ...]) -> torch.Tensor:
-    """Targets (n,) or (n, D) of a batch with the mirrored frames' (flip (n,) bool) lateral components negated."""
-    sign = torch.tensor([MIRROR_SIGN.get(t, 1.0) for t in targets], dtype=y.dtype)
-    if not (sign < 0).any() or not flip.any():
-        return y
-    return torch.where(flip.view(-1, *([1] * (y.ndim - 1))), y * (sign if y.ndim > 1 else sign[0]), y)
-
-
-def augment(x_u8: torch.Tensor, gen: torch.Generator, data_cfg) -> tuple[torch.Tensor, torch.Tensor]:
-    """uint8 (N, 3, H, W) -> (float [0, 1] with blur-safe augmentation, which frames were mirrored (N,) bool).
-
-    Mirror and photometric jitter only. Never resizes, crops with rescale, rotates or blurs: each would
-    change blur length or direction without changing the label (a mirror changes the labels MIRROR_SIGN
-    names, and train_one_epoch changes them with it).
-    """
-    x = to_unit(x_u8)
-    n = x.shape[0]
-    flip = torch.zeros(n, dtype=torch.bool)
-    if data_cfg.hflip:
-        flip = torch.rand(n, generator=gen) < 0.5
-        x = torch.where(flip.view(n, 1, 1, 1), x.flip(-1), x)
-    if data_cfg.brightness > 0 or data_cfg.contrast > 0:  # on the colours alone (a depth channel is not light)
-        b = 1 + (torch.rand(n, 1, 1, 1, generator=gen) * 2 - 1) * data_cfg.brightness
-        c = 1 + (torch.rand(n, 1, 1, 1, generator=gen) * 2 - 1) * data_cfg.contrast
-        rgb = x[:, :3]
-        mean = rgb.mean(dim=(1, 2, 3), keepdim=True)
-        x = torch.cat([((rgb - mean) * c + mean) * b, x[:, 3:]], dim=1)
-    return x.clamp(0, 1), flip
-
-
-def make_optimizer(model: torch.nn.Module, tcfg) -> torch.optim.Optimizer:
-    """SGD with momentum or AdamW (its implementation: train.adamw_impl); no weight decay on biases and norm parameters."""
-    decay, no_decay = [], []
-    for p in model.parameters():
-        (decay if p.ndim > 1 else no_decay).append(p)
-    groups = [{"params": decay, "weight_decay": tcfg.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
-    if tcfg.optimizer == "sgd":
-        return torch.optim.SGD(groups, lr=tcfg.lr, momentum=tcfg.momentum)
-    impl = tcfg.adamw_impl
-    return torch.optim.AdamW(groups, lr=tcfg.lr, foreach=impl == "foreach", fused=impl == "fused")
-
-
-def make_scheduler(opt, tcfg, steps_per_epoch: int):
-    """Per-step LR schedule: linear warmup, then cosine, step (x0.1 at 2/3) or constant."""
-    total = max(1, tcfg.epochs * steps_per_epoch)
-    warm = tcfg.warmup_epochs * steps_per_epoch
-
-    def factor(step: int) -> float:
-        if step < warm:
-            return (step + 1) / warm
-        p = (step - warm) / max(1, total - warm)
-        if tcfg.schedule == "cosine":
-            return 0.5 * (1 + math.cos(math.pi * min(p, 1.0)))
-        if tcfg.schedule == "step":
-            return 0.1 if p >= 2 / 3 else 1.0
-        return 1.0
-
-    return torch.optim.lr_scheduler.LambdaLR(opt, factor)
-
-
-def train_step(model, opt, x: torch.Tensor, y: torch.Tensor, tcfg, device: torch.device,
-               exposure_s: torch.Tensor | None = None, unsigned: tuple | None = None) -> torch.Tensor:
-    """One optimiser step on a batch x (n, 3, H, W) in [0, 1] with normalised targets y (n,); returns the loss.
-
-    exposure_s (n,) in s goes to a model with the exposure input (None otherwise); unsigned (target mean, std):
-    the loss up to one global sign of the output (model.sign_invariant).
-    """
-    if tcfg.channels_last:
-        x = x.contiguous(memory_format=torch.channels_last)
-    with autocast(tcfg.precision, device):
-        pred = model(x) if exposure_s is None else model(x, exposure_s)
-    if unsigned is None:
-        loss = euclidean_loss(pred.float(), y)
-    else:
-        pred = pred.float().reshape(len(y), -1)
-        loss = velocity_loss(pred, y.reshape(len(y), -1), unsigned[0].to(device), unsigned[1].to(device), signed=False)
-    opt.zero_grad(set_to_none=True)
-    loss.backward()
-    opt.step()
-    return loss
-
-
-def motion_field_step(model, opt, x: torch.Tensor, y: torch.Tensor, dense: torch.Tensor, exposure_s: torch.Tensor,
-                      signed: bool, tcfg, device: torch.device) -> torch.Tensor:
-    """One optimiser step of a motion_field model: y (n, 6) normalised, dense (n, 4, h, w), exposure_s (n,) s."""
-    if tcfg.channels_last:
-        x = x.contiguous(memory_format=torch.channels_last)
-    raw = model.module if hasattr(model, "module") else model
-    with autocast(tcfg.precision, device):
-        pred = model(x)  # the dense prediction (through DDP where it wraps the model)
-    loss = motion_field_loss(raw, pred.float(), y, dense, exposure_s, signed)
-    opt.zero_grad(set_to_none=True)
-    loss.backward()
-    opt.step()
-    return loss
+from .steps import augment, mirror_targets, motion_field_step, setup_distributed, shard_indices, train_step
+from .train_state import init_or_resume, save_epoch
 
 
 def train_one_epoch(model, opt, sched, split: Split, cfg: Config, epoch: int, rank: int, world: int,
@@ -259,11 +123,6 @@ def run_dir(cfg: Config) -> Path:
     return Path(cfg.train.out_dir) / cfg.train.name
 
 
-def _write_metrics_csv(path: Path, history: list[dict]) -> None:
-    """metrics.csv from the per-epoch history, atomically."""
-    atomic_write_text(path, csv_text(pd.DataFrame(history)))
-
-
 def _configure_torch(tcfg) -> None:
     """Threads and determinism switches."""
     if tcfg.threads:
@@ -289,98 +148,12 @@ def check_dataset(cfg: Config) -> None:
             raise VelnetError(f"{dcfg.path}: no '{s}' sequences; render more sequences (at least 3)")
 
 
-@dataclass
-class TrainState:
-    """Everything an epoch changes and last.pt keeps: model, optimiser, schedule, progress so far."""
-
-    model: torch.nn.Module
-    opt: torch.optim.Optimizer
-    sched: torch.optim.lr_scheduler.LRScheduler
-    steps_per_epoch: int
-    epoch: int = 0
-    step: int = 0
-    best_val_mae_mps: float = float("inf")
-    history: list = field(default_factory=list)
-
-
-def init_or_resume(cfg: Config, out: Path, train_split: Split, world: int, device: torch.device,
-                   resume: bool) -> TrainState:
-    """A fresh model (seeded, targets normalised on the training split), or the state in out/last.pt."""
-    tcfg = cfg.train
-    torch.manual_seed(tcfg.seed)
-    model = build_network(cfg.model, len(cfg.data.targets))
-    if isinstance(model, MotionFieldNet):
-        set_solve_camera(model, cfg, train_split)
-    if tcfg.normalize_targets:
-        y = train_split.targets
-        if y.ndim == 1:
-            model.target_mean.fill_(float(y.mean()))
-            model.target_std.fill_(float(y.std().clamp_min(1e-3)))
-        else:
-            model.target_mean.copy_(y.mean(dim=0))
-            model.target_std.copy_(y.std(dim=0).clamp_min(1e-3))
-    if cfg.model.exposure_input:
-        # A fixed exposure (std 0) gives a code of 0 for every frame: the input then carries nothing, as it should.
-        log_e = exposure_side(model, train_split.exposure_s).double().log()
-        model.exposure_log_mean.fill_(float(log_e.mean()))
-        model.exposure_log_std.fill_(float(log_e.std().clamp_min(1e-3)) if len(log_e) > 1 else 1.0)
-    model.to(device)
-    if tcfg.channels_last:
-        model = model.to(memory_format=torch.channels_last)
-    opt = make_optimizer(model, tcfg)
-    per_rank_batch = max(1, tcfg.batch_size // world)
-    steps_per_epoch = (len(train_split) // world) // per_rank_batch
-    if tcfg.max_steps_per_epoch:
-        steps_per_epoch = min(steps_per_epoch, tcfg.max_steps_per_epoch)
-    sched = make_scheduler(opt, tcfg, max(1, steps_per_epoch))
-    state = TrainState(model, opt, sched, steps_per_epoch)
-    if resume and (out / "last.pt").exists():
-        ckpt = load_checkpoint(out / "last.pt")
-        require_resumable(ckpt, out / "last.pt")
-        if ckpt["config"] != config_to_dict(cfg):
-            raise VelnetError(f"{out}/last.pt was written with another config; resume with the same settings")
-        model.load_state_dict(ckpt["model"])
-        opt.load_state_dict(ckpt["optimizer"])
-        sched.load_state_dict(ckpt["scheduler"])
-        state.epoch, state.best_val_mae_mps, state.step = ckpt["epoch"], ckpt["best_val_mae_mps"], ckpt["step"]
-        state.history = list(ckpt["history"])
-        torch.set_rng_state(ckpt["rng_torch"])
-    return state
-
-
-def set_solve_camera(model: MotionFieldNet, cfg: Config, train_split: Split) -> None:
-    """The camera a motion_field model solves with: the dataset's, at the network's input size, and its readout."""
-    from data_tools.camera import Camera
-
-    from .data import dataset_render_config
-
-    rc = dataset_render_config(cfg.data.path)
-    cam = Camera.from_render_config(rc).at_size(cfg.data.image_width, cfg.data.image_height)
-    model.focal_px.fill_(cam.focal_px)
-    model.input_wh.copy_(torch.tensor([float(cam.width_px), float(cam.height_px)]))
-    model.readout_s.fill_(rc.readout_s)
-
-
 def with_dense(split: Split, cfg: Config) -> Split:
     """The split with a motion_field model's dense targets loaded (velnet.motion_field.dense_targets)."""
     from .data import load_motion_labels
 
     size_hw = (cfg.data.image_height, cfg.data.image_width)
     return replace(split, dense=dense_targets(load_motion_labels(cfg.data.path, split.labels), size_hw))
-
-
-def save_epoch(out: Path, cfg: Config, state: TrainState, val_mae_mps: float) -> None:
-    """last.pt (and best.pt when validation improved) and metrics.csv after an epoch, each written atomically."""
-    payload = {"model": state.model.state_dict(), "optimizer": state.opt.state_dict(),
-               "scheduler": state.sched.state_dict(), "epoch": state.epoch, "step": state.step,
-               "config": config_to_dict(cfg), "model_config": config_to_dict(cfg.model), "history": state.history,
-               "rng_torch": torch.get_rng_state(), "best_val_mae_mps": state.best_val_mae_mps}
-    if val_mae_mps < state.best_val_mae_mps:
-        state.best_val_mae_mps = payload["best_val_mae_mps"] = val_mae_mps
-        # best.pt is for use, not for resuming: no optimizer, scheduler or RNG state (last.pt has them).
-        save_checkpoint(out / "best.pt", {k: v for k, v in payload.items() if k not in RESUME_ONLY})
-    save_checkpoint(out / "last.pt", payload)
-    _write_metrics_csv(out / "metrics.csv", state.history)
 
 
 def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:

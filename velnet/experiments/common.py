@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ..data import Split
 from ..stats import hierarchical_bootstrap
+from ..tables import pyplot, savefig
 
 BLUR_BINS_PX = (0.0, 2.0, 5.0, 10.0, 20.0, 1e9)  # exp11's and exp12's bins of a frame's blur_px_max
 
@@ -67,3 +69,23 @@ def rmse_over_crb(f: pd.DataFrame, column: str, seed: int) -> tuple[float, float
 
     est, lo, hi = hierarchical_bootstrap(stat, err2.shape[1], seqs, seed=seed)
     return est, lo, hi, int(ok.sum())
+
+
+def scatter_figure(res: dict, out: Path, name: str, axes: list[str] | tuple[str, ...]) -> None:
+    """Predicted against true, per axis (columns, `axes` names them) and test set (rows of res["scatter"]:
+    {"true", "pred"} each, (N, len(axes)))."""
+    plt = pyplot()
+    sets = list(res["scatter"])
+    fig, axs = plt.subplots(len(sets), len(axes), figsize=(2.2 * len(axes), 2.1 * len(sets)), squeeze=False)
+    for i, d in enumerate(sets):
+        y, p = np.asarray(res["scatter"][d]["true"]), np.asarray(res["scatter"][d]["pred"])
+        for k, t in enumerate(axes):
+            ax = axs[i, k]
+            ax.scatter(y[:, k], p[:, k], s=3, alpha=0.4)
+            lim = [min(y[:, k].min(), p[:, k].min()), max(y[:, k].max(), p[:, k].max())]
+            ax.plot(lim, lim, "k--", lw=0.8)
+            ax.set_title(f"{d}: {t}", fontsize=7)
+            ax.tick_params(labelsize=6)
+    fig.supxlabel("true")
+    fig.supylabel("predicted (seed mean)")
+    savefig(fig, out / name)

@@ -28,8 +28,9 @@ from ..motion_field import dense_targets
 from ..stats import hierarchical_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
 from . import kept
+from .common import scatter_figure
 from .context import StudyContext
-from .exp8_ego_motion import READOUT_S, _scatter_figure, axis_rows
+from .exp8_ego_motion import READOUT_S, axis_rows
 
 NAME = "exp10"
 TITLE = "Experiment 10: ego-motion from the motion field"
@@ -247,7 +248,7 @@ def report(res: dict, out: Path) -> list[str]:
     vs = pd.DataFrame(res["vs_direct"]).reindex(columns=["test_set", "target", "ratio", "lo", "hi", "n_seeds",
                                                           "n_test_sequences"])
     write_csv(out / "vs_direct.csv", vs)
-    _scatter_figure(res, out, "motion_field_scatter.png")
+    scatter_figure(res, out, "motion_field_scatter.png", EGO)
     piv = axes.assign(cell=list(map(interval_cell, axes.over_zero_velocity, axes.ratio_lo, axes.ratio_hi)))
     piv = piv.pivot_table(index=["test_set", "method"], columns="target", values="cell", aggfunc="first")
     lines = ["## RMSE / zero-velocity RMSE per axis (95 % intervals; every column in ego_motion.csv)", "",

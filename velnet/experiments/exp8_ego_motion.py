@@ -34,6 +34,7 @@ from ..controls import NO_SKILL_RATIO, control_row
 from ..stats import hierarchical_bootstrap
 from ..tables import md_table, pyplot, savefig, write_csv
 from . import kept
+from .common import scatter_figure
 from .context import StudyContext
 
 NAME = "exp8"
@@ -276,25 +277,6 @@ def controls(res: dict) -> list[dict]:
     return res.get("controls", [])
 
 
-def _scatter_figure(res: dict, out: Path, name: str = "ego_motion_scatter.png") -> None:
-    """Predicted against true, per axis (columns) and test set (rows of res["scatter"]: {"true", "pred"} each)."""
-    plt = pyplot()
-    sets = list(res["scatter"])
-    fig, axs = plt.subplots(len(sets), len(EGO), figsize=(2.2 * len(EGO), 2.1 * len(sets)), squeeze=False)
-    for i, d in enumerate(sets):
-        y, p = np.asarray(res["scatter"][d]["true"]), np.asarray(res["scatter"][d]["pred"])
-        for k, t in enumerate(EGO):
-            ax = axs[i, k]
-            ax.scatter(y[:, k], p[:, k], s=3, alpha=0.4)
-            lim = [min(y[:, k].min(), p[:, k].min()), max(y[:, k].max(), p[:, k].max())]
-            ax.plot(lim, lim, "k--", lw=0.8)
-            ax.set_title(f"{d}: {t}", fontsize=7)
-            ax.tick_params(labelsize=6)
-    fig.supxlabel("true")
-    fig.supylabel("predicted (seed mean)")
-    savefig(fig, out / name)
-
-
 def _quiver_figure(res: dict, out: Path) -> bool:
     """The exposure path (px) of ground points under the true (black) and predicted (red) ego-motion."""
     from data_tools.camera import Camera
@@ -337,7 +319,7 @@ def report(res: dict, out: Path) -> list[str]:
     write_csv(out / "heading_yaw_by_blur.csv", by_blur)
     base = pd.DataFrame(res.get("baselines", [])).reindex(columns=list(BASELINE_COLUMNS))
     write_csv(out / "baselines.csv", base)
-    _scatter_figure(res, out)
+    scatter_figure(res, out, "ego_motion_scatter.png", EGO)
     lines = ["## Ego-motion per axis", "",
              "RMSE in each target's units (m/s, deg/s), seed means; `lo`-`hi` is the RMSE's 95 % interval over test "
              "sequences and seeds, `over_zero_velocity` the ratio to predicting no motion. Half the sequences run "

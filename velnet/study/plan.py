@@ -44,9 +44,9 @@ REFERENCE = UnitCosts(matmul_gflops=183.0, render_frame_cpu_s=0.0202, train_gflo
 
 def forward_gflop(model: ModelConfig, height: int, width: int) -> float:
     """GFLOP of one image's forward pass through the study's VGG (convolutions and the three FC layers)."""
-    from ..model import VGG16_CFG, _scaled_cfg
+    from ..model import VGG16_CFG, scaled_cfg
 
-    layers = VGG16_CFG if model.width == 1.0 else _scaled_cfg(model.width)
+    layers = VGG16_CFG if model.width == 1.0 else scaled_cfg(model.width)
     c_in, h, w, flop = 3, height, width, 0.0
     for v in layers:
         if v == "M":
