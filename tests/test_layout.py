@@ -67,3 +67,29 @@ def test_the_private_import_check_sees_both_forms(tmp_path):
 def test_no_module_is_over_about_400_lines():
     long = {str(p.relative_to(ROOT)): n for p in _modules() if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES}
     assert not long, f"modules over {MAX_MODULE_LINES} lines (split them along their seams): {long}"
+
+
+def _git(*args: str) -> subprocess.CompletedProcess:
+    """A git command in the repository (its output as text)."""
+    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
+
+
+def test_every_committed_report_names_a_clean_ancestor_revision():
+    import re
+
+    import pytest
+
+    if _git("rev-parse", "--is-inside-work-tree").stdout.strip() != "true":
+        pytest.skip("not a git checkout: the reports' revisions cannot be looked up")
+    if _git("rev-parse", "--is-shallow-repository").stdout.strip() == "true":
+        pytest.skip("a shallow clone: the reports' revisions are not in its history")
+    tracked = [ROOT / p for p in _git("ls-files", "reports").stdout.split() if p.endswith(".md")]
+    revisions = {}
+    for path in tracked:
+        for rev in re.findall(r"git revision `([^`]+)`", path.read_text()):
+            revisions.setdefault(rev, []).append(str(path.relative_to(ROOT)))
+    assert revisions, "no committed report names its git revision"
+    bad = {r: ps for r, ps in revisions.items() if not re.fullmatch(r"[0-9a-f]{7,40}", r)}
+    assert not bad, f"reports made from a tree no one can check out (dirty or unknown): {bad}"
+    not_ancestor = {r: ps for r, ps in revisions.items() if _git("merge-base", "--is-ancestor", r, "HEAD").returncode}
+    assert not not_ancestor, f"reports made at revisions that are not ancestors of HEAD: {not_ancestor}"

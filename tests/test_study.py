@@ -1,6 +1,7 @@
 """A tiny end-to-end `velnet run` of every experiment: CSVs, caching, byte-identical reports."""
 
 import hashlib
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -406,3 +407,72 @@ def test_a_models_train_overrides_scale_the_studys_epochs():
     assert train_config(cfg, "speed_mps", "d", 0, {"train.epochs_scale": 8 ** -0.5}).train.epochs == 6
     assert train_config(cfg, "speed_mps", "d", 0, {"train.epochs_scale": 2.0}).train.epochs == 32
     assert train_config(cfg, "speed_mps", "d", 1, {"dilation": 4}).model.dilation == 4
+
+
+def _cited(reports: Path, src) -> float:
+    """The number a finding's source names, read from its table here (not through velnet.study.findings)."""
+    df = pd.read_csv(reports / src.table)
+    for k, v in src.row:
+        df = df[np.isclose(pd.to_numeric(df[k]), float(v))] if isinstance(v, (int, float)) else df[df[k].astype(str) == str(v)]
+    assert len(df) == 1, (src, len(df))
+    return float(df[src.column].iloc[0])
+
+
+def test_the_findings_quote_their_tables(study):
+    from velnet.study.findings import findings, fmt
+
+    reports = study / "reports"
+    top = (reports / "README.md").read_text()
+    assert top.index("## What the study found") < top.index("## Headline numbers")
+    assert "smoke-scale run: these sentences show the section working" in top
+    found, absent = findings(reports)
+    titles = [f.title for f in found]
+    for name in ("exp7", "exp6", "exp9", "exp9_exposure", "exp11", "exp10", "exp1"):
+        assert any(f"({name})" in t for t in titles), (name, titles)
+    assert absent == ["scaling"]  # the tiny study runs no exp12
+    for f in found:
+        assert f.text in top and f"]({f.link})" in top
+        assert (reports / f.link).is_file()
+        assert f.numbers, f.title
+        for text, src in f.numbers:
+            assert text in f.text
+            assert text == fmt(_cited(reports, src), src.digits), (f.title, src)
+
+
+def _write(path: Path, rows: list[dict]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(rows).to_csv(path, index=False)
+
+
+def test_a_finding_says_what_its_intervals_allow(tmp_path):
+    from velnet.study.findings import findings
+
+    row = dict(n_test_sequences=200, n_seeds=5)
+    _write(tmp_path / "exp7" / "blur_swap.csv", [
+        dict(model="a", context_coupling=0, blur_slope=0.8, blur_lo=0.75, blur_hi=0.85, scene_slope=0.0,
+             scene_lo=-0.05, scene_hi=0.05, **row),
+        dict(model="b", context_coupling=1, blur_slope=0.4, blur_lo=0.3, blur_hi=0.5, scene_slope=0.45,
+             scene_lo=0.35, scene_hi=0.55, **row)])
+    (f,), _ = findings(tmp_path)
+    assert "reads both the scene and the blur" in f.text and "(coupling 0), it reads the blur" in f.text
+    assert "Its control is not in the reports." in f.text
+    _write(tmp_path / "exp7" / "blur_swap.csv", [
+        dict(model="a", context_coupling=0, blur_slope=0.8, blur_lo=0.75, blur_hi=0.85, scene_slope=0.0,
+             scene_lo=-0.05, scene_hi=0.05, **row),
+        dict(model="b", context_coupling=1, blur_slope=0.04, blur_lo=0.02, blur_hi=0.07, scene_slope=0.92,
+             scene_lo=0.88, scene_hi=0.95, **row)])
+    _write(tmp_path / "controls.csv", [dict(control="negative: no blur, no context (sharp_c0)",
+                                           measure="MAE / mean baseline", value=0.95, lo=0.85, hi=1.02,
+                                           target=">= 0.9", met=False, judged=True, **row)])
+    (f,), _ = findings(tmp_path)
+    assert "reads the scene, not the blur" in f.text
+    assert "0.95 (0.85 to 1.02), target >= 0.9) is missed." in f.text
+
+
+def test_a_result_from_a_dirty_tree_names_its_changes():
+    from velnet.study.revision import revision_text
+
+    assert revision_text({"git_revision": "abc1234"}) == "`abc1234`"
+    text = revision_text({"git_revision": "abc1234+dirty", "git_changes": ["velnet/train.py", "README.md"]})
+    assert text == "`abc1234+dirty`, uncommitted changes to `velnet/train.py`, `README.md`"
+    assert revision_text({"git_revision": "abc1234+dirty"}).endswith("files not recorded")

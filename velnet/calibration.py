@@ -27,6 +27,7 @@ from data_tools.files import read_json
 from data_tools.poses import focal_from_fov_px
 
 from .inference import batched_forward, batches, exposure_side, predict_batches
+from .model import block_statistics
 
 MC_PASSES = 8
 OOD_COMPONENTS = 32
@@ -85,19 +86,11 @@ def mc_dropout(model, images_u8: torch.Tensor, passes: int = MC_PASSES, seed: in
     return r.mean(axis=0), r.std(axis=0)
 
 
-def _block_statistics(model, x: torch.Tensor) -> torch.Tensor:
-    """Channel means and stds (n, 2 * sum of block widths) of each conv block's output."""
-    parts = []
-    for b in model.block_outputs(x):
-        parts += [b.mean(dim=(2, 3)), b.std(dim=(2, 3), correction=0)]
-    return torch.cat(parts, dim=1)
-
-
 @torch.no_grad()
 def ood_features(model, images_u8: torch.Tensor, batch_size: int = 128) -> np.ndarray:
     """Channel mean and std after each conv block's max-pool, (N, 2 * sum of block widths), float64."""
     model.eval()
-    y = batched_forward(lambda x: _block_statistics(model, x), images_u8, batch_size)
+    y = batched_forward(lambda x: block_statistics(model.block_outputs(x)), images_u8, batch_size)
     return y.double().numpy() if y is not None else np.zeros((0, 0))
 
 

@@ -80,7 +80,7 @@ def ego_track(inputs: list[str], checkpoint: str, sel: Selection | None = None, 
             if rolling:
                 row["sign"] = "rolling"
             else:
-                sign = _neighbour_sign(model, x, prev, exposure_s, fr.time_s - prev[1] if prev else None)
+                sign = _neighbour_sign(model, x, q.trunk, prev, exposure_s, fr.time_s - prev[1] if prev else None)
                 row["sign"] = "neighbour" if sign else "unresolved"
                 sign = sign or 1
             _fill(row, q, sign, cal)
@@ -99,14 +99,14 @@ def _camera(exposure_s: float | None):
     return CameraOverride(exposure_s=exposure_s)
 
 
-def _neighbour_sign(model: MotionFieldNet, x_u8: torch.Tensor, prev: tuple | None, exposure_s: float,
-                    dt_s: float | None) -> int:
+def _neighbour_sign(model: MotionFieldNet, x_u8: torch.Tensor, dense: torch.Tensor, prev: tuple | None,
+                    exposure_s: float, dt_s: float | None) -> int:
     """+1 / -1: the six-vector's sign as the previous frame (prev = (input (1, 3, H, W) uint8, time s)) shows it,
-    dt_s (s) before this one; 0 without a previous frame or where the two warps fit alike."""
+    dt_s (s) before this one, from this frame's dense prediction (1, 3, h, w) (qualify's pass); 0 without a
+    previous frame or where the two warps fit alike."""
     if prev is None or not dt_s or dt_s <= 0:
         return 0
     with torch.no_grad():
-        dense = model.trunk(x_u8.float() / 255.0)
         field = model.signed_field_px(dense, torch.tensor([exposure_s], dtype=torch.float32))
     flow = F.interpolate(field, size=x_u8.shape[-2:], mode="bilinear", align_corners=False) * (dt_s / exposure_s)
     return photometric_sign(x_u8.float(), prev[0].float(), flow)

@@ -104,6 +104,26 @@ def predict_batches(model, images_u8: torch.Tensor, batch_size: int = 64, precis
     return y.numpy() if y is not None else np.zeros(0)
 
 
+def one_pass(model, images_u8: torch.Tensor, exposure_s=None, batch_size: int = 64
+             ) -> tuple[np.ndarray, np.ndarray, torch.Tensor | None]:
+    """What predict and the tracks read of uint8 images (N, 3, H, W), from one forward pass a frame (fp32):
+    predictions (N,) or (N, D) in target units, OOD features (N, F) float64 (calibration.ood_features'), and the
+    trunk's output (N, ...) (a motion-field model's dense field and log depth, (N, 3, h, w))."""
+    side = exposure_side(model, exposure_s)
+    prepare(model)
+    preds, feats, trunks = [], [], []
+    with torch.inference_mode():
+        for i, x in enumerate(batches(images_u8, batch_size)):
+            e = None if side is None else side[i * batch_size:(i + 1) * batch_size]
+            y, stats, trunk = model.forward_all(x, e)
+            preds.append(model.to_mps(y.float()))
+            feats.append(stats.float())
+            trunks.append(trunk.float())
+    if not preds:
+        return np.zeros(0), np.zeros((0, 0)), None
+    return torch.cat(preds).numpy(), torch.cat(feats).double().numpy(), torch.cat(trunks)
+
+
 LAYERS = ("fc7", "conv3", "conv4", "conv5")
 
 

@@ -66,6 +66,14 @@ def dilate_early_blocks(features: nn.Sequential, dilation: int) -> None:
         conv.dilation, conv.padding = (dilation, dilation), (dilation, dilation)
 
 
+def block_statistics(blocks: list[torch.Tensor]) -> torch.Tensor:
+    """Channel means and stds (N, 2 * sum of block widths) of each conv block's output: the OOD features."""
+    parts = []
+    for b in blocks:
+        parts += [b.mean(dim=(2, 3)), b.std(dim=(2, 3), correction=0)]
+    return torch.cat(parts, dim=1)
+
+
 class VelocityVGG(nn.Module):
     """VGG16 regressor; forward(x (N, 3, H, W) in [0, 1]) -> (N,) normalised target, or (N, D) for D targets."""
 
@@ -129,12 +137,28 @@ class VelocityVGG(nn.Module):
 
     def block_outputs(self, x: torch.Tensor) -> list[torch.Tensor]:
         """The output of each of the five conv blocks (after its max-pool), for x (N, 3, H, W) in [0, 1]."""
+        return self._conv_pass(x)[0]
+
+    def _conv_pass(self, x: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """One pass of the conv layers: each block's output after its max-pool, and the last layer's output."""
         x, out = self.normalize(x), []
         for layer in self.vgg.features:
             x = layer(x)
             if isinstance(layer, nn.MaxPool2d):
                 out.append(x)
-        return out
+        return out, x
+
+    def trunk_from_blocks(self, blocks: list[torch.Tensor], last: torch.Tensor) -> torch.Tensor:
+        """trunk()'s output from one conv pass (_conv_pass): adaptive pool and flatten of the last layer, (N, C*7*7)."""
+        return torch.flatten(self.vgg.avgpool(last), 1)
+
+    def forward_all(self, x: torch.Tensor, exposure_s: torch.Tensor | None = None
+                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One pass for predict and the tracks: (the normalised prediction (N,) or (N, D), the OOD statistics of the
+        conv blocks (N, F) (block_statistics), the trunk's output (the dense field of a motion-field model))."""
+        blocks, last = self._conv_pass(x)
+        features = self.trunk_from_blocks(blocks, last)
+        return self.head(features, exposure_s), block_statistics(blocks), features
 
     def trunk(self, x: torch.Tensor) -> torch.Tensor:
         """The convolutional trunk (timm's forward_features): normalise, conv blocks, adaptive pool, flatten: (N, C*7*7)."""

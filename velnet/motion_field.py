@@ -98,7 +98,11 @@ class MotionFieldNet(VelocityVGG):
     def dense(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Field (N, 2, h, w) px over the exposure at the input's scale (its doubled-angle form where
         `doubled_angle`) and log depth (N, 1, h, w), h = H / 4."""
-        b2, b3, b4 = self.block_outputs(x)[1:4]
+        return self._dense_from_blocks(self.block_outputs(x))
+
+    def _dense_from_blocks(self, blocks: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """dense()'s output from the conv blocks' outputs (block_outputs)."""
+        b2, b3, b4 = blocks[1:4]
         size = b2.shape[-2:]
         h = sum(F.interpolate(lat(b), size=size, mode="bilinear", align_corners=False) if b.shape[-2:] != size
                 else lat(b) for lat, b in zip(self.lateral, (b2, b3, b4)))
@@ -108,6 +112,10 @@ class MotionFieldNet(VelocityVGG):
     def trunk(self, x: torch.Tensor) -> torch.Tensor:
         """The dense prediction (N, 3, h, w): field and log depth."""
         return torch.cat(self.dense(x), dim=1)
+
+    def trunk_from_blocks(self, blocks: list[torch.Tensor], last: torch.Tensor) -> torch.Tensor:
+        """trunk()'s dense prediction (N, 3, h, w) from one conv pass."""
+        return torch.cat(self._dense_from_blocks(blocks), dim=1)
 
     def solve(self, dense: torch.Tensor, exposure_s: torch.Tensor) -> torch.Tensor:
         """(N, 6) ego-velocity in target units (m/s, deg/s) from a dense prediction (N, 3, h, w) and exposures (N,) s."""

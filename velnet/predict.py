@@ -258,6 +258,7 @@ class Qualified:
     lo_mps: np.ndarray | None = None
     hi_mps: np.ndarray | None = None
     ood_score: np.ndarray | None = None
+    trunk: torch.Tensor | None = None  # the trunk's output (N, ...): a motion-field model's dense field (N, 3, h, w)
 
 
 def qualify(model, cal: dict | None, x_u8: torch.Tensor, coverage: float, method: str,
@@ -266,21 +267,22 @@ def qualify(model, cal: dict | None, x_u8: torch.Tensor, coverage: float, method
 
     exposure_s (N,) in s: read only by a model with the exposure input.
     """
-    from .calibration import NONNEGATIVE_TARGETS, intervals, mc_dropout, ood_features, ood_scores
-    from .inference import predict_batches
+    from .calibration import NONNEGATIVE_TARGETS, intervals, mc_dropout, ood_scores
+    from .inference import one_pass
 
-    with torch.no_grad():
-        speed = np.asarray(predict_batches(model, x_u8, exposure_s=exposure_s), np.float64)
+    # The prediction, the OOD features and the trunk's output (the track's dense field) from one forward pass.
+    speed, feats, trunk = one_pass(model, x_u8, exposure_s)
+    speed = np.asarray(speed, np.float64)
     # A magnitude (the targets whose intervals are cut at 0) is never negative, whatever a regression head
     # extrapolates to: its raw output below 0 is reported as 0.
     magnitude = [t in NONNEGATIVE_TARGETS for t in targets]
     if any(magnitude):  # (N,) for one target, (N, D) for several
         speed = np.where(np.asarray(magnitude) if speed.ndim == 2 else magnitude[0], np.maximum(speed, 0.0), speed)
     if cal is None:
-        return Qualified(speed)
+        return Qualified(speed, trunk=trunk)
     sigma = mc_dropout(model, x_u8, exposure_s=exposure_s)[1] if method == "mc_dropout" else None
     lo, hi = intervals(cal, speed, sigma, coverage, method, targets)
-    return Qualified(speed, lo, hi, ood_scores(cal["ood"], ood_features(model, x_u8)))
+    return Qualified(speed, lo, hi, ood_scores(cal["ood"], feats), trunk)
 
 
 def ood_warning(score: float, cal: dict) -> str | None:

@@ -7,7 +7,6 @@ then the reports (velnet.study.report) and where the time went.
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import torch
@@ -22,20 +21,9 @@ from .context import Context
 from .plan import run_key
 from .progress import RunBar
 from .report import write_reports
+from .revision import git_changes, git_revision
 from .schedule import train_side_by_side
 from .timing import cpu_ticks, matmul_peak_gflops, steal_share
-
-
-def git_revision() -> str:
-    """The current git commit (with +dirty when the tree has changes), or 'unknown'."""
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             cwd=Path(__file__).parent, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                               text=True, cwd=Path(__file__).parent, timeout=10).stdout.strip()
-        return (rev + ("+dirty" if dirty else "")) or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def prepare_models(ctx: Context, experiments: list[str]) -> None:
@@ -67,7 +55,7 @@ def run_experiment(ctx: Context, exp: str) -> None:
         finally:
             ctx.running = None
     result["meta"] = {"experiment": exp, "study": to_dict(ctx.s), "config": to_dict(ctx.cfg),
-                      "git_revision": git_revision(),
+                      "git_revision": git_revision(), "git_changes": git_changes(),
                       "datasets": {d: str(ctx.dataset(d)) for d in ctx.used_domains()}}
     ctx.store.write_result(exp, result)
     ctx.bar.done(exp)
