@@ -83,3 +83,12 @@ def test_model_build_reference_is_the_same_model():
 
     ours = {k: tuple(v.shape) for k, v in build_model(ModelConfig(width=0.0625)).vgg.state_dict().items()}
     assert ours == {k: tuple(v.shape) for k, v in reference_build(ModelConfig(width=0.0625)).state_dict().items()}
+
+
+def test_blind_bound_benchmark_runs_and_prints_its_table(capsys):
+    """benchmarks.blind_bound at a tiny scale: both bounds, both readers and the model-blur check on 2 frames."""
+    from benchmarks.blind_bound import main as blind_main
+
+    assert blind_main(["--frames", "2", "--size", "48"]) == 0
+    out = capsys.readouterr().out
+    assert "2 frames at 48 px" in out and "blind >= known on 2 of 2" in out and "CPU-s: both bounds" in out

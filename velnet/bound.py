@@ -16,6 +16,7 @@ from .errors import VelnetError
 COLUMNS = ("image", "speed_mps", "blur_speed_mps", "blur_px_max", "exposure_s", "fisher", "crb_mps", "crb_rel",
            "n_samples", "noise_model", "reason")
 ML_COLUMNS = ("ml_rmse_mps", "ml_bias_mps", "efficiency")
+BLIND_COLUMNS = ("crb_blind_mps", "crb_blind_rel")
 EGO_COLUMNS = ("crb_vx_mps", "crb_vy_mps", "crb_vz_mps", "crb_wx_dps", "crb_wy_dps", "crb_wz_dps")
 MAX_DRAWS = 10_000  # noise draws a frame for the oracle (the study's study.bound_draws cap)
 ORACLE_MIN_DRAWS = 2  # an RMSE needs two draws
@@ -63,13 +64,14 @@ def pick_frames(labels, split: str | None, n: int | None):
 
 def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: int | None = None,
                 draws: int = 0, progress: bool = True, images: list[str] | None = None,
-                oracle_images: set[str] | None = None, ego: bool = False, workers: int = 1):
+                oracle_images: set[str] | None = None, ego: bool = False, workers: int = 1, blind: bool = False):
     """One row a frame (COLUMNS, and ML_COLUMNS with draws > 0); deterministic: draws from (seed, sequence, frame).
 
     images: bound only these frames (by their `image` path), in that order; oracle_images: the oracle reads only
     these (None: every frame, where draws > 0). ego: also the per-axis bounds of the six ego-velocities from the
     6x6 Fisher matrix (EGO_COLUMNS; data_tools.bound.ego_fisher). workers: processes sharing the frames out by
-    sequence (the table is the same whatever their number: each frame depends only on itself).
+    sequence (the table is the same whatever their number: each frame depends only on itself). blind: also the
+    bound with the texture unknown (BLIND_COLUMNS; data_tools.whittle.blind_information).
     """
     import pandas as pd
     from tqdm import tqdm
@@ -92,7 +94,8 @@ def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: i
     if images is not None:
         df = df.set_index("image").loc[list(images)].reset_index()
     tasks = [(cfg, lab.image, int(lab.sequence), int(lab.frame), float(lab.speed_mps), float(lab.blur_px_max), draws,
-              draws > 0 and (oracle_images is None or lab.image in oracle_images), ego) for lab in df.itertuples()]
+              draws > 0 and (oracle_images is None or lab.image in oracle_images), ego, blind)
+             for lab in df.itertuples()]
     rows = []
     # Closed on any exit (an interrupt too), so no bar is redrawn after velnet's own last line.
     with tqdm(total=len(tasks), desc="bound", unit="frame", disable=not progress) as bar:
@@ -106,7 +109,7 @@ def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: i
                     rows.append(row)
                     bar.update()
     out = pd.DataFrame(rows, columns=list(COLUMNS) + (list(ML_COLUMNS) if draws else [])
-                       + (list(EGO_COLUMNS) if ego else []))
+                       + (list(EGO_COLUMNS) if ego else []) + (list(BLIND_COLUMNS) if blind else []))
     # An infinite bound is an empty cell with its reason, never a bare inf.
     return out.replace([np.inf, -np.inf], np.nan)
 
@@ -119,7 +122,7 @@ def _frame_row(task: tuple) -> dict:
     from data_tools.bound import FrameModel, ego_fisher, frame_bound, oracle_ml
     from data_tools.render import sequence_context
 
-    cfg, image, seq, frame, speed_mps, blur_px_max, draws, oracle, ego = task
+    cfg, image, seq, frame, speed_mps, blur_px_max, draws, oracle, ego, blind = task
     if _CONTEXT.get("key") != (cfg, seq):
         _CONTEXT.update(key=(cfg, seq), ctx=sequence_context(cfg, seq))
     model = FrameModel(cfg, _CONTEXT["ctx"], frame)
@@ -136,7 +139,21 @@ def _frame_row(task: tuple) -> dict:
     if ego:
         crb6 = ego_fisher(model)[1] if model.exposure_s > 0 else np.full(6, np.inf)
         row.update(dict(zip(EGO_COLUMNS, map(float, crb6))))
+    if blind:
+        row.update(_blind_row(model, b.blur_speed_mps))
     return row
+
+
+def _blind_row(model, blur_speed_mps: float) -> dict:
+    """BLIND_COLUMNS of one frame: the Whittle bound of its ground with the texture unknown (inf where no blur)."""
+    from data_tools.whittle import blind_information
+
+    info = 0.0
+    if model.exposure_s > 0 and blur_speed_mps > 0:
+        m = model.measure(blur_speed_mps)
+        info = blind_information(model.cam.with_exposure(model.exposure_s), m.mean_dn, m.var_dn2, blur_speed_mps)
+    crb = 1.0 / math.sqrt(info) if info > 0 else math.inf
+    return {"crb_blind_mps": crb, "crb_blind_rel": crb / blur_speed_mps if blur_speed_mps > 0 else math.inf}
 
 
 def summary(table) -> str:

@@ -192,12 +192,14 @@ def add_bound_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=1, help="processes sharing the frames (the table is the same)")
     p.add_argument("--ego", action="store_true",
                    help="also the bound on each of the six ego-velocities (the 6x6 Fisher matrix; crb_vx_mps ...)")
+    p.add_argument("--blind", action="store_true",
+                   help="also the Whittle-model bound with the texture unknown (crb_blind_mps; docs/baselines.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_bound)
 
 
 def _cmd_bound(args) -> int:
-    """velnet bound DATASET --out CSV [--frames N] [--split S] [--oracle-ml --draws K]"""
+    """velnet bound DATASET --out CSV [--frames N] [--split S] [--oracle-ml --draws K] [--ego] [--blind]"""
     from data_tools.config import ConfigError
     from data_tools.files import check_outputs
 
@@ -212,7 +214,7 @@ def _cmd_bound(args) -> int:
         raise VelnetError(f"--draws must be at least 2 with --oracle-ml (its RMSE needs two draws), got {args.draws}")
     table = bound_table(args.dataset, None if args.split == "all" else args.split, args.frames,
                         args.draws if args.oracle_ml else 0, progress=not args.quiet, ego=args.ego,
-                        workers=args.workers)
+                        workers=args.workers, blind=args.blind)
     write_csv(args.out, table)
     print(summary(table))
     print(f"wrote {args.out}")

@@ -27,6 +27,7 @@ from ..experiments import EXPERIMENT_NAMES, experiment
 from ..tables import interval_cell, md_table, write_csv
 from .findings import findings_section
 from .revision import revision_text
+from .staleness import age_cell, folder_age
 
 
 def _host_line(host: dict | None, matmul: bool = False) -> str:
@@ -180,7 +181,7 @@ def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
                  + _host_line(host, matmul=True), "",
                  *findings_section(reports_dir, smoke=bool(smoke)), "## Headline numbers", "",
                  md_table(head), "", *_kitti_bound(reports_dir), *control_lines,
-                 *_calibration(run_root)]
+                 *_calibration(run_root), *_folders(reports_dir)]
         atomic_write_text(reports_dir / "README.md", "\n".join(lines))
         written.append(reports_dir / "README.md")
     return written
@@ -227,6 +228,20 @@ def _powered(study: dict) -> bool:
     shares = study.get("split_fractions") or (0.7, 0.15, 0.15)
     n_test = round(study.get("n_sequences", 0) * shares[2])
     return can_judge(n_test, min(study.get("seeds", 1), study.get("ladder_seeds") or study.get("seeds", 1)))
+
+
+def _folders(reports_dir: Path) -> list[str]:
+    """Every report folder under reports_dir with the revision it was made at and whether code it reads moved since."""
+    ages = [folder_age(p.parent) for p in sorted(reports_dir.glob("*/README.md"))]
+    if not ages:
+        return []
+    rows = [f"| [{a.folder}]({a.folder}/README.md) | `{a.revision}` | {', '.join(a.experiments) or '-'} | {age_cell(a)} |"
+            for a in ages]
+    return ["## Report folders and the code they read", "",
+            "Each folder's revision, and the files of the code its experiments import (velnet.study.staleness) that a "
+            "later commit changed: a stale folder's numbers are those of its revision, not necessarily of HEAD's code "
+            "(rerun its config to bring it up to date).", "",
+            "| folder | made at | experiments | code since |", "|---|---|---|---|", *rows, ""]
 
 
 def _kitti_bound(reports_dir: Path) -> list[str]:
