@@ -1036,7 +1036,14 @@ def test_speeds_are_never_negative(tiny_run, tmp_path, monkeypatch):
     from velnet.predict import load_predictor, qualify
 
     model, cfg, cal, _ = load_predictor(tiny_run / "best.pt")
-    monkeypatch.setattr(velnet.inference, "predict_batches", lambda *a, **k: np.array([-52.0, 3.0]))
+    real = velnet.inference.one_pass
+
+    def negative(*a, **k):
+        """The real pass, its speeds replaced by a negative one and a positive one."""
+        _, feats, trunk = real(*a, **k)
+        return np.array([-52.0, 3.0]), feats, trunk
+
+    monkeypatch.setattr(velnet.inference, "one_pass", negative)
     q = qualify(model, cal, torch.zeros((2, 3, 48, 48), dtype=torch.uint8), 0.9, "absolute")
     assert q.speed_mps.tolist() == [0.0, 3.0] and (q.lo_mps >= 0).all()
 
