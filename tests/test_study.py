@@ -506,3 +506,20 @@ def test_a_report_folder_names_the_code_changed_since_it(study, tmp_path):
     top = (study / "reports" / "README.md").read_text()
     assert "## Report folders and the code they read" in top
     assert "| [exp1](exp1/README.md) | `" in top and "current: no code it reads changed since" in top
+
+
+def test_models_left_at_the_training_mean_are_named(study):
+    import json
+
+    def at_mean(p):
+        s = json.loads(p.read_text())
+        base = (s.get("baseline_mean") or {}).get("mae_mps")
+        return isinstance(s.get("mae_mps"), float) and isinstance(base, float) and s["mae_mps"] / base >= 0.97
+
+    expected = sorted(p.parent.name for p in (study / "runs" / "tiny" / "models").glob("*/summary.json") if at_mean(p))
+    assert expected  # one epoch at width 0.0625 leaves some models at the mean
+    top = (study / "reports" / "README.md").read_text()
+    section = top.split("## Models at the training mean")[1].split("\n## ")[0]
+    named = sorted(line.split(" | ")[0].lstrip("| ") for line in section.splitlines()
+                   if line.startswith("| ") and not line.startswith("| model"))
+    assert named == expected

@@ -181,7 +181,7 @@ def write_reports(run_root: str | Path, reports_dir: str | Path) -> list[Path]:
                  + _host_line(host, matmul=True), "",
                  *findings_section(reports_dir, smoke=bool(smoke)), "## Headline numbers", "",
                  md_table(head), "", *_kitti_bound(reports_dir), *control_lines,
-                 *_calibration(run_root), *_folders(reports_dir)]
+                 *_calibration(run_root), *_at_the_mean(run_root), *_folders(reports_dir)]
         atomic_write_text(reports_dir / "README.md", "\n".join(lines))
         written.append(reports_dir / "README.md")
     return written
@@ -228,6 +228,30 @@ def _powered(study: dict) -> bool:
     shares = study.get("split_fractions") or (0.7, 0.15, 0.15)
     n_test = round(study.get("n_sequences", 0) * shares[2])
     return can_judge(n_test, min(study.get("seeds", 1), study.get("ladder_seeds") or study.get("seeds", 1)))
+
+
+AT_THE_MEAN = 0.97  # test MAE / the training mean's: above it a model read nothing of its test split
+
+
+def _at_the_mean(run_root: Path) -> list[str]:
+    """The trained speed models whose test MAE is within 3 % of the training mean's: a negative control by design,
+    a training that did not learn elsewhere; the seed means of the tables above include them."""
+    rows = []
+    for p in sorted((run_root / "models").glob("*/summary.json")):
+        s = read_json(p, "model summary")
+        base = (s.get("baseline_mean") or {}).get("mae_mps") if isinstance(s, dict) else None
+        if not isinstance(s.get("mae_mps"), (int, float)) or not isinstance(base, (int, float)) or base <= 0:
+            continue  # a several-target model reports per target; its tables say where it reads nothing
+        if s["mae_mps"] / base >= AT_THE_MEAN:
+            rows.append({"model": p.parent.name, "test_mae_mps": s["mae_mps"], "mean_baseline_mae_mps": base,
+                         "ratio": s["mae_mps"] / base, "best_val_mae_mps": s.get("best_val_mae_mps")})
+    if not rows:
+        return []
+    return ["## Models at the training mean", "",
+            f"Trained speed models whose test MAE is {AT_THE_MEAN:g} of the training mean's or more: they read "
+            "nothing of their test split. Expected of a negative control (no blur, a still exposure, sub-pixel "
+            "blur); elsewhere a training that did not leave the mean, which the seed means above include.", "",
+            md_table(pd.DataFrame(rows)), ""]
 
 
 def _folders(reports_dir: Path) -> list[str]:
