@@ -523,3 +523,16 @@ def test_models_left_at_the_training_mean_are_named(study):
     named = sorted(line.split(" | ")[0].lstrip("| ") for line in section.splitlines()
                    if line.startswith("| ") and not line.startswith("| model"))
     assert named == expected
+
+
+def test_report_ages_rewrites_only_the_folder_table(study, capsys):
+    readme = study / "reports" / "README.md"
+    before = readme.read_text()
+    head = before.split("## Report folders and the code they read")[0]
+    readme.write_text(head + "## Report folders and the code they read\n\nold table\n")
+    assert main(["report", "--ages", "--reports-dir", str(study / "reports")]) == 0
+    after = readme.read_text()
+    assert after.startswith(head) and "old table" not in after and after.rstrip() == before.rstrip()
+    assert main(["report", "tiny", "--ages"]) == 2 and "takes no study names" in capsys.readouterr().err
+    assert main(["report", "--ages", "--reports-dir", str(study / "nothing")]) == 2
+    assert "no reports README" in capsys.readouterr().err

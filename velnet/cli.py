@@ -173,13 +173,21 @@ def add_report_parser(sub) -> None:
     p.add_argument("names", nargs="*", help="study names under runs/ (default: quickstart)")
     p.add_argument("--runs-dir", default="runs")
     p.add_argument("--reports-dir", help="default: the study's own reports_dir")
+    p.add_argument("--ages", action="store_true",
+                   help="only rewrite the report-folder table of REPORTS_DIR/README.md (default reports/) from git: "
+                        "each folder's revision and the code it reads changed since; no results needed")
     p.set_defaults(func=_cmd_report)
 
 
 def _cmd_report(args) -> int:
-    """velnet report [NAME ...]"""
-    from .study.report import report
+    """velnet report [NAME ...] | velnet report --ages [--reports-dir DIR]"""
+    from .study.report import report, write_folder_ages
 
+    if args.ages:
+        if args.names:
+            raise VelnetError("--ages rewrites one reports folder's table and takes no study names")
+        print(write_folder_ages(args.reports_dir or "reports"))
+        return 0
     for p in report(args.names or ["quickstart"], runs_dir=args.runs_dir, reports_dir=args.reports_dir):
         print(p)
     return 0

@@ -261,11 +261,29 @@ def _folders(reports_dir: Path) -> list[str]:
         return []
     rows = [f"| [{a.folder}]({a.folder}/README.md) | `{a.revision}` | {', '.join(a.experiments) or '-'} | {age_cell(a)} |"
             for a in ages]
-    return ["## Report folders and the code they read", "",
+    return [AGES_HEADING, "",
             "Each folder's revision, and the files of the code its experiments import (velnet.study.staleness) that a "
             "later commit changed: a stale folder's numbers are those of its revision, not necessarily of HEAD's code "
             "(rerun its config to bring it up to date).", "",
             "| folder | made at | experiments | code since |", "|---|---|---|---|", *rows, ""]
+
+
+AGES_HEADING = "## Report folders and the code they read"
+
+
+def write_folder_ages(reports_dir: str | Path) -> Path:
+    """`velnet report --ages`: rewrite only the report-folder table of reports_dir/README.md from git (every folder's
+    revision and the code it reads changed since), leaving the rest as its run made it; the path written."""
+    path = Path(reports_dir) / "README.md"
+    if not path.is_file():
+        raise VelnetError(f"{path}: no reports README to add the folders' ages to (run 'velnet report' first)")
+    text = path.read_text(encoding="utf-8")
+    if AGES_HEADING in text:
+        head, _, tail = text.partition(AGES_HEADING)
+        rest = tail.split("\n## ", 1)
+        text = head.rstrip("\n") + ("\n\n## " + rest[1] if len(rest) > 1 else "")
+    atomic_write_text(path, text.rstrip("\n") + "\n\n" + "\n".join(_folders(Path(reports_dir))))
+    return path
 
 
 def _kitti_bound(reports_dir: Path) -> list[str]:

@@ -100,7 +100,11 @@ def folder_age(folder: Path) -> FolderAge:
     files = sorted({f for m in (*(f"velnet.experiments.{MODULES[e]}" for e in exps), "velnet.study.runner")
                     for f in code_files(m)})
     changed = changed_since(revs[0], files)
-    return FolderAge(folder.name, revs[0], exps, None if changed is None else tuple(changed))
+    if changed is None:
+        return FolderAge(folder.name, revs[0], exps, None)
+    # the most recent change first: what moved last is what a reader of an old number asks about
+    when = {c: _commit_time(c) for c in {c for _, c in changed}}
+    return FolderAge(folder.name, revs[0], exps, tuple(sorted(changed, key=lambda fc: (-when[fc[1]], fc[0]))))
 
 
 def age_cell(age: FolderAge, most: int = 3) -> str:
@@ -110,7 +114,7 @@ def age_cell(age: FolderAge, most: int = 3) -> str:
         return "not known (no revision or experiment named, or no git history)"
     if not age.changed:
         return "current: no code it reads changed since"
-    latest = max(age.changed, key=lambda fc: _commit_time(fc[1]))[1]
+    latest = age.changed[0][1]  # folder_age sorts the most recent first
     shown = ", ".join(f"`{f}`" for f, _ in age.changed[:most])
     more = f" and {len(age.changed) - most} more" if len(age.changed) > most else ""
     return f"**code changed since**: {shown}{more}, latest at `{latest}`; its numbers are its revision's"
