@@ -11,6 +11,7 @@ lists each folder with what changed since, so nobody quotes a number the code wo
 from __future__ import annotations
 
 import ast
+import functools
 import re
 import subprocess
 from dataclasses import dataclass
@@ -30,8 +31,10 @@ def module_file(module: str) -> Path | None:
     return p.with_suffix(".py") if p.with_suffix(".py").is_file() else None
 
 
-def _imports(path: Path, module: str) -> set[str]:
-    """The velnet / data_tools modules one source file imports, relative imports resolved."""
+@functools.cache
+def _imports(path: Path, module: str) -> frozenset[str]:
+    """The velnet / data_tools modules one source file imports, relative imports resolved (parsed once a process:
+    every report folder's closure walks the same modules)."""
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     found: set[str] = set()
     for node in ast.walk(ast.parse(path.read_text())):
@@ -46,7 +49,7 @@ def _imports(path: Path, module: str) -> set[str]:
         else:
             continue
         found |= {n for n in names if n.split(".")[0] in PACKAGES and module_file(n) is not None}
-    return found
+    return frozenset(found)
 
 
 def code_files(module: str) -> list[str]:
@@ -61,22 +64,26 @@ def code_files(module: str) -> list[str]:
     return sorted({module_file(m).relative_to(ROOT).as_posix() for m in seen})
 
 
-def changed_since(revision: str, files: list[str]) -> list[tuple[str, str]] | None:
-    """(file, latest commit) for each of files that a commit after `revision` changed; None where git cannot tell."""
+def changed_since(revision: str, files: list[str]) -> list[tuple[str, str, int]] | None:
+    """(file, latest commit, its time in s since the epoch) for each of files whose content a commit after
+    `revision` changed; None where git cannot tell. Two git calls, whatever the number of files."""
     rev = revision.removesuffix("+dirty")
     try:
         names = subprocess.run(["git", "diff", "--name-only", f"{rev}..HEAD", "--", *files], capture_output=True,
                                text=True, cwd=ROOT, timeout=30)
+        if names.returncode != 0:
+            return None
+        log = subprocess.run(["git", "log", "--format=%x00%h %ct", "--name-only", f"{rev}..HEAD", "--", *files],
+                             capture_output=True, text=True, cwd=ROOT, timeout=30)
     except (OSError, subprocess.SubprocessError):
         return None
-    if names.returncode != 0:
-        return None
-    out = []
-    for f in names.stdout.split():
-        last = subprocess.run(["git", "log", "-1", "--format=%h", f"{rev}..HEAD", "--", f], capture_output=True,
-                              text=True, cwd=ROOT, timeout=30).stdout.strip()
-        out.append((f, last))
-    return out
+    latest: dict[str, tuple[str, int]] = {}
+    for entry in log.stdout.split("\0")[1:]:  # newest first: a file's first entry is its latest change
+        head, *paths = [line for line in entry.splitlines() if line.strip()]
+        commit, when = head.split()
+        for path in paths:
+            latest.setdefault(path.strip(), (commit, int(when)))
+    return [(f, *latest.get(f, ("?", 0))) for f in names.stdout.split()]
 
 
 @dataclass(frozen=True)
@@ -103,8 +110,8 @@ def folder_age(folder: Path) -> FolderAge:
     if changed is None:
         return FolderAge(folder.name, revs[0], exps, None)
     # the most recent change first: what moved last is what a reader of an old number asks about
-    when = {c: _commit_time(c) for c in {c for _, c in changed}}
-    return FolderAge(folder.name, revs[0], exps, tuple(sorted(changed, key=lambda fc: (-when[fc[1]], fc[0]))))
+    return FolderAge(folder.name, revs[0], exps,
+                     tuple((f, c) for f, c, _ in sorted(changed, key=lambda fct: (-fct[2], fct[0]))))
 
 
 def age_cell(age: FolderAge, most: int = 3) -> str:
@@ -119,12 +126,3 @@ def age_cell(age: FolderAge, most: int = 3) -> str:
     more = f" and {len(age.changed) - most} more" if len(age.changed) > most else ""
     return f"**code changed since**: {shown}{more}, latest at `{latest}`; its numbers are its revision's"
 
-
-def _commit_time(commit: str) -> int:
-    """A commit's time (s since the epoch; 0 where git cannot say), to name the latest change."""
-    try:
-        out = subprocess.run(["git", "show", "-s", "--format=%ct", commit], capture_output=True, text=True, cwd=ROOT,
-                             timeout=30).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return 0
-    return int(out) if out.isdigit() else 0
