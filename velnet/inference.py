@@ -59,7 +59,8 @@ def batches(images_u8: torch.Tensor, batch_size: int, device: torch.device = CPU
 def batched_forward(fn: Callable[..., torch.Tensor], images_u8: torch.Tensor, batch_size: int = 128,
                     precision: str = "fp32", channels_last: bool = False, device: torch.device = CPU,
                     side: torch.Tensor | None = None) -> torch.Tensor | None:
-    """fn over input batches under autocast, outputs float32 on the CPU concatenated (None for no images).
+    """fn over input batches under autocast, outputs float32 on the CPU concatenated (None for no images); where fn
+    returns a tuple of tensors, a tuple of their concatenations.
 
     With `side` (N,) (a model's second input, the exposure time), fn gets each batch's slice of it too.
     """
@@ -67,8 +68,10 @@ def batched_forward(fn: Callable[..., torch.Tensor], images_u8: torch.Tensor, ba
     for i, x in enumerate(batches(images_u8, batch_size, device, channels_last)):
         with autocast(precision, device):
             y = fn(x) if side is None else fn(x, side[i * batch_size:(i + 1) * batch_size].to(device))
-            out.append(y.float().cpu())
-    return torch.cat(out) if out else None
+            out.append(tuple(t.float().cpu() for t in y) if isinstance(y, tuple) else y.float().cpu())
+    if not out:
+        return None
+    return tuple(torch.cat(parts) for parts in zip(*out)) if isinstance(out[0], tuple) else torch.cat(out)
 
 
 def exposure_side(model, exposure_s) -> torch.Tensor | None:
@@ -109,19 +112,19 @@ def one_pass(model, images_u8: torch.Tensor, exposure_s=None, batch_size: int = 
     """What predict and the tracks read of uint8 images (N, 3, H, W), from one forward pass a frame (fp32):
     predictions (N,) or (N, D) in target units, OOD features (N, F) float64 (calibration.ood_features'), and the
     trunk's output (N, ...) (a motion-field model's dense field and log depth, (N, 3, h, w))."""
+    def all_of(x, *e):
+        """The pass of one batch, its prediction in target units."""
+        y, stats, trunk = model.forward_all(x, *e)
+        return model.to_mps(y.float()), stats, trunk
+
     side = exposure_side(model, exposure_s)
     prepare(model)
-    preds, feats, trunks = [], [], []
     with torch.inference_mode():
-        for i, x in enumerate(batches(images_u8, batch_size)):
-            e = None if side is None else side[i * batch_size:(i + 1) * batch_size]
-            y, stats, trunk = model.forward_all(x, e)
-            preds.append(model.to_mps(y.float()))
-            feats.append(stats.float())
-            trunks.append(trunk.float())
-    if not preds:
+        out = batched_forward(all_of, images_u8, batch_size, side=side)
+    if out is None:
         return np.zeros(0), np.zeros((0, 0)), None
-    return torch.cat(preds).numpy(), torch.cat(feats).double().numpy(), torch.cat(trunks)
+    pred, feats, trunk = out
+    return pred.numpy(), feats.double().numpy(), trunk
 
 
 LAYERS = ("fc7", "conv3", "conv4", "conv5")

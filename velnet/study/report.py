@@ -254,6 +254,9 @@ def _at_the_mean(run_root: Path) -> list[str]:
             md_table(pd.DataFrame(rows)), ""]
 
 
+AGES_HEADING = "## Report folders and the code they read"
+
+
 def _folders(reports_dir: Path) -> list[str]:
     """Every report folder under reports_dir with the revision it was made at and whether code it reads moved since."""
     ages = [folder_age(p.parent) for p in sorted(reports_dir.glob("*/README.md"))]
@@ -266,9 +269,6 @@ def _folders(reports_dir: Path) -> list[str]:
             "later commit changed: a stale folder's numbers are those of its revision, not necessarily of HEAD's code "
             "(rerun its config to bring it up to date).", "",
             "| folder | made at | experiments | code since |", "|---|---|---|---|", *rows, ""]
-
-
-AGES_HEADING = "## Report folders and the code they read"
 
 
 def write_folder_ages(reports_dir: str | Path) -> Path:
