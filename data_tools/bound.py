@@ -25,7 +25,7 @@ to a per cent, 0.05 px is still coarse: 0.7-0.8x at 3-5 m/s of blur speed, 1.0x 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -73,6 +73,8 @@ class FrameBound:
     noise_model: str
     reason: str
     n_samples: int
+    # The noise-free frame the bound rests on, for what else reads it (the blind bound): None where no blur.
+    measurement: Measurement | None = field(default=None, compare=False, repr=False)
 
 
 def tone_slope(r: np.ndarray, tone: str) -> np.ndarray:
@@ -198,7 +200,7 @@ def frame_bound(model: FrameModel, eps: float = EPS) -> FrameBound:
         if need <= model.n_samples:
             break
         model.n_samples = need
-    return FrameBound(v, info, crb, crb / v, noise, "", model.n_samples)
+    return FrameBound(v, info, crb, crb / v, noise, "", model.n_samples, m)
 
 
 # The oracle's grid: speeds v (1 + c), c over +-ML_SPAN_CRB bounds (at least +-ML_MIN_SPAN), ML_GRID points.

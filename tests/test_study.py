@@ -47,11 +47,17 @@ COLUMNS = {
                                "n_test_sequences"],
     "exp7/blur_swap.csv": ["model", "context_coupling", "blur_slope", "blur_lo", "blur_hi", "scene_slope", "scene_lo",
                            "scene_hi", "n_test_sequences", "n_seeds"],
-    "exp11/per_domain.csv": ["domain", "n_frames", "n_sequences", "median_blur_px_max", "rms_crb_rel", "cnn_over_crb",
-                             "cnn_lo", "cnn_hi", "cnn_n", "single_image_ground_blur_over_crb",
-                             "single_image_ground_blur_lo", "single_image_ground_blur_hi", "single_image_ground_blur_n",
-                             "oracle_ml_over_crb", "oracle_ml_lo", "oracle_ml_hi", "oracle_ml_n",
-                             "crb_share_of_cnn_mse"],
+    "exp11/per_domain.csv": ["domain", "n_frames", "n_sequences", "median_blur_px_max", "rms_crb_rel",
+                             "rms_crb_blind_rel", "blind_over_known_bound", "cnn_over_crb", "cnn_lo", "cnn_hi", "cnn_n",
+                             "single_image_ground_blur_over_crb", "single_image_ground_blur_lo",
+                             "single_image_ground_blur_hi", "single_image_ground_blur_n",
+                             "single_image_blind_ml_over_crb", "single_image_blind_ml_lo", "single_image_blind_ml_hi",
+                             "single_image_blind_ml_n", "oracle_ml_over_crb", "oracle_ml_lo", "oracle_ml_hi",
+                             "oracle_ml_n", "cnn_over_blind", "cnn_blind_lo", "cnn_blind_hi",
+                             "single_image_ground_blur_over_blind", "single_image_ground_blur_blind_lo",
+                             "single_image_ground_blur_blind_hi", "single_image_blind_ml_over_blind",
+                             "single_image_blind_ml_blind_lo", "single_image_blind_ml_blind_hi",
+                             "crb_share_of_cnn_mse", "texture_share_of_cnn_gap"],
     "exp10/ego_motion.csv": ["method", "domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo",
                              "hi", "over_zero_velocity", "ratio_lo", "ratio_hi", "mae", "n_seeds", "n",
                              "n_test_sequences", "test_set", "size_px"],
@@ -90,11 +96,15 @@ def test_every_csv_has_columns_and_finite_values(study):
         # Intervals need two test sequences; the tiny study has one in some domains (tests/test_stats.py covers them).
         # exp8: an axis the tiny renders do not move has no ratio, a set without 3 px of blur no sign share.
         # controls: `met` is empty where a control is not judged (the tiny study: 2 seeds, a few sequences).
-        # exp11: at 32 px the ground-blur physics measures no frame, and a frame without 2 px of blur has no oracle.
+        # exp11: at 32 px the ground-blur physics measures no frame, and a frame without 2 px of blur has no oracle;
+        # its blind bound needs a ground patch of 16 px below the horizon, which 32 px frames may not have.
         num = df[[c for c in cols if c not in ("study_mae_mps", "ratio_seed_sd", "r2_seed_sd", "lo", "hi",
                                                 "over_zero_velocity", "sign_accuracy", "met",
                                                 "single_image_ground_blur_over_crb", "oracle_ml_over_crb",
-                                                "crb_share_of_cnn_mse")
+                                                "crb_share_of_cnn_mse", "single_image_blind_ml_over_crb",
+                                                "single_image_ground_blur_over_blind", "single_image_blind_ml_over_blind",
+                                                "rms_crb_blind_rel", "blind_over_known_bound", "cnn_over_blind",
+                                                "texture_share_of_cnn_gap")
                   and not c.endswith(("_lo", "_hi"))]].select_dtypes("number")
         assert np.isfinite(num.to_numpy(dtype=float)).all(), rel
     controls = pd.read_csv(study / "reports" / "controls.csv")
@@ -395,6 +405,30 @@ def test_exp12s_law_recovers_a_known_floor_and_exponent():
         p["cnn_mps"] = [list(speeds + sign * (1.0 + 40.0 * p["n_train_sequences"] ** -0.6) * crb)]
     law = fit_law(res, n_boot=20)
     assert law["n_at_2x"] == pytest.approx(40.0 ** (1 / 0.6), rel=0.1)
+
+
+def test_exp11s_two_yardsticks_on_constructed_frames():
+    """Errors exactly 3x the known-scene bound, whose blind bound is 2x it: the CNN is 1.5x the blind bound and the
+    texture's price is (2^2 - 1) / (3^2 - 1) of its gap; frames from before the blind columns leave them empty."""
+    from velnet.experiments.exp11_bound import _tables, texture_share
+
+    rng = np.random.default_rng(0)
+    speeds = rng.uniform(2, 30, 60)
+    crb = 0.02 * speeds
+    sign = rng.choice([-1.0, 1.0], 60)
+    frames = [{"domain": "d", "sequence": k, "speed_mps": float(v), "blur_px_max": 10.0, "crb_mps": float(c),
+               "crb_blind_mps": float(2 * c), "cnn_mps": [float(v + s * 3 * c)], "physics_mps": float(v + s * 6 * c),
+               "blind_ml_mps": float("nan"), "ml_rmse_mps": float(c), "efficiency": 1.0}
+              for k, (v, c, s) in enumerate(zip(speeds, crb, sign))]
+    row = _tables({"frames": frames})[0].iloc[0]
+    assert row.cnn_over_crb == pytest.approx(3.0) and row.blind_over_known_bound == pytest.approx(2.0)
+    assert row.cnn_over_blind == pytest.approx(1.5) and row.single_image_ground_blur_over_blind == pytest.approx(3.0)
+    assert row.texture_share_of_cnn_gap == pytest.approx(3.0 / 8.0)
+    assert row.single_image_blind_ml_n == 0 and np.isnan(row.single_image_blind_ml_over_blind)
+    assert np.isnan(texture_share(0.9, 2.0))  # under the known bound: no gap to share
+    old = [{k: v for k, v in f.items() if k not in ("crb_blind_mps", "blind_ml_mps")} for f in frames]
+    row = _tables({"frames": old})[0].iloc[0]
+    assert row.cnn_over_crb == pytest.approx(3.0) and np.isnan(row.cnn_over_blind)
 
 
 def test_a_models_train_overrides_scale_the_studys_epochs():

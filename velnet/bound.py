@@ -140,20 +140,20 @@ def _frame_row(task: tuple) -> dict:
         crb6 = ego_fisher(model)[1] if model.exposure_s > 0 else np.full(6, np.inf)
         row.update(dict(zip(EGO_COLUMNS, map(float, crb6))))
     if blind:
-        row.update(_blind_row(model, b.blur_speed_mps))
+        row.update(_blind_row(model, b))
     return row
 
 
-def _blind_row(model, blur_speed_mps: float) -> dict:
-    """BLIND_COLUMNS of one frame: the Whittle bound of its ground with the texture unknown (inf where no blur)."""
+def _blind_row(model, b) -> dict:
+    """BLIND_COLUMNS of one frame: the Whittle bound of its ground with the texture unknown, read from the
+    noise-free frame its known-scene bound b rendered (inf where the frame holds no blur)."""
     from data_tools.whittle import blind_information
 
-    info = 0.0
-    if model.exposure_s > 0 and blur_speed_mps > 0:
-        m = model.measure(blur_speed_mps)
-        info = blind_information(model.cam.with_exposure(model.exposure_s), m.mean_dn, m.var_dn2, blur_speed_mps)
+    v, m, info = b.blur_speed_mps, b.measurement, 0.0
+    if m is not None and v > 0:
+        info = blind_information(model.cam.with_exposure(model.exposure_s), m.mean_dn, m.var_dn2, v)
     crb = 1.0 / math.sqrt(info) if info > 0 else math.inf
-    return {"crb_blind_mps": crb, "crb_blind_rel": crb / blur_speed_mps if blur_speed_mps > 0 else math.inf}
+    return {"crb_blind_mps": crb, "crb_blind_rel": crb / v if v > 0 else math.inf}
 
 
 def summary(table) -> str:

@@ -12,7 +12,7 @@ from data_tools.camera import Camera
 
 from ..data import Split
 from .blur import estimate_linear_blur, fit_depth_constant, physics_speed_mps
-from .per_frame import blur_motion, blur_speed_mps, map_frames, pair_ground_motion, pair_motion
+from .per_frame import blind_ml_speed_mps, blur_motion, blur_speed_mps, map_frames, pair_ground_motion, pair_motion
 
 
 def blur_lengths_px(split: Split) -> np.ndarray:
@@ -109,7 +109,17 @@ def ground_blur_motion_predictions(test: Split, camera: Camera, rows: np.ndarray
 
 def ground_blur_predictions(test: Split, camera: Camera, workers: int = 1) -> np.ndarray:
     """Single-image speed (m/s) of every frame from the radial blur of its ground plane; NaN where unmeasurable."""
+    return _per_image(blur_speed_mps, test, camera, workers)
+
+
+def blind_ml_predictions(test: Split, camera: Camera, workers: int = 1) -> np.ndarray:
+    """Single-image blind ML speed (m/s) of every frame from its ground's Whittle likelihood; NaN where unmeasurable."""
+    return _per_image(blind_ml_speed_mps, test, camera, workers)
+
+
+def _per_image(fn, test: Split, camera: Camera, workers: int) -> np.ndarray:
+    """fn(image (H, W, 3), camera at the frame's exposure) -> m/s over every frame of test: (N,) float64."""
     cam = _split_camera(test, camera)
     exposure = test.labels.exposure_s.to_numpy(float)
     tasks = [(test.images[i].permute(1, 2, 0).numpy(), cam.with_exposure(exposure[i])) for i in range(len(test))]
-    return np.asarray(map_frames(blur_speed_mps, tasks, workers), dtype=np.float64).reshape(len(test))
+    return np.asarray(map_frames(fn, tasks, workers), dtype=np.float64).reshape(len(test))

@@ -16,6 +16,7 @@ from data_tools.render import one_thread_worker
 
 from .ground_blur import ground_blur_speed
 from .ground_vo import ground_plane_motion
+from .whittle_blur import whittle_blur_speed
 
 
 def pair_speed_mps(a: np.ndarray, b: np.ndarray, camera: Camera) -> float:
@@ -33,6 +34,13 @@ def pair_ground_motion(a: np.ndarray, b: np.ndarray, camera: Camera):
 def blur_speed_mps(img: np.ndarray, camera: Camera) -> float:
     """One-image ground-blur speed (m/s) of a frame (H, W, 3) uint8 taken by `camera`; NaN when unmeasurable."""
     r = ground_blur_speed(img, camera)
+    return np.nan if r.speed_mps is None else r.speed_mps
+
+
+def blind_ml_speed_mps(img: np.ndarray, camera: Camera) -> float:
+    """One-image blind ML speed (m/s) of a frame (H, W, 3) uint8 from its ground's Whittle likelihood, the texture
+    unknown (velnet.baselines.whittle_blur); NaN when unmeasurable."""
+    r = whittle_blur_speed(img, camera)
     return np.nan if r.speed_mps is None else r.speed_mps
 
 

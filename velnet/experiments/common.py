@@ -36,8 +36,9 @@ def subset(s: Split, rows: np.ndarray) -> Split:
                  None if s.exposure_s is None else s.exposure_s[rows])
 
 
-def rmse_over_crb(f: pd.DataFrame, column: str, seed: int) -> tuple[float, float, float, int]:
-    """(RMSE / RMS(CRB), lo, hi, n frames) of one estimator on frames f (its measured frames; seeds pooled).
+def rmse_over_crb(f: pd.DataFrame, column: str, seed: int, bound: str = "crb_mps") -> tuple[float, float, float, int]:
+    """(RMSE / RMS(bound), lo, hi, n frames) of one estimator on frames f (its measured frames with a finite bound;
+    seeds pooled); bound: the column of the frames' bound (m/s), the known-scene CRB unless named.
 
     f has speed_mps, crb_mps, domain, sequence and the estimator's column: 'cnn_mps' (a list of seed predictions a
     frame), 'ml_rmse_mps' (the oracle's RMSE a frame) or point predictions (NaN where it measured nothing).
@@ -58,7 +59,7 @@ def rmse_over_crb(f: pd.DataFrame, column: str, seed: int) -> tuple[float, float
     else:
         ok = f[column].notna().to_numpy()
         err2 = ((f[column].to_numpy() - f.speed_mps.to_numpy()) ** 2)[:, None]
-    crb2 = f.crb_mps.to_numpy() ** 2
+    crb2 = f[bound].to_numpy(float) ** 2
     ok = ok.copy() & np.isfinite(crb2)
     if not ok.any():
         return math.nan, math.nan, math.nan, 0

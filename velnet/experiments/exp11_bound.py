@@ -4,10 +4,13 @@ For the blur-alone models of exp6 (coupling 0, exposures 9, 18 and 36 ms at expo
 model (kitti_camera, coupling 0), the middle frame of each test sequence gets its Cramér–Rao bound on speed from
 blur (data_tools.bound: the scene known, the frame's own noise, re-rendered without noise at neighbouring speeds).
 Every estimator is scored as RMSE / RMS(CRB) on the same frames: the CNN (seed-pooled), the single-image
-ground-blur physics baseline, and the oracle ML that knows the scene (which should sit at 1: the positive control
-that the bound is computed right and can be reached). Intervals resample test sequences (and training seeds for
-the CNN). The CRB's share of an estimator's mean squared error is what the frame itself imposes (noise,
-resolution); the rest comes from not knowing the scene and from the estimator.
+ground-blur physics baseline, the blind ML reader (velnet.baselines.whittle_blur), and the oracle ML that knows
+the scene (which should sit at 1: the positive control that the bound is computed right and can be reached).
+Intervals resample test sequences (and training seeds for the CNN). The CRB's share of an estimator's mean squared
+error is what the frame itself imposes (noise, resolution); the rest comes from not knowing the scene and from the
+estimator. The second yardstick is the blind bound (the geometry known, the texture not; data_tools.whittle): the
+share of the CNN's excess over the known-scene bound that the blind bound accounts for is the price of not knowing
+the texture, (B_blind^2 - B^2) / (MSE - B^2) with B the RMS bound over the same frames.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..baselines.apply import ground_blur_predictions
+from ..baselines.apply import blind_ml_predictions, ground_blur_predictions
 from ..bound import bound_table
 from ..controls import control_row
 from ..stats import sequence_bootstrap
@@ -67,37 +70,60 @@ def run(study: StudyContext) -> dict:
         picks = np.linspace(0, len(images) - 1, min(n_oracle, len(images))).round().astype(int) if n_oracle else []
         oracle = {images[i] for i in picks}
         b = bound_table(study.dataset(domain), "test", draws=draws, progress=False, images=images,
-                        oracle_images=oracle, workers=study.workers)
+                        oracle_images=oracle, workers=study.workers, blind=True)
         phys = ground_blur_predictions(sub, study.camera(domain))
+        blind = blind_ml_predictions(sub, study.camera(domain), study.workers)
         for k, r in enumerate(rows):
             frames.append({"domain": domain, "model": tag, "exposure_ms": 1000.0 * study.exposure_s(domain),
                            "sequence": int(sub.labels.sequence[k]), "image": images[k],
                            "speed_mps": float(sub.targets[k]), "blur_px_max": float(b.blur_px_max[k]),
-                           "crb_mps": float(b.crb_mps[k]), "cnn_mps": [float(p) for p in preds[:, r]],
-                           "physics_mps": float(phys[k]), "ml_rmse_mps": float(b.ml_rmse_mps[k]),
+                           "crb_mps": float(b.crb_mps[k]), "crb_blind_mps": float(b.crb_blind_mps[k]),
+                           "cnn_mps": [float(p) for p in preds[:, r]], "physics_mps": float(phys[k]),
+                           "blind_ml_mps": float(blind[k]), "ml_rmse_mps": float(b.ml_rmse_mps[k]),
                            "efficiency": float(b.efficiency[k])})
     return {"frames": frames, "n_seeds": int(preds.shape[0])}
 
 
-ESTIMATORS = (("cnn", "cnn_mps"), ("single_image_ground_blur", "physics_mps"), ("oracle_ml", "ml_rmse_mps"))
+ESTIMATORS = (("cnn", "cnn_mps"), ("single_image_ground_blur", "physics_mps"),
+              ("single_image_blind_ml", "blind_ml_mps"), ("oracle_ml", "ml_rmse_mps"))
+BLIND_ESTIMATORS = ESTIMATORS[:3]  # the oracle knows the scene: the blind bound is not its yardstick
 
 
 def _table(f: pd.DataFrame, by: str, groups, seed: int) -> pd.DataFrame:
-    """RMSE / RMS(CRB) of every estimator per group (a domain, or a blur bin), with the CRB's share of the CNN's MSE."""
+    """RMSE / RMS(CRB) of every estimator per group (a domain, or a blur bin), over the blind bound too, with the
+    CRB's share of the CNN's MSE and the texture's price (module doc)."""
     out = []
     for label, sel in groups:
         g = f[sel]
         if g.empty:
             continue
+        both = g[np.isfinite(g.crb_mps) & np.isfinite(g.crb_blind_mps)]
         row = {by: label, "n_frames": len(g), "n_sequences": int((g.domain + g.sequence.astype(str)).nunique()),
                "median_blur_px_max": float(g.blur_px_max.median()),
-               "rms_crb_rel": _rms_finite((g.crb_mps / g.speed_mps).to_numpy(float))}
+               "rms_crb_rel": _rms_finite((g.crb_mps / g.speed_mps).to_numpy(float)),
+               "rms_crb_blind_rel": _rms_finite((g.crb_blind_mps / g.speed_mps).to_numpy(float)),
+               "blind_over_known_bound": (_rms_finite(both.crb_blind_mps.to_numpy(float))
+                                          / _rms_finite(both.crb_mps.to_numpy(float))) if len(both) else math.nan}
         for name, col in ESTIMATORS:
             est, lo, hi, n = rmse_over_crb(g, col, seed)
             row.update({f"{name}_over_crb": est, f"{name}_lo": lo, f"{name}_hi": hi, f"{name}_n": n})
+        for name, col in BLIND_ESTIMATORS:
+            est, lo, hi, _ = rmse_over_crb(g, col, seed, bound="crb_blind_mps")
+            row.update({f"{name}_over_blind": est, f"{name}_blind_lo": lo, f"{name}_blind_hi": hi})
         row["crb_share_of_cnn_mse"] = row["cnn_over_crb"] ** -2 if row["cnn_over_crb"] > 0 else math.nan
+        row["texture_share_of_cnn_gap"] = texture_share(rmse_over_crb(both, "cnn_mps", seed)[0],
+                                                        row["blind_over_known_bound"])
         out.append(row)
     return pd.DataFrame(out)
+
+
+def texture_share(cnn_over_crb: float, blind_over_known: float) -> float:
+    """The share of an estimator's excess MSE over the known-scene bound that the blind bound accounts for:
+    (b^2 - 1) / (r^2 - 1) with r its RMSE and b the blind bound, each over the known bound on the same frames
+    (above 1 where it is under the blind bound: the texture's price covers all of its gap; NaN where it has none)."""
+    if not (math.isfinite(cnn_over_crb) and math.isfinite(blind_over_known)) or cnn_over_crb <= 1.0:
+        return math.nan
+    return (blind_over_known ** 2 - 1.0) / (cnn_over_crb ** 2 - 1.0)
 
 
 def _rms_finite(v: np.ndarray) -> float:
@@ -109,8 +135,9 @@ def _rms_finite(v: np.ndarray) -> float:
 def _frames(res: dict) -> pd.DataFrame:
     """The per-frame rows (JSON nulls back to NaN)."""
     f = pd.DataFrame(res["frames"])
-    for c in ("crb_mps", "physics_mps", "ml_rmse_mps", "efficiency"):
-        f[c] = pd.to_numeric(f[c], errors="coerce")
+    for c in ("crb_mps", "crb_blind_mps", "physics_mps", "blind_ml_mps", "ml_rmse_mps", "efficiency"):
+        # A run from before the blind bound and reader has no such column: NaN, so its tables leave them empty.
+        f[c] = pd.to_numeric(f[c], errors="coerce") if c in f else math.nan
     return f
 
 
@@ -158,7 +185,8 @@ def report(res: dict, out: Path) -> list[str]:
     mid = [np.sqrt(max(lo, 0.5) * min(hi, 40.0)) for lo, hi in zip(BLUR_BINS_PX[:-1], BLUR_BINS_PX[1:])]
     labels = [blur_bin_label(lo, hi) for lo, hi in zip(BLUR_BINS_PX[:-1], BLUR_BINS_PX[1:])]
     x = [mid[labels.index(b)] for b in per_bin.blur_bin]
-    ax.plot(x, per_bin.rms_crb_rel, "k-", lw=2, label="Cramér–Rao bound (RMS, relative)")
+    ax.plot(x, per_bin.rms_crb_rel, "k-", lw=2, label="Cramér–Rao bound, scene known (RMS, relative)")
+    ax.plot(x, per_bin.rms_crb_blind_rel, "k--", lw=2, label="blind bound, texture unknown (RMS, relative)")
     for name, _ in ESTIMATORS:
         ax.plot(x, per_bin[f"{name}_over_crb"] * per_bin.rms_crb_rel, "o-", label=name)
     ax.set_xscale("log")
@@ -178,7 +206,19 @@ def report(res: dict, out: Path) -> list[str]:
              "- Oracle ML (scene known) over the bound on frames of >= 2 px blur: median "
              + (f"{interval_cell(est, lo, hi)} ({n} frames of {n_seq} sequences)" if n else
                 "– (no frame of >= 2 px blur was read by the oracle)")
-             + f", target {EFFICIENCY_RANGE[0]}-{EFFICIENCY_RANGE[1]}."]
+             + f", target {EFFICIENCY_RANGE[0]}-{EFFICIENCY_RANGE[1]}.", "",
+             "## Over the blind bound: the texture unknown", "",
+             "The same errors over the RMS of the frames' blind bounds (`velnet bound --blind`: the ground's geometry "
+             "known, its texture a power-law Gaussian field with its amplitude and slope unknown; data_tools.whittle). "
+             "`blind / known` is the ratio of the two bounds on the frames where both are finite; `texture's share of "
+             "the CNN's gap` is (B_blind^2 - B^2) / (MSE - B^2), the part of the CNN's excess mean squared error over "
+             "the known-scene bound that not knowing the texture accounts for (above 1: the CNN is under the blind "
+             "bound, which holds for unbiased readers of that model only).", "",
+             md_table(_blind_readable(per_domain, "domain")), "", md_table(_blind_readable(per_bin, "blur_bin"))]
+    if per_domain.single_image_blind_ml_n.sum():
+        n_read, n_all = int(per_domain.single_image_blind_ml_n.sum()), int(per_domain.n_frames.sum())
+        lines += ["", f"- The blind ML reader measured {n_read} of {n_all} frames (its unmeasured frames have no "
+                      "clear maximum of the likelihood: velnet.baselines.whittle_blur)."]
     above = per_domain[per_domain.cnn_over_crb >= 1]
     if len(above):
         share = above.crb_share_of_cnn_mse
@@ -194,6 +234,17 @@ def _readable(t: pd.DataFrame, key: str) -> pd.DataFrame:
     for name, _ in ESTIMATORS:
         out[f"{name} / CRB"] = list(map(interval_cell, t[f"{name}_over_crb"], t[f"{name}_lo"], t[f"{name}_hi"]))
     out["CRB share of CNN MSE"] = t.crb_share_of_cnn_mse
+    return out
+
+
+def _blind_readable(t: pd.DataFrame, key: str) -> pd.DataFrame:
+    """The ratios over the blind bound as 'value (lo-hi)' cells, the two bounds' ratio and the texture's share."""
+    out = t[[key, "n_frames", "rms_crb_blind_rel", "blind_over_known_bound"]].copy()
+    out = out.rename(columns={"blind_over_known_bound": "blind / known"})
+    for name, _ in BLIND_ESTIMATORS:
+        out[f"{name} / blind"] = list(map(interval_cell, t[f"{name}_over_blind"], t[f"{name}_blind_lo"],
+                                          t[f"{name}_blind_hi"]))
+    out["texture's share of the CNN's gap"] = t.texture_share_of_cnn_gap
     return out
 
 
