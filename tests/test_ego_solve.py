@@ -9,8 +9,10 @@ from velnet.ego_solve import (
     ego_from_dense,
     grid_coords,
     photometric_sign,
+    posterior_axes,
     solve_ego_motion,
     solve_lifted,
+    solve_map,
 )
 
 
@@ -96,3 +98,74 @@ def test_the_previous_frame_tells_the_sign_of_the_motion():
     flow[:, 0] = 3.0
     assert photometric_sign(cur, prev, flow) == 1 and photometric_sign(cur, prev, -flow) == -1
     assert photometric_sign(cur, prev, torch.zeros_like(flow)) == 0  # no motion: nothing to tell
+
+
+def _exact_field(cam, depth, vw, exposure, h=16, w=16):
+    """The exact field (1, 2, h, w) px over the exposure of velocities vw (6,) m/s, rad/s at depths (h, w) m."""
+    x, y = grid_coords(h, w, 64, 64, cam.focal_px)
+    u, v = x.numpy() * cam.focal_px + 32, y.numpy() * cam.focal_px + 32
+    du, dv = cam.motion_field_px_per_s(u, v, depth, vw[:3], vw[3:])
+    return torch.tensor(np.stack([du, dv])[None] * exposure, dtype=torch.float32)
+
+
+PRIOR_MEAN = torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+PRIOR_COV = torch.diag(torch.tensor([0.3, 0.3, 1.3, 1.0, 1.0, 1.0]) ** 2)
+
+
+def test_a_still_frame_gets_the_prior_on_every_axis():
+    cam = Camera.from_fov(64, 64)
+    depth = torch.full((1, 1, 16, 16), 5.0)
+    mean, cov = solve_map(torch.zeros(1, 2, 16, 16), depth, torch.tensor([0.0]), cam.focal_px, 64, 64,
+                          PRIOR_MEAN, PRIOR_COV, 0.25)
+    torch.testing.assert_close(mean[0], PRIOR_MEAN)
+    torch.testing.assert_close(cov[0], PRIOR_COV)
+    value, sd, observable = posterior_axes(mean, cov, PRIOR_MEAN, PRIOR_COV)
+    assert not observable.any()
+    torch.testing.assert_close(sd[0], PRIOR_COV.diagonal().sqrt())
+
+
+def test_an_exact_field_recovers_a_known_velocity_with_a_narrow_interval():
+    cam = Camera.from_fov(64, 64)
+    depth = np.random.default_rng(0).uniform(2.0, 40.0, (16, 16))
+    truth = np.array([0.4, -0.2, 1.5, 0.8, -1.1, 0.5])
+    field = _exact_field(cam, depth, truth, 0.02)
+    mean, cov = solve_map(field, torch.tensor(depth[None, None], dtype=torch.float32), torch.tensor([0.02]),
+                          cam.focal_px, 64, 64, PRIOR_MEAN, PRIOR_COV, 1e-4)
+    value, sd, observable = posterior_axes(mean, cov, PRIOR_MEAN, PRIOR_COV)
+    assert observable.all()
+    np.testing.assert_allclose(value[0].numpy(), truth, atol=5e-3)
+    assert (sd[0] < 0.05 * PRIOR_COV.diagonal().sqrt()).all()  # a 0.01 px field: about 0.01 m/s, 0.1 deg/s
+
+
+def test_translation_at_the_horizon_is_not_observable_and_returns_the_prior():
+    # Every point 3 km away: the field is the rotation's alone, so translation keeps the prior and rotation is read.
+    cam = Camera.from_fov(64, 64)
+    depth = np.full((16, 16), 3000.0)
+    truth = np.array([0.2, 0.1, 2.0, 0.8, -1.1, 0.5])
+    field = _exact_field(cam, depth, truth, 0.02)
+    mean, cov = solve_map(field, torch.tensor(depth[None, None], dtype=torch.float32), torch.tensor([0.02]),
+                          cam.focal_px, 64, 64, PRIOR_MEAN, PRIOR_COV, 0.01)
+    value, sd, observable = posterior_axes(mean, cov, PRIOR_MEAN, PRIOR_COV)
+    assert observable[0].tolist() == [False, False, False, True, True, True]
+    torch.testing.assert_close(value[0, :3], PRIOR_MEAN[:3])
+    np.testing.assert_allclose(value[0, 3:].numpy(), truth[3:], atol=0.02)
+
+
+def test_the_posterior_intervals_cover_as_stated_where_the_prior_is_true():
+    # Velocities drawn from the prior and fields with noise of the stated variance: 90 % intervals of the posterior
+    # cover 90 % of the draws on every axis (a Bayesian posterior's coverage under its own model is exact).
+    cam = Camera.from_fov(64, 64)
+    rng = np.random.default_rng(1)
+    n = 400
+    depth = rng.uniform(2.0, 40.0, (n, 16, 16))
+    truth = rng.multivariate_normal(PRIOR_MEAN.numpy(), PRIOR_COV.numpy(), n)
+    var = 0.5  # px^2: a field about as noisy as the prior is wide on the lateral axes
+    fields = torch.cat([_exact_field(cam, d, t, 0.005) for d, t in zip(depth, truth)])
+    fields = fields + var ** 0.5 * torch.tensor(rng.standard_normal(fields.shape), dtype=torch.float32)
+    mean, cov = solve_map(fields, torch.tensor(depth[:, None], dtype=torch.float32), torch.full((n,), 0.005),
+                          cam.focal_px, 64, 64, PRIOR_MEAN, PRIOR_COV, var)
+    z = (mean.double().numpy() - truth) / cov.diagonal(dim1=1, dim2=2).sqrt().double().numpy()
+    cover = (np.abs(z) <= 1.6449).mean(axis=0)
+    assert np.all(np.abs(cover - 0.9) <= 0.045), cover  # 3 binomial standard errors at n = 400
+    sd_ratio = cov.diagonal(dim1=1, dim2=2).sqrt().mean(dim=0) / PRIOR_COV.diagonal().sqrt()
+    assert (sd_ratio < 1).all() and (sd_ratio[3:] < 0.5).all()  # the frame narrows every axis, rotation most

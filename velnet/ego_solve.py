@@ -48,13 +48,30 @@ def solve_ego_motion(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: 
     at t = 0 (the frame time, the labels' time) returned. Solved by the normal equations with a small ridge, so
     gradients flow to field and depth.
     """
+    A, b = _design(field_px, depth_m, exposure_s, focal_px, width_px, height_px, readout_s)
+    n, m = A.shape[0], A.shape[-1]
+    A, b = A / (focal_px * exposure_s.reshape(n, 1, 1)), b / (focal_px * exposure_s.reshape(n, 1))  # rad/s units
+    h, w = field_px.shape[-2:]
+    wts = torch.ones_like(b) if weight is None else weight.expand(n, 2, h, w).reshape(n, -1)
+    AtA = torch.einsum("npi,np,npj->nij", A, wts, A)
+    AtA = AtA + _ridge(AtA) * torch.eye(m, device=A.device, dtype=A.dtype)
+    Atb = torch.einsum("npi,np,np->ni", A, wts, b)
+    return torch.linalg.solve(AtA, Atb)[:, :6]
+
+
+def _design(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.Tensor, focal_px: float, width_px: int,
+            height_px: int, readout_s: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """(A (N, 2hw, m), b (N, 2hw)) with field_px = A theta in px over the exposure: theta the 6 velocities (m/s,
+    rad/s), or through a rolling shutter (readout_s > 0) their ROW_TIME_DEGREE + 1 polynomial coefficients in the row
+    time (m = 6 (degree + 1)); A = f T times the motion-field rows, so a frame without exposure has A = 0."""
     n, _, h, w = field_px.shape
     x, y = grid_coords(h, w, width_px, height_px, focal_px, field_px.device)
     x, y = x.expand(n, h, w), y.expand(n, h, w)
-    b = field_px / (focal_px * exposure_s.reshape(n, 1, 1, 1))  # (N, 2, h, w) the image velocity, rad/s
+    scale = focal_px * exposure_s.reshape(n, 1, 1, 1)  # px of field per rad/s of image velocity
     if readout_s > 0:
         # Row r shows the point seen at the frame time (the pixel's) where it was at t_r: the field equations hold
         # there, t_r times the image velocity away (1-2 px of hand-held shake over a 90 ms readout).
+        b = torch.where(scale > 0, field_px / scale.clamp_min(1e-12), torch.zeros_like(field_px))
         t_r = ((torch.arange(h, device=x.device, dtype=x.dtype) + 0.5) / h - 0.5).view(1, h, 1) * readout_s
         x, y = x + b[:, 0] * t_r, y + b[:, 1] * t_r
     A = torch.stack(_flow_rows(x, y, 1.0 / depth_m[:, 0].clamp_min(1e-3)), dim=1)  # (N, 2, h, w, 6)
@@ -62,14 +79,57 @@ def solve_ego_motion(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: 
         # Row times in readouts (-0.5..0.5) keep the columns of one scale; the grid row's time is its rows' mean.
         tau = (torch.arange(h, device=A.device, dtype=A.dtype) + 0.5) / h - 0.5
         A = torch.cat([A * tau.view(1, 1, h, 1, 1) ** k for k in range(ROW_TIME_DEGREE + 1)], dim=-1)
-    m = A.shape[-1]
-    A = A.reshape(n, -1, m)  # (N, 2hw, 6 (degree + 1))
-    b = b.reshape(n, -1)
-    wts = torch.ones_like(b) if weight is None else weight.expand(n, 2, h, w).reshape(n, -1)
-    AtA = torch.einsum("npi,np,npj->nij", A, wts, A)
-    AtA = AtA + _ridge(AtA) * torch.eye(m, device=A.device, dtype=A.dtype)
-    Atb = torch.einsum("npi,np,np->ni", A, wts, b)
-    return torch.linalg.solve(AtA, Atb)[:, :6]
+    A = A * scale[..., None].to(A.dtype)
+    return A.reshape(n, -1, A.shape[-1]), field_px.reshape(n, -1)
+
+
+# An axis is observable where the frame narrows the prior: its posterior standard deviation under this share of
+# the prior's (the frame's own standard deviation on it under about twice the prior's). Elsewhere the frame does
+# not say, and the axis returns the prior's mean and width.
+OBSERVABLE_SHRINK = 0.9
+
+
+def solve_map(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.Tensor, focal_px: float,
+              width_px: int, height_px: int, prior_mean: torch.Tensor, prior_cov: torch.Tensor,
+              field_var_px2: torch.Tensor | float, weight: torch.Tensor | None = None,
+              readout_s: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """The posterior (mean (N, 6), covariance (N, 6, 6)) of (v, w) (m/s, rad/s) at the frame time, from a signed
+    field (N, 2, h, w) px over the exposure with per-pixel noise variance field_var_px2 ((N, 1, h, w) px^2, or one
+    number) and depth (N, 1, h, w) m, under a Gaussian prior (prior_mean (6,), prior_cov (6, 6), the training set's).
+
+    The field equations are linear in (v, w) (solve_ego_motion), so the posterior is Gaussian: precision
+    A^T W A + prior_cov^-1 with W the pixels' weights over their variances. A frame without exposure, or a field
+    that does not depend on an axis, leaves that axis at the prior. Through a rolling shutter the row-time
+    polynomial's higher coefficients take the same covariance about 0 (the motion changes over a readout by no more
+    than it is)."""
+    A, b = _design(field_px, depth_m, exposure_s, focal_px, width_px, height_px, readout_s)
+    n, m = A.shape[0], A.shape[-1]
+    dt = torch.float64  # the prior and the frame's information can differ by many orders of magnitude
+    A, b = A.to(dt), b.to(dt)
+    h, w = field_px.shape[-2:]
+    var = torch.as_tensor(field_var_px2, dtype=dt, device=A.device)
+    var = var.expand(n, 1, h, w)
+    wts = torch.ones(n, 1, h, w, dtype=dt, device=A.device) if weight is None else weight.to(dt).expand(n, 1, h, w)
+    wts = (wts / var.clamp_min(1e-12)).expand(n, 2, h, w).reshape(n, -1)
+    k = m // 6
+    prior_prec = torch.block_diag(*[torch.linalg.inv(prior_cov.to(dt))] * k)
+    mu = torch.cat([prior_mean.to(dt)] + [torch.zeros(6, dtype=dt, device=A.device)] * (k - 1))
+    prec = torch.einsum("npi,np,npj->nij", A, wts, A) + prior_prec
+    rhs = torch.einsum("npi,np,np->ni", A, wts, b) + (prior_prec @ mu)[None]
+    cov = torch.linalg.inv(prec)
+    mean = torch.einsum("nij,nj->ni", cov, rhs)
+    return mean[:, :6].to(field_px.dtype), cov[:, :6, :6].to(field_px.dtype)
+
+
+def posterior_axes(mean: torch.Tensor, cov: torch.Tensor, prior_mean: torch.Tensor,
+                   prior_cov: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(value (N, 6), standard deviation (N, 6), observable (N, 6) bool) of each axis of a posterior: an axis the
+    frame does not narrow below OBSERVABLE_SHRINK of the prior's width returns the prior's mean and width."""
+    sd = cov.diagonal(dim1=1, dim2=2).clamp_min(0).sqrt()
+    prior_sd = prior_cov.diagonal().clamp_min(0).sqrt().to(sd)
+    observable = sd < OBSERVABLE_SHRINK * prior_sd
+    value = torch.where(observable, mean, prior_mean.to(mean).expand_as(mean))
+    return value, torch.where(observable, sd, prior_sd.expand_as(sd)), observable
 
 
 def ego_from_dense(field_px: torch.Tensor, log_depth: torch.Tensor, exposure_s: torch.Tensor, focal_px: float,
