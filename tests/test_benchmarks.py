@@ -92,3 +92,26 @@ def test_blind_bound_benchmark_runs_and_prints_its_table(capsys):
     assert blind_main(["--frames", "2", "--size", "48"]) == 0
     out = capsys.readouterr().out
     assert "2 frames at 48 px" in out and "blind >= known on 2 of 2" in out and "CPU-s: both bounds" in out
+
+
+def test_the_ground_grid_reader_reads_a_box_blur_along_the_travel_and_none_on_a_sharp_grid():
+    """benchmarks.blind_bev's likelihood on a constructed grid: a power-law texture (slope 2) blurred along the
+    travel by a box of V T metres reads V, and the same texture unblurred reads the search's least speed."""
+    import numpy as np
+
+    from benchmarks.blind_bev import GroundGridProfile
+
+    rng = np.random.default_rng(0)
+    n, spacing, exposure, speed = 128, 0.03, 0.036, 8.0
+    fz, fx = np.meshgrid(np.fft.fftfreq(n, spacing), np.fft.fftfreq(n, spacing), indexing="ij")
+    fabs = np.maximum(np.hypot(fz, fx), 1.0 / (n * spacing))
+    spec = np.fft.fft2(rng.standard_normal((n, n))) / fabs
+    box = np.sinc(speed * exposure * fz)
+    footprint = np.full(64, 1e-3)  # no image low-pass to speak of
+    read = {}
+    for name, gain in (("blurred", box), ("sharp", 1.0)):
+        tex = np.fft.ifft2(spec * gain).real
+        grid = 40 * tex[:64, :96] / tex.std() + rng.standard_normal((64, 96))
+        read[name] = GroundGridProfile(grid, footprint, footprint, spacing, exposure).read(step_mps=0.5, max_mps=16.0)
+    assert abs(read["blurred"][0] - speed) <= 0.1 * speed and not read["blurred"][1]
+    assert read["sharp"][0] <= 1.0
