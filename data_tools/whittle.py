@@ -107,27 +107,30 @@ def power_law(beta: float, log_amp: np.ndarray, fabs: np.ndarray) -> np.ndarray:
     return amp * np.power(np.maximum(fabs, 1e-12), -beta)
 
 
-def _parts(speed_mps, beta, log_amp, noise_var, fabs, proj, px_per_mps):
-    """(lambda, the texture's spectrum, the box's gain, its derivative in V), each (P, ...bins)."""
-    gain, dgain = box_gain(speed_mps, fabs, proj, px_per_mps)
-    law = power_law(beta, log_amp, fabs)
-    return law * gain + noise_var.reshape(-1, *((1,) * fabs.ndim)), law, gain, dgain
-
-
 def spectrum(speed_mps: float, beta: float, log_amp: np.ndarray, noise_var: np.ndarray, fabs: np.ndarray,
              proj: np.ndarray, px_per_mps: np.ndarray) -> np.ndarray:
     """lambda (P, ...bins) of the module doc, the box's gain averaged over each patch's J points: log_amp and
     noise_var (P,), px_per_mps (P, J), fabs (...bins), proj (P, J, ...bins)."""
-    return _parts(speed_mps, beta, log_amp, noise_var, fabs, proj, px_per_mps)[0]
+    return _nuisance_terms(beta, log_amp, noise_var, fabs, box_gain(speed_mps, fabs, proj, px_per_mps)[0])[0]
 
 
 def log_spectrum_gradient(speed_mps: float, beta: float, log_amp: np.ndarray, noise_var: np.ndarray,
                           fabs: np.ndarray, proj: np.ndarray, px_per_mps: np.ndarray) -> tuple[np.ndarray, ...]:
     """d log lambda / d (V, beta, a_p) at every bin, each (P, ...bins): the a_p derivative is patch p's own (the
     signal's share of the bin's power), and d / d log noise is 1 less it."""
-    lam, law, gain, dgain = _parts(speed_mps, beta, log_amp, noise_var, fabs, proj, px_per_mps)
-    share = law * gain / lam
-    return law * dgain / lam, -share * np.log(np.maximum(fabs, 1e-12)), share
+    gain, dgain = box_gain(speed_mps, fabs, proj, px_per_mps)
+    lam, d_beta, share = _nuisance_terms(beta, log_amp, noise_var, fabs, gain)
+    return power_law(beta, log_amp, fabs) * dgain / lam, d_beta, share
+
+
+def _nuisance_terms(beta: float, log_amp: np.ndarray, noise_var: np.ndarray, fabs: np.ndarray,
+                    gain: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lambda, d log lambda / d beta, the signal's share of lambda = d log lambda / d a_p), each (P, ...bins), at a
+    box gain (P, ...bins): what the Fisher matrix and the profile's gradient both read."""
+    sig = power_law(beta, log_amp, fabs) * gain
+    lam = sig + noise_var.reshape(-1, *((1,) * fabs.ndim))
+    share = sig / lam
+    return lam, -share * np.log(np.maximum(fabs, 1e-12)), share
 
 
 def fisher_matrix(speed_mps: float, beta: float, log_amp: np.ndarray, noise_var: np.ndarray, fabs: np.ndarray,
@@ -183,12 +186,9 @@ class Profile:
     def nll_and_grad(self, x: np.ndarray, gain: np.ndarray) -> tuple[float, np.ndarray]:
         """-log likelihood and its gradient over the nuisance vector at one speed's box gain (P, n, n)."""
         n_p = len(self.patches)
-        law = power_law(float(x[0]), x[1:1 + n_p], self.fabs)
-        sig = law * gain
-        lam = sig + self._noise(x)[:, None, None]
-        share = sig / lam
-        w = 0.5 * (1.0 - self.per / lam) * self.mask
-        grad = [np.sum(w * -share * np.log(np.maximum(self.fabs, 1e-12)))], np.sum(w * share, axis=(1, 2))
+        lam, d_beta, share = _nuisance_terms(float(x[0]), x[1:1 + n_p], self._noise(x), self.fabs, gain)
+        w = 0.5 * (1.0 - self.per / lam) * self.mask  # d nll / d log lambda at each bin
+        grad = [np.sum(w * d_beta)], np.sum(w * share, axis=(1, 2))
         grad = np.concatenate([*grad, [np.sum(w * (1.0 - share))]] if self.noise_var is None else grad)
         return neg_log_likelihood(lam, self.per, self.mask), grad
 
