@@ -431,6 +431,23 @@ def test_exp11s_two_yardsticks_on_constructed_frames():
     assert row.cnn_over_crb == pytest.approx(3.0) and np.isnan(row.cnn_over_blind)
 
 
+def test_exp10s_bound_row_is_the_rms_bound_over_zero_velocity():
+    """The bound row per axis: RMS(crb) / RMS(y) on the frames whose bound is finite, an interval around it."""
+    from velnet.experiments.exp10_motion_field import bound_rows
+
+    rng = np.random.default_rng(0)
+    y = rng.normal(0, 2.0, (40, 6))
+    crb = np.abs(y) * 0.0 + np.linspace(0.1, 0.6, 6)  # each axis one bound on every frame
+    crb[0, 5] = np.inf  # a frame that holds nothing on wz: left out of that axis
+    rows = bound_rows("handheld", "global", "mf_handheld", y, crb, np.zeros(6), np.arange(40) // 2, 0)
+    assert [r["method"] for r in rows] == ["bound"] * 6 and [r["n"] for r in rows] == [40] * 5 + [39]
+    for k, r in enumerate(rows):
+        keep = np.isfinite(crb[:, k])
+        expect = crb[keep, k][0] / np.sqrt((y[keep, k] ** 2).mean())
+        assert r["over_zero_velocity"] == pytest.approx(expect) and r["ratio_lo"] <= expect <= r["ratio_hi"]
+        assert r["rmse"] == pytest.approx(crb[keep, k][0]) and r["n_test_sequences"] == 20
+
+
 def test_a_models_train_overrides_scale_the_studys_epochs():
     from pathlib import Path
 

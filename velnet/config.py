@@ -300,6 +300,9 @@ class StudyConfig:
     bound_sequences: int = 200
     bound_oracle_frames: int = 50
     bound_draws: int = 50
+    # exp10: the per-axis Cramér–Rao bound of the six ego-velocities (velnet bound --ego, 10-20 CPU-s a 64 px frame)
+    # on the middle frame of at most ego_bound_sequences test sequences a set, its `bound` row; 0 leaves it out.
+    ego_bound_sequences: int = 50
     # Domains left out, with the models trained on them, where an experiment can do without them: exp6's inner
     # rungs, exp8's and exp10's sets (e.g. "mf_car_turning"). An experiment keeps what it cannot do without.
     skip_domains: tuple[str, ...] = ()
@@ -323,6 +326,7 @@ class StudyConfig:
         check_range("study.bound_sequences", self.bound_sequences, 1, 100000)
         check_range("study.bound_oracle_frames", self.bound_oracle_frames, 0, 100000)
         check_range("study.bound_draws", self.bound_draws, 2, 10000)
+        check_range("study.ego_bound_sequences", self.ego_bound_sequences, 0, 100000)
         if self.split_fractions and len(self.split_fractions) != 3:
             raise ConfigError(f"study.split_fractions: three shares (train, val, test), got {list(self.split_fractions)}")
         if self.exposure_scale <= 0:

@@ -19,6 +19,7 @@ class StudyContext(Protocol):
     saliency_images: int  # how many saliency maps a figure shows
     workers: int  # processes a CPU-bound step of an experiment may use (study.workers)
     bound_scale: tuple[int, int, int]  # exp11: (test sequences bounded, frames the oracle reads, its noise draws)
+    ego_bound_sequences: int  # exp10: test sequences a set whose middle frame gets the six-axis bound (0: none)
     skip_domains: tuple[str, ...]  # domains an experiment leaves out where it can (study.skip_domains)
 
     def split(self, domain: str, part: str | None, target: str | tuple[str, ...] = "speed_mps") -> Split:

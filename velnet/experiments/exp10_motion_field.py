@@ -7,9 +7,12 @@ motion-field equations for (vx, vy, vz, wx, wy, wz) by least squares (velnet.mot
 RMSE / zero-velocity RMSE with intervals over test sequences and seeds: the direct regression (exp8's head,
 trained with the same sign-invariant loss through a global shutter, so it is not exp8's collapse), the
 motion-field network, the oracle (the true field and depth through the same solve: the approach's ceiling), and
-two-frame ground-plane VO. Through a global shutter every method is scored up to one global sign of the
-six-vector; a rolling shutter is trained and scored signed. The still twin (the camera not moving during the
-exposure) is the negative control, the oracle the positive one.
+two-frame ground-plane VO; and the `bound` row, what the frame itself holds: the RMS of the per-axis Cramér–Rao
+bounds (velnet bound --ego: the scene known, the frame's own noise) on the middle frames of
+study.ego_bound_sequences test sequences a set, over the zero-velocity RMSE of the same frames. Through a global
+shutter every method is scored up to one global sign of the six-vector; a rolling shutter is trained and scored
+signed. The still twin (the camera not moving during the exposure) is the negative control, the oracle the
+positive one.
 """
 
 from __future__ import annotations
@@ -20,15 +23,16 @@ import numpy as np
 import pandas as pd
 import torch
 
+from ..bound import EGO_COLUMNS, bound_table
 from ..config import EGO_TARGETS
 from ..controls import NO_SKILL_RATIO, control_row
 from ..data import dataset_render_config, load_motion_labels
 from ..ego_solve import ROW_TIME_DEGREE, align_sign, doubled, ego_from_dense
 from ..motion_field import dense_targets
-from ..stats import hierarchical_bootstrap
+from ..stats import hierarchical_bootstrap, sequence_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
 from . import kept
-from .common import scatter_figure
+from .common import middle_frames, scatter_figure
 from .context import StudyContext
 from .exp8_ego_motion import READOUT_S, axis_rows
 
@@ -58,6 +62,7 @@ MODELS = {**{f"mfnet_{d[3:]}": (d, EGO, {"head": "motion_field", "sign_invariant
 USES_MODELS = ()
 SEEDED_MODELS = tuple(MODELS)
 SKIPPABLE = tuple(SETS)  # a study may leave out any but one (study.skip_domains)
+RENDERED_DOMAINS = tuple(SETS)  # the bound row re-renders their test frames: never an imported dataset
 SIGN_BLUR_PX = 3.0
 TARGETS = {"rotation": 0.25, "translation": 0.5, "vs_direct": 0.7, "sign": 0.9, "oracle": 0.1}
 COLUMNS = ("method", "domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo", "hi",
@@ -148,6 +153,13 @@ def run(study: StudyContext) -> dict:
                      for r in axis_rows(kind, shutter, domain, y, pred, mean, seqs, study.seed)]
             if method in raw:
                 signs.append(_sign_row(method, domain, y, raw[method], blur, seqs, study.seed))
+        if study.ego_bound_sequences and shutter != "still":  # the still twin holds no blur: its bound is infinite
+            rows = middle_frames(s, study.ego_bound_sequences)
+            b = bound_table(study.dataset(domain), "test", progress=False, images=list(s.labels.image.iloc[rows]),
+                            ego=True, workers=study.workers)
+            axes += [{**r, "size_px": size} for r in bound_rows(kind, shutter, domain, y[rows],
+                                                                  b[list(EGO_COLUMNS)].to_numpy(float), mean,
+                                                                  seqs[rows], study.seed)]
         scatter[domain] = {"true": y.tolist(), "pred": mf.mean(axis=0).tolist()}
         if domain == "mf_handheld":
             field_frames = _field_example(study, domain, s, blur)
@@ -156,7 +168,36 @@ def run(study: StudyContext) -> dict:
                       "the oracle's ceiling is that difference (hand-held shake of 0.5-4 Hz averaged over 35-90 ms).",
                       f"Through a rolling shutter each row shows the motion of its own time: the solve takes (v, w) "
                       f"as a polynomial of degree {ROW_TIME_DEGREE} in the row time and each row's point where it "
-                      "was then (velnet.motion_field.solve_ego_motion)."]}
+                      "was then (velnet.motion_field.solve_ego_motion).",
+                      f"The bound row: the RMS of the per-axis Cramér–Rao bounds of the middle frames of at most "
+                      f"{study.ego_bound_sequences} test sequences a moving set (the scene known, the frame's own "
+                      "noise; velnet bound --ego) over the zero-velocity RMSE of those frames: what no unbiased "
+                      "reader of one frame can beat (its mae: a Gaussian reader's at the bound)."]}
+
+
+def bound_rows(kind: str, shutter: str, domain: str, y: np.ndarray, crb: np.ndarray, mean: np.ndarray,
+               seqs: np.ndarray, seed: int) -> list[dict]:
+    """The `bound` row per axis: RMS of the frames' Cramér–Rao bounds crb (N, 6) (the targets' units; NaN or inf
+    where a frame holds none) over the zero-velocity RMSE of the same frames y (N, 6), with its interval over test
+    sequences (frames whose bound on the axis is infinite left out of that axis); its mae is an unbiased Gaussian
+    reader's at the bound (sqrt(2 / pi) crb), its mean_rmse the training mean's (N, 6) on those frames."""
+    out = []
+    for k, t in enumerate(EGO):
+        ok = np.isfinite(crb[:, k])
+        c2, y2, sq = crb[ok, k] ** 2, y[ok, k] ** 2, seqs[ok]
+        zero = float(np.sqrt(y2.mean())) if ok.any() else float("nan")
+        def ratio(i, c2=c2, y2=y2):
+            return float(np.sqrt(c2[i].mean() / y2[i].mean())) if y2[i].mean() > 1e-12 else float("nan")
+
+        est, lo, hi = sequence_bootstrap(ratio, sq, seed=seed) if ok.any() else (float("nan"),) * 3
+        rmse = float(np.sqrt(c2.mean())) if ok.any() else float("nan")
+        mean_rmse = float(np.sqrt(((y[ok, k] - mean[k]) ** 2).mean())) if ok.any() else float("nan")
+        mae = float(np.sqrt(2 / np.pi) * crb[ok, k].mean()) if ok.any() else float("nan")
+        out.append({"method": "bound", "domain": kind, "shutter": shutter, "target": t, "rmse": rmse,
+                    "zero_velocity_rmse": zero, "mean_rmse": mean_rmse, "lo": lo * zero, "hi": hi * zero,
+                    "over_zero_velocity": est, "ratio_lo": lo, "ratio_hi": hi, "mae": mae, "n_seeds": 0,
+                    "n": int(ok.sum()), "n_test_sequences": int(len(np.unique(sq))), "test_set": domain})
+    return out
 
 
 def _field_example(study: StudyContext, domain: str, s, blur: np.ndarray) -> dict:

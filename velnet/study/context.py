@@ -54,6 +54,7 @@ class Context:
         self.bar = RunBar({}, enabled=False)  # velnet run sets the run's bar; inner bars show only without one
         self.seed, self.saliency_images = self.s.seed, self.s.saliency_images
         self.bound_scale = (self.s.bound_sequences, self.s.bound_oracle_frames, self.s.bound_draws)
+        self.ego_bound_sequences = self.s.ego_bound_sequences
         self.workers = self.s.workers
         self.skip_domains = registry.checked_skips(self.s)
         self.built = {"rendered": [], "trained": [], "features": []}
