@@ -48,9 +48,9 @@ def solve_ego_motion(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: 
     at t = 0 (the frame time, the labels' time) returned. Solved by the normal equations with a small ridge, so
     gradients flow to field and depth.
     """
-    A, b = _design(field_px, depth_m, exposure_s, focal_px, width_px, height_px, readout_s)
+    A, scale = _design(field_px, depth_m, exposure_s, focal_px, width_px, height_px, readout_s)
     n, m = A.shape[0], A.shape[-1]
-    A, b = A / (focal_px * exposure_s.reshape(n, 1, 1)), b / (focal_px * exposure_s.reshape(n, 1))  # rad/s units
+    b = (field_px / scale.reshape(n, 1, 1, 1)).reshape(n, -1)  # the image velocity, rad/s
     h, w = field_px.shape[-2:]
     wts = torch.ones_like(b) if weight is None else weight.expand(n, 2, h, w).reshape(n, -1)
     AtA = torch.einsum("npi,np,npj->nij", A, wts, A)
@@ -61,17 +61,18 @@ def solve_ego_motion(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: 
 
 def _design(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.Tensor, focal_px: float, width_px: int,
             height_px: int, readout_s: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
-    """(A (N, 2hw, m), b (N, 2hw)) with field_px = A theta in px over the exposure: theta the 6 velocities (m/s,
-    rad/s), or through a rolling shutter (readout_s > 0) their ROW_TIME_DEGREE + 1 polynomial coefficients in the row
-    time (m = 6 (degree + 1)); A = f T times the motion-field rows, so a frame without exposure has A = 0."""
+    """(A (N, 2hw, m), scale (N,)): the image velocity (field_px / scale, rad/s) is A theta, theta the 6 velocities
+    (m/s, rad/s), or through a rolling shutter (readout_s > 0) their ROW_TIME_DEGREE + 1 polynomial coefficients in
+    the row time (m = 6 (degree + 1)); scale = f T, px of field per rad/s (0 for a frame without exposure)."""
     n, _, h, w = field_px.shape
     x, y = grid_coords(h, w, width_px, height_px, focal_px, field_px.device)
     x, y = x.expand(n, h, w), y.expand(n, h, w)
-    scale = focal_px * exposure_s.reshape(n, 1, 1, 1)  # px of field per rad/s of image velocity
+    scale = focal_px * exposure_s.reshape(n)
     if readout_s > 0:
         # Row r shows the point seen at the frame time (the pixel's) where it was at t_r: the field equations hold
         # there, t_r times the image velocity away (1-2 px of hand-held shake over a 90 ms readout).
-        b = torch.where(scale > 0, field_px / scale.clamp_min(1e-12), torch.zeros_like(field_px))
+        sc = scale.reshape(n, 1, 1, 1)
+        b = torch.where(sc > 0, field_px / sc.clamp_min(1e-12), torch.zeros_like(field_px))
         t_r = ((torch.arange(h, device=x.device, dtype=x.dtype) + 0.5) / h - 0.5).view(1, h, 1) * readout_s
         x, y = x + b[:, 0] * t_r, y + b[:, 1] * t_r
     A = torch.stack(_flow_rows(x, y, 1.0 / depth_m[:, 0].clamp_min(1e-3)), dim=1)  # (N, 2, h, w, 6)
@@ -79,8 +80,7 @@ def _design(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.Ten
         # Row times in readouts (-0.5..0.5) keep the columns of one scale; the grid row's time is its rows' mean.
         tau = (torch.arange(h, device=A.device, dtype=A.dtype) + 0.5) / h - 0.5
         A = torch.cat([A * tau.view(1, 1, h, 1, 1) ** k for k in range(ROW_TIME_DEGREE + 1)], dim=-1)
-    A = A * scale[..., None].to(A.dtype)
-    return A.reshape(n, -1, A.shape[-1]), field_px.reshape(n, -1)
+    return A.reshape(n, -1, A.shape[-1]), scale
 
 
 # An axis is observable where the frame narrows the prior: its posterior standard deviation under this share of
@@ -102,10 +102,11 @@ def solve_map(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.T
     that does not depend on an axis, leaves that axis at the prior. Through a rolling shutter the row-time
     polynomial's higher coefficients take the same covariance about 0 (the motion changes over a readout by no more
     than it is)."""
-    A, b = _design(field_px, depth_m, exposure_s, focal_px, width_px, height_px, readout_s)
+    A, scale = _design(field_px, depth_m, exposure_s, focal_px, width_px, height_px, readout_s)
     n, m = A.shape[0], A.shape[-1]
     dt = torch.float64  # the prior and the frame's information can differ by many orders of magnitude
-    A, b = A.to(dt), b.to(dt)
+    A = A.to(dt) * scale.to(dt).reshape(n, 1, 1)  # px of field per unit of theta: 0 without exposure
+    b = field_px.to(dt).reshape(n, -1)
     h, w = field_px.shape[-2:]
     var = torch.as_tensor(field_var_px2, dtype=dt, device=A.device)
     var = var.expand(n, 1, h, w)
