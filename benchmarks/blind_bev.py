@@ -34,17 +34,21 @@ def ground_grid(gray: np.ndarray, camera, spacing_m: float, rows: int, cols: int
     per grid row (rows,) m): the grid starts just beyond the ground the bottom image row sees."""
     from scipy import ndimage
 
-    th, f, h = math.radians(camera.pitch_deg), camera.focal_px, camera.height_m
-    y = (camera.height_px - 0.5 - camera.height_px / 2) / f
-    depth = h / (math.cos(th) * y + math.sin(th))
-    z0 = depth * math.cos(th) - y * depth * math.sin(th) + 0.02
-    z = z0 + (np.arange(rows) + 0.5) * spacing_m
+    from velnet.baselines.ground_vo import ground_normal
+
+    p, f, h = math.radians(camera.pitch_deg), camera.focal_px, camera.height_m
+    forward, down = np.array([0.0, -math.sin(p), math.cos(p)]), ground_normal(camera.pitch_deg)
+    v_bottom = camera.height_px - 0.5
+    bottom = np.array([0.0, (v_bottom - camera.height_px / 2) / f, 1.0]) * camera.ground_depth_m(
+        camera.width_px / 2, v_bottom)
+    z = float(bottom @ forward) + 0.02 + (np.arange(rows) + 0.5) * spacing_m  # ground distance along the travel
     x = (np.arange(cols) + 0.5 - cols / 2) * spacing_m
     zz, xx = np.meshgrid(z, x, indexing="ij")
-    cam_y, cam_z = h * math.cos(th) - zz * math.sin(th), h * math.sin(th) + zz * math.cos(th)
-    u, v = f * xx / cam_z + camera.width_px / 2, f * cam_y / cam_z + camera.height_px / 2
-    grid = ndimage.map_coordinates(gray, [v - 0.5, u - 0.5], order=1, mode="nearest")
-    return grid, cam_z[:, 0] ** 2 / (f * h), cam_z[:, 0] / f
+    X_cam = xx[..., None] * np.array([1.0, 0.0, 0.0]) + zz[..., None] * forward + h * down
+    uv = camera.project(X_cam)
+    grid = ndimage.map_coordinates(gray, [uv[..., 1] - 0.5, uv[..., 0] - 0.5], order=1, mode="nearest")
+    depth = X_cam[:, 0, 2]
+    return grid, depth ** 2 / (f * h), depth / f
 
 
 class GroundGridProfile:
