@@ -426,6 +426,13 @@ def test_exp11s_two_yardsticks_on_constructed_frames():
     assert row.texture_share_of_cnn_gap == pytest.approx(3.0 / 8.0)
     assert row.single_image_blind_ml_n == 0 and np.isnan(row.single_image_blind_ml_over_blind)
     assert np.isnan(texture_share(0.9, 2.0))  # under the known bound: no gap to share
+    from velnet.experiments.exp11_bound import _frames, _worse_than_the_mean
+
+    assert _worse_than_the_mean(_frames({"frames": frames})) == []  # every reader here beats the mean speed
+    for f, v in zip(frames, speeds):
+        f["blind_ml_mps"] = float(60.0 - v)  # a reader that answers the opposite of the truth
+    worse = _worse_than_the_mean(_frames({"frames": frames}))
+    assert len(worse) == 1 and "single_image_blind_ml on d" in worse[0] and "60 frames" in worse[0]
     old = [{k: v for k, v in f.items() if k not in ("crb_blind_mps", "blind_ml_mps")} for f in frames]
     row = _tables({"frames": old})[0].iloc[0]
     assert row.cnn_over_crb == pytest.approx(3.0) and np.isnan(row.cnn_over_blind)

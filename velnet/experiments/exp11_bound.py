@@ -219,6 +219,7 @@ def report(res: dict, out: Path) -> list[str]:
         n_read, n_all = int(per_domain.single_image_blind_ml_n.sum()), int(per_domain.n_frames.sum())
         lines += ["", f"- The blind ML reader measured {n_read} of {n_all} frames (its unmeasured frames have no "
                       "clear maximum of the likelihood: velnet.baselines.whittle_blur)."]
+    lines += _worse_than_the_mean(f)
     above = per_domain[per_domain.cnn_over_crb >= 1]
     if len(above):
         share = above.crb_share_of_cnn_mse
@@ -234,6 +235,24 @@ def _readable(t: pd.DataFrame, key: str) -> pd.DataFrame:
     for name, _ in ESTIMATORS:
         out[f"{name} / CRB"] = list(map(interval_cell, t[f"{name}_over_crb"], t[f"{name}_lo"], t[f"{name}_hi"]))
     out["CRB share of CNN MSE"] = t.crb_share_of_cnn_mse
+    return out
+
+
+def _worse_than_the_mean(f: pd.DataFrame) -> list[str]:
+    """Report lines naming each reader whose MAE on the frames it measured is over the MAE of answering the domain's
+    mean test speed on those frames (a mean baseline a little better than the training mean's): no reading."""
+    out = []
+    for (name, col), (domain, g) in ((e, dg) for e in ESTIMATORS[:3] for dg in f.groupby("domain", sort=False)):
+        pred = np.array([np.mean(p) for p in g[col]]) if col == "cnn_mps" else g[col].to_numpy(float)
+        ok = np.isfinite(pred)
+        if not ok.any():
+            continue
+        y = g.speed_mps.to_numpy(float)
+        mae, mean_mae = np.abs(pred[ok] - y[ok]).mean(), np.abs(y.mean() - y[ok]).mean()
+        if mae > mean_mae:
+            out.append(f"- **Worse than no answer:** {name} on {domain}, MAE {mae:.2f} m/s on the {int(ok.sum())} "
+                       f"frames it measured against {mean_mae:.2f} for the test frames' mean speed: its ratios above "
+                       "measure a reader that does not read these frames, not what the frames allow.")
     return out
 
 
