@@ -169,3 +169,21 @@ def test_the_posterior_intervals_cover_as_stated_where_the_prior_is_true():
     assert np.all(np.abs(cover - 0.9) <= 0.045), cover  # 3 binomial standard errors at n = 400
     sd_ratio = cov.diagonal(dim1=1, dim2=2).sqrt().mean(dim=0) / PRIOR_COV.diagonal().sqrt()
     assert (sd_ratio < 1).all() and (sd_ratio[3:] < 0.5).all()  # the frame narrows every axis, rotation most
+
+
+def test_a_field_of_either_sign_takes_the_sign_the_prior_favours():
+    # A global shutter's field is the frame's up to one sign: negated, an exact field still solves to the velocity
+    # that agrees with a prior whose mean lies on its side (a car driving forwards), and as given under a zero mean.
+    cam = Camera.from_fov(64, 64)
+    depth = np.random.default_rng(2).uniform(2.0, 40.0, (16, 16))
+    truth = np.array([0.1, 0.0, 1.2, 0.3, -0.2, 0.1])
+    field = _exact_field(cam, depth, truth, 0.02)
+    d = torch.tensor(depth[None, None], dtype=torch.float32)
+    e = torch.tensor([0.02])
+    for f in (field, -field):
+        mean, _ = solve_map(f, d, e, cam.focal_px, 64, 64, PRIOR_MEAN, PRIOR_COV, 1e-4, either_sign=True)
+        np.testing.assert_allclose(mean[0].numpy(), truth, atol=5e-3)
+    mean, _ = solve_map(-field, d, e, cam.focal_px, 64, 64, torch.zeros(6), PRIOR_COV, 1e-4, either_sign=True)
+    np.testing.assert_allclose(mean[0].numpy(), -truth, atol=5e-3)
+    signed, _ = solve_map(-field, d, e, cam.focal_px, 64, 64, PRIOR_MEAN, PRIOR_COV, 1e-4)
+    np.testing.assert_allclose(signed[0].numpy(), -truth, atol=0.05)  # signed: the field as given

@@ -45,6 +45,57 @@ def test_a_state_dict_from_before_the_row_timing_loads_as_a_global_shutter():
     assert float(fresh.readout_s) == pytest.approx(0.09)
 
 
+def test_a_state_dict_from_before_the_posterior_solves_by_least_squares():
+    torch.manual_seed(0)
+    net = MotionFieldNet(ModelConfig(width=0.125, head="motion_field", sign_invariant=True))
+    net.target_std.copy_(torch.tensor([0.3, 0.3, 1.2, 50.0, 50.0, 40.0]))
+    new = ("posterior_solve", "axis_var_scale", "prior_cov")
+    old = {k: v for k, v in net.state_dict().items() if k not in new and not k.startswith("variance.")}
+    fresh = MotionFieldNet(ModelConfig(width=0.125, head="motion_field", sign_invariant=True))
+    fresh.load_state_dict(old)
+    assert int(fresh.posterior_solve) == 0
+    torch.testing.assert_close(fresh.prior_cov, torch.diag(net.target_std ** 2))
+    fresh.eval()
+    x, e = torch.rand(2, 3, 64, 64), torch.full((2,), 0.03)
+    with torch.no_grad():
+        dense = fresh.trunk(x)
+        torch.testing.assert_close(fresh.solve(dense, e), fresh._least_squares(dense, e))
+        assert not torch.equal(fresh.solve(dense, e), net.solve(dense, e))  # the posterior's answer is another
+
+
+def test_a_still_frame_gets_the_models_prior_and_the_variance_head_moves_nothing_else():
+    torch.manual_seed(0)
+    net = MotionFieldNet(ModelConfig(width=0.125, head="motion_field", sign_invariant=True)).eval()
+    net.target_mean.copy_(torch.tensor([0.1, 0.0, 1.0, 2.0, -1.0, 0.0]))
+    net.prior_cov.copy_(torch.diag(torch.tensor([0.3, 0.3, 1.2, 50.0, 50.0, 40.0]) ** 2))
+    x = torch.rand(2, 3, 64, 64)
+    with torch.no_grad():
+        value, sd, observable = net.posterior(net.trunk(x), torch.zeros(2))
+    assert not observable.any()
+    torch.testing.assert_close(value, net.target_mean.expand(2, 6))
+    torch.testing.assert_close(sd, net.prior_cov.diagonal().sqrt().expand(2, 6))
+    # The variance head's likelihood trains the variance head alone: the features it reads are detached.
+    from velnet.motion_field import field_variance_loss
+
+    net.train()
+    dense = net.trunk(x)
+    field_variance_loss(dense[:, 3:4], torch.rand(2, 2, 16, 16)).backward()
+    moved = {n.split(".")[0] for n, p in net.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
+    assert moved == {"variance"}
+
+
+def test_the_field_variance_loss_is_least_at_the_expected_squared_error():
+    from velnet.motion_field import field_variance_loss
+
+    sq = torch.rand(3, 2, 8, 8) * 4
+    best = sq.mean(dim=1, keepdim=True).log()  # each pixel's mean over the two components
+    s = best.clone().requires_grad_(True)
+    field_variance_loss(s, sq).backward()
+    assert s.grad.abs().max() < 1e-6
+    assert field_variance_loss(best + 0.3, sq) > field_variance_loss(best, sq)
+    assert field_variance_loss(best - 0.3, sq) > field_variance_loss(best, sq)
+
+
 def test_field_loss_and_scoring_are_sign_invariant():
     f = torch.randn(3, 2, 4, 4)
     assert sign_invariant_field_loss(-f, f) == 0 and sign_invariant_field_loss(f, f) == 0
@@ -101,6 +152,24 @@ def test_a_motion_field_model_trains_checkpoints_and_predicts(tmp_path, capsys):
                  "--exposure-s", "0.02", "--explain", str(tmp_path / "field.png")]) == 0
     out = capsys.readouterr().out
     assert all(t in out for t in EGO_TARGETS)
+    # The posterior solve: each axis says whether the frame narrowed the prior; the interval is scaled by the
+    # posterior's standard deviation (the default for such a model), and the calibration says so.
+    import json
+
+    assert main(["predict", str(img), "--checkpoint", str(tmp_path / "mf" / "best.pt"), "--json",
+                 "--exposure-s", "0.02", "--coverage", "0.5"]) == 0  # its 3 validation frames allow 50 %
+    rec = json.loads(capsys.readouterr().out)[0]
+    assert all(isinstance(rec[f"{t}_observable"], bool) for t in EGO_TARGETS)
+    assert all(rec[f"{t}_lo"] <= rec[t] <= rec[f"{t}_hi"] for t in EGO_TARGETS)
+    ckpt = torch.load(tmp_path / "mf" / "best.pt", weights_only=True)
+    cal = ckpt["calibration"]
+    assert cal["posterior_residuals"].shape[1] == 6 and (cal["axis_var_scale"] > 0).all()
+    torch.testing.assert_close(model.axis_var_scale.double(), cal["axis_var_scale"])
+    import pandas as pd
+
+    assert "val_dense_loss" in pd.read_csv(tmp_path / "mf" / "metrics.csv")  # what its best epoch is chosen by
+    assert "posterior" in summary["intervals"]["targets"]["vx_mps"]
+    assert set(summary["intervals"]["observable_share"]) == set(EGO_TARGETS)
     from PIL import Image
 
     with Image.open(tmp_path / "field.png") as im:  # frame, field and depth, 4x
@@ -110,10 +179,9 @@ def test_a_motion_field_model_trains_checkpoints_and_predicts(tmp_path, capsys):
     # The clip's track: six velocities, intervals, the sign from the previous frame (none for the first frame).
     assert main(["predict", str(data / "images"), "--checkpoint", str(tmp_path / "mf" / "best.pt"), "--exposure-s",
                  "0.02", "--out", str(tmp_path / "track.csv"), "--plot", str(tmp_path / "track.png"), "--quiet"]) == 0
-    import pandas as pd
-
     track = pd.read_csv(tmp_path / "track.csv")
     assert list(track.columns) == list(EGO_TRACK_COLUMNS) and len(track) == 24
+    assert track[[f"{t}_observable" for t in EGO_TARGETS]].isin([True, False]).all().all()
     assert track.sign.iloc[0] == "unresolved" and set(track.sign) <= {"neighbour", "unresolved"}
     assert np.isfinite(track[list(EGO_TARGETS)].to_numpy()).all() and (tmp_path / "track.png").stat().st_size > 0
     assert main(["predict", str(data / "images"), "--checkpoint", str(tmp_path / "mf" / "best.pt"), "--quiet"]) == 2

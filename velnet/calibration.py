@@ -6,7 +6,8 @@ best.pt as tensors and primitives:
 - split-conformal intervals: the sorted absolute validation residuals give, for any coverage
   1 - a, the half-width q = the ceil((n + 1)(1 - a))-th smallest residual; pred +- q covers
   a new exchangeable frame with probability >= 1 - a. A second, locally adaptive variant scales
-  the residual by the image's MC-dropout spread (the classifier's dropout left on);
+  the residual by the image's MC-dropout spread (the classifier's dropout left on); a motion-field
+  model's third scales it by each axis's posterior standard deviation (what the frame holds);
 - an out-of-distribution score: the channel means and standard deviations of every conv block
   (feature statistics, from colour up to scene layout), standardised, then the Mahalanobis
   distance in the top principal components of the training images plus the norm of what those
@@ -28,12 +29,13 @@ from data_tools.poses import focal_from_fov_px
 
 from .inference import batched_forward, batches, exposure_side, predict_batches
 from .model import block_statistics
+from .posterior import has_posterior, posterior_spread, scored_prediction
 
 MC_PASSES = 8
 OOD_COMPONENTS = 32
 OOD_PERCENTILE = 99.0
 OOD_SPREAD_FLOOR = 0.1  # a feature's training spread counts as at least this share of the median feature's
-METHODS = ("absolute", "mc_dropout")
+METHODS = ("absolute", "mc_dropout", "posterior")
 
 
 # Targets that are never negative: their intervals are cut at 0. A signed target (vx_mps, wy_dps) is not cut.
@@ -193,13 +195,20 @@ def fit_calibration(model, val_split, train_split, data_path: str | Path, seed: 
     y = val_split.targets.numpy().astype(np.float64)
     pred = predict_batches(model, val_split.images, batch_size=128, exposure_s=val_split.exposure_s)
     _, sigma = mc_dropout(model, val_split.images, seed=seed, exposure_s=val_split.exposure_s)
-    abs_res = np.abs(pred - y)
+    abs_res = np.abs(scored_prediction(model, pred, y) - y)
     if abs_res.ndim == 1:
         sigma_floor = float(max(np.median(sigma), 1e-6)) * 0.1
     else:
         sigma_floor = torch.tensor(np.maximum(np.median(sigma, axis=0), 1e-6) * 0.1, dtype=torch.float64)
     norm = abs_res / np.maximum(sigma, np.asarray(sigma_floor))
-    return {
+    posterior = {}
+    if has_posterior(model):
+        _, sd, obs = posterior_spread(model, val_split.images, val_split.exposure_s)
+        posterior = {"posterior_residuals": torch.tensor(np.sort(abs_res / np.maximum(sd, 1e-12), axis=0),
+                                                         dtype=torch.float64),
+                     "observable_share": torch.tensor(obs.mean(axis=0), dtype=torch.float64),
+                     "axis_var_scale": model.axis_var_scale.double().cpu()}
+    return {**posterior,
         "abs_residuals_mps": torch.tensor(np.sort(abs_res, axis=0), dtype=torch.float64),
         "normalised_residuals": torch.tensor(np.sort(norm, axis=0), dtype=torch.float64),
         "sigma_floor_mps": sigma_floor, "mc_passes": MC_PASSES, "n_val": int(len(y)),
@@ -221,6 +230,9 @@ def intervals(cal: dict, pred: np.ndarray, sigma: np.ndarray | None, coverage: f
     if method == "mc_dropout":
         q = conformal_halfwidth(cal["normalised_residuals"].numpy(), coverage)
         half = q * np.maximum(np.asarray(sigma, np.float64), floor)
+    elif method == "posterior":  # sigma: each axis's posterior standard deviation
+        q = conformal_halfwidth(cal["posterior_residuals"].numpy(), coverage)
+        half = q * np.maximum(np.asarray(sigma, np.float64), 1e-12)
     else:
         half = np.broadcast_to(conformal_halfwidth(cal["abs_residuals_mps"].numpy(), coverage), pred.shape)
     cut = np.array([t in NONNEGATIVE_TARGETS for t in targets])
@@ -236,22 +248,32 @@ def interval_report(cal: dict, model, split, coverage: float = 0.9, seed: int = 
     Several targets: the same per target under "targets".
     """
     y = split.targets.numpy().astype(np.float64)
-    pred = predict_batches(model, split.images, batch_size=128, exposure_s=split.exposure_s)
+    pred = scored_prediction(model, predict_batches(model, split.images, batch_size=128,
+                                                    exposure_s=split.exposure_s), y)
     _, sigma = mc_dropout(model, split.images, seed=seed, exposure_s=split.exposure_s)
+    spread = {"mc_dropout": sigma}
     out = {"coverage_target": coverage, "n": int(len(y))}
+    if "posterior_residuals" in cal:
+        _, spread["posterior"], obs = posterior_spread(model, split.images, split.exposure_s)
+        out["observable_share"] = {t: float(obs[:, k].mean()) for k, t in enumerate(targets)}
 
     def rates(yk, lo, hi):
         return {"coverage": float(((yk >= lo) & (yk <= hi)).mean()) if len(yk) else float("nan"),
                 "mean_width_mps": float((hi - lo).mean()) if len(yk) else float("nan")}
 
-    for method in METHODS:
-        lo, hi = intervals(cal, pred, sigma, coverage, method, targets)
+    for method in available_methods(cal):
+        lo, hi = intervals(cal, pred, spread.get(method), coverage, method, targets)
         if y.ndim == 1:
             out[method] = rates(y, lo, hi)
         else:
             for k, t in enumerate(targets):
                 out.setdefault("targets", {}).setdefault(t, {})[method] = rates(y[:, k], lo[:, k], hi[:, k])
     return out
+
+
+def available_methods(cal: dict) -> tuple[str, ...]:
+    """The interval methods a calibration holds: posterior only for a posterior-solving model's."""
+    return tuple(m for m in METHODS if m != "posterior" or "posterior_residuals" in cal)
 
 
 # ---------------------------------------------------------------- reading it back
@@ -294,7 +316,8 @@ def validate_calibration(cal, ood_dim: int, n_outputs: int = 1) -> dict:
     """The calibration dict when it has fit_calibration's schema with OOD features of `ood_dim`; else CalibrationError."""
     if not isinstance(cal, dict):
         raise CalibrationError(f"is a {type(cal).__name__}, not a table")
-    for key in ("abs_residuals_mps", "normalised_residuals"):
+    for key in ("abs_residuals_mps", "normalised_residuals") + (("posterior_residuals",)
+                                                                 if "posterior_residuals" in cal else ()):
         _residuals(cal, key, n_outputs)
     if n_outputs == 1:
         _number(cal, "sigma_floor_mps", lo=1e-12)

@@ -22,8 +22,10 @@ def add_predict_parser(sub) -> None:
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--json", action="store_true", help="JSON (for footage: one line per frame, then the summary)")
     p.add_argument("--coverage", type=float, default=0.9, help="coverage of the conformal interval (default 0.9)")
-    p.add_argument("--interval", default="absolute", choices=["absolute", "mc_dropout"],
-                   help="interval width: one calibrated half-width, or scaled by the image's MC-dropout spread")
+    p.add_argument("--interval", default="auto", choices=["auto", "absolute", "mc_dropout", "posterior"],
+                   help="interval width: one calibrated half-width (absolute), scaled by the image's MC-dropout "
+                   "spread, or by a motion_field model's posterior standard deviation per axis (posterior); auto "
+                   "(default): posterior where the model has one, else absolute")
     p.add_argument("--exposure-s", type=float, help="exposure of the images (default: EXIF ExposureTime)")
     p.add_argument("--focal-px", type=float, help="focal length in px of the full image (default: EXIF)")
     p.add_argument("--fov-deg", type=float, help="horizontal field of view, in place of --focal-px")

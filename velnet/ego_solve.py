@@ -92,7 +92,7 @@ OBSERVABLE_SHRINK = 0.9
 def solve_map(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.Tensor, focal_px: float,
               width_px: int, height_px: int, prior_mean: torch.Tensor, prior_cov: torch.Tensor,
               field_var_px2: torch.Tensor | float, weight: torch.Tensor | None = None,
-              readout_s: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+              readout_s: float = 0.0, either_sign: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
     """The posterior (mean (N, 6), covariance (N, 6, 6)) of (v, w) (m/s, rad/s) at the frame time, from a signed
     field (N, 2, h, w) px over the exposure with per-pixel noise variance field_var_px2 ((N, 1, h, w) px^2, or one
     number) and depth (N, 1, h, w) m, under a Gaussian prior (prior_mean (6,), prior_cov (6, 6), the training set's).
@@ -101,7 +101,9 @@ def solve_map(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.T
     A^T W A + prior_cov^-1 with W the pixels' weights over their variances. A frame without exposure, or a field
     that does not depend on an axis, leaves that axis at the prior. Through a rolling shutter the row-time
     polynomial's higher coefficients take the same covariance about 0 (the motion changes over a readout by no more
-    than it is)."""
+    than it is). either_sign: the field is known up to one sign of the whole (a global shutter's), and of b and -b
+    the posterior takes the more probable under the prior (the one whose data term pulls the way the prior's mean
+    lies; with a zero-mean prior, b as given)."""
     A, scale = _design(field_px, depth_m, exposure_s, focal_px, width_px, height_px, readout_s)
     n, m = A.shape[0], A.shape[-1]
     dt = torch.float64  # the prior and the frame's information can differ by many orders of magnitude
@@ -116,8 +118,14 @@ def solve_map(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.T
     prior_prec = torch.block_diag(*[torch.linalg.inv(prior_cov.to(dt))] * k)
     mu = torch.cat([prior_mean.to(dt)] + [torch.zeros(6, dtype=dt, device=A.device)] * (k - 1))
     prec = torch.einsum("npi,np,npj->nij", A, wts, A) + prior_prec
-    rhs = torch.einsum("npi,np,np->ni", A, wts, b) + (prior_prec @ mu)[None]
+    data, pull = torch.einsum("npi,np,np->ni", A, wts, b), (prior_prec @ mu)[None]
     cov = torch.linalg.inv(prec)
+    if either_sign:
+        # The least posterior cost of b is b'Wb + mu'P mu - r'C r with r = data + pull; of -b the same with
+        # r = -data + pull: the difference is 4 data'C pull.
+        sign = torch.where(torch.einsum("ni,nij,nj->n", data, cov, pull.expand_as(data)) < 0, -1.0, 1.0)
+        data = data * sign.to(dt)[:, None]
+    rhs = data + pull
     mean = torch.einsum("nij,nj->ni", cov, rhs)
     return mean[:, :6].to(field_px.dtype), cov[:, :6, :6].to(field_px.dtype)
 
@@ -131,6 +139,21 @@ def posterior_axes(mean: torch.Tensor, cov: torch.Tensor, prior_mean: torch.Tens
     observable = sd < OBSERVABLE_SHRINK * prior_sd
     value = torch.where(observable, mean, prior_mean.to(mean).expand_as(mean))
     return value, torch.where(observable, sd, prior_sd.expand_as(sd)), observable
+
+
+def shrink_axes(estimate: torch.Tensor, estimate_sd: torch.Tensor, prior_mean: torch.Tensor, prior_sd: torch.Tensor,
+                var_scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(value, sd, observable), each (N, 6): per axis a frame's estimate (N, 6) of variance estimate_sd^2 times
+    var_scale (6,) combined with a Gaussian prior (prior_mean, prior_sd (6,)) by their precisions; an axis the frame
+    does not narrow below OBSERVABLE_SHRINK of the prior's width returns the prior's mean and width (posterior_axes).
+    Axis by axis, not jointly: the frame's errors are not the Gaussian its variances state (they are correlated
+    over pixels and with the depth), and one scale a frame cannot correct them on every axis at once."""
+    p2 = prior_sd.to(estimate).pow(2).clamp_min(1e-24)
+    e2 = estimate_sd.pow(2) * var_scale.to(estimate)
+    w = p2 / (p2 + e2)  # how far the frame moves the answer from the prior's mean
+    mean = prior_mean.to(estimate) + w * (estimate - prior_mean.to(estimate))
+    cov = torch.diag_embed(p2 * (1 - w))
+    return posterior_axes(mean, cov, prior_mean.to(estimate), torch.diag(p2))
 
 
 def ego_from_dense(field_px: torch.Tensor, log_depth: torch.Tensor, exposure_s: torch.Tensor, focal_px: float,
@@ -339,7 +362,10 @@ def photometric_sign(cur: torch.Tensor, prev: torch.Tensor, flow_px: torch.Tenso
     return 1 if errs[0] < errs[1] else -1
 
 
-def align_sign(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """pred (N, 6) or its negative, per frame, whichever is nearer target (N, 6): the scoring up to one global sign."""
-    flip = (pred + target).pow(2).sum(dim=1) < (pred - target).pow(2).sum(dim=1)
+def align_sign(pred: torch.Tensor, target: torch.Tensor, scale: torch.Tensor | None = None) -> torch.Tensor:
+    """pred (N, 6) or its negative, per frame, whichever is nearer target (N, 6): the scoring up to one global sign.
+    scale (6,): each axis's unit of distance (the training labels' spread), so that the sign is not chosen by
+    whichever axis has the largest numbers (deg/s over m/s: a walker's forward speed flipped with a faint turn)."""
+    s = torch.ones(pred.shape[1], dtype=pred.dtype) if scale is None else scale.to(pred.dtype).reshape(-1)
+    flip = ((pred + target) / s).pow(2).sum(dim=1) < ((pred - target) / s).pow(2).sum(dim=1)
     return torch.where(flip[:, None], -pred, pred)

@@ -23,13 +23,23 @@ from .ego_solve import photometric_sign
 from .errors import VelnetError
 from .footage import Selection, open_footage
 from .motion_field import MotionFieldNet
-from .predict import check_request, exposure_input_error, load_predictor, model_input, ood_warning, qualify
+from .predict import (
+    check_request,
+    exposure_input_error,
+    load_predictor,
+    model_input,
+    ood_warning,
+    qualify,
+    resolve_method,
+)
 from .track import Track
 
 # sign: "neighbour" (read from the previous frame), "rolling" (a rolling shutter's frame carries it), "unresolved"
 # (no previous frame, or its two warps fit alike: the model's own sign, which is a guess)
-EGO_TRACK_COLUMNS = ("frame", "time_s", *[k for t in EGO_TARGETS for k in value_keys(t)], "sign", "ood_score", "ood",
-                     "source", "error")
+# TARGET_observable: whether the frame narrowed the training prior on that axis (False: value and interval are the
+# prior's); empty for a model without a posterior solve.
+EGO_TRACK_COLUMNS = ("frame", "time_s", *[k for t in EGO_TARGETS for k in value_keys(t)],
+                     *[f"{t}_observable" for t in EGO_TARGETS], "sign", "ood_score", "ood", "source", "error")
 
 
 def is_ego_checkpoint(cfg) -> bool:
@@ -38,7 +48,7 @@ def is_ego_checkpoint(cfg) -> bool:
 
 
 def ego_track(inputs: list[str], checkpoint: str, sel: Selection | None = None, dt_s: float = 0.1,
-              coverage: float = 0.9, method: str = "absolute", exposure_s: float | None = None,
+              coverage: float = 0.9, method: str = "auto", exposure_s: float | None = None,
               progress: bool = True) -> Track:
     """The six-velocity track of a video, folder, glob or image list from a motion-field model (EGO_TRACK_COLUMNS).
 
@@ -52,6 +62,7 @@ def ego_track(inputs: list[str], checkpoint: str, sel: Selection | None = None, 
     if not math.isfinite(dt_s) or not 0 < dt_s <= 3600:
         raise VelnetError(f"--dt must be in (0, 3600] seconds, got {dt_s}")
     model, cfg, cal, no_cal = load_predictor(checkpoint)
+    resolve_method(method, cal)
     if not isinstance(model, MotionFieldNet):
         raise VelnetError(f"checkpoint {checkpoint} is not a motion_field model; its track is the speed track")
     if exposure_s is None:
@@ -102,7 +113,7 @@ def _camera(exposure_s: float | None):
 def _neighbour_sign(model: MotionFieldNet, x_u8: torch.Tensor, dense: torch.Tensor, prev: tuple | None,
                     exposure_s: float, dt_s: float | None) -> int:
     """+1 / -1: the six-vector's sign as the previous frame (prev = (input (1, 3, H, W) uint8, time s)) shows it,
-    dt_s (s) before this one, from this frame's dense prediction (1, 3, h, w) (qualify's pass); 0 without a
+    dt_s (s) before this one, from this frame's dense prediction (1, 4, h, w) (qualify's pass); 0 without a
     previous frame or where the two warps fit alike."""
     if prev is None or not dt_s or dt_s <= 0:
         return 0
@@ -121,6 +132,8 @@ def _fill(row: dict, q, sign: int, cal: dict | None) -> None:
         if q.lo_mps is not None and math.isfinite(q.hi_mps[0][k]):
             lo, hi = sign * float(q.lo_mps[0][k]), sign * float(q.hi_mps[0][k])
             row[lo_key], row[hi_key] = min(lo, hi), max(lo, hi)
+        if q.observable is not None:
+            row[f"{t}_observable"] = bool(q.observable[0][k])
     if q.ood_score is not None:
         row["ood_score"] = float(q.ood_score[0])
         row["ood"] = bool(ood_warning(row["ood_score"], cal))

@@ -18,11 +18,22 @@ import torch.nn.functional as F
 from torch import nn
 
 from .config import ModelConfig
-from .ego_solve import LOG_DEPTH_MAX, LOG_DEPTH_MIN, doubled, ego_from_dense, signed_by, undouble
+from .ego_solve import (
+    LOG_DEPTH_MAX,
+    LOG_DEPTH_MIN,
+    doubled,
+    ego_from_dense,
+    shrink_axes,
+    signed_by,
+    solve_map,
+    undouble,
+)
 from .errors import VelnetError
 from .model import VelocityVGG, build_model
 
 OUTPUT_STRIDE = 4  # the decoder's output is 1/4 of the input resolution
+LOG_VAR_MIN, LOG_VAR_MAX = -12.0, 12.0  # the field variances a model may state, log px^2
+WEAK_PRIOR = 100.0  # the frame's own estimate is solved under the prior this many times wider (a regulariser)
 
 
 MAX_FOCAL_PX = 1e5  # a checkpoint's focal length: beyond any camera velnet reads (a 2048 px frame at 1 deg)
@@ -32,9 +43,12 @@ class MotionFieldNet(VelocityVGG):
     """forward(x (N, 3, H, W) in [0, 1], exposure_s (N,) s) -> (N, 6) normalised ego-velocities (the study's targets).
 
     The study's VGG16 blocks 1-4 at the configured width; a light decoder on blocks 2-4 (1/4, 1/8, 1/16) to the
-    field (2, px over the exposure at the input's scale) and log depth (1, log m) at 1/4 resolution (`dense`);
-    the solve of the motion-field equations with the camera's focal length and readout (set from the training data)
-    and the frame's exposure. `trunk` is the dense output, `head` the solve: what calibration caches and reuses.
+    field (2, px over the exposure at the input's scale) and log depth (1, log m) at 1/4 resolution (`dense`), and
+    a variance head to each field vector's log variance (1, log px^2 a component); the solve of the motion-field
+    equations with the camera's focal length and readout (set from the training data) and the frame's exposure:
+    per axis the frame's estimate combined with the training set's prior on (v, w) (`posterior`), where an axis
+    the frame does not narrow answers the prior. `trunk` is the dense output (N, 4, h, w), `head` the solve:
+    what calibration caches.
     """
 
     def __init__(self, cfg: ModelConfig, n_outputs: int = 6):
@@ -48,6 +62,10 @@ class MotionFieldNet(VelocityVGG):
         mid = max(16, c2)
         self.lateral = nn.ModuleList([nn.Conv2d(c, mid, 1) for c in (c2, c3, c4)])
         self.decode = nn.Sequential(nn.Conv2d(mid, mid, 3, padding=1), nn.ReLU(), nn.Conv2d(mid, 3, 3, padding=1))
+        # The field's log variance reads the decoder's features detached: its loss (a Gaussian likelihood of the
+        # field's error) must not move the features the field and depth losses form (with a loss that lets faint
+        # pixels go, the field did not form: motion_field_loss).
+        self.variance = nn.Sequential(nn.Conv2d(mid, mid, 3, padding=1), nn.ReLU(), nn.Conv2d(mid, 1, 3, padding=1))
         # The camera the solve assumes (focal length and image size in px of the network's input): train sets it
         # from the dataset, the checkpoint keeps it.
         self.register_buffer("focal_px", torch.tensor(38.0))
@@ -55,12 +73,29 @@ class MotionFieldNet(VelocityVGG):
         self.register_buffer("readout_s", torch.tensor(0.0))  # a rolling shutter's (0: global), from the data too
         # 1: the dense field is the doubled-angle form and the solve lifted (a sign-invariant model); 0: signed.
         self.register_buffer("doubled_angle", torch.tensor(int(cfg.sign_invariant)))
+        # The prior of the posterior solve, in the targets' units (m/s, deg/s): the training labels' mean is
+        # target_mean, their covariance this (train sets both).
+        self.register_buffer("prior_cov", torch.eye(n_outputs))
+        # 1: the solve is the posterior (`posterior`): the frame's own estimate, its variance per axis times
+        # axis_var_scale (fitted on the validation split: the decoder's errors are correlated over pixels and with
+        # its depth, so the variance head's pixels taken as independent overstate what a frame holds, and on some
+        # axes far more than on others), combined with the prior; 0: a least-squares solve (older checkpoints).
+        self.register_buffer("posterior_solve", torch.tensor(1))
+        self.register_buffer("axis_var_scale", torch.ones(n_outputs))
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        """A checkpoint from before the solve knew the row timing or the doubled angle solves as it was trained:
-        a global shutter's solve of a signed field."""
+        """A checkpoint from before the solve knew the row timing, the doubled angle or a prior solves as it was
+        trained: a global shutter's least-squares solve of a signed field (its variance head left as built)."""
         state_dict.setdefault(prefix + "readout_s", torch.tensor(0.0))
         state_dict.setdefault(prefix + "doubled_angle", torch.tensor(0))
+        state_dict.pop(prefix + "field_var_scale", None)  # a development checkpoint's one scale for every axis
+        state_dict.setdefault(prefix + "axis_var_scale", torch.ones_like(self.axis_var_scale))
+        if prefix + "posterior_solve" not in state_dict:
+            state_dict[prefix + "posterior_solve"] = torch.tensor(0)
+            std = state_dict.get(prefix + "target_std", self.target_std)
+            state_dict.setdefault(prefix + "prior_cov", torch.diag(std.float() ** 2))
+            for name, t in self.variance.state_dict().items():
+                state_dict.setdefault(prefix + "variance." + name, t)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @property
@@ -98,37 +133,82 @@ class MotionFieldNet(VelocityVGG):
     def dense(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Field (N, 2, h, w) px over the exposure at the input's scale (its doubled-angle form where
         `doubled_angle`) and log depth (N, 1, h, w), h = H / 4."""
-        return self._dense_from_blocks(self.block_outputs(x))
+        out = self.trunk(x)
+        return out[:, :2], out[:, 2:3]
 
-    def _dense_from_blocks(self, blocks: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """dense()'s output from the conv blocks' outputs (block_outputs)."""
+    def _dense_from_blocks(self, blocks: list[torch.Tensor]) -> torch.Tensor:
+        """(N, 4, h, w) field, log depth and the field's log variance from the conv blocks' outputs."""
         b2, b3, b4 = blocks[1:4]
         size = b2.shape[-2:]
         h = sum(F.interpolate(lat(b), size=size, mode="bilinear", align_corners=False) if b.shape[-2:] != size
                 else lat(b) for lat, b in zip(self.lateral, (b2, b3, b4)))
-        out = self.decode(F.relu(h))
-        return out[:, :2], out[:, 2:]
+        h = F.relu(h)
+        return torch.cat([self.decode(h), self.variance(h.detach())], dim=1)
 
     def trunk(self, x: torch.Tensor) -> torch.Tensor:
-        """The dense prediction (N, 3, h, w): field and log depth."""
-        return torch.cat(self.dense(x), dim=1)
+        """The dense prediction (N, 4, h, w): field (2, px), log depth (1, log m), the field's log variance (1)."""
+        return self._dense_from_blocks(self.block_outputs(x))
 
     def trunk_from_blocks(self, blocks: list[torch.Tensor], last: torch.Tensor) -> torch.Tensor:
-        """trunk()'s dense prediction (N, 3, h, w) from one conv pass."""
-        return torch.cat(self._dense_from_blocks(blocks), dim=1)
+        """trunk()'s dense prediction (N, 4, h, w) from one conv pass."""
+        return self._dense_from_blocks(blocks)
 
     def solve(self, dense: torch.Tensor, exposure_s: torch.Tensor) -> torch.Tensor:
-        """(N, 6) ego-velocity in target units (m/s, deg/s) from a dense prediction (N, 3, h, w) and exposures (N,) s."""
+        """(N, 6) ego-velocity in target units (m/s, deg/s) from a dense prediction (N, 4, h, w) and exposures (N,) s:
+        the posterior's answer (posterior), or an older checkpoint's least-squares solve."""
+        if bool(self.posterior_solve):
+            return self.posterior(dense, exposure_s)[0]
+        return self._least_squares(dense, exposure_s)
+
+    def _least_squares(self, dense: torch.Tensor, exposure_s: torch.Tensor) -> torch.Tensor:
+        """(N, 6) target units: the least-squares solve of the predicted field (lifted where `doubled_angle`)."""
         w, h = (int(v) for v in self.input_wh.tolist())
         return ego_from_dense(dense[:, :2].float(), dense[:, 2:3].float(), exposure_s.float(), float(self.focal_px),
                               w, h, readout_s=float(self.readout_s), lifted=bool(self.doubled_angle))
 
-    def signed_field_px(self, dense: torch.Tensor, exposure_s: torch.Tensor) -> torch.Tensor:
+    def field_var_px2(self, dense: torch.Tensor) -> torch.Tensor:
+        """(N, 1, h, w) px^2: each field component's error variance as the variance head states it."""
+        return dense[:, 3:4].float().clamp(LOG_VAR_MIN, LOG_VAR_MAX).exp()
+
+    def frame_estimate(self, dense: torch.Tensor, exposure_s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(estimate, sd), each (N, 6) in target units: what the frame alone says of (v, w), the field's equations
+        weighted by the variance head's variances (ego_solve.solve_map under the training prior widened
+        WEAK_PRIOR-fold in sd, so that a frame without exposure or an axis the field does not depend on is defined:
+        it returns about the prior's mean at WEAK_PRIOR times its width). Through a global shutter, of the field's
+        two signs the one the prior finds the more probable (a walker moves forwards)."""
+        e = exposure_s.float()
+        w, h = (int(v) for v in self.input_wh.tolist())
+        to_si = torch.tensor([1.0, 1.0, 1.0] + [math.pi / 180] * 3, device=dense.device)
+        mean0 = self.target_mean.float() * to_si
+        cov0 = self.prior_cov.float() * to_si[:, None] * to_si[None, :] * WEAK_PRIOR ** 2
+        # The sign's start reads the field over a positive exposure: a frame without one holds nothing (its
+        # design is 0), whichever sign its field gets.
+        field = self.signed_field_px(dense.float(), e.clamp_min(1e-6), least_squares=True).float()
+        depth = dense[:, 2:3].float().clamp(LOG_DEPTH_MIN, LOG_DEPTH_MAX).exp()
+        mean, cov = solve_map(field, depth, e, float(self.focal_px), w, h, mean0, cov0, self.field_var_px2(dense),
+                              readout_s=float(self.readout_s), either_sign=not self.sign_in_frame)
+        return mean / to_si, cov.diagonal(dim1=1, dim2=2).clamp_min(0).sqrt() / to_si
+
+    def posterior(self, dense: torch.Tensor, exposure_s: torch.Tensor, axis_var_scale: torch.Tensor | None = None
+                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(value, sd, observable), each (N, 6), in target units (m/s, deg/s): per axis the frame's estimate
+        (frame_estimate), its variance times axis_var_scale (the model's unless given: what
+        posterior.fit_axis_scales searches), combined with the training set's prior (ego_solve.shrink_axes); an
+        axis the frame does not narrow below OBSERVABLE_SHRINK of the prior's width answers the prior's mean and
+        width, observable False."""
+        est, sd = self.frame_estimate(dense, exposure_s)
+        scale = self.axis_var_scale if axis_var_scale is None else axis_var_scale
+        return shrink_axes(est, sd, self.target_mean.float(), self.prior_cov.diagonal().float().sqrt(),
+                           scale.to(est))
+
+    def signed_field_px(self, dense: torch.Tensor, exposure_s: torch.Tensor,
+                        least_squares: bool = False) -> torch.Tensor:
         """The field (N, 2, h, w) px of a dense prediction with one sign a frame: the signed field, or the doubled-
-        angle form's re-signed to agree with the frame's solve (of its two signs, the one solve() returns)."""
+        angle form's re-signed to agree with the frame's solve (of its two signs, the one solve() returns; with
+        least_squares, the least-squares solve's, which the posterior starts from)."""
         if not bool(self.doubled_angle):
             return dense[:, :2]
-        vw = self.solve(dense, exposure_s)
+        vw = self._least_squares(dense, exposure_s) if least_squares else self.solve(dense, exposure_s)
         vw = torch.cat([vw[:, :3], torch.deg2rad(vw[:, 3:])], dim=1)
         w, h = (int(v) for v in self.input_wh.tolist())
         depth = dense[:, 2:3].clamp(LOG_DEPTH_MIN, LOG_DEPTH_MAX).exp()
@@ -175,6 +255,7 @@ def sign_invariant_field_loss(pred: torch.Tensor, target: torch.Tensor, mask: to
 VELOCITY_WEIGHT = 0.0
 FIELD_WEIGHT = 1.0  # px^2 of field error
 DEPTH_WEIGHT = 1.0  # log-depth error
+VARIANCE_WEIGHT = 1.0  # the variance head's likelihood: it reads detached features, so its weight moves nothing else
 
 
 def dense_targets(labels: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:
@@ -208,19 +289,51 @@ def motion_field_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y_norm: t
     epochs, 0.84 under L2). Unsigned (a global shutter): the velocity loss is the lesser of v and -v's, the field's
     on its doubled-angle form (or, for a model from before it, the lesser of f's and -f's).
     """
-    field, logz = dense_pred[:, :2].float(), dense_pred[:, 2:].float()
     err = 0.0
     if VELOCITY_WEIGHT:
         vhat = (model.solve(dense_pred.float(), exposure_s) - model.target_mean) / model.target_std
         err = velocity_loss(vhat, y_norm, model.target_mean, model.target_std, signed)
-    if bool(model.doubled_angle):
-        loss_f = (field - doubled(dense[:, :2])).pow(2).mean()
-    elif signed:
-        loss_f = (field - dense[:, :2]).pow(2).mean()
+    loss_f, loss_z, loss_v = dense_losses(model, dense_pred, dense, signed)
+    return VELOCITY_WEIGHT * err + FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z + VARIANCE_WEIGHT * loss_v
+
+
+def dense_losses(model: MotionFieldNet, dense_pred: torch.Tensor, dense: torch.Tensor, signed: bool
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | float]:
+    """(field, log-depth, variance-head) losses of a dense prediction (N, 4, h, w) against dense targets."""
+    field, logz = dense_pred[:, :2].float(), dense_pred[:, 2:3].float()
+    loss_v = 0.0
+    if bool(model.doubled_angle) or signed:
+        target = doubled(dense[:, :2]) if bool(model.doubled_angle) else dense[:, :2]
+        sq = (field - target).pow(2)
+        loss_f = sq.mean()
+        if dense_pred.shape[1] > 3:
+            loss_v = field_variance_loss(dense_pred[:, 3:4].float(), sq.detach())
     else:
         loss_f = sign_invariant_field_loss(field, dense[:, :2])
-    loss_z = (logz - dense[:, 2:3]).abs().mean()
-    return VELOCITY_WEIGHT * err + FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z
+    return loss_f, (logz - dense[:, 2:3]).abs().mean(), loss_v
+
+
+@torch.no_grad()
+def dense_validation_loss(model: MotionFieldNet, images_u8: torch.Tensor, dense: torch.Tensor, signed: bool,
+                          batch_size: int = 64) -> float:
+    """The field and depth losses (what the network trains) over frames (N, 3, H, W) uint8 and their dense
+    targets (N, 3, h, w): what a motion_field model's best epoch is chosen by."""
+    model.eval()
+    device = next(model.parameters()).device
+    total = 0.0
+    for i in range(0, len(images_u8), batch_size):
+        pred = model.trunk(images_u8[i:i + batch_size].to(device).float() / 255.0)
+        loss_f, loss_z, _ = dense_losses(model, pred, dense[i:i + batch_size].to(device), signed)
+        total += float(FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z) * len(pred)
+    return total / max(1, len(images_u8))
+
+
+def field_variance_loss(log_var: torch.Tensor, sq_err_px2: torch.Tensor) -> torch.Tensor:
+    """The Gaussian negative log likelihood (a constant left out, per field component) of the field's squared
+    errors sq_err_px2 (N, 2, h, w) px^2 under each pixel's stated variance exp(log_var) (N, 1, h, w): least where
+    the stated variance is each pixel's expected squared error."""
+    s = log_var.clamp(LOG_VAR_MIN, LOG_VAR_MAX)
+    return 0.5 * (sq_err_px2 * torch.exp(-s) + s).mean()
 
 
 def velocity_loss(pred_norm: torch.Tensor, y_norm: torch.Tensor, mean: torch.Tensor, std: torch.Tensor,

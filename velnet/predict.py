@@ -20,6 +20,7 @@ from data_tools.poses import focal_from_fov_px
 
 from .config import SPEED, is_motion, unit_of
 from .errors import VelnetError
+from .explain import explanation_paths, write_explanation
 
 # Beyond the exposure range of the training data, blur scales this much further before we warn.
 CAMERA_TOLERANCE = 1.5
@@ -49,6 +50,9 @@ class Prediction:
     # A motion-field model's answer through a global shutter is the six-vector or its negative: one frame does not
     # say which (False); True through a rolling shutter; None for other models.
     sign_known: bool | None = None
+    # A posterior-solving motion-field model: per target whether the frame narrowed the training prior (False: the
+    # value and interval are the prior's, the frame does not say); None for other models.
+    observable: dict[str, bool] | None = None
 
     def as_json(self) -> dict:
         """The --json record (finite numbers or null only); speed keys only where the model predicts a speed."""
@@ -64,6 +68,8 @@ class Prediction:
             out.update({t: num(v), f"{t}_lo": num(lo), f"{t}_hi": num(hi)})
         if self.sign_known is not None:
             out["sign_known"] = self.sign_known
+        for t, obs in (self.observable or {}).items():
+            out[f"{t}_observable"] = obs
         return out
 
     def as_text(self) -> str:
@@ -71,6 +77,7 @@ class Prediction:
         if self.values:
             line = self.path + "".join(f"  {t} {v:.2f}" + (f" {unit_of(t)}" if unit_of(t) else "")
                                        + (f" [{lo:.2f}, {hi:.2f}]" if lo is not None else "")
+                                       + (" (prior)" if self.observable and not self.observable.get(t, True) else "")
                                        for t, (v, lo, hi) in self.values.items())
             if self.coverage is not None and any(lo is not None for _, lo, _ in self.values.values()):
                 line += f"  ({self.coverage * 100:.0f}% intervals)"
@@ -217,29 +224,31 @@ def load_predictor(checkpoint: str | Path):
     return model, cfg, cal, None
 
 
-def explanation_paths(explain: str | None, n_images: int) -> list[Path]:
-    """Where --explain writes each image's saliency: the name itself for one image, NAME_k.png for image k of many."""
-    if not explain:
-        return []
-    base = Path(explain)
-    if n_images == 1:
-        return [base]
-    return [base.with_name(f"{base.stem}_{k}{base.suffix or '.png'}") for k in range(n_images)]
-
-
 def check_request(coverage: float, method: str, camera: CameraOverride) -> None:
     """VelnetError for a coverage outside (0, 1), an unknown interval method or unphysical camera values."""
     from .calibration import METHODS
 
     if not 0 < coverage < 1 or not math.isfinite(coverage):
         raise VelnetError(f"--coverage must be in (0, 1), got {coverage}")
-    if method not in METHODS:
-        raise VelnetError(f"--interval must be one of {', '.join(METHODS)}, got '{method}'")
+    if method not in ("auto", *METHODS):
+        raise VelnetError(f"--interval must be one of auto, {', '.join(METHODS)}, got '{method}'")
     for name, v in (("--exposure-s", camera.exposure_s), ("--focal-px", camera.focal_px)):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise VelnetError(f"{name} must be a positive number, got {v}")
     if camera.fov_deg is not None and not (math.isfinite(camera.fov_deg) and 1 <= camera.fov_deg <= 179):
         raise VelnetError(f"--fov-deg must be in [1, 179], got {camera.fov_deg}")
+
+
+def resolve_method(method: str, cal: dict | None) -> str:
+    """The interval method a request gets: "auto" is the posterior's where the checkpoint's calibration holds one
+    (a motion-field model's posterior solve), else the absolute one; VelnetError for posterior where it does not."""
+    has = cal is not None and "posterior_residuals" in cal
+    if method == "auto":
+        return "posterior" if has else "absolute"
+    if method == "posterior" and cal is not None and not has:
+        raise VelnetError("--interval posterior needs a motion_field model that solves for a posterior (its "
+                          "checkpoint's calibration has no posterior residuals)")
+    return method
 
 
 def model_input(arr: np.ndarray, width: int, height: int) -> tuple[torch.Tensor, int, str]:
@@ -258,7 +267,8 @@ class Qualified:
     lo_mps: np.ndarray | None = None
     hi_mps: np.ndarray | None = None
     ood_score: np.ndarray | None = None
-    trunk: torch.Tensor | None = None  # the trunk's output (N, ...): a motion-field model's dense field (N, 3, h, w)
+    trunk: torch.Tensor | None = None  # the trunk's output (N, ...): a motion-field model's dense field (N, 4, h, w)
+    observable: np.ndarray | None = None  # (N, D) bool: a posterior solve's axes that the frame narrowed
 
 
 def qualify(model, cal: dict | None, x_u8: torch.Tensor, coverage: float, method: str,
@@ -268,7 +278,8 @@ def qualify(model, cal: dict | None, x_u8: torch.Tensor, coverage: float, method
     exposure_s (N,) in s: read only by a model with the exposure input.
     """
     from .calibration import NONNEGATIVE_TARGETS, intervals, mc_dropout, ood_scores
-    from .inference import one_pass
+    from .inference import exposure_side, one_pass
+    from .posterior import has_posterior
 
     # The prediction, the OOD features and the trunk's output (the track's dense field) from one forward pass.
     speed, feats, trunk = one_pass(model, x_u8, exposure_s)
@@ -278,11 +289,18 @@ def qualify(model, cal: dict | None, x_u8: torch.Tensor, coverage: float, method
     magnitude = [t in NONNEGATIVE_TARGETS for t in targets]
     if any(magnitude):  # (N,) for one target, (N, D) for several
         speed = np.where(np.asarray(magnitude) if speed.ndim == 2 else magnitude[0], np.maximum(speed, 0.0), speed)
+    sigma = observable = None
+    if has_posterior(model):
+        with torch.no_grad():
+            _, sd, obs = model.posterior(trunk, exposure_side(model, exposure_s))
+        sigma, observable = sd.double().numpy(), obs.numpy()
     if cal is None:
-        return Qualified(speed, trunk=trunk)
-    sigma = mc_dropout(model, x_u8, exposure_s=exposure_s)[1] if method == "mc_dropout" else None
+        return Qualified(speed, trunk=trunk, observable=observable)
+    method = resolve_method(method, cal)
+    if method == "mc_dropout":
+        sigma = mc_dropout(model, x_u8, exposure_s=exposure_s)[1]
     lo, hi = intervals(cal, speed, sigma, coverage, method, targets)
-    return Qualified(speed, lo, hi, ood_scores(cal["ood"], feats), trunk)
+    return Qualified(speed, lo, hi, ood_scores(cal["ood"], feats), trunk, observable)
 
 
 def ood_warning(score: float, cal: dict) -> str | None:
@@ -293,7 +311,7 @@ def ood_warning(score: float, cal: dict) -> str | None:
             "of held-out training-domain images); the speed is a guess")
 
 
-def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, method: str = "absolute",
+def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, method: str = "auto",
                    camera: CameraOverride = CameraOverride(), explain: str | None = None) -> list[Prediction]:
     """Predict each image's speed with an interval; a bad image gets an error entry, the others are still predicted."""
     from .data import load_image
@@ -302,6 +320,7 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
     targets = explanation_paths(explain, len(paths))
     check_outputs([("--explain", t) for t in targets], [("checkpoint", checkpoint), *[("input image", p) for p in paths]])
     model, cfg, cal, no_cal = load_predictor(checkpoint)
+    resolve_method(method, cal)
     W, H = cfg.data.image_width, cfg.data.image_height
     names = cfg.data.targets
     speedy, only_speed = SPEED in names, names == (SPEED,)
@@ -331,6 +350,8 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
             continue
         pr = Prediction(str(p), speed_mps=float(vals[0]) if only_speed else None, preprocess=how,
                         exposure_s=exposure if cfg.model.takes_exposure else None, predicts_speed=speedy)
+        if q.observable is not None:
+            pr.observable = {t: bool(o) for t, o in zip(names, q.observable[0])}
         if cfg.model.head == "motion_field":
             pr.sign_known = model.sign_in_frame
             if not pr.sign_known:
@@ -362,54 +383,3 @@ def predict_images(paths: list[str], checkpoint: str, coverage: float = 0.9, met
             write_explanation(model, x[None], targets[len(out)], pr.exposure_s)
         out.append(pr)
     return out
-
-
-def write_explanation(model, x_u8: torch.Tensor, path: Path, exposure_s: float | None = None) -> None:
-    """Input-gradient saliency of one input (1, 3, H, W) overlaid on it, written as a PNG atomically; for a
-    motion_field model its predicted field and depth (write_field_explanation)."""
-    from .features import input_saliency
-    from .motion_field import MotionFieldNet
-
-    if isinstance(model, MotionFieldNet):
-        write_field_explanation(model, x_u8, path)
-        return
-    sal = input_saliency(model, x_u8, None if exposure_s is None else [exposure_s])[0]
-    sal = sal / max(float(sal.max()), 1e-12)
-    img = x_u8[0].permute(1, 2, 0).numpy().astype(np.float64)
-    heat = np.stack([sal, sal ** 2, np.zeros_like(sal)], axis=-1) * 255.0
-    overlay = np.clip(0.5 * img + 0.8 * heat, 0, 255).astype(np.uint8)
-    _write_panels(path, [x_u8[0].permute(1, 2, 0).numpy(), overlay])
-
-
-def write_field_explanation(model, x_u8: torch.Tensor, path: Path) -> None:
-    """A motion_field model's input (1, 3, H, W), its predicted field (hue: direction, brightness: length, the
-    longest arrow full) and its depth (bright: near), side by side as a PNG, atomically. Through a global shutter
-    the field's sign is not in the frame: its hues are then known up to a half turn."""
-    from matplotlib.colors import hsv_to_rgb
-
-    with torch.no_grad():
-        dense = model.trunk(x_u8.float() / 255.0)
-        field, log_depth = model.field_px(dense), dense[:, 2:3]
-    H, W = x_u8.shape[-2:]
-    up = torch.nn.functional.interpolate(torch.cat([field, log_depth], 1).float(), size=(H, W), mode="nearest")[0]
-    du, dv, logz = up.numpy().astype(np.float64)
-    mag = np.hypot(du, dv)
-    hsv = np.stack([(np.arctan2(dv, du) / (2 * np.pi)) % 1.0, np.ones_like(mag), mag / max(mag.max(), 1e-12)], -1)
-    near = (logz.max() - logz) / max(float(np.ptp(logz)), 1e-12)
-    depth = np.repeat((255 * near)[..., None], 3, axis=-1)
-    _write_panels(path, [x_u8[0].permute(1, 2, 0).numpy(), 255 * hsv_to_rgb(hsv), depth])
-
-
-def _write_panels(path: Path, panels: list[np.ndarray]) -> None:
-    """Images (H, W, 3) in 0-255 side by side, 4x nearest-neighbour, as a PNG written atomically."""
-    import io
-
-    from PIL import Image
-
-    from data_tools.files import atomic_write_bytes
-
-    both = np.concatenate([np.clip(p, 0, 255).astype(np.uint8) for p in panels], axis=1)
-    pil = Image.fromarray(both).resize((both.shape[1] * 4, both.shape[0] * 4), Image.NEAREST)
-    buf = io.BytesIO()
-    pil.save(buf, format="PNG")
-    atomic_write_bytes(path, buf.getvalue())

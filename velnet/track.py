@@ -147,7 +147,7 @@ def _checked_request(checkpoint: str, coverage: float, method: str, exposure_s: 
 
 
 def speed_track(inputs: list[str], checkpoint: str, sel: Selection | None = None, dt_s: float = 0.1,
-                coverage: float = 0.9, method: str = "absolute", exposure_s: float | None = None,
+                coverage: float = 0.9, method: str = "auto", exposure_s: float | None = None,
                 vo: VOCamera | None = VOCamera(), batch_size: int = 32, progress: bool = True) -> Track:
     """The speed track of a video, folder, glob or image list: CNN speed, interval and OOD per frame, VO per pair.
 

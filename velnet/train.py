@@ -34,10 +34,8 @@ from .data import Split, check_targets, load_split, read_labels
 from .ego_solve import align_sign
 from .errors import VelnetError
 from .inference import exposure_side, predict_batches
-from .motion_field import (
-    dense_targets,
-    mirror_dense,
-)
+from .motion_field import dense_targets, dense_validation_loss, mirror_dense
+from .posterior import fit_axis_scales, has_posterior
 from .scoring import mean_baseline, regression_metrics, target_metrics
 from .steps import augment, mirror_targets, motion_field_step, setup_distributed, shard_indices, train_step
 from .train_state import init_or_resume, save_epoch
@@ -96,14 +94,19 @@ def evaluate(model, split: Split, cfg: Config, device: torch.device) -> tuple[di
                            precision=cfg.train.precision, channels_last=cfg.train.channels_last, device=device,
                            exposure_s=split.exposure_s)
     if raw.cfg.sign_invariant:  # scored up to one global sign
-        pred = align_sign(torch.from_numpy(pred), split.targets).numpy()
+        pred = align_sign(torch.from_numpy(pred), split.targets, raw.target_std.cpu()).numpy()
     if raw.n_outputs == 1:
         return regression_metrics(split.targets.numpy(), pred), pred
     return target_metrics(split.targets.numpy(), pred, cfg.data.targets, raw.target_std.cpu().numpy()), pred
 
 
 def selection_score(metrics: dict) -> float:
-    """What the best epoch is chosen by: validation MAE (one target), the mean normalised MAE (several)."""
+    """What the best epoch is chosen by: validation MAE (one target), the mean normalised MAE (several); a
+    motion_field model's validation field and depth loss, what it trains (its velocities go through a solve
+    calibrated after training, and a velocity score mixes axes that improve as the field forms with ones that
+    worsen: a hand-held run's best normalised MAE was at epoch 4 of 20, before its field had formed)."""
+    if "dense_loss" in metrics:
+        return metrics["dense_loss"]
     return metrics["nmae"] if "nmae" in metrics else metrics["mae_mps"]
 
 
@@ -174,7 +177,7 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:
     train_split = load_split(dcfg.path, "train", size_hw, dcfg.targets, progress=progress and rank == 0, depth=depth)
     val_split = load_split(dcfg.path, "val", size_hw, dcfg.targets, depth=depth)
     if cfg.model.head == "motion_field":
-        train_split = with_dense(train_split, cfg)
+        train_split, val_split = with_dense(train_split, cfg), with_dense(val_split, cfg)
     if len(train_split) // world < max(1, tcfg.batch_size // world):
         raise VelnetError(f"train.batch_size: {tcfg.batch_size} is more than the {len(train_split)} training frames "
                           f"({world} process(es)); lower it or render more data")
@@ -201,7 +204,12 @@ def _train_locked(cfg: Config, out: Path, train_split: Split, val_split: Split, 
         state.epoch, state.step = epoch + 1, state.step + state.steps_per_epoch
         if rank == 0:
             metrics, _ = evaluate(state.model, val_split, cfg, device)
-            row = {"epoch": epoch + 1, "train_loss": loss, **history_row(metrics, cfg.data.targets),
+            dense = {}
+            if val_split.dense is not None:
+                dense = {"val_dense_loss": dense_validation_loss(state.model, val_split.images, val_split.dense,
+                                                                 not cfg.model.sign_invariant)}
+                metrics["dense_loss"] = dense["val_dense_loss"]
+            row = {"epoch": epoch + 1, "train_loss": loss, **history_row(metrics, cfg.data.targets), **dense,
                    "lr": state.opt.param_groups[0]["lr"], "epoch_time_s": time.time() - t0,
                    # this process's CPU-seconds (user + sys, every thread) of the epoch and its validation
                    "epoch_cpu_s": time.process_time() - c0}
@@ -235,9 +243,13 @@ def _write_shard_record(out: Path, model, rank: int, world: int, n: int, seed: i
 
 
 def calibrate_checkpoint(path: Path, ckpt: dict, model, train_split: Split, val_split: Split, cfg: Config) -> dict:
-    """Fit the conformal intervals, OOD score and camera on the validation split; store them in checkpoint `ckpt`."""
-    cal = fit_calibration(model, val_split, train_split, cfg.data.path, seed=cfg.train.seed)
+    """Fit the conformal intervals, OOD score and camera on the validation split; store them in checkpoint `ckpt`
+    (a posterior-solving model first gets its axes' variance scales from the same split, in its weights)."""
     payload = {k: v for k, v in ckpt.items() if k not in ("format", "versions")}
+    if has_posterior(model):
+        fit_axis_scales(model, val_split)
+        payload["model"] = model.state_dict()
+    cal = fit_calibration(model, val_split, train_split, cfg.data.path, seed=cfg.train.seed)
     save_checkpoint(path, {**payload, "calibration": cal})
     return cal
 

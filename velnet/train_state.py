@@ -42,6 +42,7 @@ def init_or_resume(cfg: Config, out: Path, train_split: Split, world: int, devic
     model = build_network(cfg.model, len(cfg.data.targets))
     if isinstance(model, MotionFieldNet):
         set_solve_camera(model, cfg, train_split)
+        set_prior(model, train_split)
     if tcfg.normalize_targets:
         y = train_split.targets
         if y.ndim == 1:
@@ -90,6 +91,15 @@ def set_solve_camera(model: MotionFieldNet, cfg: Config, train_split: Split) -> 
     model.focal_px.fill_(cam.focal_px)
     model.input_wh.copy_(torch.tensor([float(cam.width_px), float(cam.height_px)]))
     model.readout_s.fill_(rc.readout_s)
+
+
+def set_prior(model: MotionFieldNet, train_split: Split) -> None:
+    """The prior a motion_field model's posterior solve takes: the training labels' mean (target_mean) and
+    covariance (prior_cov), in the targets' units; an axis the set never moves gets a width of 1e-3."""
+    y = train_split.targets.double().reshape(len(train_split.targets), -1)
+    cov = torch.cov(y.T) if len(y) > 1 else torch.zeros(y.shape[1], y.shape[1], dtype=torch.float64)
+    model.target_mean.copy_(y.mean(dim=0).float())
+    model.prior_cov.copy_((cov + 1e-6 * torch.eye(len(cov), dtype=cov.dtype)).float())
 
 
 def save_epoch(out: Path, cfg: Config, state: TrainState, val_mae_mps: float) -> None:

@@ -62,6 +62,9 @@ class StudyContext(Protocol):
     def intervals(self, tag: str) -> dict:
         """Test coverage and width of a model's calibrated prediction intervals (its summary.json)."""
 
+    def calibration(self, tag: str, seed_index: int = 0) -> dict:
+        """A trained model's calibration (velnet.calibration.fit_calibration's, from its validation split)."""
+
     def baselines(self, domain: str) -> list[tuple[str, dict]]:
         """(name, scores) of the non-CNN speed estimates (two-frame VO, blur physics) on a domain's test split."""
 

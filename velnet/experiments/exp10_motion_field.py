@@ -24,11 +24,13 @@ import pandas as pd
 import torch
 
 from ..bound import EGO_COLUMNS, bound_table
+from ..calibration import intervals
 from ..config import EGO_TARGETS
 from ..controls import NO_SKILL_RATIO, control_row
 from ..data import dataset_render_config, load_motion_labels
-from ..ego_solve import ROW_TIME_DEGREE, align_sign, doubled, ego_from_dense
+from ..ego_solve import OBSERVABLE_SHRINK, ROW_TIME_DEGREE, align_sign, doubled, ego_from_dense
 from ..motion_field import dense_targets
+from ..posterior import has_posterior, posterior_spread, scored_prediction
 from ..stats import hierarchical_bootstrap, sequence_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
 from . import kept
@@ -64,18 +66,22 @@ SEEDED_MODELS = tuple(MODELS)
 SKIPPABLE = tuple(SETS)  # a study may leave out any but one (study.skip_domains)
 RENDERED_DOMAINS = tuple(SETS)  # the bound row re-renders their test frames: never an imported dataset
 SIGN_BLUR_PX = 3.0
-TARGETS = {"rotation": 0.25, "translation": 0.5, "vs_direct": 0.7, "sign": 0.9, "oracle": 0.1}
+TARGETS = {"rotation": 0.25, "translation": 0.5, "vs_direct": 0.7, "sign": 0.9, "oracle": 0.1,
+           "coverage": (0.85, 0.95), "never_worse": 1.05}
+LEARNED = ("motion_field", "direct")  # the methods that must never be worse than answering zero velocity
+COVERAGE = 0.9  # the intervals' nominal coverage
 COLUMNS = ("method", "domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo", "hi",
            "over_zero_velocity", "ratio_lo", "ratio_hi", "mae", "n_seeds", "n", "n_test_sequences", "test_set",
            "size_px")
 
 
-def _aligned(preds: np.ndarray, y: np.ndarray, signed: bool) -> np.ndarray:
-    """preds (n_seeds, N, 6), each frame's six-vector or its negative, whichever is nearer y (N, 6), unless signed."""
+def _aligned(preds: np.ndarray, y: np.ndarray, signed: bool, scale: np.ndarray) -> np.ndarray:
+    """preds (n_seeds, N, 6), each frame's six-vector or its negative, whichever is nearer y (N, 6) in units of
+    scale (6,) (the training labels' spread per axis), unless signed."""
     if signed:
         return preds
-    yt = torch.from_numpy(y)
-    return np.stack([align_sign(torch.from_numpy(p), yt).numpy() for p in preds])
+    yt, st = torch.from_numpy(y), torch.from_numpy(np.asarray(scale, np.float64))
+    return np.stack([align_sign(torch.from_numpy(p), yt, st).numpy() for p in preds])
 
 
 def _oracle(study: StudyContext, domain: str, s) -> np.ndarray:
@@ -120,22 +126,23 @@ def _vs_direct(domain: str, y: np.ndarray, mf: np.ndarray, direct: np.ndarray, s
 
 def run(study: StudyContext) -> dict:
     """Every method on every set's test split: per-axis rows, the sign, the motion-field net against the direct one."""
-    axes, signs, vs, scatter, field_frames = [], [], [], {}, {}
+    axes, signs, vs, scatter, field_frames, covered = [], [], [], {}, {}, []
     for domain in kept(SKIPPABLE, study.skip_domains, NAME):
         kind, shutter = SETS[domain][:2]
         signed = _signed(domain)
         s, mf = study.predict_seeds(f"mfnet_{domain[3:]}", domain)
         y = s.labels[list(EGO)].to_numpy(np.float64)
         seqs, blur = s.labels.sequence.to_numpy(), s.labels.blur_px_max.to_numpy(float)
-        mean = study.split(domain, "train", EGO).targets.numpy().mean(axis=0)
+        train_y = study.split(domain, "train", EGO).targets.numpy().astype(np.float64)
+        mean, spread = train_y.mean(axis=0), np.maximum(train_y.std(axis=0), 1e-3)
         size = study.camera(domain).width_px
         # The sign rows read each model's own sign (through a global shutter: chance, what the frame can tell);
         # the axis rows score up to it.
         raw = {"motion_field": mf}
         if domain in DIRECT_SETS:
             raw["direct"] = study.predict_seeds(f"mfdirect_{domain[3:]}", domain)[1]
-        methods = {"oracle": _aligned(_oracle(study, domain, s)[None], y, signed),
-                   **{m: _aligned(p, y, signed) for m, p in raw.items()}}
+        methods = {"oracle": _aligned(_oracle(study, domain, s)[None], y, signed, spread),
+                   **{m: _aligned(p, y, signed, spread) for m, p in raw.items()}}
         mf = methods["motion_field"]
         if "direct" in methods:
             vs += _vs_direct(domain, y, mf, methods["direct"], seqs, study.seed)
@@ -160,19 +167,54 @@ def run(study: StudyContext) -> dict:
             axes += [{**r, "size_px": size} for r in bound_rows(kind, shutter, domain, y[rows],
                                                                   b[list(EGO_COLUMNS)].to_numpy(float), mean,
                                                                   seqs[rows], study.seed)]
+        covered += coverage_rows(study, domain, s, y, seqs)
         scatter[domain] = {"true": y.tolist(), "pred": mf.mean(axis=0).tolist()}
         if domain == "mf_handheld":
             field_frames = _field_example(study, domain, s, blur)
     return {"axes": axes, "sign": signs, "vs_direct": vs, "scatter": scatter, "field": field_frames,
+            "coverage": covered,
             "notes": ["A frame holds the mean motion over its exposure, the targets are the motion at the frame time: "
                       "the oracle's ceiling is that difference (hand-held shake of 0.5-4 Hz averaged over 35-90 ms).",
                       f"Through a rolling shutter each row shows the motion of its own time: the solve takes (v, w) "
                       f"as a polynomial of degree {ROW_TIME_DEGREE} in the row time and each row's point where it "
                       "was then (velnet.motion_field.solve_ego_motion).",
+                      f"Intervals: split-conformal on the validation split per axis, scaled by each frame's "
+                      f"posterior standard deviation (velnet predict --interval posterior, at {COVERAGE:.0%}); an "
+                      "axis is observable where the frame narrows the training prior below "
+                      f"{OBSERVABLE_SHRINK:g} of its width, else it answers the prior's mean and width.",
                       f"The bound row: the RMS of the per-axis Cramér–Rao bounds of the middle frames of at most "
                       f"{study.ego_bound_sequences} test sequences a moving set (the scene known, the frame's own "
                       "noise; velnet bound --ego) over the zero-velocity RMSE of those frames: what no unbiased "
                       "reader of one frame can beat (its mae: a Gaussian reader's at the bound)."]}
+
+
+def coverage_rows(study: StudyContext, domain: str, s, y: np.ndarray, seqs: np.ndarray) -> list[dict]:
+    """Per axis, the motion-field network's test coverage of its COVERAGE posterior-scaled intervals (scored up to
+    the frame's sign through a global shutter, as the axis rows) and the share of frames the frame narrowed
+    (observable), each with its interval over test sequences and seeds; none for a model without a posterior."""
+    tag = f"mfnet_{domain[3:]}"
+    hits, obs = [], []
+    for k in range(study.n_seeds(tag)):
+        model, cal = study.model(tag, k), study.calibration(tag, k)
+        if not has_posterior(model) or "posterior_residuals" not in cal:
+            return []
+        value, sd, o = posterior_spread(model, s.images, s.exposure_s)
+        lo, hi = intervals(cal, scored_prediction(model, value, y), sd, COVERAGE, "posterior", EGO)
+        hits.append((y >= lo) & (y <= hi))
+        obs.append(o)
+    hits, obs = np.stack(hits).astype(float), np.stack(obs).astype(float)  # (n_seeds, N, 6)
+    rows = []
+    for k, t in enumerate(EGO):
+        cov = hierarchical_bootstrap(lambda si, i, k=k: float(hits[np.ix_(si, i)][..., k].mean()), len(hits), seqs,
+                                     seed=study.seed)
+        share = hierarchical_bootstrap(lambda si, i, k=k: float(obs[np.ix_(si, i)][..., k].mean()), len(obs), seqs,
+                                       seed=study.seed)
+        rows.append({"method": "motion_field", "test_set": domain, "domain": SETS[domain][0],
+                     "shutter": SETS[domain][1], "target": t, "coverage": cov[0], "coverage_lo": cov[1],
+                     "coverage_hi": cov[2], "observable_share": share[0], "observable_lo": share[1],
+                     "observable_hi": share[2], "nominal": COVERAGE, "n": int(len(y)),
+                     "n_test_sequences": int(len(np.unique(seqs))), "n_seeds": int(len(hits))})
+    return rows
 
 
 def bound_rows(kind: str, shutter: str, domain: str, y: np.ndarray, crb: np.ndarray, mean: np.ndarray,
@@ -217,7 +259,7 @@ def _controls(res: dict) -> list[dict]:
     """The targets and controls on whole intervals (velnet.controls judges them at the powered scale). An axis that
     does not move has no ratio and no row; one test sequence gives a ratio without an interval: listed, never met."""
     out = []
-    res = {k: [_nan_for_none(r) for r in res.get(k, [])] for k in ("axes", "vs_direct", "sign")}
+    res = {k: [_nan_for_none(r) for r in res.get(k, [])] for k in ("axes", "vs_direct", "sign", "coverage")}
     for r in res["axes"]:
         if not np.isfinite(r["over_zero_velocity"]):
             continue  # an axis the set does not move has no ratio to judge (exp8's rule)
@@ -227,6 +269,11 @@ def _controls(res: dict) -> list[dict]:
             out.append(control_row(f"target: motion field, {where} <= {TARGETS[kind]} x zero velocity",
                                    "RMSE / zero-velocity RMSE", r["over_zero_velocity"], r["ratio_lo"],
                                    r["ratio_hi"], "<=", TARGETS[kind], r["n_test_sequences"], r["n_seeds"]))
+        if r["method"] in LEARNED and r["shutter"] != "still":
+            out.append(control_row(f"target: {r['method']} never worse than zero velocity ({where})",
+                                   "RMSE / zero-velocity RMSE", r["over_zero_velocity"], r["ratio_lo"],
+                                   r["ratio_hi"], "<=", TARGETS["never_worse"], r["n_test_sequences"],
+                                   r["n_seeds"]))
         if r["method"] == "motion_field" and r["shutter"] == "still":
             out.append(control_row(f"negative: the still twin ({where})", "RMSE / zero-velocity RMSE",
                                    r["over_zero_velocity"], r["ratio_lo"], r["ratio_hi"], ">=", NO_SKILL_RATIO,
@@ -241,6 +288,11 @@ def _controls(res: dict) -> list[dict]:
         out.append(control_row(f"target: motion field over direct regression ({r['test_set']}, {r['target']})",
                                "RMSE ratio", r["ratio"], r["lo"], r["hi"], "<=", TARGETS["vs_direct"],
                                r["n_test_sequences"], r["n_seeds"]))
+    for r in res["coverage"]:
+        for op, target in zip((">=", "<="), TARGETS["coverage"]):
+            out.append(control_row(f"target: {COVERAGE:.0%} intervals cover {op} {target:g} ({r['test_set']}, "
+                                   f"{r['target']})", "share of test frames", r["coverage"], r["coverage_lo"],
+                                   r["coverage_hi"], op, target, r["n_test_sequences"], r["n_seeds"]))
     for r in res["sign"]:
         if r["shutter"] == "rolling" and r["method"] == "motion_field" and r["n"]:
             out.append(control_row(f"target: sign through a rolling shutter, blur >= {SIGN_BLUR_PX:g} px "
@@ -293,13 +345,24 @@ def report(res: dict, out: Path) -> list[str]:
     piv = axes.assign(cell=list(map(interval_cell, axes.over_zero_velocity, axes.ratio_lo, axes.ratio_hi)))
     piv = piv.pivot_table(index=["test_set", "method"], columns="target", values="cell", aggfunc="first")
     lines = ["## RMSE / zero-velocity RMSE per axis (95 % intervals; every column in ego_motion.csv)", "",
-             "Global shutter: every method scored up to one global sign of the six-vector; rolling shutter signed.",
+             "Global shutter: every method scored up to one global sign of the six-vector (each frame's sign the one "
+             "nearer the truth in units of the training labels' spread per axis); rolling shutter signed.",
              "", md_table(piv.reindex(columns=list(EGO)).reset_index()), "",
              "## The motion-field network over the direct regression (RMSE ratio, same frames and seeds)", "",
              md_table(vs) if len(vs) else "(no set with both models)", "",
              f"## Sign of the six-vector, frames blurred by >= {SIGN_BLUR_PX:g} px", "",
              md_table(sign[["method", "test_set", "shutter", "sign_accuracy", "lo", "hi", "n", "n_seeds"]])
              if len(sign) else "", "", "![predicted against true](motion_field_scatter.png)"]
+    cov = pd.DataFrame(res.get("coverage", []))
+    if len(cov):
+        write_csv(out / "coverage.csv", cov)
+        cell = cov.assign(cell=[f"{interval_cell(c, lo, hi)}; obs {interval_cell(o, olo, ohi)}" for c, lo, hi, o, olo,
+                                ohi in zip(cov.coverage, cov.coverage_lo, cov.coverage_hi, cov.observable_share,
+                                           cov.observable_lo, cov.observable_hi)])
+        piv = cell.pivot_table(index="test_set", columns="target", values="cell", aggfunc="first")
+        lines += ["", f"## The motion-field network's {COVERAGE:.0%} intervals: test coverage; obs: share of frames "
+                  "whose axis the frame narrowed (the rest answer the prior)", "",
+                  md_table(piv.reindex(columns=list(EGO)).reset_index())]
     if _field_figure(res, out):
         lines += ["", "![a frame, its true field and the predicted one](field.png)"]
     return lines + [""] + [f"- {n}" for n in res.get("notes", [])]

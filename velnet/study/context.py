@@ -15,7 +15,7 @@ from data_tools.camera import Camera
 from data_tools.files import read_json
 from data_tools.render import render_dataset
 
-from ..checkpoint import model_from_checkpoint
+from ..checkpoint import load_checkpoint, model_from_checkpoint
 from ..config import Config, ExperimentConfig
 from ..data import Split, load_split
 from ..errors import VelnetError
@@ -179,6 +179,11 @@ class Context:
         """Test coverage and width of a model's prediction intervals, from its summary.json."""
         self.model(tag)
         return read_json(self.summary_path(tag), "summary.json")["intervals"]
+
+    def calibration(self, tag: str, seed_index: int = 0) -> dict:
+        """A trained model's calibration (fitted on its validation split at the end of training; its best.pt)."""
+        self.model(tag, seed_index)
+        return load_checkpoint(self.summary_path(tag, seed_index).with_name("best.pt"))["calibration"]
 
     def predict(self, tag: str, domain: str, part: str | None = "test", seed_index: int = 0) -> tuple[Split, np.ndarray]:
         """(split, predictions in the model's target units) of a model on a domain."""
