@@ -455,6 +455,25 @@ def test_exp10s_bound_row_is_the_rms_bound_over_zero_velocity():
         assert r["rmse"] == pytest.approx(crb[keep, k][0]) and r["n_test_sequences"] == 20
 
 
+def test_exp10s_controls_judge_every_learned_axis_against_zero_velocity_and_every_interval_coverage():
+    from velnet.experiments.exp10_motion_field import controls
+
+    axis = {"domain": "handheld", "shutter": "global", "test_set": "mf_handheld", "target": "vx_mps",
+            "over_zero_velocity": 1.02, "ratio_lo": 0.98, "ratio_hi": 1.07, "n_test_sequences": 200, "n_seeds": 3}
+    cov = {"test_set": "mf_handheld", "target": "wx_dps", "coverage": 0.9, "coverage_lo": 0.86,
+           "coverage_hi": 0.94, "n_test_sequences": 200, "n_seeds": 3}
+    res = {"axes": [{**axis, "method": m} for m in ("motion_field", "direct", "oracle")]
+           + [{**axis, "method": "motion_field", "shutter": "still", "test_set": "mf_handheld_still"}],
+           "coverage": [cov], "vs_direct": [], "sign": []}
+    rows = {r["control"]: r for r in controls(res)}
+    never = [c for c in rows if "never worse" in c]
+    assert never == ["target: motion_field never worse than zero velocity (mf_handheld, vx_mps)",
+                     "target: direct never worse than zero velocity (mf_handheld, vx_mps)"]  # not the still twin's
+    assert all(rows[c]["target"] == "<= 1.05" and rows[c]["hi"] == 1.07 for c in never)
+    covered = [r for c, r in rows.items() if "intervals cover" in c]
+    assert [r["target"] for r in covered] == [">= 0.85", "<= 0.95"]
+
+
 def test_a_models_train_overrides_scale_the_studys_epochs():
     from pathlib import Path
 
@@ -594,3 +613,22 @@ def test_report_ages_rewrites_only_the_folder_table(study, capsys):
     assert main(["report", "tiny", "--ages"]) == 2 and "takes no study names" in capsys.readouterr().err
     assert main(["report", "--ages", "--reports-dir", str(study / "nothing")]) == 2
     assert "no reports README" in capsys.readouterr().err
+
+
+def test_scatter_figure_blanks_an_axis_the_set_does_not_move(tmp_path, monkeypatch):
+    """An axis whose truth is held at zero is left blank and says so; a moving one shares its range on both axes."""
+    from velnet.experiments import common
+
+    figs = []
+    monkeypatch.setattr(common, "savefig", lambda fig, path: figs.append(fig))
+    rng = np.random.default_rng(0)
+    y = rng.normal(size=(50, 2))
+    y[:, 0] = 1e-17 * rng.normal(size=50)  # rounding noise, not motion
+    pred = y.copy()
+    pred[:, 1] = 1e-16 * rng.normal(size=50)  # a prediction held at the prior
+    common.scatter_figure({"scatter": {"set": {"true": y.tolist(), "pred": pred.tolist()}}}, tmp_path, "s.png",
+                          ["vx_mps", "wz_dps"])
+    still, moving = figs[0].axes[:2]
+    assert [t.get_text() for t in still.texts] == ["does not move"] and not still.collections
+    assert not moving.texts and moving.collections
+    assert moving.get_xlim() == moving.get_ylim() and moving.get_ylim()[1] - moving.get_ylim()[0] > 1

@@ -74,19 +74,33 @@ def rmse_over_crb(f: pd.DataFrame, column: str, seed: int, bound: str = "crb_mps
 
 def scatter_figure(res: dict, out: Path, name: str, axes: list[str] | tuple[str, ...]) -> None:
     """Predicted against true, per axis (columns, `axes` names them) and test set (rows of res["scatter"]:
-    {"true", "pred"} each, (N, len(axes)))."""
+    {"true", "pred"} each, (N, len(axes))); an axis a set does not move is left blank and says so."""
     plt = pyplot()
     sets = list(res["scatter"])
-    fig, axs = plt.subplots(len(sets), len(axes), figsize=(2.2 * len(axes), 2.1 * len(sets)), squeeze=False)
+    fig, axs = plt.subplots(len(sets), len(axes), figsize=(2.2 * len(axes), 2.1 * len(sets)), squeeze=False,
+                            layout="constrained")
     for i, d in enumerate(sets):
         y, p = np.asarray(res["scatter"][d]["true"]), np.asarray(res["scatter"][d]["pred"])
         for k, t in enumerate(axes):
             ax = axs[i, k]
+            if i == 0:
+                ax.set_title(t, fontsize=8)
+            if k == 0:
+                ax.set_ylabel(d, fontsize=7)
+            ax.tick_params(labelsize=6)
+            # a set that does not move an axis holds its truth at zero: a plot of rounding noise says nothing
+            if np.ptp(y[:, k]) <= 1e-9 * max(1.0, float(np.abs(y).max())):
+                ax.text(0.5, 0.5, "does not move", ha="center", va="center", fontsize=7, transform=ax.transAxes)
+                ax.set_xticks([])
+                ax.set_yticks([])
+                continue
             ax.scatter(y[:, k], p[:, k], s=3, alpha=0.4)
             lim = [min(y[:, k].min(), p[:, k].min()), max(y[:, k].max(), p[:, k].max())]
             ax.plot(lim, lim, "k--", lw=0.8)
-            ax.set_title(f"{d}: {t}", fontsize=7)
-            ax.tick_params(labelsize=6)
+            # one range on both axes: a prediction held at the prior plots as a flat line, not as a zoom on its noise
+            pad = 0.05 * (lim[1] - lim[0])
+            ax.set_xlim(lim[0] - pad, lim[1] + pad)
+            ax.set_ylim(lim[0] - pad, lim[1] + pad)
     fig.supxlabel("true")
     fig.supylabel("predicted (seed mean)")
     savefig(fig, out / name)
