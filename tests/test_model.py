@@ -202,6 +202,35 @@ def test_the_depth_input_variant_takes_a_fourth_channel(width):
         ModelConfig(depth_input=True, head="motion_field").validate()
 
 
+@pytest.mark.parametrize("head", ["regression", "motion_field"])
+def test_the_row_time_variant_reads_which_row_a_pattern_is_on(head):
+    """The row-time channel is the model's own (the input stays RGB) and breaks the convolutions' vertical
+    translation equivariance: one pattern on two rows gives two answers at the border-free centre of block 1."""
+    from data_tools.config import ConfigError
+    from velnet.model import ROW_TIME_STD
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(width=0.0625, head=head, row_time_input=True)
+    model = build_model(cfg)
+    assert model.vgg.features[0].in_channels == 4
+    x = torch.rand(2, 3, 64, 64)
+    y = model(x, torch.full((2,), 0.02)) if head == "motion_field" else model(x)
+    assert torch.isfinite(y).all()
+    (y.pow(2).sum() if head == "motion_field" else euclidean_loss(y, torch.randn(2))).backward()
+    for name, p in model.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+    rows = model.normalize(torch.zeros(1, 3, 8, 2))[0, 3, :, 0] * ROW_TIME_STD
+    assert torch.allclose(rows, (torch.arange(8) + 0.5) / 8 - 0.5)
+    flat = torch.full((1, 3, 64, 64), 0.5)
+    with torch.no_grad():
+        out = model.block_outputs(flat)[0][0]  # block 1 (1/2): no border within 2 px of rows 8..24
+        assert not torch.allclose(out[:, 8, 16], out[:, 24, 16])
+        plain = build_model(ModelConfig(width=0.0625, head=head)).block_outputs(flat)[0][0]
+        assert torch.allclose(plain[:, 8, 16], plain[:, 24, 16])  # without it a flat frame is the same on every row
+    with pytest.raises(ConfigError, match="row_time_input"):
+        ModelConfig(row_time_input=True, pretrained="vgg16.pth").validate()
+
+
 def test_the_depth_code_is_monotone_and_the_sky_is_zero():
     from velnet.data import depth_code
 

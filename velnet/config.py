@@ -119,6 +119,11 @@ class ModelConfig:
     # motion_labels = true). An oracle for studies (exp12: does knowing the geometry close the gap to the bound?),
     # never a model for images: `velnet predict` refuses it.
     depth_input: bool = False
+    # Each row's place in the readout (its time through a rolling shutter over the readout: -0.5 at the top, 0.5
+    # at the bottom) as a last input channel. Convolutions are translation-equivariant: without it a rolling
+    # shutter's shear (rows that moved at different times) can be told from a global shutter's blur only by the
+    # borders' padding. Computed by the model from the image's height: nothing is read from the data.
+    row_time_input: bool = False
 
     @property
     def takes_exposure(self) -> bool:
@@ -135,6 +140,9 @@ class ModelConfig:
         if self.depth_input and (self.head != "regression" or self.pretrained):
             raise ConfigError("model.depth_input: a regression head trained from scratch only (ImageNet's first "
                               "layer has three channels)")
+        if self.row_time_input and self.pretrained:
+            raise ConfigError("model.row_time_input: a model trained from scratch only (ImageNet's first layer has "
+                              "three channels)")
         if self.head not in HEADS:
             raise ConfigError(f"model.head: one of {', '.join(HEADS)}, got '{self.head}'")
         if self.head == "motion_field" and (self.exposure_input or self.pretrained):
@@ -224,7 +232,7 @@ def config_from_dict(data: dict) -> Config:
 # Model keys added after models were trained and cached: left out at their defaults, so a run folder's cache key
 # (velnet.study.store), a checkpoint's config and a resume's check stay what they were before the key existed.
 MODEL_KEYS_OMITTED_AT_DEFAULT = {"head": "regression", "sign_invariant": False, "dilation": 1,
-                                 "depth_input": False}
+                                 "depth_input": False, "row_time_input": False}
 
 
 TRAIN_KEYS_OMITTED_AT = {"adamw_impl": "for-loop"}  # the behaviour of runs made before the key

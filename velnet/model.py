@@ -26,6 +26,7 @@ IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 VGG16_CFG = tv_vgg.cfgs["D"]  # 13 conv layers in 5 blocks
 DEPTH_CODE_MEAN, DEPTH_CODE_STD = 0.3, 0.2  # the depth channel's standardisation (its code in [0, 1])
+ROW_TIME_STD = 12 ** -0.5  # the row-time channel's spread: rows uniform over [-0.5, 0.5] of the readout
 
 
 def scaled_cfg(width: float) -> list:
@@ -99,13 +100,15 @@ class VelocityVGG(nn.Module):
                     nn.init.zeros_(m.bias)
         if cfg.dilation != 1:
             dilate_early_blocks(self.vgg.features, cfg.dilation)
-        channels = 3
-        if cfg.depth_input:  # a fourth input channel: the depth code (velnet.data.depth_code)
+        # Input channels beyond RGB: the depth code (a fourth channel of the input, velnet.data.depth_code) and
+        # each row's readout time (added here, from the input's height: model.row_time_input).
+        channels = 3 + int(cfg.depth_input)
+        if channels + int(cfg.row_time_input) > 3:
             first = self.vgg.features[0]
-            self.vgg.features[0] = nn.Conv2d(4, first.out_channels, 3, padding=1)
+            self.vgg.features[0] = nn.Conv2d(channels + int(cfg.row_time_input), first.out_channels, 3, padding=1)
             nn.init.kaiming_normal_(self.vgg.features[0].weight, mode="fan_out", nonlinearity="relu")
             nn.init.zeros_(self.vgg.features[0].bias)
-            channels = 4
+        self.row_time_input = bool(cfg.row_time_input)
         # torchvision's in-place ReLUs would overwrite fc6/fc7 outputs; keep them so probes can read them.
         for i in (1, 4):
             self.vgg.classifier[i].inplace = False
@@ -132,8 +135,13 @@ class VelocityVGG(nn.Module):
 
     def normalize(self, x: torch.Tensor) -> torch.Tensor:
         """RGB (N, 3, H, W) in [0, 1] (and the depth code, channel 4, with depth_input) -> the first convolution's
-        input, ImageNet-normalised."""
-        return (x - self.pixel_mean) / self.pixel_std
+        input, ImageNet-normalised, with row_time_input each row's readout time as a last channel (unit variance)."""
+        x = (x - self.pixel_mean) / self.pixel_std
+        if not self.row_time_input:
+            return x
+        n, _, h, w = x.shape
+        rows = ((torch.arange(h, device=x.device, dtype=x.dtype) + 0.5) / h - 0.5) / ROW_TIME_STD
+        return torch.cat([x, rows.view(1, 1, h, 1).expand(n, 1, h, w)], dim=1)
 
     def block_outputs(self, x: torch.Tensor) -> list[torch.Tensor]:
         """The output of each of the five conv blocks (after its max-pool), for x (N, 3, H, W) in [0, 1]."""
