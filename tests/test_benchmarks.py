@@ -115,3 +115,20 @@ def test_the_ground_grid_reader_reads_a_box_blur_along_the_travel_and_none_on_a_
         read[name] = GroundGridProfile(grid, footprint, footprint, spacing, exposure).read(step_mps=0.5, max_mps=16.0)
     assert abs(read["blurred"][0] - speed) <= 0.1 * speed and not read["blurred"][1]
     assert read["sharp"][0] <= 1.0
+
+
+def test_ego_val_scores_a_perfect_a_zero_and_a_flipped_answer():
+    """The ratio is 0 for the truth and 1 for zero velocity; the sign counts only the moving frames."""
+    import numpy as np
+
+    from benchmarks.ego_val import scores
+
+    y = np.array([[1.0, -2.0], [0.5, 3.0], [-1.0, 1.0]])
+    moving = np.array([True, True, False])
+    ratio, sign = scores(y, y, moving)
+    assert np.allclose(ratio, 0) and sign == 1.0
+    ratio, _ = scores(np.zeros_like(y), y, moving)
+    assert np.allclose(ratio, 1)
+    flipped = y.copy()
+    flipped[0] *= -1
+    assert scores(flipped, y, moving)[1] == 0.5
