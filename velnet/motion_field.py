@@ -313,19 +313,11 @@ def dense_losses(model: MotionFieldNet, dense_pred: torch.Tensor, dense: torch.T
     return loss_f, (logz - dense[:, 2:3]).abs().mean(), loss_v
 
 
-@torch.no_grad()
-def dense_validation_loss(model: MotionFieldNet, images_u8: torch.Tensor, dense: torch.Tensor, signed: bool,
-                          batch_size: int = 64) -> float:
-    """The field and depth losses (what the network trains) over frames (N, 3, H, W) uint8 and their dense
-    targets (N, 3, h, w): what a motion_field model's best epoch is chosen by."""
-    model.eval()
-    device = next(model.parameters()).device
-    total = 0.0
-    for i in range(0, len(images_u8), batch_size):
-        pred = model.trunk(images_u8[i:i + batch_size].to(device).float() / 255.0)
-        loss_f, loss_z, _ = dense_losses(model, pred, dense[i:i + batch_size].to(device), signed)
-        total += float(FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z) * len(pred)
-    return total / max(1, len(images_u8))
+def dense_validation_loss(model: MotionFieldNet, dense_pred: torch.Tensor, dense: torch.Tensor, signed: bool) -> float:
+    """The field and depth losses (what the network trains) of dense predictions (N, 4, h, w) of the validation
+    frames against their dense targets (N, 3, h, w): what a motion_field model's best epoch is chosen by."""
+    loss_f, loss_z, _ = dense_losses(model, dense_pred, dense.to(dense_pred.device), signed)
+    return float(FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z)
 
 
 def field_variance_loss(log_var: torch.Tensor, sq_err_px2: torch.Tensor) -> torch.Tensor:

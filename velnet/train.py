@@ -33,7 +33,7 @@ from .config import Config, config_to_dict, unit_of, unit_tail
 from .data import Split, check_targets, load_split, read_labels
 from .ego_solve import align_sign
 from .errors import VelnetError
-from .inference import exposure_side, predict_batches
+from .inference import batched_forward, exposure_side, predict_batches, prepare
 from .motion_field import dense_targets, dense_validation_loss, mirror_dense
 from .posterior import fit_axis_scales, has_posterior
 from .scoring import mean_baseline, regression_metrics, target_metrics
@@ -206,7 +206,10 @@ def _train_locked(cfg: Config, out: Path, train_split: Split, val_split: Split, 
             metrics, _ = evaluate(state.model, val_split, cfg, device)
             dense = {}
             if val_split.dense is not None:
-                dense = {"val_dense_loss": dense_validation_loss(state.model, val_split.images, val_split.dense,
+                raw = state.model.module if hasattr(state.model, "module") else state.model
+                with torch.no_grad():
+                    pred = batched_forward(prepare(raw).trunk, val_split.images, 64, device=device)
+                dense = {"val_dense_loss": dense_validation_loss(raw, pred, val_split.dense,
                                                                  not cfg.model.sign_invariant)}
                 metrics["dense_loss"] = dense["val_dense_loss"]
             row = {"epoch": epoch + 1, "train_loss": loss, **history_row(metrics, cfg.data.targets), **dense,
