@@ -187,3 +187,28 @@ def test_a_field_of_either_sign_takes_the_sign_the_prior_favours():
     np.testing.assert_allclose(mean[0].numpy(), -truth, atol=5e-3)
     signed, _ = solve_map(-field, d, e, cam.focal_px, 64, 64, PRIOR_MEAN, PRIOR_COV, 1e-4)
     np.testing.assert_allclose(signed[0].numpy(), -truth, atol=0.05)  # signed: the field as given
+
+
+def test_the_sign_mixture_is_the_sure_sign_where_the_frame_tells_it_and_the_prior_where_it_cannot():
+    cam = Camera.from_fov(64, 64)
+    depth = np.random.default_rng(3).uniform(2.0, 40.0, (16, 16))
+    truth = np.array([0.1, 0.0, 1.2, 0.3, -0.2, 0.1])
+    field = _exact_field(cam, depth, truth, 0.02)
+    d, e = torch.tensor(depth[None, None], dtype=torch.float32), torch.tensor([0.02])
+    # The field itself fits either sign equally: the sign's evidence is the prior's, 2 theta' P^-1 mu for an exact
+    # field, here a walker's forward speed known to 0.1 m/s: 2 x 1.2 x 1.2 / 0.01 = 288, beyond any doubt.
+    walker = torch.diag(torch.tensor([0.3, 0.3, 0.1, 1.0, 1.0, 1.0]) ** 2)
+    args = (d, e, cam.focal_px, 64, 64, PRIOR_MEAN * 1.2, walker, 1e-4)
+    sure, sure_cov = solve_map(-field, *args, either_sign=True)
+    mixed, mixed_cov = solve_map(-field, *args, either_sign=True, sign_temperature=1.0)
+    np.testing.assert_allclose(sure[0].numpy(), truth, atol=5e-3)
+    torch.testing.assert_close(mixed, sure)  # one sign, its own covariance
+    torch.testing.assert_close(mixed_cov, sure_cov)
+    # At a temperature far above the evidence it counts for nothing: both signs at half weight, the mean between
+    # them (the prior's pull alone), the covariance widened by their spread, most on the axes the sign moves most.
+    blind, blind_cov = solve_map(-field, *args, either_sign=True, sign_temperature=1e12)
+    other, _ = solve_map(-field, *args)  # the other sign's posterior: the field as given
+    torch.testing.assert_close(blind, (sure + other) / 2)
+    spread = (sure - other)[0] / 2
+    torch.testing.assert_close(blind_cov[0], sure_cov[0] + torch.outer(spread, spread), atol=1e-5, rtol=1e-4)
+    assert (blind_cov[0].diagonal()[3:] > 10 * sure_cov[0].diagonal()[3:]).all()

@@ -92,7 +92,8 @@ OBSERVABLE_SHRINK = 0.9
 def solve_map(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.Tensor, focal_px: float,
               width_px: int, height_px: int, prior_mean: torch.Tensor, prior_cov: torch.Tensor,
               field_var_px2: torch.Tensor | float, weight: torch.Tensor | None = None,
-              readout_s: float = 0.0, either_sign: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+              readout_s: float = 0.0, either_sign: bool = False,
+              sign_temperature: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
     """The posterior (mean (N, 6), covariance (N, 6, 6)) of (v, w) (m/s, rad/s) at the frame time, from a signed
     field (N, 2, h, w) px over the exposure with per-pixel noise variance field_var_px2 ((N, 1, h, w) px^2, or one
     number) and depth (N, 1, h, w) m, under a Gaussian prior (prior_mean (6,), prior_cov (6, 6), the training set's).
@@ -103,7 +104,21 @@ def solve_map(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.T
     polynomial's higher coefficients take the same covariance about 0 (the motion changes over a readout by no more
     than it is). either_sign: the field is known up to one sign of the whole (a global shutter's), and of b and -b
     the posterior takes the more probable under the prior (the one whose data term pulls the way the prior's mean
-    lies; with a zero-mean prior, b as given)."""
+    lies; with a zero-mean prior, b as given). With a sign_temperature T > 0 it is instead the mixture of the two
+    signs' posteriors, each weighted by its evidence with the log-odds divided by T (a frame's stated field
+    variances overstate what it holds, so the evidence as stated is overconfident: posterior.fit_posterior fits T): its
+    mean and covariance (the two components' own, plus their means' spread), so that a frame that cannot tell the
+    sign answers near the prior on the axes the sign moves."""
+    return solve_map_temperatures(field_px, depth_m, exposure_s, focal_px, width_px, height_px, prior_mean,
+                                  prior_cov, field_var_px2, weight, readout_s, either_sign, (sign_temperature,))[0]
+
+
+def solve_map_temperatures(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.Tensor, focal_px: float,
+                           width_px: int, height_px: int, prior_mean: torch.Tensor, prior_cov: torch.Tensor,
+                           field_var_px2: torch.Tensor | float, weight: torch.Tensor | None, readout_s: float,
+                           either_sign: bool, temperatures: tuple[float, ...]
+                           ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """solve_map's (mean, covariance) at each of several sign temperatures, the frame's equations solved once."""
     A, scale = _design(field_px, depth_m, exposure_s, focal_px, width_px, height_px, readout_s)
     n, m = A.shape[0], A.shape[-1]
     dt = torch.float64  # the prior and the frame's information can differ by many orders of magnitude
@@ -118,16 +133,23 @@ def solve_map(field_px: torch.Tensor, depth_m: torch.Tensor, exposure_s: torch.T
     prior_prec = torch.block_diag(*[torch.linalg.inv(prior_cov.to(dt))] * k)
     mu = torch.cat([prior_mean.to(dt)] + [torch.zeros(6, dtype=dt, device=A.device)] * (k - 1))
     prec = torch.einsum("npi,np,npj->nij", A, wts, A) + prior_prec
-    data, pull = torch.einsum("npi,np,np->ni", A, wts, b), (prior_prec @ mu)[None]
+    data, pull = torch.einsum("npi,np,np->ni", A, wts, b), (prior_prec @ mu)[None].expand(n, m)
     cov = torch.linalg.inv(prec)
-    if either_sign:
-        # The least posterior cost of b is b'Wb + mu'P mu - r'C r with r = data + pull; of -b the same with
-        # r = -data + pull: the difference is 4 data'C pull.
-        sign = torch.where(torch.einsum("ni,nij,nj->n", data, cov, pull.expand_as(data)) < 0, -1.0, 1.0)
-        data = data * sign.to(dt)[:, None]
-    rhs = data + pull
-    mean = torch.einsum("nij,nj->ni", cov, rhs)
-    return mean[:, :6].to(field_px.dtype), cov[:, :6, :6].to(field_px.dtype)
+    step, base = torch.einsum("nij,nj->ni", cov, data), torch.einsum("nij,nj->ni", cov, pull)
+    out = []
+    for t in temperatures:
+        if not either_sign:
+            mean, c = base + step, cov
+        else:
+            # The least posterior cost of b is b'Wb + mu'P mu - r'C r with r = data + pull; of -b the same with
+            # r = -data + pull: the difference is 4 data'C pull, so the log-odds of b over -b is 2 data'C pull.
+            odds = 2 * (step * pull).sum(dim=1)
+            # Each sign's mean is C pull +- C data; at T = 0 the more probable one, above it their mixture.
+            p = torch.sigmoid(odds / float(t)) if t else (odds >= 0).to(dt)
+            mean = base + (2 * p - 1)[:, None] * step
+            c = cov + (4 * p * (1 - p))[:, None, None] * step[:, :, None] * step[:, None, :]
+        out.append((mean[:, :6].to(field_px.dtype), c[:, :6, :6].to(field_px.dtype)))
+    return out
 
 
 def posterior_axes(mean: torch.Tensor, cov: torch.Tensor, prior_mean: torch.Tensor,

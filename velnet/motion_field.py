@@ -25,7 +25,7 @@ from .ego_solve import (
     ego_from_dense,
     shrink_axes,
     signed_by,
-    solve_map,
+    solve_map_temperatures,
     undouble,
 )
 from .errors import VelnetError
@@ -82,6 +82,9 @@ class MotionFieldNet(VelocityVGG):
         # axes far more than on others), combined with the prior; 0: a least-squares solve (older checkpoints).
         self.register_buffer("posterior_solve", torch.tensor(1))
         self.register_buffer("axis_var_scale", torch.ones(n_outputs))
+        # Through a global shutter, the temperature of the field's sign evidence (ego_solve.solve_map): 0 takes the
+        # more probable sign outright; above 0 both signs mix (fitted beside axis_var_scale).
+        self.register_buffer("sign_temperature", torch.tensor(0.0))
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         """A checkpoint from before the solve knew the row timing, the doubled angle or a prior solves as it was
@@ -90,6 +93,7 @@ class MotionFieldNet(VelocityVGG):
         state_dict.setdefault(prefix + "doubled_angle", torch.tensor(0))
         state_dict.pop(prefix + "field_var_scale", None)  # a development checkpoint's one scale for every axis
         state_dict.setdefault(prefix + "axis_var_scale", torch.ones_like(self.axis_var_scale))
+        state_dict.setdefault(prefix + "sign_temperature", torch.tensor(0.0))
         if prefix + "posterior_solve" not in state_dict:
             state_dict[prefix + "posterior_solve"] = torch.tensor(0)
             std = state_dict.get(prefix + "target_std", self.target_std)
@@ -170,12 +174,20 @@ class MotionFieldNet(VelocityVGG):
         """(N, 1, h, w) px^2: each field component's error variance as the variance head states it."""
         return dense[:, 3:4].float().clamp(LOG_VAR_MIN, LOG_VAR_MAX).exp()
 
-    def frame_estimate(self, dense: torch.Tensor, exposure_s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def frame_estimate(self, dense: torch.Tensor, exposure_s: torch.Tensor,
+                       sign_temperature: float | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(estimate, sd), each (N, 6) in target units: what the frame alone says of (v, w), the field's equations
         weighted by the variance head's variances (ego_solve.solve_map under the training prior widened
         WEAK_PRIOR-fold in sd, so that a frame without exposure or an axis the field does not depend on is defined:
-        it returns about the prior's mean at WEAK_PRIOR times its width). Through a global shutter, of the field's
-        two signs the one the prior finds the more probable (a walker moves forwards)."""
+        it returns about the prior's mean at WEAK_PRIOR times its width). Through a global shutter, the field's two
+        signs weighed by the prior (a walker moves forwards) at the model's sign_temperature unless one is given:
+        at 0 the more probable sign, else their mixture."""
+        t = float(self.sign_temperature) if sign_temperature is None else float(sign_temperature)
+        return self.frame_estimates(dense, exposure_s, (t,))[0]
+
+    def frame_estimates(self, dense: torch.Tensor, exposure_s: torch.Tensor, temperatures: tuple[float, ...]
+                        ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """frame_estimate's (estimate, sd) at each sign temperature, the field signed and its equations solved once."""
         e = exposure_s.float()
         w, h = (int(v) for v in self.input_wh.tolist())
         to_si = torch.tensor([1.0, 1.0, 1.0] + [math.pi / 180] * 3, device=dense.device)
@@ -185,15 +197,16 @@ class MotionFieldNet(VelocityVGG):
         # design is 0), whichever sign its field gets.
         field = self.signed_field_px(dense.float(), e.clamp_min(1e-6), least_squares=True).float()
         depth = dense[:, 2:3].float().clamp(LOG_DEPTH_MIN, LOG_DEPTH_MAX).exp()
-        mean, cov = solve_map(field, depth, e, float(self.focal_px), w, h, mean0, cov0, self.field_var_px2(dense),
-                              readout_s=float(self.readout_s), either_sign=not self.sign_in_frame)
-        return mean / to_si, cov.diagonal(dim1=1, dim2=2).clamp_min(0).sqrt() / to_si
+        solved = solve_map_temperatures(field, depth, e, float(self.focal_px), w, h, mean0, cov0,
+                                        self.field_var_px2(dense), None, float(self.readout_s),
+                                        not self.sign_in_frame, tuple(temperatures))
+        return [(mean / to_si, cov.diagonal(dim1=1, dim2=2).clamp_min(0).sqrt() / to_si) for mean, cov in solved]
 
     def posterior(self, dense: torch.Tensor, exposure_s: torch.Tensor, axis_var_scale: torch.Tensor | None = None
                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(value, sd, observable), each (N, 6), in target units (m/s, deg/s): per axis the frame's estimate
         (frame_estimate), its variance times axis_var_scale (the model's unless given: what
-        posterior.fit_axis_scales searches), combined with the training set's prior (ego_solve.shrink_axes); an
+        posterior.fit_posterior searches), combined with the training set's prior (ego_solve.shrink_axes); an
         axis the frame does not narrow below OBSERVABLE_SHRINK of the prior's width answers the prior's mean and
         width, observable False."""
         est, sd = self.frame_estimate(dense, exposure_s)

@@ -35,7 +35,7 @@ from .ego_solve import align_sign
 from .errors import VelnetError
 from .inference import batched_forward, exposure_side, predict_batches, prepare
 from .motion_field import dense_targets, dense_validation_loss, mirror_dense
-from .posterior import fit_axis_scales, has_posterior
+from .posterior import fit_posterior, has_posterior
 from .scoring import mean_baseline, regression_metrics, target_metrics
 from .steps import augment, mirror_targets, motion_field_step, setup_distributed, shard_indices, train_step
 from .train_state import init_or_resume, save_epoch
@@ -250,7 +250,7 @@ def calibrate_checkpoint(path: Path, ckpt: dict, model, train_split: Split, val_
     (a posterior-solving model first gets its axes' variance scales from the same split, in its weights)."""
     payload = {k: v for k, v in ckpt.items() if k not in ("format", "versions")}
     if has_posterior(model):
-        fit_axis_scales(model, val_split)
+        fit_posterior(model, val_split)
         payload["model"] = model.state_dict()
     cal = fit_calibration(model, val_split, train_split, cfg.data.path, seed=cfg.train.seed)
     save_checkpoint(path, {**payload, "calibration": cal})
