@@ -59,8 +59,8 @@ COLUMNS = {
                              "single_image_blind_ml_blind_lo", "single_image_blind_ml_blind_hi",
                              "crb_share_of_cnn_mse", "texture_share_of_cnn_gap"],
     "exp10/ego_motion.csv": ["method", "domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo",
-                             "hi", "over_zero_velocity", "ratio_lo", "ratio_hi", "mae", "n_seeds", "n",
-                             "n_test_sequences", "test_set", "size_px"],
+                             "hi", "over_zero_velocity", "ratio_lo", "ratio_hi", "over_prior", "prior_lo",
+                             "prior_hi", "mae", "n_seeds", "n", "n_test_sequences", "test_set", "size_px"],
     "controls.csv": ["control", "measure", "value", "lo", "hi", "target", "met", "judged", "n_test_sequences",
                      "n_seeds"],
 }
@@ -98,13 +98,14 @@ def test_every_csv_has_columns_and_finite_values(study):
         # controls: `met` is empty where a control is not judged (the tiny study: 2 seeds, a few sequences).
         # exp11: at 32 px the ground-blur physics measures no frame, and a frame without 2 px of blur has no oracle;
         # its blind bound needs a ground patch of 16 px below the horizon, which 32 px frames may not have.
+        # exp10: over_prior is a learned method's; the oracle, VO and bound rows have none.
         num = df[[c for c in cols if c not in ("study_mae_mps", "ratio_seed_sd", "r2_seed_sd", "lo", "hi",
                                                 "over_zero_velocity", "sign_accuracy", "met",
                                                 "single_image_ground_blur_over_crb", "oracle_ml_over_crb",
                                                 "crb_share_of_cnn_mse", "single_image_blind_ml_over_crb",
                                                 "single_image_ground_blur_over_blind", "single_image_blind_ml_over_blind",
                                                 "rms_crb_blind_rel", "blind_over_known_bound", "cnn_over_blind",
-                                                "texture_share_of_cnn_gap")
+                                                "texture_share_of_cnn_gap", "over_prior")
                   and not c.endswith(("_lo", "_hi"))]].select_dtypes("number")
         assert np.isfinite(num.to_numpy(dtype=float)).all(), rel
     controls = pd.read_csv(study / "reports" / "controls.csv")
@@ -462,16 +463,48 @@ def test_exp10s_controls_judge_every_learned_axis_against_zero_velocity_and_ever
             "over_zero_velocity": 1.02, "ratio_lo": 0.98, "ratio_hi": 1.07, "n_test_sequences": 200, "n_seeds": 3}
     cov = {"test_set": "mf_handheld", "target": "wx_dps", "coverage": 0.9, "coverage_lo": 0.86,
            "coverage_hi": 0.94, "n_test_sequences": 200, "n_seeds": 3}
-    res = {"axes": [{**axis, "method": m} for m in ("motion_field", "direct", "oracle")]
-           + [{**axis, "method": "motion_field", "shutter": "still", "test_set": "mf_handheld_still"}],
+    still = {**axis, "method": "motion_field", "shutter": "still", "test_set": "mf_handheld_still",
+             "target": "vz_mps", "over_zero_velocity": 0.26, "ratio_lo": 0.25, "ratio_hi": 0.27, "over_prior": 1.0,
+             "prior_lo": 0.97, "prior_hi": 1.03}
+    res = {"axes": [{**axis, "method": m} for m in ("motion_field", "direct", "oracle")] + [still],
            "coverage": [cov], "vs_direct": [], "sign": []}
     rows = {r["control"]: r for r in controls(res)}
     never = [c for c in rows if "never worse" in c]
     assert never == ["target: motion_field never worse than zero velocity (mf_handheld, vx_mps)",
                      "target: direct never worse than zero velocity (mf_handheld, vx_mps)"]  # not the still twin's
     assert all(rows[c]["target"] == "<= 1.05" and rows[c]["hi"] == 1.07 for c in never)
+    # The still twin answers the prior's mean: judged against the prior's RMSE, not zero velocity's (a walker's
+    # forward speed makes "not moving" a poor answer a frame that holds nothing rightly beats).
+    twin = rows["negative: the still twin no better than the prior (mf_handheld_still, vz_mps)"]
+    assert (twin["value"], twin["lo"], twin["target"]) == (1.0, 0.97, ">= 0.9")
     covered = [r for c, r in rows.items() if "intervals cover" in c]
     assert [r["target"] for r in covered] == [">= 0.85", "<= 0.95"]
+
+
+def test_exp10_names_the_answers_worse_than_no_answer_and_scores_the_prior_and_the_rotations_sign():
+    from velnet.experiments.exp10_motion_field import _over_prior, _sign_row, _worse_than_no_answer
+
+    rng = np.random.default_rng(0)
+    y = np.column_stack([rng.normal(1.3, 0.2, 60), rng.normal(0.0, 30.0, 60)])
+    mean, seqs = np.array([1.3, 0.0]), np.arange(60) // 3
+    prior = np.broadcast_to(mean, (2, 60, 2))
+    rows = _over_prior(y, prior, mean, seqs, 0)
+    assert [r["over_prior"] for r in rows] == pytest.approx([1.0, 1.0])  # the prior's own answer: 1 on each axis
+    assert all(r["prior_lo"] <= 1.0 <= r["prior_hi"] for r in rows)
+    axes = pd.DataFrame([{"method": "two_frame_vo", "test_set": "mf_drone_agile", "target": "vz_mps",
+                          "over_zero_velocity": 19.4, "ratio_lo": 15.0, "ratio_hi": 24.0},
+                         {"method": "motion_field", "test_set": "mf_drone_agile", "target": "vz_mps",
+                          "over_zero_velocity": 1.02, "ratio_lo": 0.98, "ratio_hi": 1.07},
+                         {"method": "bound", "test_set": "mf_drone_agile", "target": "vz_mps",
+                          "over_zero_velocity": 2.0, "ratio_lo": 1.5, "ratio_hi": 2.5}])
+    lines = _worse_than_no_answer(axes)
+    assert len(lines) == 2 and "two_frame_vo on mf_drone_agile: vz_mps 19.4" in lines[0] and lines[1] == ""
+    assert _worse_than_no_answer(axes.iloc[1:2]) == []
+    # The sign row reads the rotation: a forward speed of the right sign does not make a wrong turn right.
+    y6 = np.tile([0.0, 0.0, 25.0, 0.0, 2.0, 0.0], (30, 1))  # a car at 25 m/s turning at 2 deg/s
+    wrong_turn = np.tile([0.0, 0.0, 25.0, 0.0, -2.0, 0.0], (1, 30, 1))  # in raw units the dot product is > 0
+    row = _sign_row("motion_field", "mf_handheld_rs", y6, wrong_turn, np.full(30, 5.0), np.arange(30) // 3, 0)
+    assert row["sign_accuracy"] == 0.0 and row["n"] == 30
 
 
 def test_a_models_train_overrides_scale_the_studys_epochs():

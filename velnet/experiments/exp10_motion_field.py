@@ -71,8 +71,9 @@ TARGETS = {"rotation": 0.25, "translation": 0.5, "vs_direct": 0.7, "sign": 0.9, 
 LEARNED = ("motion_field", "direct")  # the methods that must never be worse than answering zero velocity
 COVERAGE = 0.9  # the intervals' nominal coverage
 COLUMNS = ("method", "domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo", "hi",
-           "over_zero_velocity", "ratio_lo", "ratio_hi", "mae", "n_seeds", "n", "n_test_sequences", "test_set",
-           "size_px")
+           "over_zero_velocity", "ratio_lo", "ratio_hi", "over_prior", "prior_lo", "prior_hi", "mae", "n_seeds", "n",
+           "n_test_sequences", "test_set", "size_px")
+WORSE = 1.05  # a row whose whole interval lies above this many times zero velocity's RMSE is worse than no answer
 
 
 def _aligned(preds: np.ndarray, y: np.ndarray, signed: bool, scale: np.ndarray) -> np.ndarray:
@@ -100,14 +101,33 @@ def _oracle(study: StudyContext, domain: str, s) -> np.ndarray:
 
 def _sign_row(method: str, domain: str, y: np.ndarray, preds: np.ndarray, blur: np.ndarray, seqs: np.ndarray,
               seed: int) -> dict:
-    """Share of frames blurred by >= SIGN_BLUR_PX whose predicted six-vector points the true one's way."""
-    right = (preds * y[None]).sum(axis=2) > 0
+    """Share of frames blurred by >= SIGN_BLUR_PX whose predicted rotation points the true one's way (w' . w > 0,
+    one unit on every axis): the translation's sign is the prior's (a walker, a car and a drone move forwards), so
+    a six-vector's sign in the labels' units would read about right whatever the frame shows, and in raw units
+    it mixed m/s with deg/s."""
+    right = (preds[..., 3:] * y[None, :, 3:]).sum(axis=2) > 0
     keep = blur >= SIGN_BLUR_PX
     est, lo, hi = (hierarchical_bootstrap(lambda si, i: float(right[:, keep][np.ix_(si, i)].mean()), len(right),
                                           seqs[keep], seed=seed) if keep.any() else (float("nan"),) * 3)
     return {"method": method, "domain": SETS[domain][0], "shutter": SETS[domain][1], "sign_accuracy": est, "lo": lo,
             "hi": hi, "n": int(keep.sum()), "min_blur_px": SIGN_BLUR_PX,
             "n_test_sequences": int(len(np.unique(seqs[keep]))), "n_seeds": int(len(right)), "test_set": domain}
+
+
+def _over_prior(y: np.ndarray, preds: np.ndarray, mean: np.ndarray, seqs: np.ndarray, seed: int) -> list[dict]:
+    """Per axis of y (N, D), the RMSE of preds (n_seeds, N, D) over that of answering the training labels' mean
+    (D,) (the prior's answer: what a frame that holds nothing should say), with its interval over test sequences
+    and seeds; an axis the test frames do not spread about that mean has none."""
+    out = []
+    for k in range(y.shape[1]):
+        def stat(si, i, e=preds[:, :, k] - y[None, :, k], k=k):
+            prior = np.sqrt(((y[i, k] - mean[k]) ** 2).mean())
+            return float(np.sqrt((e[np.ix_(si, i)] ** 2).mean(axis=1)).mean() / prior) if prior > 1e-12 \
+                else float("nan")
+
+        est, lo, hi = hierarchical_bootstrap(stat, len(preds), seqs, seed=seed)
+        out.append({"over_prior": est, "prior_lo": lo, "prior_hi": hi})
+    return out
 
 
 def _vs_direct(domain: str, y: np.ndarray, mf: np.ndarray, direct: np.ndarray, seqs: np.ndarray, seed: int) -> list:
@@ -156,8 +176,9 @@ def run(study: StudyContext) -> dict:
                              for r in axis_rows(kind, shutter, domain, y[ok], pred[None, ok], mean, seqs[ok],
                                                 study.seed)]
         for method, pred in methods.items():
-            axes += [{**r, "method": method, "size_px": size}
-                     for r in axis_rows(kind, shutter, domain, y, pred, mean, seqs, study.seed)]
+            axes += [{**r, **p, "method": method, "size_px": size}
+                     for r, p in zip(axis_rows(kind, shutter, domain, y, pred, mean, seqs, study.seed),
+                                     _over_prior(y, pred, mean, seqs, study.seed))]
             if method in raw:
                 signs.append(_sign_row(method, domain, y, raw[method], blur, seqs, study.seed))
         if study.ego_bound_sequences and shutter != "still":  # the still twin holds no blur: its bound is infinite
@@ -275,9 +296,11 @@ def _controls(res: dict) -> list[dict]:
                                    r["ratio_hi"], "<=", TARGETS["never_worse"], r["n_test_sequences"],
                                    r["n_seeds"]))
         if r["method"] == "motion_field" and r["shutter"] == "still":
-            out.append(control_row(f"negative: the still twin ({where})", "RMSE / zero-velocity RMSE",
-                                   r["over_zero_velocity"], r["ratio_lo"], r["ratio_hi"], ">=", NO_SKILL_RATIO,
-                                   r["n_test_sequences"], r["n_seeds"]))
+            # Against the prior's answer, not zero velocity: a frame with no blur holds nothing, so the right answer
+            # is the training mean, which on forward travel (a walker's 1.3 m/s) is far better than zero.
+            out.append(control_row(f"negative: the still twin no better than the prior ({where})",
+                                   "RMSE / prior-mean RMSE", r["over_prior"], r["prior_lo"], r["prior_hi"], ">=",
+                                   NO_SKILL_RATIO, r["n_test_sequences"], r["n_seeds"]))
         if r["method"] == "oracle" and r["shutter"] != "still":
             out.append(control_row(f"positive: the oracle's true field and depth ({where})",
                                    "RMSE / zero-velocity RMSE", r["over_zero_velocity"], r["ratio_lo"], r["ratio_hi"],
@@ -347,7 +370,7 @@ def report(res: dict, out: Path) -> list[str]:
     lines = ["## RMSE / zero-velocity RMSE per axis (95 % intervals; every column in ego_motion.csv)", "",
              "Global shutter: every method scored up to one global sign of the six-vector (each frame's sign the one "
              "nearer the truth in units of the training labels' spread per axis); rolling shutter signed.",
-             "", md_table(piv.reindex(columns=list(EGO)).reset_index()), "",
+             "", md_table(piv.reindex(columns=list(EGO)).reset_index()), "", *_worse_than_no_answer(axes),
              "## The motion-field network over the direct regression (RMSE ratio, same frames and seeds)", "",
              md_table(vs) if len(vs) else "(no set with both models)", "",
              f"## Sign of the six-vector, frames blurred by >= {SIGN_BLUR_PX:g} px", "",
@@ -366,6 +389,19 @@ def report(res: dict, out: Path) -> list[str]:
     if _field_figure(res, out):
         lines += ["", "![a frame, its true field and the predicted one](field.png)"]
     return lines + [""] + [f"- {n}" for n in res.get("notes", [])]
+
+
+def _worse_than_no_answer(axes: pd.DataFrame) -> list[str]:
+    """Report lines naming each method and set whose RMSE on an axis is, over its whole interval, above WORSE times
+    zero velocity's: an answer the user would do better to ignore (empty where there is none)."""
+    bad = axes[(axes.method != "bound") & (axes.ratio_lo > WORSE)]
+    out = []
+    for (method, test_set), g in bad.groupby(["method", "test_set"], sort=False):
+        cells = ", ".join(f"{t} {interval_cell(r, lo, hi)}" for t, r, lo, hi in
+                          zip(g.target, g.over_zero_velocity, g.ratio_lo, g.ratio_hi))
+        out.append(f"- **Worse than no answer:** {method} on {test_set}: {cells} times zero velocity's RMSE. "
+                   "Answering \"not moving\" is nearer the truth on these axes.")
+    return out + [""] if out else []
 
 
 def headline(res: dict) -> list[dict]:
