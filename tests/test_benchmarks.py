@@ -132,3 +132,18 @@ def test_ego_val_scores_a_perfect_a_zero_and_a_flipped_answer():
     flipped = y.copy()
     flipped[0] *= -1
     assert scores(flipped, y, moving)[1] == 0.5
+
+
+def test_ego_sign_counts_the_rotations_sign_alone_on_the_moving_frames():
+    """A flipped translation leaves the rotation's sign right; a flipped rotation does not; still frames are out."""
+    import numpy as np
+
+    from benchmarks.ego_sign import rotation_sign
+
+    y = np.array([[1.0, 0, 0, 5.0, -1.0, 0], [0, 1.0, 0, 0, 2.0, 0], [0, 0, 1.0, 1.0, 0, 0]])
+    pred = y.copy()
+    pred[0, :3] *= -1  # translation flipped: the rotation still points the true way
+    pred[1, 3:] *= -1  # rotation flipped
+    pred[2] *= -1  # a wrong frame that is not moving
+    assert rotation_sign(pred, y, np.array([True, True, False])) == 0.5
+    assert np.isnan(rotation_sign(pred, y, np.zeros(3, bool)))
