@@ -61,6 +61,9 @@ COLUMNS = {
     "exp10/ego_motion.csv": ["method", "domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo",
                              "hi", "over_zero_velocity", "ratio_lo", "ratio_hi", "over_prior", "prior_lo",
                              "prior_hi", "mae", "n_seeds", "n", "n_test_sequences", "test_set", "size_px"],
+    "exp10/posterior_fit.csv": ["test_set", "seed_index", "sign_temperature", "log10_scale_vx_mps",
+                                "log10_scale_vy_mps", "log10_scale_vz_mps", "log10_scale_wx_dps", "log10_scale_wy_dps",
+                                "log10_scale_wz_dps"],
     "controls.csv": ["control", "measure", "value", "lo", "hi", "target", "met", "judged", "n_test_sequences",
                      "n_seeds"],
 }
@@ -98,14 +101,15 @@ def test_every_csv_has_columns_and_finite_values(study):
         # controls: `met` is empty where a control is not judged (the tiny study: 2 seeds, a few sequences).
         # exp11: at 32 px the ground-blur physics measures no frame, and a frame without 2 px of blur has no oracle;
         # its blind bound needs a ground patch of 16 px below the horizon, which 32 px frames may not have.
-        # exp10: over_prior is a learned method's; the oracle, VO and bound rows have none.
+        # exp10: over_prior is a learned method's; the oracle, VO and bound rows have none; a rolling shutter's
+        # model has no sign to temper.
         num = df[[c for c in cols if c not in ("study_mae_mps", "ratio_seed_sd", "r2_seed_sd", "lo", "hi",
                                                 "over_zero_velocity", "sign_accuracy", "met",
                                                 "single_image_ground_blur_over_crb", "oracle_ml_over_crb",
                                                 "crb_share_of_cnn_mse", "single_image_blind_ml_over_crb",
                                                 "single_image_ground_blur_over_blind", "single_image_blind_ml_over_blind",
                                                 "rms_crb_blind_rel", "blind_over_known_bound", "cnn_over_blind",
-                                                "texture_share_of_cnn_gap", "over_prior")
+                                                "texture_share_of_cnn_gap", "over_prior", "sign_temperature")
                   and not c.endswith(("_lo", "_hi"))]].select_dtypes("number")
         assert np.isfinite(num.to_numpy(dtype=float)).all(), rel
     controls = pd.read_csv(study / "reports" / "controls.csv")
@@ -665,3 +669,26 @@ def test_scatter_figure_blanks_an_axis_the_set_does_not_move(tmp_path, monkeypat
     assert [t.get_text() for t in still.texts] == ["does not move"] and not still.collections
     assert not moving.texts and moving.collections
     assert moving.get_xlim() == moving.get_ylim() and moving.get_ylim()[1] - moving.get_ylim()[0] > 1
+
+
+def test_exp10s_posterior_fit_rows_give_each_seeds_temperature_and_axis_scales():
+    from types import SimpleNamespace
+
+    import torch
+
+    from velnet.experiments.exp10_motion_field import posterior_fit_rows
+
+    def model(t: float, signed: bool):
+        return SimpleNamespace(posterior=None, posterior_solve=torch.tensor(1), sign_in_frame=signed,
+                               sign_temperature=torch.tensor(t),
+                               axis_var_scale=torch.tensor([1e10, 1e10, 10.0, 1.0, 0.1, 100.0]))
+
+    models = {0: model(0.0, False), 1: model(3.16, False)}
+    study = SimpleNamespace(n_seeds=lambda tag: 2, model=lambda tag, k: models[k])
+    rows = posterior_fit_rows(study, "mf_handheld")
+    assert [r["sign_temperature"] for r in rows] == pytest.approx([0.0, 3.16])
+    assert rows[1]["log10_scale_vx_mps"] == pytest.approx(10.0) and rows[1]["log10_scale_wy_dps"] == pytest.approx(-1)
+    models[0] = models[1] = model(0.0, True)  # a rolling shutter's signed model has no sign to temper
+    assert np.isnan(posterior_fit_rows(study, "mf_handheld_rs")[0]["sign_temperature"])
+    models[0].posterior_solve = torch.tensor(0)  # a least-squares model: no posterior, no rows
+    assert posterior_fit_rows(study, "mf_handheld") == []

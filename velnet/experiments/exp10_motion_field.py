@@ -146,7 +146,7 @@ def _vs_direct(domain: str, y: np.ndarray, mf: np.ndarray, direct: np.ndarray, s
 
 def run(study: StudyContext) -> dict:
     """Every method on every set's test split: per-axis rows, the sign, the motion-field net against the direct one."""
-    axes, signs, vs, scatter, field_frames, covered = [], [], [], {}, {}, []
+    axes, signs, vs, scatter, field_frames, covered, fits = [], [], [], {}, {}, [], []
     for domain in kept(SKIPPABLE, study.skip_domains, NAME):
         kind, shutter = SETS[domain][:2]
         signed = _signed(domain)
@@ -189,11 +189,12 @@ def run(study: StudyContext) -> dict:
                                                                   b[list(EGO_COLUMNS)].to_numpy(float), mean,
                                                                   seqs[rows], study.seed)]
         covered += coverage_rows(study, domain, s, y, seqs)
+        fits += posterior_fit_rows(study, domain)
         scatter[domain] = {"true": y.tolist(), "pred": mf.mean(axis=0).tolist()}
         if domain == "mf_handheld":
             field_frames = _field_example(study, domain, s, blur)
     return {"axes": axes, "sign": signs, "vs_direct": vs, "scatter": scatter, "field": field_frames,
-            "coverage": covered,
+            "coverage": covered, "posterior_fit": fits,
             "notes": ["A frame holds the mean motion over its exposure, the targets are the motion at the frame time: "
                       "the oracle's ceiling is that difference (hand-held shake of 0.5-4 Hz averaged over 35-90 ms).",
                       f"Through a rolling shutter each row shows the motion of its own time: the solve takes (v, w) "
@@ -235,6 +236,22 @@ def coverage_rows(study: StudyContext, domain: str, s, y: np.ndarray, seqs: np.n
                      "coverage_hi": cov[2], "observable_share": share[0], "observable_lo": share[1],
                      "observable_hi": share[2], "nominal": COVERAGE, "n": int(len(y)),
                      "n_test_sequences": int(len(np.unique(seqs))), "n_seeds": int(len(hits))})
+    return rows
+
+
+def posterior_fit_rows(study: StudyContext, domain: str) -> list[dict]:
+    """Per seed of a set's motion-field network, what its posterior fitted on the validation split
+    (posterior.fit_posterior): the sign's temperature (0: the sure sign) and each axis's log10 variance scale (at
+    the grid's top, 10, the axis answers the prior); none for a model without a posterior."""
+    tag = f"mfnet_{domain[3:]}"
+    rows = []
+    for k in range(study.n_seeds(tag)):
+        model = study.model(tag, k)
+        if not has_posterior(model):
+            return []
+        t = float(model.sign_temperature) if not model.sign_in_frame else float("nan")
+        rows.append({"test_set": domain, "seed_index": k, "sign_temperature": t,
+                     **{f"log10_scale_{a}": float(np.log10(v)) for a, v in zip(EGO, model.axis_var_scale.tolist())}})
     return rows
 
 
@@ -373,7 +390,7 @@ def report(res: dict, out: Path) -> list[str]:
              "", md_table(piv.reindex(columns=list(EGO)).reset_index()), "", *_worse_than_no_answer(axes),
              "## The motion-field network over the direct regression (RMSE ratio, same frames and seeds)", "",
              md_table(vs) if len(vs) else "(no set with both models)", "",
-             f"## Sign of the six-vector, frames blurred by >= {SIGN_BLUR_PX:g} px", "",
+             f"## Sign of the rotation (w' . w > 0), frames blurred by >= {SIGN_BLUR_PX:g} px", "",
              md_table(sign[["method", "test_set", "shutter", "sign_accuracy", "lo", "hi", "n", "n_seeds"]])
              if len(sign) else "", "", "![predicted against true](motion_field_scatter.png)"]
     cov = pd.DataFrame(res.get("coverage", []))
@@ -386,6 +403,16 @@ def report(res: dict, out: Path) -> list[str]:
         lines += ["", f"## The motion-field network's {COVERAGE:.0%} intervals: test coverage; obs: share of frames "
                   "whose axis the frame narrowed (the rest answer the prior)", "",
                   md_table(piv.reindex(columns=list(EGO)).reset_index())]
+    fit = pd.DataFrame(res.get("posterior_fit", []))
+    if len(fit):
+        fit = fit.reindex(columns=["test_set", "seed_index", "sign_temperature",
+                                   *(f"log10_scale_{a}" for a in EGO)])
+        write_csv(out / "posterior_fit.csv", fit)
+        lines += ["", "## The posterior fitted on the validation split, per model (posterior_fit.csv)", "",
+                  "sign_temperature: through a global shutter, the temperature of the sign's evidence (0: the more "
+                  "probable sign outright; above 0 the two signs mixed); log10_scale: each axis's variance scale of "
+                  "the frame's estimate (10, the grid's top: the axis answers the prior).", "",
+                  md_table(fit.round(3))]
     if _field_figure(res, out):
         lines += ["", "![a frame, its true field and the predicted one](field.png)"]
     return lines + [""] + [f"- {n}" for n in res.get("notes", [])]
