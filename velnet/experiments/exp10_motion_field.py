@@ -403,19 +403,26 @@ def report(res: dict, out: Path) -> list[str]:
         lines += ["", f"## The motion-field network's {COVERAGE:.0%} intervals: test coverage; obs: share of frames "
                   "whose axis the frame narrowed (the rest answer the prior)", "",
                   md_table(piv.reindex(columns=list(EGO)).reset_index())]
-    fit = pd.DataFrame(res.get("posterior_fit", []))
-    if len(fit):
-        fit = fit.reindex(columns=["test_set", "seed_index", "sign_temperature",
-                                   *(f"log10_scale_{a}" for a in EGO)])
-        write_csv(out / "posterior_fit.csv", fit)
-        lines += ["", "## The posterior fitted on the validation split, per model (posterior_fit.csv)", "",
-                  "sign_temperature: through a global shutter, the temperature of the sign's evidence (0: the more "
-                  "probable sign outright; above 0 the two signs mixed); log10_scale: each axis's variance scale of "
-                  "the frame's estimate (10, the grid's top: the axis answers the prior).", "",
-                  md_table(fit.round(3))]
+    lines += _posterior_fit_lines(res, out)
     if _field_figure(res, out):
         lines += ["", "![a frame, its true field and the predicted one](field.png)"]
     return lines + [""] + [f"- {n}" for n in res.get("notes", [])]
+
+
+def _posterior_fit_lines(res: dict, out: Path) -> list[str]:
+    """posterior_fit.csv and its report section: each model's fitted sign temperature (to 3 significant figures:
+    the candidates span 1e-6 to 1e8) and axis scales (empty where no model has a posterior)."""
+    fit = pd.DataFrame(res.get("posterior_fit", []))
+    if not len(fit):
+        return []
+    fit = fit.reindex(columns=["test_set", "seed_index", "sign_temperature", *(f"log10_scale_{a}" for a in EGO)])
+    write_csv(out / "posterior_fit.csv", fit)
+    shown = fit.round({f"log10_scale_{a}": 3 for a in EGO}).assign(
+        sign_temperature=[f"{t:.3g}" if np.isfinite(t) else "–" for t in fit.sign_temperature])
+    return ["", "## The posterior fitted on the validation split, per model (posterior_fit.csv)", "",
+            "sign_temperature: through a global shutter, the temperature of the sign's evidence (0: the more "
+            "probable sign outright; above 0 the two signs mixed); log10_scale: each axis's variance scale of "
+            "the frame's estimate (10, the grid's top: the axis answers the prior).", "", md_table(shown)]
 
 
 def _worse_than_no_answer(axes: pd.DataFrame) -> list[str]:
