@@ -676,7 +676,7 @@ def test_exp10s_posterior_fit_rows_give_each_seeds_temperature_and_axis_scales()
 
     import torch
 
-    from velnet.experiments.exp10_motion_field import posterior_fit_rows
+    from velnet.experiments.exp10_posterior import posterior_fit_rows
 
     def model(t: float, signed: bool):
         return SimpleNamespace(posterior=None, posterior_solve=torch.tensor(1), sign_in_frame=signed,
@@ -695,13 +695,13 @@ def test_exp10s_posterior_fit_rows_give_each_seeds_temperature_and_axis_scales()
 
 
 def test_exp10s_posterior_fit_table_shows_a_small_temperature_as_it_is(tmp_path):
-    from velnet.experiments.exp10_motion_field import EGO, _posterior_fit_lines
+    from velnet.experiments.exp10_posterior import EGO, posterior_fit_lines
 
     scales = {f"log10_scale_{a}": 10.0 for a in EGO}
     res = {"posterior_fit": [{"test_set": "mf_handheld", "seed_index": 0, "sign_temperature": 10 ** -3.5, **scales},
                              {"test_set": "mf_handheld_rs", "seed_index": 0, "sign_temperature": float("nan"),
                               **scales}]}
-    table = _posterior_fit_lines(res, tmp_path)[-1]
+    table = posterior_fit_lines(res, tmp_path)[-1]
     assert "| mf_handheld | 0 | 0.000316 |" in table and "| mf_handheld_rs | 0 | – |" in table
     assert pd.read_csv(tmp_path / "posterior_fit.csv").sign_temperature.iloc[0] == pytest.approx(10 ** -3.5)
-    assert _posterior_fit_lines({}, tmp_path) == []
+    assert posterior_fit_lines({}, tmp_path) == []

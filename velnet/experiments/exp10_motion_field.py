@@ -24,19 +24,18 @@ import pandas as pd
 import torch
 
 from ..bound import EGO_COLUMNS, bound_table
-from ..calibration import intervals
 from ..config import EGO_TARGETS
 from ..controls import NO_SKILL_RATIO, control_row
 from ..data import dataset_render_config, load_motion_labels
 from ..ego_solve import OBSERVABLE_SHRINK, ROW_TIME_DEGREE, align_sign, doubled, ego_from_dense
 from ..motion_field import dense_targets
-from ..posterior import has_posterior, posterior_spread, scored_prediction
 from ..stats import hierarchical_bootstrap, sequence_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
 from . import kept
 from .common import middle_frames, scatter_figure
 from .context import StudyContext
 from .exp8_ego_motion import READOUT_S, axis_rows
+from .exp10_posterior import COVERAGE, coverage_lines, coverage_rows, posterior_fit_lines, posterior_fit_rows
 
 NAME = "exp10"
 TITLE = "Experiment 10: ego-motion from the motion field"
@@ -69,7 +68,6 @@ SIGN_BLUR_PX = 3.0
 TARGETS = {"rotation": 0.25, "translation": 0.5, "vs_direct": 0.7, "sign": 0.9, "oracle": 0.1,
            "coverage": (0.85, 0.95), "never_worse": 1.05}
 LEARNED = ("motion_field", "direct")  # the methods that must never be worse than answering zero velocity
-COVERAGE = 0.9  # the intervals' nominal coverage
 COLUMNS = ("method", "domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo", "hi",
            "over_zero_velocity", "ratio_lo", "ratio_hi", "over_prior", "prior_lo", "prior_hi", "mae", "n_seeds", "n",
            "n_test_sequences", "test_set", "size_px")
@@ -188,7 +186,7 @@ def run(study: StudyContext) -> dict:
             axes += [{**r, "size_px": size} for r in bound_rows(kind, shutter, domain, y[rows],
                                                                   b[list(EGO_COLUMNS)].to_numpy(float), mean,
                                                                   seqs[rows], study.seed)]
-        covered += coverage_rows(study, domain, s, y, seqs)
+        covered += coverage_rows(study, domain, kind, shutter, s, y, seqs)
         fits += posterior_fit_rows(study, domain)
         scatter[domain] = {"true": y.tolist(), "pred": mf.mean(axis=0).tolist()}
         if domain == "mf_handheld":
@@ -208,51 +206,6 @@ def run(study: StudyContext) -> dict:
                       f"{study.ego_bound_sequences} test sequences a moving set (the scene known, the frame's own "
                       "noise; velnet bound --ego) over the zero-velocity RMSE of those frames: what no unbiased "
                       "reader of one frame can beat (its mae: a Gaussian reader's at the bound)."]}
-
-
-def coverage_rows(study: StudyContext, domain: str, s, y: np.ndarray, seqs: np.ndarray) -> list[dict]:
-    """Per axis, the motion-field network's test coverage of its COVERAGE posterior-scaled intervals (scored up to
-    the frame's sign through a global shutter, as the axis rows) and the share of frames the frame narrowed
-    (observable), each with its interval over test sequences and seeds; none for a model without a posterior."""
-    tag = f"mfnet_{domain[3:]}"
-    hits, obs = [], []
-    for k in range(study.n_seeds(tag)):
-        model, cal = study.model(tag, k), study.calibration(tag, k)
-        if not has_posterior(model) or "posterior_residuals" not in cal:
-            return []
-        value, sd, o = posterior_spread(model, s.images, s.exposure_s)
-        lo, hi = intervals(cal, scored_prediction(model, value, y), sd, COVERAGE, "posterior", EGO)
-        hits.append((y >= lo) & (y <= hi))
-        obs.append(o)
-    hits, obs = np.stack(hits).astype(float), np.stack(obs).astype(float)  # (n_seeds, N, 6)
-    rows = []
-    for k, t in enumerate(EGO):
-        cov = hierarchical_bootstrap(lambda si, i, k=k: float(hits[np.ix_(si, i)][..., k].mean()), len(hits), seqs,
-                                     seed=study.seed)
-        share = hierarchical_bootstrap(lambda si, i, k=k: float(obs[np.ix_(si, i)][..., k].mean()), len(obs), seqs,
-                                       seed=study.seed)
-        rows.append({"method": "motion_field", "test_set": domain, "domain": SETS[domain][0],
-                     "shutter": SETS[domain][1], "target": t, "coverage": cov[0], "coverage_lo": cov[1],
-                     "coverage_hi": cov[2], "observable_share": share[0], "observable_lo": share[1],
-                     "observable_hi": share[2], "nominal": COVERAGE, "n": int(len(y)),
-                     "n_test_sequences": int(len(np.unique(seqs))), "n_seeds": int(len(hits))})
-    return rows
-
-
-def posterior_fit_rows(study: StudyContext, domain: str) -> list[dict]:
-    """Per seed of a set's motion-field network, what its posterior fitted on the validation split
-    (posterior.fit_posterior): the sign's temperature (0: the sure sign) and each axis's log10 variance scale (at
-    the grid's top, 10, the axis answers the prior); none for a model without a posterior."""
-    tag = f"mfnet_{domain[3:]}"
-    rows = []
-    for k in range(study.n_seeds(tag)):
-        model = study.model(tag, k)
-        if not has_posterior(model):
-            return []
-        t = float(model.sign_temperature) if not model.sign_in_frame else float("nan")
-        rows.append({"test_set": domain, "seed_index": k, "sign_temperature": t,
-                     **{f"log10_scale_{a}": float(np.log10(v)) for a, v in zip(EGO, model.axis_var_scale.tolist())}})
-    return rows
 
 
 def bound_rows(kind: str, shutter: str, domain: str, y: np.ndarray, crb: np.ndarray, mean: np.ndarray,
@@ -393,36 +346,10 @@ def report(res: dict, out: Path) -> list[str]:
              f"## Sign of the rotation (w' . w > 0), frames blurred by >= {SIGN_BLUR_PX:g} px", "",
              md_table(sign[["method", "test_set", "shutter", "sign_accuracy", "lo", "hi", "n", "n_seeds"]])
              if len(sign) else "", "", "![predicted against true](motion_field_scatter.png)"]
-    cov = pd.DataFrame(res.get("coverage", []))
-    if len(cov):
-        write_csv(out / "coverage.csv", cov)
-        cell = cov.assign(cell=[f"{interval_cell(c, lo, hi)}; obs {interval_cell(o, olo, ohi)}" for c, lo, hi, o, olo,
-                                ohi in zip(cov.coverage, cov.coverage_lo, cov.coverage_hi, cov.observable_share,
-                                           cov.observable_lo, cov.observable_hi)])
-        piv = cell.pivot_table(index="test_set", columns="target", values="cell", aggfunc="first")
-        lines += ["", f"## The motion-field network's {COVERAGE:.0%} intervals: test coverage; obs: share of frames "
-                  "whose axis the frame narrowed (the rest answer the prior)", "",
-                  md_table(piv.reindex(columns=list(EGO)).reset_index())]
-    lines += _posterior_fit_lines(res, out)
+    lines += coverage_lines(res, out) + posterior_fit_lines(res, out)
     if _field_figure(res, out):
         lines += ["", "![a frame, its true field and the predicted one](field.png)"]
     return lines + [""] + [f"- {n}" for n in res.get("notes", [])]
-
-
-def _posterior_fit_lines(res: dict, out: Path) -> list[str]:
-    """posterior_fit.csv and its report section: each model's fitted sign temperature (to 3 significant figures:
-    the candidates span 1e-6 to 1e8) and axis scales (empty where no model has a posterior)."""
-    fit = pd.DataFrame(res.get("posterior_fit", []))
-    if not len(fit):
-        return []
-    fit = fit.reindex(columns=["test_set", "seed_index", "sign_temperature", *(f"log10_scale_{a}" for a in EGO)])
-    write_csv(out / "posterior_fit.csv", fit)
-    shown = fit.round({f"log10_scale_{a}": 3 for a in EGO}).assign(
-        sign_temperature=[f"{t:.3g}" if np.isfinite(t) else "–" for t in fit.sign_temperature])
-    return ["", "## The posterior fitted on the validation split, per model (posterior_fit.csv)", "",
-            "sign_temperature: through a global shutter, the temperature of the sign's evidence (0: the more "
-            "probable sign outright; above 0 the two signs mixed); log10_scale: each axis's variance scale of "
-            "the frame's estimate (10, the grid's top: the axis answers the prior).", "", md_table(shown)]
 
 
 def _worse_than_no_answer(axes: pd.DataFrame) -> list[str]:
