@@ -95,11 +95,12 @@ def test_blind_bound_benchmark_runs_and_prints_its_table(capsys):
 
 
 def test_the_ground_grid_reader_reads_a_box_blur_along_the_travel_and_none_on_a_sharp_grid():
-    """benchmarks.blind_bev's likelihood on a constructed grid: a power-law texture (slope 2) blurred along the
-    travel by a box of V T metres reads V, and the same texture unblurred reads the search's least speed."""
+    """benchmarks.blind_bev's debiased likelihood on a constructed grid: a power-law texture (slope 2) blurred along
+    the travel by a box of V T metres reads V within 10 %, and the same texture unblurred reads the search's least
+    speed; a bright line along the travel is tapered out and the blurred grid still reads V."""
     import numpy as np
 
-    from benchmarks.blind_bev import GroundGridProfile
+    from benchmarks.blind_bev import GroundGridProfile, column_taper
 
     rng = np.random.default_rng(0)
     n, spacing, exposure, speed = 128, 0.03, 0.036, 8.0
@@ -107,14 +108,26 @@ def test_the_ground_grid_reader_reads_a_box_blur_along_the_travel_and_none_on_a_
     fabs = np.maximum(np.hypot(fz, fx), 1.0 / (n * spacing))
     spec = np.fft.fft2(rng.standard_normal((n, n))) / fabs
     box = np.sinc(speed * exposure * fz)
-    footprint = np.full(64, 1e-3)  # no image low-pass to speak of
+    rows, cols = 48, 64
+    footprint = np.full(rows, 1e-3)  # no image low-pass to speak of
+    sample = np.full((rows, cols), 1e-3)
+    white = np.ones((rows, cols))  # white noise's periodogram, up to its level
     read = {}
     for name, gain in (("blurred", box), ("sharp", 1.0)):
         tex = np.fft.ifft2(spec * gain).real
-        grid = 40 * tex[:64, :96] / tex.std() + rng.standard_normal((64, 96))
-        read[name] = GroundGridProfile(grid, footprint, footprint, spacing, exposure).read(step_mps=0.5, max_mps=16.0)
-    assert abs(read["blurred"][0] - speed) <= 0.1 * speed and not read["blurred"][1]
-    assert read["sharp"][0] <= 1.0
+        grid = 40 * tex[:rows, :cols] / tex.std() + rng.standard_normal((rows, cols))
+        read[name] = GroundGridProfile(grid, footprint, footprint, sample, white, spacing, exposure).read(
+            max_mps=16.0, steps=9)
+        if name == "blurred":
+            lined = grid.copy()
+            lined[:, 50:53] += 400.0  # a lane marking: constant along the travel, far brighter than the ground
+            wx = column_taper(lined)
+            assert wx[47:56].max() == 0 and wx[20] > 0.9
+            read["lined"] = GroundGridProfile(lined, footprint, footprint, sample, white, spacing, exposure,
+                                              wx=wx).read(max_mps=16.0, steps=9)
+    for name in ("blurred", "lined"):
+        assert abs(read[name][0] - speed) <= 0.1 * speed and not read[name][1], read
+    assert read["sharp"][0] <= 1.2
 
 
 def test_ego_val_scores_a_perfect_a_zero_and_a_flipped_answer():
