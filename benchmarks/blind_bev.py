@@ -324,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
         eff = np.abs(got[:, 1] - got[:, 0]) / got[:, 2]
         print(f"its bound: RMS {100 * np.sqrt(np.mean((got[:, 2] / got[:, 0]) ** 2)):.1f} % of the speed; "
               f"|error| / bound median {np.median(eff):.2f}, RMS error / RMS bound "
-              f"{np.sqrt(np.mean((got[:, 1] - got[:, 0]) ** 2) / np.mean(got[:, 2] ** 2)):.2f}")
+              f"{math.sqrt(np.mean((got[:, 1] - got[:, 0]) ** 2) / np.mean(got[:, 2] ** 2)):.2f}")
     sharp = [s for _, _, s, _, _ in rows if s is not None]
     print(f"sharp twins (no blur): read at most {max(sharp, default=math.nan):.2f} m/s, median "
           f"{np.median(sharp) if sharp else math.nan:.2f} ({len(sharp)} of {len(rows)} with a maximum)")
