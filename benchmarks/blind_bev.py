@@ -143,7 +143,9 @@ class GroundGridProfile:
         self.exposure_s, self.phis = exposure_s, np.asarray(log2_tpm, float)
         self.rho = np.outer(_lag_window(wz), _lag_window(wx))
         # The model lives on a grid of frequencies twice as fine, so its lags cover the taper's (module doc).
-        fz, fx = np.meshgrid(np.fft.fftfreq(2 * rows, spacing_m), np.fft.fftfreq(2 * cols, spacing_m), indexing="ij")
+        # Only the half spectrum (fx >= 0) is kept: the model is real and even, its lags real (rfft2).
+        self.shape = (2 * rows, 2 * cols)
+        fz, fx = np.meshgrid(np.fft.fftfreq(2 * rows, spacing_m), np.fft.rfftfreq(2 * cols, spacing_m), indexing="ij")
         fabs = np.hypot(fz, fx)
         self.fz, self.log_f = fz, np.log(np.maximum(fabs, 0.5 / (rows * spacing_m)))
         share = np.outer(wz, wx) ** 2
@@ -168,6 +170,11 @@ class GroundGridProfile:
         dz, dx = np.meshgrid(np.fft.fftfreq(rows, spacing_m), np.fft.fftfreq(cols, spacing_m), indexing="ij")
         dabs = np.hypot(dz, dx)
         self.mask = (dabs >= 1.5 / (min(rows, cols) * spacing_m)) & (np.abs(dz) >= 2.0 / (rows * spacing_m))
+        # Each used bin's place in the fine half spectrum (a bin of negative fx is its mirror's: the model is even).
+        fi, fj = (2 * k for k in np.nonzero(self.mask))
+        flip = fj > cols
+        fi[flip], fj[flip] = (-fi[flip]) % (2 * rows), 2 * cols - fj[flip]
+        self.bins = (fi, fj)
         self.per = per[self.mask]
         noise = noise_per[self.mask]
         self.noise = noise / noise.mean()
@@ -175,15 +182,19 @@ class GroundGridProfile:
                             math.log(max(float(np.mean(self.per[np.argsort(-self.noise)[:200]])), 1e-30))])
 
     def expected(self, lam: np.ndarray) -> np.ndarray:
-        """The periodogram's expectation (masked bins) of a spectrum on the fine grid, seen through the taper."""
-        e = np.fft.fft2(np.fft.ifft2(lam).real * self.rho).real
-        return e[::2, ::2][self.mask]
+        """The periodogram's expectation (used bins) of a spectrum on the fine half grid, seen through the taper."""
+        return np.fft.rfft2(np.fft.irfft2(lam, s=self.shape) * self.rho).real[self.bins]
 
-    def nll(self, x: np.ndarray, signal: np.ndarray) -> float:
-        """-log likelihood at nuisance x = (slope, log amplitude, log noise level) and the signal's transfer."""
-        e = self.expected(np.exp(x[1] - x[0] * self.log_f) * signal) + math.exp(x[2]) * self.noise
-        e = np.maximum(e, 1e-300)
-        return 0.5 * float(np.sum(np.log(e) + self.per / e))
+    def nll(self, x: np.ndarray, signal: np.ndarray) -> tuple[float, np.ndarray]:
+        """-log likelihood and its gradient at nuisance x = (slope, log amplitude, log noise level) and the signal's
+        transfer (fine half grid)."""
+        texture = np.exp(x[1] - x[0] * self.log_f) * signal
+        e_tex, noise = self.expected(texture), math.exp(x[2]) * self.noise
+        e = np.maximum(e_tex + noise, 1e-300)
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):  # a model with no power (a bad start)
+            r = 0.5 * (1.0 - self.per / e) / e  # d nll / d e
+            grad = np.array([-r @ self.expected(self.log_f * texture), r @ e_tex, r @ noise])
+        return 0.5 * float(np.sum(np.log(e) + self.per / e)), grad
 
     def fit(self, speed_mps: float, j: int, x0: np.ndarray) -> tuple[float, np.ndarray]:
         """The least -log likelihood over the nuisance parameters at one speed and texel density j, and where it is:
@@ -194,7 +205,7 @@ class GroundGridProfile:
         signal = np.sinc(speed_mps * self.exposure_s * self.fz) ** 2 * self.lowpass[j]
         best = None
         for start in (x0, self.x0):
-            r = minimize(self.nll, start, args=(signal,), method="L-BFGS-B",
+            r = minimize(self.nll, start, args=(signal,), method="L-BFGS-B", jac=True,
                          bounds=[(0.0, 6.0), (-90.0, 60.0), (-90.0, 20.0)])
             if best is None or r.fun < best.fun:
                 best = r
