@@ -94,42 +94,6 @@ def test_blind_bound_benchmark_runs_and_prints_its_table(capsys):
     assert "2 frames at 48 px" in out and "blind >= known on 2 of 2" in out and "CPU-s: both bounds" in out
 
 
-def test_the_ground_grid_reader_reads_a_box_blur_along_the_travel_and_none_on_a_sharp_grid():
-    """benchmarks.blind_bev's debiased likelihood on a constructed grid: a power-law texture (slope 2) blurred along
-    the travel by a box of V T metres reads V within 10 %, and the same texture unblurred reads the search's least
-    speed; a bright line along the travel is tapered out and the blurred grid still reads V."""
-    import numpy as np
-
-    from benchmarks.blind_bev import GroundGridProfile, column_taper
-
-    rng = np.random.default_rng(0)
-    n, spacing, exposure, speed = 128, 0.03, 0.036, 8.0
-    fz, fx = np.meshgrid(np.fft.fftfreq(n, spacing), np.fft.fftfreq(n, spacing), indexing="ij")
-    fabs = np.maximum(np.hypot(fz, fx), 1.0 / (n * spacing))
-    spec = np.fft.fft2(rng.standard_normal((n, n))) / fabs
-    box = np.sinc(speed * exposure * fz)
-    rows, cols = 48, 64
-    footprint = np.full(rows, 1e-3)  # no image low-pass to speak of
-    sample = np.full((rows, cols), 1e-3)
-    white = np.ones((rows, cols))  # white noise's periodogram, up to its level
-    read = {}
-    for name, gain in (("blurred", box), ("sharp", 1.0)):
-        tex = np.fft.ifft2(spec * gain).real
-        grid = 40 * tex[:rows, :cols] / tex.std() + rng.standard_normal((rows, cols))
-        read[name] = GroundGridProfile(grid, footprint, footprint, sample, white, spacing, exposure).read(
-            max_mps=16.0, steps=9)
-        if name == "blurred":
-            lined = grid.copy()
-            lined[:, 50:53] += 400.0  # a lane marking: constant along the travel, far brighter than the ground
-            wx = column_taper(lined)
-            assert wx[47:56].max() == 0 and wx[20] > 0.9
-            read["lined"] = GroundGridProfile(lined, footprint, footprint, sample, white, spacing, exposure,
-                                              wx=wx).read(max_mps=16.0, steps=9)
-    for name in ("blurred", "lined"):
-        assert abs(read[name][0] - speed) <= 0.1 * speed and not read[name][1], read
-    assert read["sharp"][0] <= 1.2
-
-
 def test_ego_val_scores_a_perfect_a_zero_and_a_flipped_answer():
     """The ratio is 0 for the truth and 1 for zero velocity; the sign counts only the moving frames."""
     import numpy as np

@@ -108,12 +108,19 @@ def add_blur_speed_parser(sub) -> None:
     _add_camera_flags(p)
     p.add_argument("--turn", action="store_true",
                    help="search the yaw rate with the speed (deg/s, turning right; 0 where no turn shows)")
+    p.add_argument("--method", choices=("ground_blur", "whittle"), default="ground_blur",
+                   help="ground_blur: the box signature of the ground's streaks; whittle: the ground-grid reader "
+                        "(the texture unknown, its Whittle likelihood on a bird's-eye grid; velnet's renders, "
+                        "at least 128 px high, about 10 CPU-s)")
+    p.add_argument("--tone", choices=("gamma", "srgb"), default="gamma",
+                   help="the image's tone curve, undone before the whittle reader (velnet's renders: gamma)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_blur_speed)
 
 
 def _cmd_blur_speed(args) -> int:
-    """velnet blur-speed IMAGE --exposure-s T [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--turn] [--json]"""
+    """velnet blur-speed IMAGE --exposure-s T [--camera-height-m 1.65] [--fov-deg 80 | --focal-px F] [--turn]
+    [--method ground_blur | whittle] [--json]"""
     import math
 
     from .baselines import working_size
@@ -123,6 +130,8 @@ def _cmd_blur_speed(args) -> int:
         raise VelnetError(f"--exposure-s must be in (0, 10] seconds, got {args.exposure_s}")
     check_camera_flags(args)
     img = _baseline_image(args.image, "ground blur")
+    if args.method == "whittle":
+        return _blur_speed_whittle(args, img)
     img, cam = working_size(img, _camera(args, img, exposure_s=args.exposure_s))
     r = ground_blur_speed(img, cam, search_yaw=args.turn)
     out = {"path": args.image, "speed_mps": r.speed_mps, "confidence": r.confidence, "n_pixels": r.n_pixels,
@@ -131,6 +140,27 @@ def _cmd_blur_speed(args) -> int:
         out["yaw_rate_dps"] = r.yaw_rate_dps
     turn = f"  yaw_rate_dps {r.yaw_rate_dps:+.1f}" if args.turn and r.speed_mps is not None else ""
     return _speed_out(out, args.json, f"{args.image}: speed cannot be read from its blur: {r.reason}", turn)
+
+
+def _blur_speed_whittle(args, img) -> int:
+    """`velnet blur-speed --method whittle`: the ground-grid reader on one image (float RGB 0-255)."""
+    from .baselines.ground_grid_blur import ground_grid_blur_speed
+
+    if args.turn:
+        raise VelnetError("--turn is the ground_blur method's; the whittle reader reads straight travel only")
+    try:
+        r = ground_grid_blur_speed(img, _camera(args, img, exposure_s=args.exposure_s), tone=args.tone)
+    except ValueError as exc:
+        raise VelnetError(f"{args.image}: {exc}") from None
+    out = {"path": args.image, "speed_mps": r.speed_mps, "crb_mps": r.crb_mps, "reason": r.reason,
+           "method": "single_image_blind_ml_grid"}
+    if args.json:
+        print(json.dumps(out, allow_nan=False))
+    if r.speed_mps is None:
+        raise VelnetError(f"{args.image}: speed cannot be read from its blur: {r.reason}")
+    if not args.json:
+        print(f"speed_mps {r.speed_mps:.3f}  crb_mps {r.crb_mps:.3f}")
+    return 0
 
 
 def add_flow_speed_parser(sub) -> None:

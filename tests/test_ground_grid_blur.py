@@ -1,0 +1,72 @@
+"""velnet.baselines.ground_grid_blur: the ground-grid reader on constructed grids, on a render, and its refusals."""
+
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from velnet.baselines.ground_grid_blur import GroundGridProfile, column_taper, ground_grid_blur_speed
+from velnet.cli import main
+
+
+def test_the_ground_grid_reader_reads_a_box_blur_along_the_travel_and_none_on_a_sharp_grid():
+    """The debiased likelihood on a constructed grid: a power-law texture (slope 2) blurred along
+    the travel by a box of V T metres reads V within 10 %, and the same texture unblurred reads the search's least
+    speed; a bright line along the travel is tapered out and the blurred grid still reads V."""
+    import numpy as np
+
+
+    rng = np.random.default_rng(0)
+    n, spacing, exposure, speed = 128, 0.03, 0.036, 8.0
+    fz, fx = np.meshgrid(np.fft.fftfreq(n, spacing), np.fft.fftfreq(n, spacing), indexing="ij")
+    fabs = np.maximum(np.hypot(fz, fx), 1.0 / (n * spacing))
+    spec = np.fft.fft2(rng.standard_normal((n, n))) / fabs
+    box = np.sinc(speed * exposure * fz)
+    rows, cols = 48, 64
+    footprint = np.full(rows, 1e-3)  # no image low-pass to speak of
+    sample = np.full((rows, cols), 1e-3)
+    white = np.ones((rows, cols))  # white noise's periodogram, up to its level
+    read = {}
+    for name, gain in (("blurred", box), ("sharp", 1.0)):
+        tex = np.fft.ifft2(spec * gain).real
+        grid = 40 * tex[:rows, :cols] / tex.std() + rng.standard_normal((rows, cols))
+        profile = GroundGridProfile(grid, footprint, footprint, sample, white, spacing, exposure)
+        read[name] = profile.read(max_mps=16.0, steps=9)
+        if name == "blurred":
+            lined = grid.copy()
+            lined[:, 50:53] += 400.0  # a lane marking: constant along the travel, far brighter than the ground
+            wx = column_taper(lined)
+            assert wx[47:56].max() == 0 and wx[20] > 0.9
+            read["lined"] = GroundGridProfile(lined, footprint, footprint, sample, white, spacing, exposure,
+                                              wx=wx).read(max_mps=16.0, steps=9)
+            assert profile.read(max_mps=16.0, steps=9) == read[name]  # deterministic
+    for name in ("blurred", "lined"):
+        assert abs(read[name][0] - speed) <= 0.1 * speed and not read[name][1], read
+    assert read["sharp"][0] <= 1.2
+
+
+def test_the_reader_reads_a_rendered_frame_and_refuses_what_it_cannot_read(tmp_path, capsys):
+    """A blur-alone render of the design seed (128 px, 36 ms) reads within 15 % through the CLI, with its bound;
+    an image under 128 px high and --turn are refused in one line."""
+    from data_tools.camera import Camera
+    from data_tools.presets import preset_config
+    from data_tools.render import render_dataset
+    from velnet.data import read_labels
+
+    over = {"width": 128, "height": 128, "n_sequences": 1, "frames_per_sequence": 1, "context_coupling": 0.0,
+            "seed": 5, "split_fractions": (0.0, 0.0, 1.0), "exposure_s": 0.036}
+    render_dataset(preset_config("blurred", over), tmp_path / "r", progress=False)
+    row = read_labels(tmp_path / "r").iloc[0]
+    image = str(tmp_path / "r" / row["image"])
+    assert main(["blur-speed", image, "--exposure-s", "0.036", "--method", "whittle", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["speed_mps"] == pytest.approx(row["blur_speed_mps"], rel=0.15) and 0 < out["crb_mps"] < 2.0
+    small = tmp_path / "small.png"
+    Image.fromarray(np.full((100, 100, 3), 90, np.uint8)).save(small)
+    for argv, words in (([str(small)], "128 px high"), ([image, "--turn"], "straight travel only")):
+        assert main(["blur-speed", *argv, "--exposure-s", "0.036", "--method", "whittle"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0] and "Traceback" not in err[0], err
+    with pytest.raises(ValueError, match="exposure"):
+        ground_grid_blur_speed(np.full((128, 128, 3), 90.0), Camera.from_fov(128, 128))
