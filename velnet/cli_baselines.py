@@ -154,13 +154,8 @@ def _blur_speed_whittle(args, img) -> int:
         raise VelnetError(f"{args.image}: {exc}") from None
     out = {"path": args.image, "speed_mps": r.speed_mps, "crb_mps": r.crb_mps, "reason": r.reason,
            "method": "single_image_blind_ml_grid"}
-    if args.json:
-        print(json.dumps(out, allow_nan=False))
-    if r.speed_mps is None:
-        raise VelnetError(f"{args.image}: speed cannot be read from its blur: {r.reason}")
-    if not args.json:
-        print(f"speed_mps {r.speed_mps:.3f}  crb_mps {r.crb_mps:.3f}")
-    return 0
+    crb = f"  crb_mps {r.crb_mps:.3f}" if r.crb_mps is not None else ""
+    return _speed_out(out, args.json, f"{args.image}: speed cannot be read from its blur: {r.reason}", crb)
 
 
 def add_flow_speed_parser(sub) -> None:
@@ -198,14 +193,15 @@ def _cmd_flow_speed(args) -> int:
 
 
 def _speed_out(out: dict, as_json: bool, unread: str, extra: str = "") -> int:
-    """Print a baseline's speed record (JSON, or one line with `extra` after the speed); a record without a speed is
-    still printed as JSON and then refused with the one error line `unread`."""
+    """Print a baseline's speed record (JSON, or one line with `extra` after the speed, then its confidence where it
+    has one); a record without a speed is still printed as JSON and then refused with the one error line `unread`."""
     if as_json:
         print(json.dumps(out, allow_nan=False))
     if out["speed_mps"] is None:
         raise VelnetError(unread)
     if not as_json:
-        print(f"speed_mps {out['speed_mps']:.3f}{extra}  confidence {out['confidence']:.2f}")
+        confidence = f"  confidence {out['confidence']:.2f}" if "confidence" in out else ""
+        print(f"speed_mps {out['speed_mps']:.3f}{extra}{confidence}")
     return 0
 
 

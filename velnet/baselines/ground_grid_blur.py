@@ -188,13 +188,17 @@ class GroundGridProfile:
             grad = np.array([-r @ self.expected(self.log_f * texture), r @ e_tex, r @ noise])
         return 0.5 * float(np.sum(np.log(e) + self.per / e)), grad
 
+    def signal(self, speed_mps: float, j: int) -> np.ndarray:
+        """The texture's transfer (fine half grid) at one speed and texel density j: the box, then the low-pass."""
+        return np.sinc(speed_mps * self.exposure_s * self.fz) ** 2 * self.lowpass[j]
+
     def fit(self, speed_mps: float, j: int, x0: np.ndarray) -> tuple[float, np.ndarray]:
         """The least -log likelihood over the nuisance parameters at one speed and texel density j, and where it is:
         from the last speed's fit and from the fixed start, the better (a warm start alone can slide into a corner
         where the texture has no power and the noise explains everything)."""
         from scipy.optimize import minimize
 
-        signal = np.sinc(speed_mps * self.exposure_s * self.fz) ** 2 * self.lowpass[j]
+        signal = self.signal(speed_mps, j)
         best = None
         for start in (x0, self.x0):
             r = minimize(self.nll, start, args=(signal,), method="L-BFGS-B", jac=True,
@@ -209,8 +213,8 @@ class GroundGridProfile:
         noise), the nuisance profiled out (its Schur complement); the texel density held at j."""
 
         def e(theta: np.ndarray) -> np.ndarray:
-            signal = np.sinc(theta[0] * self.exposure_s * self.fz) ** 2 * self.lowpass[j]
-            return self.expected(np.exp(theta[2] - theta[1] * self.log_f) * signal) + math.exp(theta[3]) * self.noise
+            texture = np.exp(theta[2] - theta[1] * self.log_f) * self.signal(theta[0], j)
+            return self.expected(texture) + math.exp(theta[3]) * self.noise
 
         theta = np.array([speed_mps, *x])
         steps = np.array([rel_step * speed_mps, 1e-4, 1e-4, 1e-4])
@@ -238,9 +242,9 @@ class GroundGridProfile:
         for i, v in enumerate(speeds):
             table[mid, i], x = self.fit(float(v), mid, x)
         i0 = int(np.argmin(table[mid]))
-        for j in range(len(self.phis)):
+        for j in (j for j in range(len(self.phis)) if j != mid):
             x = self.x0
-            for i in range(max(i0 - 2, 0), min(i0 + 3, steps)) if j != mid else ():
+            for i in range(max(i0 - 2, 0), min(i0 + 3, steps)):
                 table[j, i], x = self.fit(float(speeds[i]), j, x)
         j, i = np.unravel_index(int(np.argmin(table)), table.shape)
         fine = np.linspace(speeds[max(i - 1, 0)], speeds[min(i + 1, steps - 1)], 13)
