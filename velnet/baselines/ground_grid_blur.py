@@ -109,6 +109,49 @@ def noise_periodogram(gray: np.ndarray, coords: list, wz: np.ndarray, wx: np.nda
     return acc / draws
 
 
+SLOPE_RANGE = (0.0, 6.0)  # the texture's power-law slope searched
+LEVEL_RANGE = ((-90.0, 60.0), (-90.0, 20.0))  # log amplitude, log noise level
+
+
+def fit_levels(per: np.ndarray, texture: np.ndarray, noise: np.ndarray, u0: np.ndarray, iters: int = 50
+               ) -> tuple[float, np.ndarray]:
+    """(least -log likelihood, u) of periodogram per under e = exp(u0) texture + exp(u1) noise (all (K,) bins) over
+    the log levels u: Newton (the expected information where the Hessian is not positive definite) with
+    backtracking, within LEVEL_RANGE."""
+    lo, hi = np.array([r[0] for r in LEVEL_RANGE]), np.array([r[1] for r in LEVEL_RANGE])
+
+    def nll(u: np.ndarray) -> tuple[float, np.ndarray]:
+        e = np.maximum(math.exp(u[0]) * texture + math.exp(u[1]) * noise, 1e-300)
+        return 0.5 * float(np.sum(np.log(e) + per / e)), e
+
+    u = np.clip(np.asarray(u0, float), lo, hi)
+    cur, e = nll(u)
+    for _ in range(iters):
+        parts = np.stack([math.exp(u[0]) * texture / e, math.exp(u[1]) * noise / e])  # each level's share of e
+        grad = 0.5 * parts @ (1.0 - per / e)
+        hess = 0.5 * (parts * (2.0 * per / e - 1.0)) @ parts.T + np.diag(grad)
+        if not (hess[0, 0] > 0 and np.linalg.det(hess) > 0):
+            hess = 0.5 * parts @ parts.T
+        try:
+            step = -np.linalg.solve(hess + 1e-12 * np.trace(hess) * np.eye(2), grad)
+        except np.linalg.LinAlgError:
+            break
+        t = 1.0
+        while t > 1e-4:
+            trial = np.clip(u + t * step, lo, hi)
+            new, e_new = nll(trial)
+            if new <= cur:
+                break
+            t *= 0.5
+        else:
+            break
+        settled = cur - new < 1e-10 * max(abs(cur), 1.0)
+        u, cur, e = trial, new, e_new
+        if settled:
+            break
+    return cur, u
+
+
 def _lag_window(w: np.ndarray) -> np.ndarray:
     """The taper's autocorrelation over its energy at lags 0..n-1, then -(n-1)..-1, on 2n points (FFT order)."""
     n = len(w)
@@ -133,11 +176,12 @@ class GroundGridProfile:
         wx = np.hanning(cols + 2)[1:-1] if wx is None else wx
         per = _tapered_periodogram(grid, wz, wx)
         self.exposure_s, self.phis = exposure_s, np.asarray(log2_tpm, float)
-        self.rho = np.outer(_lag_window(wz), _lag_window(wx))
-        # The model lives on a grid of frequencies twice as fine, so its lags cover the taper's (module doc).
-        # Only the half spectrum (fx >= 0) is kept: the model is real and even, its lags real (rfft2).
-        self.shape = (2 * rows, 2 * cols)
-        fz, fx = np.meshgrid(np.fft.fftfreq(2 * rows, spacing_m), np.fft.rfftfreq(2 * cols, spacing_m), indexing="ij")
+        # The model lives on a grid of frequencies twice as fine, so its lags cover the taper's (module doc). It is
+        # real and even in both frequencies, as are its lags and the taper's, so one quadrant carries it all and
+        # its transforms are DCT-Is (2 rows x 2 cols points, rows + 1 x cols + 1 of them kept).
+        self.rho = np.outer(_lag_window(wz)[:rows + 1], _lag_window(wx)[:cols + 1]) / (4 * rows * cols)
+        fz, fx = np.meshgrid(np.arange(rows + 1) / (2 * rows * spacing_m), np.arange(cols + 1) / (2 * cols * spacing_m),
+                             indexing="ij")
         fabs = np.hypot(fz, fx)
         self.fz, self.log_f = fz, np.log(np.maximum(fabs, 0.5 / (rows * spacing_m)))
         share = np.outer(wz, wx) ** 2
@@ -162,11 +206,9 @@ class GroundGridProfile:
         dz, dx = np.meshgrid(np.fft.fftfreq(rows, spacing_m), np.fft.fftfreq(cols, spacing_m), indexing="ij")
         dabs = np.hypot(dz, dx)
         self.mask = (dabs >= 1.5 / (min(rows, cols) * spacing_m)) & (np.abs(dz) >= 2.0 / (rows * spacing_m))
-        # Each used bin's place in the fine half spectrum (a bin of negative fx is its mirror's: the model is even).
+        # Each used bin's place in the fine quadrant (a bin of negative frequency is its mirror's: the model is even).
         fi, fj = (2 * k for k in np.nonzero(self.mask))
-        flip = fj > cols
-        fi[flip], fj[flip] = (-fi[flip]) % (2 * rows), 2 * cols - fj[flip]
-        self.bins = (fi, fj)
+        self.bins = (np.minimum(fi, 2 * rows - fi), np.minimum(fj, 2 * cols - fj))
         self.per = per[self.mask]
         noise = noise_per[self.mask]
         self.noise = noise / noise.mean()
@@ -174,38 +216,39 @@ class GroundGridProfile:
                             math.log(max(float(np.mean(self.per[np.argsort(-self.noise)[:200]])), 1e-30))])
 
     def expected(self, lam: np.ndarray) -> np.ndarray:
-        """The periodogram's expectation (used bins) of a spectrum on the fine half grid, seen through the taper."""
-        return np.fft.rfft2(np.fft.irfft2(lam, s=self.shape) * self.rho).real[self.bins]
+        """The periodogram's expectation (used bins) of a spectrum on the fine quadrant, seen through the taper: the
+        spectrum to lags, times the taper's autocorrelation, back to frequencies."""
+        from scipy.fft import dctn
 
-    def nll(self, x: np.ndarray, signal: np.ndarray) -> tuple[float, np.ndarray]:
-        """-log likelihood and its gradient at nuisance x = (slope, log amplitude, log noise level) and the signal's
-        transfer (fine half grid)."""
-        texture = np.exp(x[1] - x[0] * self.log_f) * signal
-        e_tex, noise = self.expected(texture), math.exp(x[2]) * self.noise
-        e = np.maximum(e_tex + noise, 1e-300)
-        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):  # a model with no power (a bad start)
-            r = 0.5 * (1.0 - self.per / e) / e  # d nll / d e
-            grad = np.array([-r @ self.expected(self.log_f * texture), r @ e_tex, r @ noise])
-        return 0.5 * float(np.sum(np.log(e) + self.per / e)), grad
+        return dctn(dctn(lam, type=1) * self.rho, type=1)[self.bins]
 
     def signal(self, speed_mps: float, j: int) -> np.ndarray:
-        """The texture's transfer (fine half grid) at one speed and texel density j: the box, then the low-pass."""
+        """The texture's transfer (fine quadrant) at one speed and texel density j: the box, then the low-pass."""
         return np.sinc(speed_mps * self.exposure_s * self.fz) ** 2 * self.lowpass[j]
 
     def fit(self, speed_mps: float, j: int, x0: np.ndarray) -> tuple[float, np.ndarray]:
-        """The least -log likelihood over the nuisance parameters at one speed and texel density j, and where it is:
-        from the last speed's fit and from the fixed start, the better (a warm start alone can slide into a corner
-        where the texture has no power and the noise explains everything)."""
-        from scipy.optimize import minimize
+        """The least -log likelihood over the nuisance parameters x = (slope, log amplitude, log noise level) at one
+        speed and texel density j, and where it is. The two levels enter the spectrum linearly, so the slope is
+        searched alone (bounded Brent), each slope's levels solved by Newton (fit_levels) from the last slope's; the
+        first slope's also from the fixed start, the better kept (a warm start alone can slide into a corner where
+        the texture has no power and the noise explains everything)."""
+        from scipy.optimize import minimize_scalar
 
         signal = self.signal(speed_mps, j)
-        best = None
-        for start in (x0, self.x0):
-            r = minimize(self.nll, start, args=(signal,), method="L-BFGS-B", jac=True,
-                         bounds=[(0.0, 6.0), (-90.0, 60.0), (-90.0, 20.0)])
-            if best is None or r.fun < best.fun:
-                best = r
-        return float(best.fun), best.x
+        fits: dict[float, tuple[float, np.ndarray]] = {}
+        warm = np.asarray(x0[1:], float)
+
+        def profile(slope: float) -> float:
+            nonlocal warm
+            t = self.expected(np.exp(-slope * self.log_f) * signal)
+            starts = (warm,) if fits else (warm, self.x0[1:])
+            fits[slope] = min((fit_levels(self.per, t, self.noise, u) for u in starts), key=lambda f: f[0])
+            warm = fits[slope][1]
+            return fits[slope][0]
+
+        minimize_scalar(profile, bounds=SLOPE_RANGE, method="bounded", options={"xatol": 1e-3})
+        slope = min(fits, key=lambda k: fits[k][0])
+        return fits[slope][0], np.array([slope, *fits[slope][1]])
 
     def crb_mps(self, speed_mps: float, j: int, x: np.ndarray, rel_step: float = 1e-3) -> float:
         """The Cramer-Rao bound (m/s) on the speed under this likelihood at (speed, texel density j, nuisance x):
