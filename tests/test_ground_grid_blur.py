@@ -70,3 +70,13 @@ def test_the_reader_reads_a_rendered_frame_and_refuses_what_it_cannot_read(tmp_p
         assert len(err) == 1 and words in err[0] and "Traceback" not in err[0], err
     with pytest.raises(ValueError, match="exposure"):
         ground_grid_blur_speed(np.full((128, 128, 3), 90.0), Camera.from_fov(128, 128))
+    # The study's row (velnet.baselines.per_frame.blind_ml_read): the command's read and bound; NaNs, not an error,
+    # for a frame it does not read.
+    from velnet.baselines.per_frame import blind_ml_read
+    from velnet.data import dataset_render_config
+
+    cam = Camera.from_render_config(dataset_render_config(tmp_path / "r")).with_exposure(0.036)
+    rgb = np.asarray(Image.open(image).convert("RGB"))
+    speed, crb = blind_ml_read(rgb, cam)
+    assert speed == pytest.approx(row["blur_speed_mps"], rel=0.15) and 0 < crb < 2.0
+    assert np.isnan(blind_ml_read(rgb[:100], cam)).all() and np.isnan(blind_ml_read(rgb, cam.with_exposure(0.0))).all()

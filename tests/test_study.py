@@ -58,6 +58,10 @@ COLUMNS = {
                              "single_image_ground_blur_blind_hi", "single_image_blind_ml_over_blind",
                              "single_image_blind_ml_blind_lo", "single_image_blind_ml_blind_hi",
                              "crb_share_of_cnn_mse", "texture_share_of_cnn_gap"],
+    "exp11/blind_reader.csv": ["domain", "n_sequences", "n_min_blur", "n_read", "measured", "measured_lo",
+                               "measured_hi", "rel_rms", "rel_rms_lo", "rel_rms_hi", "median_abs_rel",
+                               "rms_over_own_crb", "mae_mps", "mean_mae_mps", "mae_over_mean", "mae_over_mean_lo",
+                               "mae_over_mean_hi"],
     "exp10/ego_motion.csv": ["method", "domain", "shutter", "target", "rmse", "zero_velocity_rmse", "mean_rmse", "lo",
                              "hi", "over_zero_velocity", "ratio_lo", "ratio_hi", "over_prior", "prior_lo",
                              "prior_hi", "mae", "n_seeds", "n", "n_test_sequences", "test_set", "size_px"],
@@ -103,6 +107,8 @@ def test_every_csv_has_columns_and_finite_values(study):
         # its blind bound needs a ground patch of 16 px below the horizon, which 32 px frames may not have.
         # exp10: over_prior is a learned method's; the oracle, VO and bound rows have none; a rolling shutter's
         # model has no sign to temper.
+        # exp11's blind reader reads frames of 128 px or more: at 32 px its counts alone are numbers.
+        cols = [c for c in cols if rel != "exp11/blind_reader.csv" or c.startswith("n_")]
         num = df[[c for c in cols if c not in ("study_mae_mps", "ratio_seed_sd", "r2_seed_sd", "lo", "hi",
                                                 "over_zero_velocity", "sign_accuracy", "met",
                                                 "single_image_ground_blur_over_crb", "oracle_ml_over_crb",
@@ -441,6 +447,33 @@ def test_exp11s_two_yardsticks_on_constructed_frames():
     old = [{k: v for k, v in f.items() if k not in ("crb_blind_mps", "blind_ml_mps")} for f in frames]
     row = _tables({"frames": old})[0].iloc[0]
     assert row.cnn_over_crb == pytest.approx(3.0) and np.isnan(row.cnn_over_blind)
+
+
+def test_exp11s_blind_reader_is_judged_as_a_study_baseline_on_every_sequence():
+    """Reads 2 % off with a bound of 2 %, 10 of 200 frames unread: measured 0.95, relative RMS 0.02, its own bound's
+    ratio 1, far under half the mean's MAE: three judged controls met on blurred_c0, none on another domain; a run
+    from before the reader has none."""
+    from velnet.experiments.exp11_bound import blind_reader_table, controls
+
+    rng = np.random.default_rng(1)
+    speeds = rng.uniform(5, 30, 200)
+    noise = rng.standard_normal(200)
+    reads = []
+    for domain in ("blurred_c0", "blurred_c0_x250"):
+        for k, v in enumerate(speeds):
+            est = v * (1 + 0.02 * noise[k]) if k >= 10 else float("nan")
+            reads.append({"domain": domain, "sequence": k, "speed_mps": float(v), "blur_px_max": float(1.8 * v),
+                          "blind_ml_mps": float(est), "blind_crb_mps": float(0.02 * v)})
+    res = {"frames": [], "blind_reads": reads, "train_mean_mps": {"blurred_c0": 18.0, "blurred_c0_x250": 18.0}}
+    t = blind_reader_table(res).set_index("domain")
+    r = t.loc["blurred_c0"]
+    assert r.n_sequences == 200 and r.n_read == 190 and r.measured == pytest.approx(0.95)
+    assert r.measured_lo < 0.95 < r.measured_hi and r.rel_rms == pytest.approx(0.02, rel=0.15)
+    assert r.rms_over_own_crb == pytest.approx(1.0, rel=0.15) and r.mae_over_mean_hi < 0.1
+    c = [row for row in controls(res) if "blind ML" in row["control"]]
+    assert len(c) == 3 and all(row["judged"] and row["met"] for row in c)
+    assert all("blurred_c0," in row["control"] for row in c)
+    assert blind_reader_table({"frames": []}).empty and controls({"frames": []}) == []
 
 
 def test_exp10s_bound_row_is_the_rms_bound_over_zero_velocity():

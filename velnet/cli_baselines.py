@@ -111,7 +111,7 @@ def add_blur_speed_parser(sub) -> None:
     p.add_argument("--method", choices=("ground_blur", "whittle"), default="ground_blur",
                    help="ground_blur: the box signature of the ground's streaks; whittle: the ground-grid reader "
                         "(the texture unknown, its Whittle likelihood on a bird's-eye grid; velnet's renders, "
-                        "at least 128 px high, about 10 CPU-s)")
+                        "at least 128 px high, 1-2 CPU-s)")
     p.add_argument("--tone", choices=("gamma", "srgb"), default="gamma",
                    help="the image's tone curve, undone before the whittle reader (velnet's renders: gamma)")
     p.add_argument("--json", action="store_true")
@@ -153,7 +153,7 @@ def _blur_speed_whittle(args, img) -> int:
     except ValueError as exc:
         raise VelnetError(f"{args.image}: {exc}") from None
     out = {"path": args.image, "speed_mps": r.speed_mps, "crb_mps": r.crb_mps, "reason": r.reason,
-           "method": "single_image_blind_ml_grid"}
+           "method": "single_image_blind_ml"}
     crb = f"  crb_mps {r.crb_mps:.3f}" if r.crb_mps is not None else ""
     return _speed_out(out, args.json, f"{args.image}: speed cannot be read from its blur: {r.reason}", crb)
 

@@ -12,7 +12,7 @@ from data_tools.camera import Camera
 
 from ..data import Split
 from .blur import estimate_linear_blur, fit_depth_constant, physics_speed_mps
-from .per_frame import blind_ml_speed_mps, blur_motion, blur_speed_mps, map_frames, pair_ground_motion, pair_motion
+from .per_frame import blind_ml_read, blur_motion, blur_speed_mps, map_frames, pair_ground_motion, pair_motion
 
 
 def blur_lengths_px(split: Split) -> np.ndarray:
@@ -109,17 +109,21 @@ def ground_blur_motion_predictions(test: Split, camera: Camera, rows: np.ndarray
 
 def ground_blur_predictions(test: Split, camera: Camera, workers: int = 1) -> np.ndarray:
     """Single-image speed (m/s) of every frame from the radial blur of its ground plane; NaN where unmeasurable."""
-    return _per_image(blur_speed_mps, test, camera, workers)
+    return _per_image(blur_speed_mps, test, camera, workers).reshape(len(test))
 
 
-def blind_ml_predictions(test: Split, camera: Camera, workers: int = 1) -> np.ndarray:
-    """Single-image blind ML speed (m/s) of every frame from its ground's Whittle likelihood; NaN where unmeasurable."""
-    return _per_image(blind_ml_speed_mps, test, camera, workers)
+def blind_ml_predictions(test: Split, camera: Camera, tone: str = "gamma", workers: int = 1) -> np.ndarray:
+    """(N, 2) single-image blind ML speed (m/s) of every frame from its ground grid's Whittle likelihood, and that
+    likelihood's Cramer-Rao bound (m/s); NaN where unmeasurable or under the reader's 128 px (per_frame.blind_ml_read).
+    tone: the images' tone curve (their render config's)."""
+    return _per_image(blind_ml_read, test, camera, workers, (tone,)).reshape(len(test), 2)
 
 
-def _per_image(fn, test: Split, camera: Camera, workers: int) -> np.ndarray:
-    """fn(image (H, W, 3), camera at the frame's exposure) -> m/s over every frame of test: (N,) float64."""
+def _per_image(fn, test: Split, camera: Camera, workers: int, extra: tuple = ()) -> np.ndarray:
+    """fn(image (H, W, 3), camera at the frame's exposure, *extra) over every frame of test: (N,) float64, or (N, k)
+    where fn returns k values."""
     cam = _split_camera(test, camera)
     exposure = test.labels.exposure_s.to_numpy(float)
-    tasks = [(test.images[i].permute(1, 2, 0).numpy(), cam.with_exposure(exposure[i])) for i in range(len(test))]
-    return np.asarray(map_frames(fn, tasks, workers), dtype=np.float64).reshape(len(test))
+    tasks = [(test.images[i].permute(1, 2, 0).numpy(), cam.with_exposure(exposure[i]), *extra)
+             for i in range(len(test))]
+    return np.asarray(map_frames(fn, tasks, workers), dtype=np.float64)

@@ -15,8 +15,8 @@ from data_tools.limits import spawn_pool, worker_count
 from data_tools.render import one_thread_worker
 
 from .ground_blur import ground_blur_speed
+from .ground_grid_blur import DESIGN_HEIGHT_PX, ground_grid_blur_speed
 from .ground_vo import ground_plane_motion
-from .whittle_blur import whittle_blur_speed
 
 
 def pair_speed_mps(a: np.ndarray, b: np.ndarray, camera: Camera) -> float:
@@ -37,11 +37,14 @@ def blur_speed_mps(img: np.ndarray, camera: Camera) -> float:
     return np.nan if r.speed_mps is None else r.speed_mps
 
 
-def blind_ml_speed_mps(img: np.ndarray, camera: Camera) -> float:
-    """One-image blind ML speed (m/s) of a frame (H, W, 3) uint8 from its ground's Whittle likelihood, the texture
-    unknown (velnet.baselines.whittle_blur); NaN when unmeasurable."""
-    r = whittle_blur_speed(img, camera)
-    return np.nan if r.speed_mps is None else r.speed_mps
+def blind_ml_read(img: np.ndarray, camera: Camera, tone: str = "gamma") -> tuple[float, float]:
+    """(speed m/s, its likelihood's Cramer-Rao bound m/s) of a frame (H, W, 3) uint8 from the ground-grid reader,
+    the texture unknown (velnet.baselines.ground_grid_blur; tone: the image's tone curve); NaNs where it is
+    unmeasurable, and where the reader does not read it: under DESIGN_HEIGHT_PX high, or no exposure."""
+    if img.shape[0] < DESIGN_HEIGHT_PX or not camera.exposure_s > 0:
+        return np.nan, np.nan
+    r = ground_grid_blur_speed(img, camera, tone=tone)
+    return (np.nan, np.nan) if r.speed_mps is None else (r.speed_mps, r.crb_mps)
 
 
 def pair_motion(a: np.ndarray, b: np.ndarray, camera: Camera) -> tuple[float, float, float]:

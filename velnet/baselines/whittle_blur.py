@@ -8,8 +8,9 @@ unmeasurable only where that profile has no clear maximum: a blur is no more lik
 statistic against V = 0 under MIN_LR), the maximum sits at the search's edge, or there is no ground to read.
 
 Status: in its own model (periodograms drawn from the Whittle law) it reaches the blind bound (tests/test_whittle.py);
-on renders it reads long blurs too long, and so it is not a study baseline or a command yet
-(`python -m benchmarks.blind_bound`; docs/baselines.md, "The blind bound").
+on renders it reads long blurs too long (`python -m benchmarks.blind_bound`; docs/baselines.md, "The blind bound"),
+so the study's blind reader (`single_image_blind_ml`, `velnet blur-speed --method whittle`) is the ground-grid
+reader of velnet.baselines.ground_grid_blur; this one stays as the benchmarks' reference.
 """
 
 from __future__ import annotations

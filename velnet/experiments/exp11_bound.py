@@ -4,8 +4,10 @@ For the blur-alone models of exp6 (coupling 0, exposures 9, 18 and 36 ms at expo
 model (kitti_camera, coupling 0), the middle frame of each test sequence gets its Cramér–Rao bound on speed from
 blur (data_tools.bound: the scene known, the frame's own noise, re-rendered without noise at neighbouring speeds).
 Every estimator is scored as RMSE / RMS(CRB) on the same frames: the CNN (seed-pooled), the single-image
-ground-blur physics baseline, the blind ML reader (velnet.baselines.whittle_blur), and the oracle ML that knows
-the scene (which should sit at 1: the positive control that the bound is computed right and can be reached).
+ground-blur physics baseline, the blind ML reader (velnet.baselines.ground_grid_blur, frames of 128 px or more), and
+the oracle ML that knows the scene (which should sit at 1: the positive control that the bound is computed right and
+can be reached). The blind reader also reads the middle frame of every test sequence, where it is judged as a study
+baseline (READ_TARGETS: its measured share, relative error and MAE over the mean baseline's).
 Intervals resample test sequences (and training seeds for the CNN). The CRB's share of an estimator's mean squared
 error is what the frame itself imposes (noise, resolution); the rest comes from not knowing the scene and from the
 estimator. The second yardstick is the blind bound (the geometry known, the texture not; data_tools.whittle): the
@@ -24,7 +26,7 @@ import pandas as pd
 from ..baselines.apply import blind_ml_predictions, ground_blur_predictions
 from ..bound import bound_table
 from ..controls import control_row
-from ..stats import sequence_bootstrap
+from ..stats import mae_ratio_ci, sequence_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
 from . import kept
 from .common import BLUR_BINS_PX, blur_bin_label, middle_frames, rmse_over_crb, subset
@@ -54,16 +56,32 @@ SKIPPABLE = (*(d for d, _ in SETS[:2]), CAMERA_C0)
 SEEDS_KEY = "ladder_seeds"
 RENDERED_DOMAINS = tuple(d for d, _ in SETS)  # the bound re-renders their frames: never an imported dataset
 EFFICIENCY_RANGE = (0.8, 1.3)  # the oracle's RMSE / CRB on frames of >= 2 px blur (the positive control)
+# The blind reader as a study baseline, on every test sequence's middle frame of the 36 ms rung: it measures frames
+# of READ_MIN_BLUR_PX or more, to a relative RMS error of the literature's figure for one blurred image of a known
+# geometry, at half the mean baseline's MAE or better.
+READ_DOMAIN = "blurred_c0"
+READ_MIN_BLUR_PX = 5.0
+READ_TARGETS = {"measured": 0.9, "rel_rms": 0.05, "mae_over_mean": 0.5}
 
 
 def run(study: StudyContext) -> dict:
-    """Per test frame: the bound, the CNN's seed predictions, the physics baseline and the oracle (JSON rows)."""
+    """Per test frame: the bound, the CNN's seed predictions, the physics baseline, the blind reader and the oracle
+    (JSON rows); and the blind reader on the middle frame of every test sequence, with the domain's training mean."""
     n_seq, n_oracle, draws = study.bound_scale
-    frames = []
+    frames, reads, train_mean = [], [], {}
     keep = kept(SKIPPABLE, study.skip_domains, NAME)
     for domain, tag in ((d, t) for d, t in SETS if d in keep or d not in SKIPPABLE):
         s, preds = study.predict_seeds(tag, domain)
-        rows = middle_frames(s, n_seq)
+        every = middle_frames(s, len(s))
+        # The blind reader reads every sequence (a study baseline's scale); the bound its first n_seq.
+        blind = blind_ml_predictions(subset(s, every), study.camera(domain), study.render_config(domain).tone,
+                                     study.workers)
+        lab = s.labels.iloc[every].reset_index(drop=True)
+        train_mean[domain] = study.train_mean(domain)
+        reads += [{"domain": domain, "sequence": int(lab.sequence[k]), "speed_mps": float(s.targets[r]),
+                   "blur_px_max": float(lab.blur_px_max[k]), "blind_ml_mps": float(blind[k, 0]),
+                   "blind_crb_mps": float(blind[k, 1])} for k, r in enumerate(every)]
+        rows = every[:n_seq]
         sub = subset(s, rows)
         images = list(sub.labels.image)
         # n_oracle frames spread evenly over the sequences (a stride would round 90 of 200 down to 67).
@@ -72,16 +90,15 @@ def run(study: StudyContext) -> dict:
         b = bound_table(study.dataset(domain), "test", draws=draws, progress=False, images=images,
                         oracle_images=oracle, workers=study.workers, blind=True)
         phys = ground_blur_predictions(sub, study.camera(domain))
-        blind = blind_ml_predictions(sub, study.camera(domain), study.workers)
         for k, r in enumerate(rows):
             frames.append({"domain": domain, "model": tag, "exposure_ms": 1000.0 * study.exposure_s(domain),
                            "sequence": int(sub.labels.sequence[k]), "image": images[k],
                            "speed_mps": float(sub.targets[k]), "blur_px_max": float(b.blur_px_max[k]),
                            "crb_mps": float(b.crb_mps[k]), "crb_blind_mps": float(b.crb_blind_mps[k]),
                            "cnn_mps": [float(p) for p in preds[:, r]], "physics_mps": float(phys[k]),
-                           "blind_ml_mps": float(blind[k]), "ml_rmse_mps": float(b.ml_rmse_mps[k]),
+                           "blind_ml_mps": float(blind[k, 0]), "ml_rmse_mps": float(b.ml_rmse_mps[k]),
                            "efficiency": float(b.efficiency[k])})
-    return {"frames": frames, "n_seeds": int(preds.shape[0])}
+    return {"frames": frames, "n_seeds": int(preds.shape[0]), "blind_reads": reads, "train_mean_mps": train_mean}
 
 
 ESTIMATORS = (("cnn", "cnn_mps"), ("single_image_ground_blur", "physics_mps"),
@@ -152,7 +169,7 @@ def _tables(res: dict, seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
 
 def _oracle_efficiency(f: pd.DataFrame, seed: int) -> tuple[float, float, float, int, int]:
     """(median efficiency, lo, hi, frames, sequences) of the oracle on frames of >= 2 px blur."""
-    g = f[f.efficiency.notna() & (f.blur_px_max >= 2.0)]
+    g = f[f.efficiency.notna() & (f.blur_px_max >= 2.0)] if len(f) else f
     if g.empty:
         return math.nan, math.nan, math.nan, 0, 0
     e = g.efficiency.to_numpy()
@@ -162,15 +179,68 @@ def _oracle_efficiency(f: pd.DataFrame, seed: int) -> tuple[float, float, float,
 
 
 def controls(res: dict) -> list[dict]:
-    """The oracle's efficiency within EFFICIENCY_RANGE (the bound is computed right and reachable)."""
+    """The oracle's efficiency within EFFICIENCY_RANGE (the bound is computed right and reachable), and the blind
+    reader's READ_TARGETS on READ_DOMAIN where it read any frame."""
+    rows = []
     est, lo, hi, _, n_seq = _oracle_efficiency(_frames(res), 0)
-    if not math.isfinite(est):
-        return []  # no frame with 2 px of blur had the oracle: nothing to judge
-    lo_t, hi_t = EFFICIENCY_RANGE
-    return [control_row("oracle ML reaches the bound (>= 2 px blur)", "median ML RMSE / CRB", est, lo, hi, ">=",
-                        lo_t, n_seq, 0),
-            control_row("oracle ML reaches the bound (>= 2 px blur)", "median ML RMSE / CRB", est, lo, hi, "<=",
-                        hi_t, n_seq, 0)]
+    if math.isfinite(est):  # else no frame with 2 px of blur had the oracle: nothing to judge
+        lo_t, hi_t = EFFICIENCY_RANGE
+        rows += [control_row("oracle ML reaches the bound (>= 2 px blur)", "median ML RMSE / CRB", est, lo, hi, ">=",
+                             lo_t, n_seq, 0),
+                 control_row("oracle ML reaches the bound (>= 2 px blur)", "median ML RMSE / CRB", est, lo, hi, "<=",
+                             hi_t, n_seq, 0)]
+    t = blind_reader_table(res)
+    t = t[(t.domain == READ_DOMAIN) & (t.n_read > 0)]
+    for r in t.itertuples():
+        what = f"({r.domain}, every test sequence's middle frame)"
+        rows += [control_row(f"blind ML reader measures frames of >= {READ_MIN_BLUR_PX:g} px blur {what}",
+                             "share measured", r.measured, r.measured_lo, r.measured_hi, ">=",
+                             READ_TARGETS["measured"], r.n_sequences, 0),
+                 control_row(f"blind ML reader's relative RMS error at >= {READ_MIN_BLUR_PX:g} px {what}",
+                             "RMS (estimate - speed) / speed", r.rel_rms, r.rel_rms_lo, r.rel_rms_hi, "<=",
+                             READ_TARGETS["rel_rms"], r.n_sequences, 0),
+                 control_row(f"blind ML reader beats the mean baseline {what}", "MAE / mean baseline",
+                             r.mae_over_mean, r.mae_over_mean_lo, r.mae_over_mean_hi, "<=",
+                             READ_TARGETS["mae_over_mean"], r.n_sequences, 0)]
+    return rows
+
+
+def blind_reader_table(res: dict, seed: int = 0) -> pd.DataFrame:
+    """Per domain, the blind reader on the middle frame of every test sequence (one frame a sequence: intervals
+    resample frames): its measured share of frames of >= READ_MIN_BLUR_PX, its relative RMS error and median
+    |relative error| there, its RMS error over the RMS of its own likelihood's bound there, and its MAE over the
+    mean baseline's (the domain's training mean) on every frame it measured. Empty for a run from before it."""
+    cols = ["domain", "n_sequences", "n_min_blur", "n_read", "measured", "measured_lo", "measured_hi", "rel_rms",
+            "rel_rms_lo", "rel_rms_hi", "median_abs_rel", "rms_over_own_crb", "mae_mps", "mean_mae_mps",
+            "mae_over_mean", "mae_over_mean_lo", "mae_over_mean_hi"]
+    reads = pd.DataFrame(res.get("blind_reads", []))
+    out = [_blind_reader_row(domain, g, float(res["train_mean_mps"][domain]), seed)
+           for domain, g in (reads.groupby("domain", sort=False) if len(reads) else ())]
+    return pd.DataFrame(out, columns=cols)
+
+
+def _blind_reader_row(domain: str, g: pd.DataFrame, train_mean_mps: float, seed: int) -> dict:
+    """One domain's row of blind_reader_table from its reads g (one a sequence)."""
+    y, pred = g.speed_mps.to_numpy(float), g.blind_ml_mps.to_numpy(float)
+    crb, seqs = g.blind_crb_mps.to_numpy(float), g.sequence.to_numpy()
+    ok, big = np.isfinite(pred), g.blur_px_max.to_numpy(float) >= READ_MIN_BLUR_PX
+    both, rel = ok & big, (pred - y) / y
+    row = {"domain": domain, "n_sequences": len(g), "n_min_blur": int(big.sum()), "n_read": int(ok.sum())}
+    if big.any():
+        row.update(zip(("measured", "measured_lo", "measured_hi"),
+                       sequence_bootstrap(lambda i: float(ok[i][big[i]].mean()) if big[i].any() else math.nan,
+                                          seqs, seed=seed)))
+    if both.any():
+        row.update(zip(("rel_rms", "rel_rms_lo", "rel_rms_hi"),
+                       sequence_bootstrap(lambda i: _rms_finite(rel[i][both[i]]), seqs, seed=seed)))
+        row.update(median_abs_rel=float(np.median(np.abs(rel[both]))),
+                   rms_over_own_crb=_rms_finite(pred[both] - y[both]) / _rms_finite(crb[both]))
+    if ok.any():
+        base = np.full(int(ok.sum()), train_mean_mps)
+        row.update(mae_mps=float(np.abs(pred[ok] - y[ok]).mean()), mean_mae_mps=float(np.abs(base - y[ok]).mean()))
+        row.update(zip(("mae_over_mean", "mae_over_mean_lo", "mae_over_mean_hi"),
+                       mae_ratio_ci(y[ok], pred[ok], base, seqs[ok], seed=seed)))
+    return row
 
 
 def report(res: dict, out: Path) -> list[str]:
@@ -215,10 +285,7 @@ def report(res: dict, out: Path) -> list[str]:
              "the known-scene bound that not knowing the texture accounts for (above 1: the CNN is under the blind "
              "bound, which holds for unbiased readers of that model only).", "",
              md_table(_blind_readable(per_domain, "domain")), "", md_table(_blind_readable(per_bin, "blur_bin"))]
-    if per_domain.single_image_blind_ml_n.sum():
-        n_read, n_all = int(per_domain.single_image_blind_ml_n.sum()), int(per_domain.n_frames.sum())
-        lines += ["", f"- The blind ML reader measured {n_read} of {n_all} frames (its unmeasured frames have no "
-                      "clear maximum of the likelihood: velnet.baselines.whittle_blur)."]
+    lines += _blind_reader_lines(res, out)
     lines += _worse_than_the_mean(f)
     above = per_domain[per_domain.cnn_over_crb >= 1]
     if len(above):
@@ -227,6 +294,37 @@ def report(res: dict, out: Path) -> list[str]:
                      f"resolution) accounts for {100 * share.min():.2g}-{100 * share.max():.2g} % of its mean squared "
                      "error; the rest is not knowing the scene (depth, texture) and what the network does not learn.")
     return lines
+
+
+def _blind_reader_lines(res: dict, out: Path) -> list[str]:
+    """The report's section on the blind reader as a study baseline (blind_reader_table), its CSV written."""
+    t = blind_reader_table(res)
+    write_csv(out / "blind_reader.csv", t)
+    lines = ["", "## The blind ML reader on every test sequence", "",
+             "`single_image_blind_ml` is the ground-grid reader (`velnet blur-speed --method whittle`; "
+             "velnet.baselines.ground_grid_blur): the near ground resampled on a grid in metres, one Whittle "
+             "likelihood of its periodogram maximised over the speed, the texture's power law and the noise. It reads "
+             "frames of 128 px high or more (its design size). Here it reads the middle frame of every test "
+             "sequence (one frame a sequence; the tables above, its first sequences). `measured`: its share of the "
+             f"frames of >= {READ_MIN_BLUR_PX:g} px blur it read (the rest: the likelihood's maximum at the search's "
+             f"top); `rel_rms`, `median_abs_rel`: its relative error on those frames; `rms_over_own_crb`: its RMS "
+             "error over the RMS of its likelihood's Cramér–Rao bound at its reads (1: as good as its model allows); "
+             "`mae_over_mean`: its MAE over the mean baseline's (the domain's training mean) on every frame it read. "
+             f"Targets on {READ_DOMAIN}: measured >= {READ_TARGETS['measured']:g}, relative RMS error <= "
+             f"{READ_TARGETS['rel_rms']:g}, MAE / mean baseline <= {READ_TARGETS['mae_over_mean']:g} "
+             "(reports/controls.csv).", ""]
+    if t.empty or not t.n_read.sum():
+        size = "no frames" if t.empty else f"{int(t.n_sequences.sum())} frames"
+        return lines + [f"- The blind ML reader read none of {size}: it reads frames of 128 px high or more "
+                        "(these are smaller), and a frame whose likelihood peaks at the search's top."]
+    view = t[["domain", "n_sequences", "n_min_blur"]].copy()
+    view["measured"] = list(map(interval_cell, t.measured, t.measured_lo, t.measured_hi))
+    view["rel_rms"] = list(map(interval_cell, t.rel_rms, t.rel_rms_lo, t.rel_rms_hi))
+    view["median_abs_rel"] = t.median_abs_rel
+    view["rms_over_own_crb"] = t.rms_over_own_crb
+    view["MAE m/s"], view["mean baseline MAE m/s"] = t.mae_mps, t.mean_mae_mps
+    view["mae_over_mean"] = list(map(interval_cell, t.mae_over_mean, t.mae_over_mean_lo, t.mae_over_mean_hi))
+    return lines + [md_table(view)]
 
 
 def _readable(t: pd.DataFrame, key: str) -> pd.DataFrame:

@@ -10,12 +10,14 @@ import numpy as np
 from data_tools.camera import Camera
 
 from ..baselines.apply import (
+    blind_ml_predictions,
     blur_physics_predictions,
     flow_motion_predictions,
     flow_predictions,
     ground_blur_motion_predictions,
     ground_blur_predictions,
 )
+from ..baselines.ground_grid_blur import DESIGN_HEIGHT_PX
 from ..data import Split
 from ..scoring import score
 
@@ -26,8 +28,10 @@ def _scored(y: np.ndarray, pred: np.ndarray, train_mean: float, n_possible: int)
     return {**score(y[ok], pred[ok], train_mean), "unmeasured_frac": float(1 - ok.sum() / max(n_possible, 1))}
 
 
-def baseline_scores(train: Split, test: Split, camera: Camera, workers: int = 1) -> list[tuple[str, dict]]:
-    """(name, scores) of two-frame ground-plane VO and, with an exposure, blur physics and ground blur."""
+def baseline_scores(train: Split, test: Split, camera: Camera, workers: int = 1, tone: str = "gamma"
+                    ) -> list[tuple[str, dict]]:
+    """(name, scores) of two-frame ground-plane VO and, with an exposure, blur physics, ground blur and, on frames
+    of DESIGN_HEIGHT_PX or more (the blind reader's), the ground-grid blind ML reader (tone: the images' curve)."""
     y = test.targets.numpy()
     train_mean = float(train.targets.mean())
     pairs = set(zip(test.labels.sequence, test.labels.frame))
@@ -39,6 +43,9 @@ def baseline_scores(train: Split, test: Split, camera: Camera, workers: int = 1)
         rows.append((f"classical_blur_physics(depth {depth:.1f} m)", _scored(y, blur, train_mean, len(y))))
         gb = ground_blur_predictions(test, camera, workers=workers)
         rows.append(("single_image_ground_blur", _scored(y, gb, train_mean, len(y))))
+        if test.images.shape[-2] >= DESIGN_HEIGHT_PX:
+            blind = blind_ml_predictions(test, camera, tone, workers)[:, 0]
+            rows.append(("single_image_blind_ml", _scored(y, blind, train_mean, len(y))))
     return rows
 
 

@@ -220,7 +220,8 @@ class Context:
         if domain not in self._baselines:
             te, tr = self.split(domain, "test"), self.split(domain, "train")
             with self.timed("baselines (flow, blur physics)"):
-                self._baselines[domain] = baseline_scores(tr, te, self.camera(domain), workers=self.s.workers)
+                self._baselines[domain] = baseline_scores(tr, te, self.camera(domain), workers=self.s.workers,
+                                                          tone=self.render_config(domain).tone)
         return self._baselines[domain]
 
     def ego_baselines(self, domain: str, rows: np.ndarray) -> dict[str, np.ndarray]:
