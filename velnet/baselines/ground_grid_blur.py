@@ -116,15 +116,20 @@ LEVEL_RANGE = ((-90.0, 60.0), (-90.0, 20.0))  # log amplitude, log noise level
 def fit_levels(per: np.ndarray, texture: np.ndarray, noise: np.ndarray, u0: np.ndarray, iters: int = 50
                ) -> tuple[float, np.ndarray]:
     """(least -log likelihood, u) of periodogram per under e = exp(u0) texture + exp(u1) noise (all (K,) bins) over
-    the log levels u: Newton (the expected information where the Hessian is not positive definite) with
-    backtracking, within LEVEL_RANGE."""
+    the log levels u: from u0 scaled to its best common level (the mean of per / e: the start is then never worse
+    than u0, and never a model with no power where the data has some), Newton (the expected information where the
+    Hessian is not positive definite) with backtracking, within LEVEL_RANGE."""
     lo, hi = np.array([r[0] for r in LEVEL_RANGE]), np.array([r[1] for r in LEVEL_RANGE])
 
+    def model(u: np.ndarray) -> np.ndarray:
+        return np.maximum(math.exp(u[0]) * texture + math.exp(u[1]) * noise, 1e-300)
+
     def nll(u: np.ndarray) -> tuple[float, np.ndarray]:
-        e = np.maximum(math.exp(u[0]) * texture + math.exp(u[1]) * noise, 1e-300)
+        e = model(u)
         return 0.5 * float(np.sum(np.log(e) + per / e)), e
 
     u = np.clip(np.asarray(u0, float), lo, hi)
+    u = np.clip(u + math.log(max(float(np.mean(per / model(u))), 1e-300)), lo, hi)
     cur, e = nll(u)
     for _ in range(iters):
         parts = np.stack([math.exp(u[0]) * texture / e, math.exp(u[1]) * noise / e])  # each level's share of e
@@ -135,6 +140,8 @@ def fit_levels(per: np.ndarray, texture: np.ndarray, noise: np.ndarray, u0: np.n
         try:
             step = -np.linalg.solve(hess + 1e-12 * np.trace(hess) * np.eye(2), grad)
         except np.linalg.LinAlgError:
+            break
+        if not np.isfinite(step).all():
             break
         t = 1.0
         while t > 1e-4:
