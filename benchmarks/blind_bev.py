@@ -80,9 +80,9 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.process_time()
             profile = frame_profile(linear_grey(rgb, rc.tone), cam, args.spacing_m, args.rows, args.cols,
                                     rc.aa_samples, rc.texture_lod_bias)
-            v, top = profile.read()
+            r = profile.read()
             t_read += time.process_time() - t0
-            read[kind] = None if top else v
+            read[kind] = None if r.at_top else r.speed_mps  # the floor kept: the sharp twin's read is its floor
             if kind == "blurred":
                 # The bound of this likelihood at the true speed, its nuisance fitted there on the frame itself.
                 read["crb"] = profile.crb_mps(r.blur_speed_mps, *profile.best_density(r.blur_speed_mps))

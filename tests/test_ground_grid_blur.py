@@ -12,8 +12,8 @@ from velnet.cli import main
 
 def test_the_ground_grid_reader_reads_a_box_blur_along_the_travel_and_none_on_a_sharp_grid():
     """The debiased likelihood on a constructed grid: a power-law texture (slope 2) blurred along
-    the travel by a box of V T metres reads V within 10 %, and the same texture unblurred reads the search's least
-    speed; a bright line along the travel is tapered out and the blurred grid still reads V."""
+    the travel by a box of V T metres reads V within 10 %, and the same texture unblurred reads the search's floor
+    (no interior maximum); a bright line along the travel is tapered out and the blurred grid still reads V."""
     import numpy as np
 
 
@@ -40,15 +40,17 @@ def test_the_ground_grid_reader_reads_a_box_blur_along_the_travel_and_none_on_a_
             assert wx[47:56].max() == 0 and wx[20] > 0.9
             read["lined"] = GroundGridProfile(lined, footprint, footprint, sample, white, spacing, exposure,
                                               wx=wx).read(max_mps=16.0, steps=9)
-            assert profile.read(max_mps=16.0, steps=9) == read[name]  # deterministic
+            again = profile.read(max_mps=16.0, steps=9)  # deterministic
+            assert again.speed_mps == read[name].speed_mps and np.array_equal(again.nuisance, read[name].nuisance)
     for name in ("blurred", "lined"):
-        assert abs(read[name][0] - speed) <= 0.1 * speed and not read[name][1], read
-    assert read["sharp"][0] <= 1.2
+        r = read[name]
+        assert abs(r.speed_mps - speed) <= 0.1 * speed and not r.at_top and not r.at_floor, read
+    assert read["sharp"].speed_mps == 1.0 and read["sharp"].at_floor  # no blur: the floor, with no interior maximum
 
 
 def test_the_reader_reads_a_rendered_frame_and_refuses_what_it_cannot_read(tmp_path, capsys):
     """A blur-alone render of the design seed (128 px, 36 ms) reads within 15 % through the CLI, with its bound;
-    an image under 128 px high and --turn are refused in one line."""
+    an image under 128 px high and --turn are refused in one line; its sharp twin is unmeasured (no blur seen)."""
     from data_tools.camera import Camera
     from data_tools.presets import preset_config
     from data_tools.render import render_dataset
@@ -80,3 +82,10 @@ def test_the_reader_reads_a_rendered_frame_and_refuses_what_it_cannot_read(tmp_p
     speed, crb = blind_ml_read(rgb, cam)
     assert speed == pytest.approx(row["blur_speed_mps"], rel=0.15) and 0 < crb < 2.0
     assert np.isnan(blind_ml_read(rgb[:100], cam)).all() and np.isnan(blind_ml_read(rgb, cam.with_exposure(0.0))).all()
+    # The sharp twin (the same scene, no blur) has no interior maximum: unmeasured, "no blur seen", not 1 m/s.
+    render_dataset(preset_config("sharp", {k: v for k, v in over.items() if k != "exposure_s"}), tmp_path / "s",
+                   progress=False)
+    sharp = np.asarray(Image.open(tmp_path / "s" / row["image"]).convert("RGB"))
+    r = ground_grid_blur_speed(sharp, cam)
+    assert r.speed_mps is None and r.crb_mps is None and r.reason.startswith("no blur seen"), r
+    assert np.isnan(blind_ml_read(sharp, cam)).all()

@@ -219,6 +219,8 @@ class GroundGridProfile:
         self.per = per[self.mask]
         noise = noise_per[self.mask]
         self.noise = noise / noise.mean()
+        # The fixed start (slope, log amplitude, log noise level); fit searches the slope over SLOPE_RANGE whatever
+        # the start's, so only its two levels are used.
         self.x0 = np.array([2.0, math.log(np.mean(self.per * dabs[self.mask] ** 2)),
                             math.log(max(float(np.mean(self.per[np.argsort(-self.noise)[:200]])), 1e-30))])
 
@@ -283,9 +285,9 @@ class GroundGridProfile:
         j = int(np.argmin([f for f, _ in fits]))
         return j, fits[j][1]
 
-    def read(self, min_mps: float = 1.0, max_mps: float = 40.0, steps: int = 33) -> tuple[float, bool]:
-        """(the speed of the least -log likelihood m/s, whether it sits at the search's top): speeds log-spaced at
-        the middle texel density, the other densities near its best, then 13 speeds between the best's neighbours."""
+    def read(self, min_mps: float = 1.0, max_mps: float = 40.0, steps: int = 33) -> GridRead:
+        """The speed of the least -log likelihood and the fit there: speeds log-spaced at the middle texel density,
+        the other densities near its best, then 13 speeds between the best's neighbours."""
         speeds = np.geomspace(min_mps, max_mps, steps)
         mid, table = len(self.phis) // 2, np.full((len(self.phis), steps), np.inf)
         x = self.x0
@@ -298,16 +300,30 @@ class GroundGridProfile:
                 table[j, i], x = self.fit(float(speeds[i]), j, x)
         j, i = np.unravel_index(int(np.argmin(table)), table.shape)
         fine = np.linspace(speeds[max(i - 1, 0)], speeds[min(i + 1, steps - 1)], 13)
-        x, nll = self.x0, []
+        x, fits = self.x0, []
         for v in fine:
-            f, x = self.fit(float(v), int(j), x)
-            nll.append(f)
-        return float(fine[int(np.argmin(nll))]), bool(i == steps - 1)
+            fits.append(self.fit(float(v), int(j), x))
+            x = fits[-1][1]
+        k = int(np.argmin([f for f, _ in fits]))
+        return GridRead(float(fine[k]), bool(i == steps - 1), bool(i == 0 and k == 0), int(j), fits[k][1])
+
+
+@dataclass(frozen=True)
+class GridRead:
+    """One likelihood search: the speed of its least -log likelihood (m/s), whether that sits at the search's top
+    or its floor (no interior maximum: too much blur to read, or none seen), and the fit there (the texel density's
+    index, the nuisance (slope, log amplitude, log noise level)), where its bound is taken."""
+
+    speed_mps: float
+    at_top: bool
+    at_floor: bool
+    density: int
+    nuisance: np.ndarray
 
 
 DESIGN_HEIGHT_PX = 128  # the image height the grid and the search were designed at
 ROWS, COLS = 96, 96
-MAX_SPEED_MPS = 40.0
+MIN_SPEED_MPS, MAX_SPEED_MPS = 1.0, 40.0  # the search's floor and top
 
 
 @dataclass
@@ -357,7 +373,12 @@ def ground_grid_blur_speed(image: np.ndarray, camera, tone: str = "gamma", sampl
     if not math.isfinite(spacing):
         return GridBlur(None, None, "no ground below the horizon at the bottom row")
     profile = frame_profile(gray, camera, spacing, samples_per_px=samples_per_px, lod_bias=lod_bias)
-    speed, top = profile.read(max_mps=MAX_SPEED_MPS)
-    if top:
+    r = profile.read(min_mps=MIN_SPEED_MPS, max_mps=MAX_SPEED_MPS)
+    if r.at_top:
         return GridBlur(None, None, f"the likelihood's maximum is at the search's top ({MAX_SPEED_MPS:g} m/s)")
-    return GridBlur(speed, profile.crb_mps(speed, *profile.best_density(speed)))
+    if r.at_floor:
+        # A sharp frame reads here, and so does faint blur the model does not tell from the texture's own
+        # low-pass (a box under about 6-8 px at 128 px, docs/baselines.md): no speed, not the floor's.
+        return GridBlur(None, None, f"no blur seen: the likelihood's maximum is at the search's floor "
+                                    f"({MIN_SPEED_MPS:g} m/s)")
+    return GridBlur(r.speed_mps, profile.crb_mps(r.speed_mps, r.density, r.nuisance))

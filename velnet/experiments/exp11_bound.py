@@ -74,15 +74,14 @@ def run(study: StudyContext) -> dict:
         s, preds = study.predict_seeds(tag, domain)
         every = middle_frames(s, len(s))
         # The blind reader reads every sequence (a study baseline's scale); the bound its first n_seq.
-        blind = blind_ml_predictions(subset(s, every), study.camera(domain), study.render_config(domain).tone,
-                                     study.workers)
-        lab = s.labels.iloc[every].reset_index(drop=True)
+        middle = subset(s, every)
+        blind = blind_ml_predictions(middle, study.camera(domain), study.render_config(domain).tone, study.workers)
         train_mean[domain] = study.train_mean(domain)
-        reads += [{"domain": domain, "sequence": int(lab.sequence[k]), "speed_mps": float(s.targets[r]),
-                   "blur_px_max": float(lab.blur_px_max[k]), "blind_ml_mps": float(blind[k, 0]),
-                   "blind_crb_mps": float(blind[k, 1])} for k, r in enumerate(every)]
+        reads += [{"domain": domain, "sequence": int(middle.labels.sequence[k]), "speed_mps": float(middle.targets[k]),
+                   "blur_px_max": float(middle.labels.blur_px_max[k]), "blind_ml_mps": float(blind[k, 0]),
+                   "blind_crb_mps": float(blind[k, 1])} for k in range(len(every))]
         rows = every[:n_seq]
-        sub = subset(s, rows)
+        sub = subset(middle, np.arange(len(rows)))
         images = list(sub.labels.image)
         # n_oracle frames spread evenly over the sequences (a stride would round 90 of 200 down to 67).
         picks = np.linspace(0, len(images) - 1, min(n_oracle, len(images))).round().astype(int) if n_oracle else []
