@@ -94,6 +94,35 @@ def test_blind_bound_benchmark_runs_and_prints_its_table(capsys):
     assert "2 frames at 48 px" in out and "blind >= known on 2 of 2" in out and "CPU-s: both bounds" in out
 
 
+def test_grid_fit_benchmark_prints_both_band_tables(capsys):
+    """benchmarks.grid_fit on one frame: a ratio in every band of both tables, the anisotropy's row; bad input
+    exits 2."""
+    import numpy as np
+
+    from benchmarks.grid_fit import BANDS_PER_M, bottom_anisotropy
+    from benchmarks.grid_fit import main as grid_fit_main
+
+    assert grid_fit_main(["--frames", "1"]) == 0
+    out = capsys.readouterr().out
+    for table in ("blurred, fitted at the true speed (1 frames)", "sharp twins, fitted at no blur (1 frames)"):
+        rows = out.split(table)[1].splitlines()[2:2 + len(BANDS_PER_M) - 1]
+        cells = [r.split()[-(len(BANDS_PER_M) - 1):] for r in rows]
+        assert len(rows) == len(BANDS_PER_M) - 1 and all(r.lstrip().startswith("fz") for r in rows), rows
+        assert all(float(v) > 0 for r in cells[1:] for v in r), rows  # bands with bins: a ratio each
+    assert "bottom-row anisotropy" in out
+    # Noise smoothed along the rows (structure along the columns) reads far above 1; smoothed along the columns, far
+    # below; white noise about 1.
+    from scipy.ndimage import gaussian_filter1d
+
+    white = np.random.default_rng(0).standard_normal((64, 64))
+    assert bottom_anisotropy(gaussian_filter1d(white, 6, axis=1)) > 20
+    assert bottom_anisotropy(gaussian_filter1d(white, 6, axis=0)) < 0.05
+    assert 0.5 < bottom_anisotropy(white) < 2
+    with pytest.raises(SystemExit) as e:
+        grid_fit_main(["--frames", "0"])
+    assert e.value.code == 2
+
+
 def test_ego_val_scores_a_perfect_a_zero_and_a_flipped_answer():
     """The ratio is 0 for the truth and 1 for zero velocity; the sign counts only the moving frames."""
     import numpy as np
