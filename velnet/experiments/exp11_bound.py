@@ -306,7 +306,7 @@ def _blind_reader_lines(res: dict, out: Path) -> list[str]:
              "frames of 128 px high or more (its design size). Here it reads the middle frame of every test "
              "sequence (one frame a sequence; the tables above, its first sequences). `measured`: its share of the "
              f"frames of >= {READ_MIN_BLUR_PX:g} px blur it read (the rest: the likelihood's maximum at the search's "
-             f"top); `rel_rms`, `median_abs_rel`: its relative error on those frames; `rms_over_own_crb`: its RMS "
+             "top, too much blur to read, or at its floor, no blur seen); `rel_rms`, `median_abs_rel`: its relative error on those frames; `rms_over_own_crb`: its RMS "
              "error over the RMS of its likelihood's Cramér–Rao bound at its reads (1: as good as its model allows); "
              "`mae_over_mean`: its MAE over the mean baseline's (the domain's training mean) on every frame it read. "
              f"Targets on {READ_DOMAIN}: measured >= {READ_TARGETS['measured']:g}, relative RMS error <= "
@@ -315,7 +315,7 @@ def _blind_reader_lines(res: dict, out: Path) -> list[str]:
     if t.empty or not t.n_read.sum():
         size = "no frames" if t.empty else f"{int(t.n_sequences.sum())} frames"
         return lines + [f"- The blind ML reader read none of {size}: it reads frames of 128 px high or more "
-                        "(these are smaller), and a frame whose likelihood peaks at the search's top."]
+                        "(these are smaller), and none whose likelihood peaks at the search's top or floor."]
     view = t[["domain", "n_sequences", "n_min_blur"]].copy()
     view["measured"] = list(map(interval_cell, t.measured, t.measured_lo, t.measured_hi))
     view["rel_rms"] = list(map(interval_cell, t.rel_rms, t.rel_rms_lo, t.rel_rms_hi))
