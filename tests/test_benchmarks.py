@@ -1,5 +1,6 @@
 """The benchmarks' argument handling (their measurements are run by hand: README, Benchmarks)."""
 
+import numpy as np
 import pytest
 
 from benchmarks.blur_needed import main as blur_needed_main
@@ -153,3 +154,38 @@ def test_ego_sign_counts_the_rotations_sign_alone_on_the_moving_frames():
     pred[2] *= -1  # a wrong frame that is not moving
     assert rotation_sign(pred, y, np.array([True, True, False])) == 0.5
     assert np.isnan(rotation_sign(pred, y, np.zeros(3, bool)))
+
+
+def test_decoder_benchmark_trains_the_studys_network_with_the_unet_and_scores_validation(tmp_path, capsys):
+    from benchmarks.decoder import main as decoder_main
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(f"""[study]
+name = "dec_tiny"
+experiments = ["exp10"]
+skip_domains = ["mf_handheld_rs", "mf_car_turning", "mf_drone_agile", "mf_handheld_still"]
+width = 32
+height = 32
+n_sequences = 8
+frames_per_sequence = 2
+seeds = 1
+workers = 1
+data_dir = "{tmp_path / 'data'}"
+runs_dir = "{tmp_path / 'runs'}"
+[model]
+width = 0.125
+[train]
+epochs = 1
+batch_size = 4
+threads = 1
+precision = "fp32"
+""")
+    assert decoder_main([str(cfg), "--decoder", "unet"]) == 0
+    out = capsys.readouterr().out
+    assert "decoder unet" in out and "dense stride 2" in out
+    rows = [line.split() for line in out.splitlines() if line.strip().split(" ")[0] in ("aligned", "own", "frame")]
+    assert [r[0] for r in rows] == ["aligned", "own", "frame"]
+    ratios = [float(r[i]) for r in rows for i in range(2, 13, 2)]
+    assert all(np.isfinite(ratios)) and min(ratios) >= 0  # RMSE over zero velocity, per axis
+    runs = list((tmp_path / "runs" / "dec_tiny" / "models").glob("mfnet_handheld_unet_s0-*/best.pt"))
+    assert len(runs) == 1  # keyed apart from the study's own network

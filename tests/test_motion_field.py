@@ -15,14 +15,19 @@ from velnet.errors import VelnetError
 from velnet.motion_field import MotionFieldNet, dense_targets, mirror_dense, sign_invariant_field_loss
 
 
-@pytest.mark.parametrize("width,sign_invariant", [(0.125, False), (0.25, False), (0.125, True)])
-def test_shapes_no_nan_and_every_parameter_gets_a_gradient(width, sign_invariant):
+@pytest.mark.parametrize("width,sign_invariant,decoder", [(0.125, False, "pyramid"), (0.25, False, "pyramid"),
+                                                           (0.125, True, "pyramid"), (0.125, False, "unet"),
+                                                           (0.25, True, "unet")])
+def test_shapes_no_nan_and_every_parameter_gets_a_gradient(width, sign_invariant, decoder):
     torch.manual_seed(0)
-    net = MotionFieldNet(ModelConfig(width=width, head="motion_field", sign_invariant=sign_invariant))
+    cfg = ModelConfig(width=width, head="motion_field", sign_invariant=sign_invariant, decoder=decoder)
+    net = MotionFieldNet(cfg)
     assert bool(net.doubled_angle) == sign_invariant  # the lifted solve of the field's lines
     x = torch.rand(2, 3, 64, 64)
     field, log_depth = net.dense(x)
-    assert field.shape == (2, 2, 16, 16) and log_depth.shape == (2, 1, 16, 16)
+    side = 64 // cfg.dense_stride  # 16 cells a side for the pyramid, 32 for the U-Net
+    assert side == {"pyramid": 16, "unet": 32}[decoder]
+    assert field.shape == (2, 2, side, side) and log_depth.shape == (2, 1, side, side)
     assert torch.isfinite(field).all() and torch.isfinite(log_depth).all()
     out = net(x, torch.full((2,), 0.02))
     assert out.shape == (2, 6) and torch.isfinite(out).all()
@@ -111,6 +116,18 @@ def test_field_loss_and_scoring_are_sign_invariant():
     assert torch.equal(align_sign(-t, t), t) and torch.equal(align_sign(t, t), t)
 
 
+def test_the_decoder_is_checked_by_name_and_head():
+    with pytest.raises(Exception, match="model.decoder: one of pyramid, unet"):
+        load_config(None, ['model.head="motion_field"', 'model.decoder="fpn"'])
+    with pytest.raises(Exception, match="model.decoder: 'unet' is a motion_field model's decoder"):
+        load_config(None, ['model.decoder="unet"'])
+    # The pyramid is the default and is left out of a model's cache key, so runs made before the key keep theirs.
+    from velnet.config import model_dict
+
+    assert "decoder" not in model_dict(ModelConfig(head="motion_field"))
+    assert model_dict(ModelConfig(head="motion_field", decoder="unet"))["decoder"] == "unet"
+
+
 def test_dense_targets_pool_the_field_and_mirror_it():
     labels = torch.zeros(1, 3, 8, 8)
     labels[0, 0] = torch.arange(8.0)[None].expand(8, 8)  # du grows to the right
@@ -126,6 +143,10 @@ def test_dense_targets_pool_the_field_and_mirror_it():
     np.testing.assert_allclose(d[0, 2, 1, 0].numpy(), -np.log((12 / 4.0 + 4 / 2.0) / 16), rtol=1e-6)
     m = mirror_dense(d, torch.tensor([True]))
     np.testing.assert_allclose(m[0, 0].numpy(), [[-5.5, -1.5], [-5.5, -1.5]])
+    # At the U-Net's stride 2 each cell pools 2x2 px: the field's columns 0.5, 2.5, 4.5, 6.5.
+    d2 = dense_targets(labels, (8, 8), stride=2)
+    assert d2.shape == (1, 3, 4, 4)
+    np.testing.assert_allclose(d2[0, 0, 3].numpy(), [0.5, 2.5, 4.5, 6.5])
 
 
 def test_a_motion_field_model_trains_checkpoints_and_predicts(tmp_path, capsys):
@@ -190,6 +211,28 @@ def test_a_motion_field_model_trains_checkpoints_and_predicts(tmp_path, capsys):
     assert load_config(None, ['model.head="motion_field"']).data.targets == EGO_TARGETS
     with pytest.raises(Exception, match="data.target"):
         load_config(None, ['model.head="motion_field"', 'data.target="speed_mps"'])
+
+
+def test_a_unet_model_trains_at_its_stride_and_its_checkpoint_rebuilds_it(tmp_path):
+    from velnet.train import train
+
+    data = tmp_path / "hh"
+    render_dataset(preset_config("handheld", {"width": 32, "height": 32, "n_sequences": 6, "frames_per_sequence": 2,
+                                              "motion_labels": True, "seed": 3}), data, progress=False)
+    targets = "[" + ", ".join(f'"{t}"' for t in EGO_TARGETS) + "]"
+    cfg = load_config(None, ["train.epochs=1", "train.batch_size=4", "model.width=0.125", "data.image_width=32",
+                             "data.image_height=32", "train.precision=fp32", "train.channels_last=false",
+                             "train.threads=1", 'model.head="motion_field"', "model.sign_invariant=true",
+                             'model.decoder="unet"', f"data.target={targets}", f'data.path="{data}"',
+                             f'train.out_dir="{tmp_path}"', 'train.name="unet"'])
+    summary = train(cfg, progress=False)
+    assert set(summary["targets"]) == set(EGO_TARGETS)
+    model, mcfg = model_from_checkpoint(tmp_path / "unet" / "best.pt")
+    assert mcfg.model.decoder == "unet" and hasattr(model, "unet") and not hasattr(model, "lateral")
+    with torch.no_grad():
+        field, _ = model.dense(torch.rand(1, 3, 32, 32))
+        out = model(torch.rand(1, 3, 32, 32), torch.full((1,), 0.02))
+    assert field.shape == (1, 2, 16, 16) and torch.isfinite(out).all()
 
 
 def test_a_sign_invariant_loss_is_the_lesser_of_both_signs():

@@ -45,6 +45,9 @@ def value_keys(target: str) -> tuple[str, str, str]:
 
 
 HEADS = ("regression", "motion_field")
+# A motion_field model's decoder and the stride (input px a dense cell) of its output: "pyramid" sums blocks 2-4 at
+# 1/4 resolution; "unet" fuses blocks 4 -> 1 top-down, a 3x3 fusion at each level, to 1/2 resolution.
+DECODER_STRIDES = {"pyramid": 4, "unet": 2}
 # The six camera-frame ego-velocities (labels): translation in m/s, rotation in deg/s.
 EGO_TARGETS = ("vx_mps", "vy_mps", "vz_mps", "wx_dps", "wy_dps", "wz_dps")
 
@@ -124,6 +127,14 @@ class ModelConfig:
     # shutter's shear (rows that moved at different times) can be told from a global shutter's blur only by the
     # borders' padding. Computed by the model from the image's height: nothing is read from the data.
     row_time_input: bool = False
+    # A motion_field model's decoder (DECODER_STRIDES): the pyramid at 1/4 resolution, or a U-Net to 1/2 (4x the
+    # cells: a faint field's few px, such as the forward travel's at the frame's edge, are not averaged away).
+    decoder: str = "pyramid"
+
+    @property
+    def dense_stride(self) -> int:
+        """Input px per cell of a motion_field model's dense field and depth (its decoder's output)."""
+        return DECODER_STRIDES[self.decoder]
 
     @property
     def takes_exposure(self) -> bool:
@@ -145,6 +156,11 @@ class ModelConfig:
                               "three channels)")
         if self.head not in HEADS:
             raise ConfigError(f"model.head: one of {', '.join(HEADS)}, got '{self.head}'")
+        if self.decoder not in DECODER_STRIDES:
+            raise ConfigError(f"model.decoder: one of {', '.join(DECODER_STRIDES)}, got '{self.decoder}'")
+        if self.decoder != "pyramid" and self.head != "motion_field":
+            raise ConfigError(f"model.decoder: '{self.decoder}' is a motion_field model's decoder; head is "
+                              f"'{self.head}'")
         if self.head == "motion_field" and (self.exposure_input or self.pretrained):
             raise ConfigError("model.head: a motion_field model takes the exposure by its solve (no exposure_input) "
                               "and trains from scratch (no pretrained)")
@@ -232,7 +248,7 @@ def config_from_dict(data: dict) -> Config:
 # Model keys added after models were trained and cached: left out at their defaults, so a run folder's cache key
 # (velnet.study.store), a checkpoint's config and a resume's check stay what they were before the key existed.
 MODEL_KEYS_OMITTED_AT_DEFAULT = {"head": "regression", "sign_invariant": False, "dilation": 1,
-                                 "depth_input": False, "row_time_input": False}
+                                 "depth_input": False, "row_time_input": False, "decoder": "pyramid"}
 
 
 TRAIN_KEYS_OMITTED_AT = {"adamw_impl": "for-loop"}  # the behaviour of runs made before the key

@@ -1,6 +1,6 @@
 """Ego-motion from one blurred frame through its motion field: a VGG16 trunk and a light decoder predict the blur's
-field and the depth at 1/4 resolution, and a least-squares solve of the motion-field equations (velnet.ego_solve)
-gives the six camera-frame velocities (vx, vy, vz in m/s; wx, wy, wz in rad/s).
+field and the depth at 1/4 resolution (1/2 with the U-Net decoder), and a least-squares solve of the motion-field
+equations (velnet.ego_solve) gives the six camera-frame velocities (vx, vy, vz in m/s; wx, wy, wz in rad/s).
 
 Through a global shutter a blur streak has no direction: a sign-invariant model predicts the field's doubled-angle
 form g = |f| (cos 2a, sin 2a) (a the field's angle: the same for f and -f, so each pixel is read locally, with no
@@ -31,7 +31,7 @@ from .ego_solve import (
 from .errors import VelnetError
 from .model import VelocityVGG, build_model
 
-OUTPUT_STRIDE = 4  # the decoder's output is 1/4 of the input resolution
+OUTPUT_STRIDE = 4  # the pyramid decoder's output is 1/4 of the input resolution (ModelConfig.dense_stride)
 LOG_VAR_MIN, LOG_VAR_MAX = -12.0, 12.0  # the field variances a model may state, log px^2
 WEAK_PRIOR = 100.0  # the frame's own estimate is solved under the prior this many times wider (a regulariser)
 
@@ -42,8 +42,9 @@ MAX_FOCAL_PX = 1e5  # a checkpoint's focal length: beyond any camera velnet read
 class MotionFieldNet(VelocityVGG):
     """forward(x (N, 3, H, W) in [0, 1], exposure_s (N,) s) -> (N, 6) normalised ego-velocities (the study's targets).
 
-    The study's VGG16 blocks 1-4 at the configured width; a light decoder on blocks 2-4 (1/4, 1/8, 1/16) to the
-    field (2, px over the exposure at the input's scale) and log depth (1, log m) at 1/4 resolution (`dense`), and
+    The study's VGG16 blocks 1-4 at the configured width; a decoder (cfg.decoder: a light pyramid on blocks 2-4 to
+    1/4 resolution, or a U-Net on blocks 1-4 to 1/2) to the field (2, px over the exposure at the input's scale) and
+    log depth (1, log m) at 1/cfg.dense_stride resolution (`dense`), and
     a variance head to each field vector's log variance (1, log px^2 a component); the solve of the motion-field
     equations with the camera's focal length and readout (set from the training data) and the frame's exposure:
     per axis the frame's estimate combined with the training set's prior on (v, w) (`posterior`), where an axis
@@ -58,9 +59,12 @@ class MotionFieldNet(VelocityVGG):
         self.vgg.features = self.vgg.features[:pools[3] + 1]
         del self.vgg.classifier
         chans = [m.out_channels for m in self.vgg.features if isinstance(m, nn.Conv2d)]
-        c2, c3, c4 = chans[3], chans[6], chans[9]
+        c1, c2, c3, c4 = chans[1], chans[3], chans[6], chans[9]
         mid = max(16, c2)
-        self.lateral = nn.ModuleList([nn.Conv2d(c, mid, 1) for c in (c2, c3, c4)])
+        if cfg.decoder == "unet":
+            self.unet = UNetDecoder((c1, c2, c3, c4), mid)
+        else:
+            self.lateral = nn.ModuleList([nn.Conv2d(c, mid, 1) for c in (c2, c3, c4)])
         self.decode = nn.Sequential(nn.Conv2d(mid, mid, 3, padding=1), nn.ReLU(), nn.Conv2d(mid, 3, 3, padding=1))
         # The field's log variance reads the decoder's features detached: its loss (a Gaussian likelihood of the
         # field's error) must not move the features the field and depth losses form (with a loss that lets faint
@@ -136,17 +140,18 @@ class MotionFieldNet(VelocityVGG):
 
     def dense(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Field (N, 2, h, w) px over the exposure at the input's scale (its doubled-angle form where
-        `doubled_angle`) and log depth (N, 1, h, w), h = H / 4."""
+        `doubled_angle`) and log depth (N, 1, h, w), h = H / cfg.dense_stride."""
         out = self.trunk(x)
         return out[:, :2], out[:, 2:3]
 
     def _dense_from_blocks(self, blocks: list[torch.Tensor]) -> torch.Tensor:
-        """(N, 4, h, w) field, log depth and the field's log variance from the conv blocks' outputs."""
-        b2, b3, b4 = blocks[1:4]
-        size = b2.shape[-2:]
-        h = sum(F.interpolate(lat(b), size=size, mode="bilinear", align_corners=False) if b.shape[-2:] != size
-                else lat(b) for lat, b in zip(self.lateral, (b2, b3, b4)))
-        h = F.relu(h)
+        """(N, 4, h, w) field, log depth and the field's log variance from the conv blocks' outputs, h = H /
+        cfg.dense_stride."""
+        if hasattr(self, "unet"):
+            h = self.unet(blocks[:4])
+        else:
+            b2, b3, b4 = blocks[1:4]
+            h = F.relu(sum(_resized(lat(b), b2.shape[-2:]) for lat, b in zip(self.lateral, (b2, b3, b4))))
         return torch.cat([self.decode(h), self.variance(h.detach())], dim=1)
 
     def trunk(self, x: torch.Tensor) -> torch.Tensor:
@@ -241,8 +246,34 @@ class MotionFieldNet(VelocityVGG):
 
     def forward(self, x: torch.Tensor, exposure_s: torch.Tensor | None = None) -> torch.Tensor:
         """(N, 3, H, W) in [0, 1] and exposure_s (N,) s -> (N, 6) normalised ego-velocities; without exposure_s the
-        dense prediction (N, 3, h, w) (what training's losses read, through DDP's forward)."""
+        dense prediction (N, 4, h, w) (what training's losses read, through DDP's forward)."""
         return self.trunk(x) if exposure_s is None else self.head(self.trunk(x), exposure_s)
+
+
+def _resized(x: torch.Tensor, size) -> torch.Tensor:
+    """x (N, C, h, w) bilinearly resized to size (h', w'), or x where it is that size."""
+    return x if x.shape[-2:] == size else F.interpolate(x, size=size, mode="bilinear", align_corners=False)
+
+
+class UNetDecoder(nn.Module):
+    """forward(blocks: VGG blocks 1-4's outputs at 1/2 ... 1/16) -> (N, mid, H/2, W/2) features: from block 4 down,
+    each level's features upsampled to the next block's size, concatenated with it and fused by two 3x3 convs (a
+    U-Net's skips), so the output keeps block 1's resolution and the deep blocks' reach."""
+
+    def __init__(self, chans: tuple[int, int, int, int], mid: int):
+        super().__init__()
+        c1, c2, c3, c4 = chans
+        self.top = nn.Conv2d(c4, mid, 1)
+        self.fuse = nn.ModuleList([nn.Sequential(nn.Conv2d(mid + c, mid, 3, padding=1), nn.ReLU(),
+                                                 nn.Conv2d(mid, mid, 3, padding=1), nn.ReLU())
+                                   for c in (c3, c2, c1)])
+
+    def forward(self, blocks: list[torch.Tensor]) -> torch.Tensor:
+        """(N, mid, h1, w1) at block 1's size from the four blocks' outputs."""
+        h = F.relu(self.top(blocks[3]))
+        for fuse, skip in zip(self.fuse, (blocks[2], blocks[1], blocks[0])):
+            h = fuse(torch.cat([_resized(h, skip.shape[-2:]), skip], dim=1))
+        return h
 
 
 def build_network(cfg: ModelConfig, n_outputs: int = 1) -> VelocityVGG:
@@ -271,13 +302,14 @@ DEPTH_WEIGHT = 1.0  # log-depth error
 VARIANCE_WEIGHT = 1.0  # the variance head's likelihood: it reads detached features, so its weight moves nothing else
 
 
-def dense_targets(labels: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:
-    """Dense labels (N, 3, H, W) (du_px, dv_px, depth_m at render size) -> (N, 3, h, w) at 1/4 of the input size:
+def dense_targets(labels: torch.Tensor, size_hw: tuple[int, int], stride: int = OUTPUT_STRIDE) -> torch.Tensor:
+    """Dense labels (N, 3, H, W) (du_px, dv_px, depth_m at render size) -> (N, 3, h, w) at 1/stride of the input size
+    (a model's cfg.dense_stride):
     the field in input px and the log depth of the block's mean inverse depth (the field is linear in 1/Z, so that
     is the depth the block's mean field obeys; the sky, at 1/Z = 0, gets the far end LOG_DEPTH_MAX and its
     rotation-only field counts in the solve like any other block's)."""
     n, _, H, W = labels.shape
-    h, w = max(1, size_hw[0] // OUTPUT_STRIDE), max(1, size_hw[1] // OUTPUT_STRIDE)
+    h, w = max(1, size_hw[0] // stride), max(1, size_hw[1] // stride)
     field = labels[:, :2] * torch.tensor([size_hw[1] / W, size_hw[0] / H]).view(1, 2, 1, 1)
     depth = labels[:, 2:]
     inv = torch.where(torch.isfinite(depth) & (depth > 0), 1.0 / depth.clamp_min(1e-3), torch.zeros_like(depth))

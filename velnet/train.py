@@ -156,7 +156,8 @@ def with_dense(split: Split, cfg: Config) -> Split:
     from .data import load_motion_labels
 
     size_hw = (cfg.data.image_height, cfg.data.image_width)
-    return replace(split, dense=dense_targets(load_motion_labels(cfg.data.path, split.labels), size_hw))
+    return replace(split, dense=dense_targets(load_motion_labels(cfg.data.path, split.labels), size_hw,
+                                              cfg.model.dense_stride))
 
 
 def train(cfg: Config, resume: bool = False, progress: bool = True) -> dict:

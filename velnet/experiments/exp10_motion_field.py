@@ -241,7 +241,7 @@ def _field_example(study: StudyContext, domain: str, s, blur: np.ndarray) -> dic
     with torch.no_grad():
         pred = model.field_px(model.trunk(s.images[i:i + 1].float() / 255.0))[0].numpy()
     true = dense_targets(load_motion_labels(study.dataset(domain), s.labels.iloc[i:i + 1]),
-                         (cam.height_px, cam.width_px))[0, :2].numpy()
+                         (cam.height_px, cam.width_px), model.cfg.dense_stride)[0, :2].numpy()
     return {"image": s.images[i].permute(1, 2, 0).numpy().tolist(), "true": true.tolist(), "pred": pred.tolist(),
             "blur_px_max": float(blur[i])}
 
@@ -305,7 +305,7 @@ def controls(res: dict) -> list[dict]:
 
 
 def _field_figure(res: dict, out: Path) -> bool:
-    """A frame, its true field and the predicted one (magnitude, px over the exposure, at 1/4 resolution)."""
+    """A frame, its true field and the predicted one (magnitude, px over the exposure, at the model's dense stride)."""
     f = res.get("field") or {}
     if not f:
         return False
