@@ -3,72 +3,131 @@
 
     python -m benchmarks.decoder experiments/exp10_motion_field_128.toml --decoder unet [--seed-index 0]
         [--domain mf_handheld] [--set study.workers=1 ...]
+    python -m benchmarks.decoder experiments/exp10_motion_field_128.toml --compare --seeds 2
 
 Renders the study's set through its own cache (the same frames its run reads), trains the study's network for that
 set and seed with model.decoder set (into the study's models folder, keyed apart; resumed where it stopped), and
 prints per axis RMSE / zero-velocity RMSE on the validation split: `aligned` as exp10 scores it (through a global
 shutter each frame's six-vector or its negative, the nearer), `own` with the model's own sign, `frame` the frame's
-estimate before the prior; then the rotation's sign on frames of 3 px or more and the run's training CPU-seconds.
-Run one process a decoder, side by side on one thread each (--set train.threads=1), and compare their lines: the
-validation split, never the test split, chooses the decoder.
+estimate before the prior; then the six-vector's and the rotation's sign on frames of 3 px or more and the run's
+training CPU-seconds. Run one process a decoder, side by side on one thread each (--set train.threads=1).
+--compare reads the trained seeds of both decoders and prints, per axis, each decoder's aligned ratio and the U-Net's
+mean squared error over the pyramid's, paired on the same seeds and frames, with a 95 % interval over seeds and
+validation sequences (velnet.stats.hierarchical_bootstrap). The validation split, never the test split, chooses.
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 import torch
 
+DECODERS = ("pyramid", "unet")
+MIN_BLUR_PX = 3.0  # the sign is counted on frames blurred this much or more (exp10's SIGN_BLUR_PX)
 
-def main(argv: list[str] | None = None) -> int:
-    """Train (or find) one decoder's network of a study's set and print its validation scores."""
+
+def run_of(ctx, domain: str, decoder: str, seed_index: int):
+    """(Config, run folder) of the study's network for a set and seed with `decoder`, keyed apart from the study's."""
     from dataclasses import replace
 
-    import pandas as pd
+    tag = f"mfnet_{domain[3:]}"
+    base = ctx.train_config(tag, seed_index)
+    cfg = ctx.store.place(f"{tag}_{decoder}_s{seed_index}", replace(base, model=replace(base.model, decoder=decoder)))
+    return cfg, ctx.store.run_dir(cfg)
 
-    from benchmarks.ego_val import scores
+
+def validation_answers(run: Path) -> tuple[dict[str, np.ndarray], object, object]:
+    """({aligned, own, frame}: (N, 6) answers in target units, the validation Split, the model's Config) of a run."""
     from velnet.checkpoint import model_from_checkpoint
-    from velnet.config import load_experiment
     from velnet.data import load_split
     from velnet.inference import batched_forward, exposure_side, predict_batches, prepare
     from velnet.posterior import scored_prediction
-    from velnet.study.context import Context
-    from velnet.train import train
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("config")
-    ap.add_argument("--decoder", default="pyramid", choices=("pyramid", "unet"))
-    ap.add_argument("--domain", default="mf_handheld")
-    ap.add_argument("--seed-index", type=int, default=0)
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    args = ap.parse_args(argv)
-    ctx = Context(load_experiment(args.config, args.overrides), progress=False)
-    tag = f"mfnet_{args.domain[3:]}"
-    base = ctx.train_config(tag, args.seed_index)
-    cfg = ctx.store.place(f"{tag}_{args.decoder}_s{args.seed_index}",
-                          replace(base, model=replace(base.model, decoder=args.decoder)))
-    run = ctx.store.run_dir(cfg)
-    if not (run / "summary.json").is_file():
-        train(cfg, resume=(run / "last.pt").is_file(), progress=True)
-    model, _ = model_from_checkpoint(run / "best.pt")
+    model, cfg = model_from_checkpoint(run / "best.pt")
     s = load_split(cfg.data.path, "val", (cfg.data.image_height, cfg.data.image_width), cfg.data.target)
     y = s.targets.double().numpy()
-    moving = s.labels.blur_px_max.to_numpy(float) >= 3.0
     own = np.asarray(predict_batches(model, s.images, 64, exposure_s=s.exposure_s), np.float64)
     with torch.no_grad():
         prepare(model)
         dense = batched_forward(model.trunk, s.images, 64)
         frame = model.frame_estimate(dense, exposure_side(model, s.exposure_s))[0].double().numpy()
-    rows = {"aligned": scored_prediction(model, own, y), "own": own, "frame": frame}
+    return {"aligned": scored_prediction(model, own, y), "own": own, "frame": frame}, s, cfg
+
+
+def sign_shares(pred: np.ndarray, y: np.ndarray, moving: np.ndarray) -> tuple[float, float]:
+    """(the six-vector's, the rotation's) share of frames `moving` whose answer points the true one's way."""
+    if not moving.any():
+        return float("nan"), float("nan")
+    return (float(((pred * y).sum(axis=1) > 0)[moving].mean()),
+            float(((pred[:, 3:] * y[:, 3:]).sum(axis=1) > 0)[moving].mean()))
+
+
+def compare(ctx, domain: str, seeds: int) -> None:
+    """Print each decoder's aligned per-axis ratio over its seeds and the U-Net's MSE over the pyramid's, paired."""
+    from velnet.stats import hierarchical_bootstrap
+
+    answers = {d: [] for d in DECODERS}
+    for d in DECODERS:
+        for k in range(seeds):
+            _, run = run_of(ctx, domain, d, k)
+            a, s, cfg = validation_answers(run)
+            answers[d].append(a["aligned"])
+    y = s.targets.double().numpy()
+    seq = s.labels.sequence.to_numpy()
+    moving = s.labels.blur_px_max.to_numpy(float) >= MIN_BLUR_PX
+    err = {d: (np.stack(answers[d]) - y) ** 2 for d in DECODERS}  # (seeds, N, 6)
+    zero = (y ** 2).mean(axis=0)
+    print(f"{domain}: {len(y)} validation frames of {len(np.unique(seq))} sequences, {seeds} seeds a decoder; "
+          "aligned RMSE / zero-velocity RMSE, and the U-Net's MSE over the pyramid's (95 % over seeds and sequences)")
+    for j, t in enumerate(cfg.data.target):
+        cols = [f"{d} {np.sqrt(err[d][:, :, j].mean() / zero[j]):.3f}" for d in DECODERS]
+        eu, ep = err["unet"][..., j], err["pyramid"][..., j]  # (seeds, N)
+        est, lo, hi = hierarchical_bootstrap(
+            lambda si, fi, eu=eu, ep=ep: eu[np.ix_(si, fi)].mean() / ep[np.ix_(si, fi)].mean(), seeds, seq)
+        print(f"  {t:7s} " + "  ".join(cols) + f"  unet/pyramid MSE {est:.3f} ({lo:.3f}-{hi:.3f})")
+    for d in DECODERS:
+        shares = np.array([sign_shares(p, y, moving) for p in answers[d]])
+        print(f"  {d}: six-vector sign {shares[:, 0].mean():.3f}, rotation sign {shares[:, 1].mean():.3f} "
+              f"(mean over seeds, {int(moving.sum())} frames of {MIN_BLUR_PX:g} px or more)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Train (or find) one decoder's network of a study's set and print its validation scores, or compare both."""
+    import pandas as pd
+
+    from benchmarks.ego_val import scores
+    from velnet.config import load_experiment
+    from velnet.study.context import Context
+    from velnet.train import train
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("config")
+    ap.add_argument("--decoder", default="pyramid", choices=DECODERS)
+    ap.add_argument("--domain", default="mf_handheld")
+    ap.add_argument("--seed-index", type=int, default=0)
+    ap.add_argument("--compare", action="store_true", help="compare both decoders' trained seeds")
+    ap.add_argument("--seeds", type=int, default=1, help="with --compare: seeds 0..N-1 of each decoder")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    args = ap.parse_args(argv)
+    ctx = Context(load_experiment(args.config, args.overrides), progress=False)
+    if args.compare:
+        compare(ctx, args.domain, args.seeds)
+        return 0
+    cfg, run = run_of(ctx, args.domain, args.decoder, args.seed_index)
+    if not (run / "summary.json").is_file():
+        train(cfg, resume=(run / "last.pt").is_file(), progress=True)
+    rows, s, _ = validation_answers(run)
+    y = s.targets.double().numpy()
+    moving = s.labels.blur_px_max.to_numpy(float) >= MIN_BLUR_PX
     epochs = pd.read_csv(run / "metrics.csv")
     print(f"decoder {args.decoder}, seed {args.seed_index}, {args.domain}: {len(y)} validation frames "
-          f"({int(moving.sum())} of 3 px or more), dense stride {cfg.model.dense_stride}, "
-          f"{sum(p.numel() for p in model.parameters())} parameters, training {epochs.epoch_cpu_s.sum():.0f} CPU-s "
-          f"over {len(epochs)} epochs")
+          f"({int(moving.sum())} of {MIN_BLUR_PX:g} px or more), dense stride {cfg.model.dense_stride}, training "
+          f"{epochs.epoch_cpu_s.sum():.0f} CPU-s over {len(epochs)} epochs")
     for name, pred in rows.items():
-        ratio, sign = scores(pred, y, moving)
-        rot_sign = float(((pred[:, 3:] * y[:, 3:]).sum(axis=1) > 0)[moving].mean()) if moving.any() else np.nan
+        ratio, _ = scores(pred, y, moving)
+        sign, rot_sign = sign_shares(pred, y, moving)
         print(f"  {name:7s} " + "  ".join(f"{t} {r:.3f}" for t, r in zip(cfg.data.target, ratio))
               + f"  sign {sign:.3f}  rotation sign {rot_sign:.3f}", flush=True)
     return 0

@@ -189,3 +189,10 @@ precision = "fp32"
     assert all(np.isfinite(ratios)) and min(ratios) >= 0  # RMSE over zero velocity, per axis
     runs = list((tmp_path / "runs" / "dec_tiny" / "models").glob("mfnet_handheld_unet_s0-*/best.pt"))
     assert len(runs) == 1  # keyed apart from the study's own network
+    assert decoder_main([str(cfg), "--decoder", "pyramid"]) == 0
+    assert "dense stride 4" in capsys.readouterr().out
+    assert decoder_main([str(cfg), "--compare", "--seeds", "1"]) == 0
+    out = capsys.readouterr().out
+    axes = [line for line in out.splitlines() if "unet/pyramid MSE" in line]
+    assert len(axes) == 6 and all("pyramid " in a and "unet " in a for a in axes)
+    assert "pyramid: six-vector sign" in out and "unet: six-vector sign" in out
