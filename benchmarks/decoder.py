@@ -72,6 +72,9 @@ def compare(ctx, domain: str, seeds: int) -> None:
     for d in DECODERS:
         for k in range(seeds):
             _, run = run_of(ctx, domain, d, k)
+            if not (run / "best.pt").is_file():
+                raise SystemExit(f"benchmarks.decoder: no trained {d} network of seed {k} at {run} (train it first, "
+                                 "with the same --set overrides)")
             a, s, cfg = validation_answers(run)
             answers[d].append(a["aligned"])
     y = s.targets.double().numpy()
@@ -79,7 +82,7 @@ def compare(ctx, domain: str, seeds: int) -> None:
     moving = s.labels.blur_px_max.to_numpy(float) >= MIN_BLUR_PX
     err = {d: (np.stack(answers[d]) - y) ** 2 for d in DECODERS}  # (seeds, N, 6)
     zero = (y ** 2).mean(axis=0)
-    print(f"{domain}: {len(y)} validation frames of {len(np.unique(seq))} sequences, {seeds} seeds a decoder; "
+    print(f"{domain}: {len(y)} validation frames of {len(np.unique(seq))} sequences; seeds a decoder: {seeds}; "
           "aligned RMSE / zero-velocity RMSE, and the U-Net's MSE over the pyramid's (95 % over seeds and sequences)")
     for j, t in enumerate(cfg.data.target):
         cols = [f"{d} {np.sqrt(err[d][:, :, j].mean() / zero[j]):.3f}" for d in DECODERS]
