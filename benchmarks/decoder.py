@@ -22,7 +22,6 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-import torch
 
 DECODERS = ("pyramid", "unet")
 MIN_BLUR_PX = 3.0  # the sign is counted on frames blurred this much or more (exp10's SIGN_BLUR_PX)
@@ -40,19 +39,16 @@ def run_of(ctx, domain: str, decoder: str, seed_index: int):
 
 def validation_answers(run: Path) -> tuple[dict[str, np.ndarray], object, object]:
     """({aligned, own, frame}: (N, 6) answers in target units, the validation Split, the model's Config) of a run."""
+    from benchmarks.ego_val import answers
     from velnet.checkpoint import model_from_checkpoint
     from velnet.data import load_split
-    from velnet.inference import batched_forward, exposure_side, predict_batches, prepare
     from velnet.posterior import scored_prediction
 
     model, cfg = model_from_checkpoint(run / "best.pt")
     s = load_split(cfg.data.path, "val", (cfg.data.image_height, cfg.data.image_width), cfg.data.target)
+    got = answers(model, s)
+    own, frame = got["answer"], got["frame"]
     y = s.targets.double().numpy()
-    own = np.asarray(predict_batches(model, s.images, 64, exposure_s=s.exposure_s), np.float64)
-    with torch.no_grad():
-        prepare(model)
-        dense = batched_forward(model.trunk, s.images, 64)
-        frame = model.frame_estimate(dense, exposure_side(model, s.exposure_s))[0].double().numpy()
     return {"aligned": scored_prediction(model, own, y), "own": own, "frame": frame}, s, cfg
 
 

@@ -23,12 +23,25 @@ def scores(pred: np.ndarray, y: np.ndarray, moving: np.ndarray) -> tuple[np.ndar
     return ratio, float(((pred * y).sum(axis=1) > 0)[moving].mean()) if moving.any() else float("nan")
 
 
+def answers(model, s) -> dict[str, np.ndarray]:
+    """A checkpoint's answers (N, D) on a Split in target units: `answer` (what `velnet predict` gives) and, for a
+    motion-field model, `frame` (its frame estimate before the prior)."""
+    from velnet.inference import batched_forward, exposure_side, predict_batches, prepare
+    from velnet.posterior import has_posterior
+
+    out = {"answer": np.asarray(predict_batches(model, s.images, 128, exposure_s=s.exposure_s), np.float64)}
+    if has_posterior(model):
+        with torch.no_grad():
+            prepare(model)
+            dense = batched_forward(model.trunk, s.images, 128)
+            out["frame"] = model.frame_estimate(dense, exposure_side(model, s.exposure_s))[0].double().numpy()
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Load each checkpoint, predict the split, print a row per answer."""
     from velnet.checkpoint import model_from_checkpoint
     from velnet.data import load_split
-    from velnet.inference import batched_forward, exposure_side, predict_batches, prepare
-    from velnet.posterior import has_posterior
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("checkpoints", nargs="+")
@@ -40,13 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         model, cfg = model_from_checkpoint(ck)
         s = load_split(args.data, args.split, (cfg.data.image_height, cfg.data.image_width), cfg.data.target)
         y, moving = s.targets.double().numpy(), s.labels.blur_px_max.to_numpy(float) >= args.min_blur_px
-        answers = {"answer": predict_batches(model, s.images, 128, exposure_s=s.exposure_s)}
-        if has_posterior(model):
-            with torch.no_grad():
-                prepare(model)
-                dense = batched_forward(model.trunk, s.images, 128)
-                answers["frame"] = model.frame_estimate(dense, exposure_side(model, s.exposure_s))[0].double().numpy()
-        for name, pred in answers.items():
+        for name, pred in answers(model, s).items():
             ratio, sign = scores(np.asarray(pred, np.float64), y, moving)
             print(f"{ck}  {name:6s}  " + "  ".join(f"{t} {r:.2f}" for t, r in zip(cfg.data.target, ratio))
                   + f"  sign {sign:.3f} ({int(moving.sum())} frames)", flush=True)

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .config import ModelConfig
+from .config import DECODER_STRIDES, ModelConfig
 from .ego_solve import (
     LOG_DEPTH_MAX,
     LOG_DEPTH_MIN,
@@ -31,7 +31,7 @@ from .ego_solve import (
 from .errors import VelnetError
 from .model import VelocityVGG, build_model
 
-OUTPUT_STRIDE = 4  # the pyramid decoder's output is 1/4 of the input resolution (ModelConfig.dense_stride)
+OUTPUT_STRIDE = DECODER_STRIDES["pyramid"]  # the default decoder's output stride (ModelConfig.dense_stride)
 LOG_VAR_MIN, LOG_VAR_MAX = -12.0, 12.0  # the field variances a model may state, log px^2
 WEAK_PRIOR = 100.0  # the frame's own estimate is solved under the prior this many times wider (a regulariser)
 
