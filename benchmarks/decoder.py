@@ -62,8 +62,6 @@ def sign_shares(pred: np.ndarray, y: np.ndarray, moving: np.ndarray) -> tuple[fl
 
 def compare(ctx, domain: str, seeds: int) -> None:
     """Print each decoder's aligned per-axis ratio over its seeds and the U-Net's MSE over the pyramid's, paired."""
-    from velnet.stats import hierarchical_bootstrap
-
     answers = {d: [] for d in DECODERS}
     for d in DECODERS:
         for k in range(seeds):
@@ -73,21 +71,35 @@ def compare(ctx, domain: str, seeds: int) -> None:
                                  "with the same --set overrides)")
             a, s, cfg = validation_answers(run)
             answers[d].append(a["aligned"])
+    print(f"{domain}: seeds a decoder: {seeds}")
+    paired_table(answers, "pyramid", s, cfg.data.target)
+
+
+def paired_table(answers: dict[str, list[np.ndarray]], base: str, s, targets: tuple[str, ...]) -> None:
+    """Print per axis each variant's aligned RMSE / zero-velocity RMSE over its seeds' answers (each (N, 6) on the
+    validation Split s) and each other variant's MSE over base's, paired on seeds and frames, with a 95 % interval
+    over seeds and validation sequences (velnet.stats.hierarchical_bootstrap); then each variant's signs."""
+    from velnet.stats import hierarchical_bootstrap
+
     y = s.targets.double().numpy()
     seq = s.labels.sequence.to_numpy()
     moving = s.labels.blur_px_max.to_numpy(float) >= MIN_BLUR_PX
-    err = {d: (np.stack(answers[d]) - y) ** 2 for d in DECODERS}  # (seeds, N, 6)
+    err = {d: (np.stack(a) - y) ** 2 for d, a in answers.items()}  # (seeds, N, 6)
+    seeds = len(answers[base])
     zero = (y ** 2).mean(axis=0)
-    print(f"{domain}: {len(y)} validation frames of {len(np.unique(seq))} sequences; seeds a decoder: {seeds}; "
-          "aligned RMSE / zero-velocity RMSE, and the U-Net's MSE over the pyramid's (95 % over seeds and sequences)")
-    for j, t in enumerate(cfg.data.target):
-        cols = [f"{d} {np.sqrt(err[d][:, :, j].mean() / zero[j]):.3f}" for d in DECODERS]
-        eu, ep = err["unet"][..., j], err["pyramid"][..., j]  # (seeds, N)
-        est, lo, hi = hierarchical_bootstrap(
-            lambda si, fi, eu=eu, ep=ep: eu[np.ix_(si, fi)].mean() / ep[np.ix_(si, fi)].mean(), seeds, seq)
-        print(f"  {t:7s} " + "  ".join(cols) + f"  unet/pyramid MSE {est:.3f} ({lo:.3f}-{hi:.3f})")
-    for d in DECODERS:
-        shares = np.array([sign_shares(p, y, moving) for p in answers[d]])
+    others = [d for d in answers if d != base]
+    print(f"{len(y)} validation frames of {len(np.unique(seq))} sequences; aligned RMSE / zero-velocity RMSE, and "
+          f"MSE over {base}'s (95 % over seeds and sequences)")
+    for j, t in enumerate(targets):
+        cols = [f"{d} {np.sqrt(err[d][:, :, j].mean() / zero[j]):.3f}" for d in answers]
+        for d in others:
+            eo, eb = err[d][..., j], err[base][..., j]  # (seeds, N)
+            est, lo, hi = hierarchical_bootstrap(
+                lambda si, fi, eo=eo, eb=eb: eo[np.ix_(si, fi)].mean() / eb[np.ix_(si, fi)].mean(), seeds, seq)
+            cols.append(f"{d}/{base} MSE {est:.3f} ({lo:.3f}-{hi:.3f})")
+        print(f"  {t:7s} " + "  ".join(cols))
+    for d, a in answers.items():
+        shares = np.array([sign_shares(p, y, moving) for p in a])
         print(f"  {d}: six-vector sign {shares[:, 0].mean():.3f}, rotation sign {shares[:, 1].mean():.3f} "
               f"(mean over seeds, {int(moving.sum())} frames of {MIN_BLUR_PX:g} px or more)")
 
@@ -96,7 +108,6 @@ def main(argv: list[str] | None = None) -> int:
     """Train (or find) one decoder's network of a study's set and print its validation scores, or compare both."""
     import pandas as pd
 
-    from benchmarks.ego_val import scores
     from velnet.config import load_experiment
     from velnet.study.context import Context
     from velnet.train import train
@@ -117,19 +128,26 @@ def main(argv: list[str] | None = None) -> int:
     cfg, run = run_of(ctx, args.domain, args.decoder, args.seed_index)
     if not (run / "summary.json").is_file():
         train(cfg, resume=(run / "last.pt").is_file(), progress=True)
-    rows, s, _ = validation_answers(run)
+    epochs = pd.read_csv(run / "metrics.csv")
+    print(f"decoder {args.decoder}, seed {args.seed_index}, {args.domain}: dense stride {cfg.model.dense_stride}, "
+          f"training {epochs.epoch_cpu_s.sum():.0f} CPU-s over {len(epochs)} epochs")
+    print_scores(run)
+    return 0
+
+
+def print_scores(run: Path) -> None:
+    """Print a run's validation rows (aligned, own, frame): per axis RMSE / zero-velocity RMSE and the signs."""
+    from benchmarks.ego_val import scores
+
+    rows, s, cfg = validation_answers(run)
     y = s.targets.double().numpy()
     moving = s.labels.blur_px_max.to_numpy(float) >= MIN_BLUR_PX
-    epochs = pd.read_csv(run / "metrics.csv")
-    print(f"decoder {args.decoder}, seed {args.seed_index}, {args.domain}: {len(y)} validation frames "
-          f"({int(moving.sum())} of {MIN_BLUR_PX:g} px or more), dense stride {cfg.model.dense_stride}, training "
-          f"{epochs.epoch_cpu_s.sum():.0f} CPU-s over {len(epochs)} epochs")
+    print(f"  {len(y)} validation frames ({int(moving.sum())} of {MIN_BLUR_PX:g} px or more)")
     for name, pred in rows.items():
         ratio, _ = scores(pred, y, moving)
         sign, rot_sign = sign_shares(pred, y, moving)
         print(f"  {name:7s} " + "  ".join(f"{t} {r:.3f}" for t, r in zip(cfg.data.target, ratio))
               + f"  sign {sign:.3f}  rotation sign {rot_sign:.3f}", flush=True)
-    return 0
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ from data_tools.presets import preset_config
 from data_tools.render import render_dataset
 from velnet.checkpoint import model_from_checkpoint
 from velnet.cli import main
-from velnet.config import EGO_TARGETS, ModelConfig, load_config
+from velnet.config import EGO_TARGETS, ModelConfig, config_to_dict, load_config
 from velnet.ego_solve import align_sign, doubled, undouble
 from velnet.ego_track import EGO_TRACK_COLUMNS
 from velnet.errors import VelnetError
@@ -244,3 +244,61 @@ def test_a_sign_invariant_loss_is_the_lesser_of_both_signs():
     flipped = (-y_units - mean) / std  # the negated velocity, normalised
     assert velocity_loss(flipped, y, mean, std, signed=False) < 1e-9
     assert velocity_loss(flipped, y, mean, std, signed=True) > 1.0
+
+
+def test_the_solve_loss_trains_the_field_and_depth_but_not_the_variance_head():
+    from velnet.motion_field import solve_loss
+
+    torch.manual_seed(0)
+    net = MotionFieldNet(ModelConfig(width=0.125, head="motion_field", sign_invariant=True))
+    net.focal_px.fill_(40.0)
+    net.input_wh.copy_(torch.tensor([64.0, 64.0]))
+    net.target_std.fill_(1.0)
+    net.prior_cov.copy_(torch.eye(6))
+    dense = net.trunk(torch.rand(3, 3, 64, 64))
+    loss = solve_loss(net, dense, torch.randn(3, 6), torch.full((3,), 0.02), signed=False)
+    assert torch.isfinite(loss) and loss > 0
+    loss.backward()
+    grads = {n: p.grad for n, p in net.named_parameters()}
+    variance = [n for n in grads if n.startswith("variance.")]
+    assert variance and all(grads[n] is None or not grads[n].any() for n in variance)
+    moved = [n for n, g in grads.items() if n not in variance and g is not None and g.abs().sum() > 0]
+    assert any(n.startswith("vgg.features.") for n in moved)  # through the solve to the VGG blocks
+
+
+def test_a_second_stage_starts_from_a_checkpoint_and_trains_through_the_solve(tmp_path):
+    import pandas as pd
+
+    from velnet.train import train
+
+    data = tmp_path / "hh"
+    render_dataset(preset_config("handheld", {"width": 32, "height": 32, "n_sequences": 6, "frames_per_sequence": 2,
+                                              "motion_labels": True, "seed": 4}), data, progress=False)
+    targets = "[" + ", ".join(f'"{t}"' for t in EGO_TARGETS) + "]"
+    base = ["train.epochs=1", "train.batch_size=4", "model.width=0.125", "data.image_width=32",
+            "data.image_height=32", "train.precision=fp32", "train.channels_last=false", "train.threads=1",
+            'model.head="motion_field"', "model.sign_invariant=true", f"data.target={targets}", f'data.path="{data}"',
+            f'train.out_dir="{tmp_path}"']
+    train(load_config(None, base + ['train.name="one"']), progress=False)
+    first = torch.load(tmp_path / "one" / "best.pt", weights_only=True)["model"]
+    stage = base + ['train.name="two"', f'train.init_from="{tmp_path / "one" / "best.pt"}"', "train.velocity_weight=2",
+                    "train.lr=1e-9"]
+    train(load_config(None, stage), progress=False)
+    second = torch.load(tmp_path / "two" / "best.pt", weights_only=True)["model"]
+    # At a vanishing learning rate the second stage's weights are the first's: it started from them.
+    w = "vgg.features.0.weight"
+    torch.testing.assert_close(second[w], first[w], atol=1e-6, rtol=0)
+    torch.testing.assert_close(second["target_mean"], first["target_mean"])
+    rows = pd.read_csv(tmp_path / "two" / "metrics.csv")
+    assert np.isfinite(rows.val_solve_loss).all() and (rows.val_solve_loss > 0).all()
+    keys = config_to_dict(load_config(None, base))["train"]
+    assert "velocity_weight" not in keys and "init_from" not in keys  # left out of cache keys at their defaults
+    assert config_to_dict(load_config(None, stage))["train"]["velocity_weight"] == 2.0
+    with pytest.raises(VelnetError, match="train.init_from: no checkpoint"):
+        train(load_config(None, base + ['train.name="three"', f'train.init_from="{tmp_path / "none.pt"}"']),
+              progress=False)
+    with pytest.raises(VelnetError, match=r"another config \(model.width\)"):
+        train(load_config(None, base + ['train.name="four"', "model.width=0.25",
+                                        f'train.init_from="{tmp_path / "one" / "best.pt"}"']), progress=False)
+    with pytest.raises(Exception, match="train.velocity_weight"):
+        load_config(None, ["train.velocity_weight=1"])  # a regression head has no solve

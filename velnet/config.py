@@ -191,6 +191,16 @@ class TrainConfig:
     normalize_targets: bool = True
     threads: int = 0  # 0: torch's default
     max_steps_per_epoch: int = 0  # 0: the whole training split every epoch
+    # A velnet checkpoint (best.pt or last.pt) whose weights start the run: a second stage of a trained model, with
+    # its own optimiser and schedule from step 0. Its model config must be this run's; its target normalisation,
+    # camera and prior come with its weights.
+    init_from: str = ""
+    # A motion_field model's velocity loss through its solve (the frame's estimate, normalised Euclidean, up to one
+    # global sign through a global shutter), beside the field and depth losses, which stay as its regulariser. 0 when
+    # training from scratch: with it the field never forms (its correlation with the true field 0.04-0.22 at weights
+    # 1 and 0.1, 0.82 without, the depth as poor as a constant's; a 64 px hand-held render's validation split, width
+    # 0.25, 20 epochs). A second stage (init_from a model whose field has formed) trains end to end with it.
+    velocity_weight: float = 0.0
 
     def validate(self) -> None:
         """Check choices and ranges, naming the key."""
@@ -210,6 +220,7 @@ class TrainConfig:
         check_range("train.batch_size", self.batch_size, 1, 65_536)
         check_range("train.warmup_epochs", self.warmup_epochs, 0, self.epochs)
         check_range("train.max_steps_per_epoch", self.max_steps_per_epoch, 0, 10 ** 9)
+        check_range("train.velocity_weight", self.velocity_weight, 0.0, 1e6)
         check_name("train.name", self.name)
 
 
@@ -226,6 +237,9 @@ class Config:
         if self.model.head == "motion_field" and self.data.targets != EGO_TARGETS:
             raise ConfigError(f"data.target: a motion_field model predicts {list(EGO_TARGETS)}, got "
                               f"{list(self.data.targets)}")
+        if self.train.velocity_weight and self.model.head != "motion_field":
+            raise ConfigError(f"train.velocity_weight: the velocity loss through a motion_field model's solve; head is "
+                              f"'{self.model.head}'")
 
 
 def load_config(path: str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
@@ -251,7 +265,8 @@ MODEL_KEYS_OMITTED_AT_DEFAULT = {"head": "regression", "sign_invariant": False, 
                                  "depth_input": False, "row_time_input": False, "decoder": "pyramid"}
 
 
-TRAIN_KEYS_OMITTED_AT = {"adamw_impl": "for-loop"}  # the behaviour of runs made before the key
+# The behaviour of runs made before the key.
+TRAIN_KEYS_OMITTED_AT = {"adamw_impl": "for-loop", "init_from": "", "velocity_weight": 0.0}
 
 
 def _omitting(cfg, omitted: dict) -> dict:

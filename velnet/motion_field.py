@@ -292,11 +292,8 @@ def sign_invariant_field_loss(pred: torch.Tensor, target: torch.Tensor, mask: to
     return torch.minimum(plus, minus).mean()
 
 
-# The velocity's loss through the solve, against one normalised unit of error. Off: with it the field never forms
-# (its correlation with the true field 0.04-0.22 at weights 1 and 0.1, 0.82 without, the depth as poor as a
-# constant's; a 64 px hand-held render's validation split, width 0.25, 20 epochs): the dense losses train the
-# network and the solve reads its output.
-VELOCITY_WEIGHT = 0.0
+# The dense losses' weights; the velocity loss's is train.velocity_weight (0 unless a second stage: the field
+# never forms under it from scratch).
 FIELD_WEIGHT = 1.0  # px^2 of field error
 DEPTH_WEIGHT = 1.0  # log-depth error
 VARIANCE_WEIGHT = 1.0  # the variance head's likelihood: it reads detached features, so its weight moves nothing else
@@ -326,20 +323,31 @@ def mirror_dense(dense: torch.Tensor, flip: torch.Tensor) -> torch.Tensor:
 
 
 def motion_field_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y_norm: torch.Tensor, dense: torch.Tensor,
-                      exposure_s: torch.Tensor, signed: bool) -> torch.Tensor:
-    """Velocity (normalised, Euclidean; VELOCITY_WEIGHT), field (px^2, squared error) and log-depth (L1) losses.
+                      exposure_s: torch.Tensor, signed: bool, velocity_weight: float = 0.0) -> torch.Tensor:
+    """Velocity (solve_loss, at velocity_weight), field (px^2, squared error) and log-depth (L1) losses.
 
     The field's loss is a squared error: under L1 a pixel whose blur is faint predicts the median of its
     possibilities, 0, and the field never forms (measured: a correlation of 0.07 with the true field after 30
     epochs, 0.84 under L2). Unsigned (a global shutter): the velocity loss is the lesser of v and -v's, the field's
     on its doubled-angle form (or, for a model from before it, the lesser of f's and -f's).
     """
-    err = 0.0
-    if VELOCITY_WEIGHT:
-        vhat = (model.solve(dense_pred.float(), exposure_s) - model.target_mean) / model.target_std
-        err = velocity_loss(vhat, y_norm, model.target_mean, model.target_std, signed)
     loss_f, loss_z, loss_v = dense_losses(model, dense_pred, dense, signed)
-    return VELOCITY_WEIGHT * err + FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z + VARIANCE_WEIGHT * loss_v
+    loss = FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z + VARIANCE_WEIGHT * loss_v
+    if velocity_weight:
+        loss = loss + velocity_weight * solve_loss(model, dense_pred, y_norm, exposure_s, signed)
+    return loss
+
+
+def solve_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y_norm: torch.Tensor, exposure_s: torch.Tensor,
+               signed: bool) -> torch.Tensor:
+    """The velocity loss through the solve: the frame's estimate (frame_estimate at sign temperature 0, the prior
+    and the axes' calibration left out: they are fitted after training) of a dense prediction (N, 4, h, w) and
+    exposures (N,) s against normalised targets y_norm (N, 6), velocity_loss's Euclidean. The variance head's
+    output is detached: it weighs the field's equations, and only its own likelihood trains it."""
+    dense_pred = torch.cat([dense_pred[:, :3], dense_pred[:, 3:].detach()], dim=1).float()
+    est, _ = model.frame_estimate(dense_pred, exposure_s, sign_temperature=0.0)
+    vhat = (est - model.target_mean) / model.target_std
+    return velocity_loss(vhat, y_norm, model.target_mean, model.target_std, signed)
 
 
 def dense_losses(model: MotionFieldNet, dense_pred: torch.Tensor, dense: torch.Tensor, signed: bool
@@ -363,6 +371,19 @@ def dense_validation_loss(model: MotionFieldNet, dense_pred: torch.Tensor, dense
     frames against their dense targets (N, 3, h, w): what a motion_field model's best epoch is chosen by."""
     loss_f, loss_z, _ = dense_losses(model, dense_pred, dense.to(dense_pred.device), signed)
     return float(FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z)
+
+
+def solve_validation_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y: torch.Tensor, exposure_s: torch.Tensor,
+                          signed: bool, batch: int = 256) -> float:
+    """solve_loss over the validation frames (dense predictions (N, 4, h, w), targets y (N, 6) in target units,
+    exposures (N,) s), the mean of its batches weighted by their frames."""
+    total = 0.0
+    with torch.no_grad():
+        for i in range(0, len(y), batch):
+            d = dense_pred[i:i + batch]
+            yn = (y[i:i + batch].to(d.device).float() - model.target_mean) / model.target_std
+            total += float(solve_loss(model, d, yn, exposure_s[i:i + batch].to(d.device), signed)) * len(d)
+    return total / max(1, len(y))
 
 
 def field_variance_loss(log_var: torch.Tensor, sq_err_px2: torch.Tensor) -> torch.Tensor:

@@ -34,7 +34,7 @@ from .data import Split, check_targets, load_split, read_labels
 from .ego_solve import align_sign
 from .errors import VelnetError
 from .inference import batched_forward, exposure_side, predict_batches, prepare
-from .motion_field import dense_targets, dense_validation_loss, mirror_dense
+from .motion_field import dense_targets, dense_validation_loss, mirror_dense, solve_validation_loss
 from .posterior import fit_posterior, has_posterior
 from .scoring import mean_baseline, regression_metrics, target_metrics
 from .steps import augment, mirror_targets, motion_field_step, setup_distributed, shard_indices, train_step
@@ -102,9 +102,10 @@ def evaluate(model, split: Split, cfg: Config, device: torch.device) -> tuple[di
 
 def selection_score(metrics: dict) -> float:
     """What the best epoch is chosen by: validation MAE (one target), the mean normalised MAE (several); a
-    motion_field model's validation field and depth loss, what it trains (its velocities go through a solve
-    calibrated after training, and a velocity score mixes axes that improve as the field forms with ones that
-    worsen: a hand-held run's best normalised MAE was at epoch 4 of 20, before its field had formed)."""
+    motion_field model's validation field and depth loss (with train.velocity_weight, plus the solve's velocity
+    loss at that weight), what it trains (its velocities go through a solve calibrated after training, and a
+    velocity score mixes axes that improve as the field forms with ones that worsen: a hand-held run's best
+    normalised MAE was at epoch 4 of 20, before its field had formed)."""
     if "dense_loss" in metrics:
         return metrics["dense_loss"]
     return metrics["nmae"] if "nmae" in metrics else metrics["mae_mps"]
@@ -210,9 +211,13 @@ def _train_locked(cfg: Config, out: Path, train_split: Split, val_split: Split, 
                 raw = state.model.module if hasattr(state.model, "module") else state.model
                 with torch.no_grad():
                     pred = batched_forward(prepare(raw).trunk, val_split.images, 64, device=device)
-                dense = {"val_dense_loss": dense_validation_loss(raw, pred, val_split.dense,
-                                                                 not cfg.model.sign_invariant)}
+                signed = not cfg.model.sign_invariant
+                dense = {"val_dense_loss": dense_validation_loss(raw, pred, val_split.dense, signed)}
                 metrics["dense_loss"] = dense["val_dense_loss"]
+                if tcfg.velocity_weight:  # a second stage trains the solve's velocity: its best epoch weighs it too
+                    dense["val_solve_loss"] = solve_validation_loss(
+                        raw, pred, val_split.targets, exposure_side(raw, val_split.exposure_s), signed)
+                    metrics["dense_loss"] += tcfg.velocity_weight * dense["val_solve_loss"]
             row = {"epoch": epoch + 1, "train_loss": loss, **history_row(metrics, cfg.data.targets), **dense,
                    "lr": state.opt.param_groups[0]["lr"], "epoch_time_s": time.time() - t0,
                    # this process's CPU-seconds (user + sys, every thread) of the epoch and its validation

@@ -56,6 +56,8 @@ def init_or_resume(cfg: Config, out: Path, train_split: Split, world: int, devic
         log_e = exposure_side(model, train_split.exposure_s).double().log()
         model.exposure_log_mean.fill_(float(log_e.mean()))
         model.exposure_log_std.fill_(float(log_e.std().clamp_min(1e-3)) if len(log_e) > 1 else 1.0)
+    if tcfg.init_from and not (resume and (out / "last.pt").exists()):
+        warm_start(model, cfg)
     model.to(device)
     if tcfg.channels_last:
         model = model.to(memory_format=torch.channels_last)
@@ -78,6 +80,22 @@ def init_or_resume(cfg: Config, out: Path, train_split: Split, world: int, devic
         state.history = list(ckpt["history"])
         torch.set_rng_state(ckpt["rng_torch"])
     return state
+
+
+def warm_start(model: torch.nn.Module, cfg: Config) -> None:
+    """Load train.init_from's weights into a fresh model of cfg.model (its normalisation, camera and prior with
+    them), refusing a checkpoint of another model config."""
+    path = Path(cfg.train.init_from)
+    if not path.is_file():
+        raise VelnetError(f"train.init_from: no checkpoint at {path}")
+    ckpt = load_checkpoint(path)
+    if "model" not in ckpt or "model_config" not in ckpt:
+        raise VelnetError(f"train.init_from: {path} holds no velnet model (its 'model' or 'model_config' is missing)")
+    if ckpt["model_config"] != config_to_dict(cfg.model):
+        diff = sorted(k for k in set(ckpt["model_config"]) | set(config_to_dict(cfg.model))
+                      if ckpt["model_config"].get(k) != config_to_dict(cfg.model).get(k))
+        raise VelnetError(f"train.init_from: {path} is a model of another config (model.{', model.'.join(diff)})")
+    model.load_state_dict(ckpt["model"])
 
 
 def set_solve_camera(model: MotionFieldNet, cfg: Config, train_split: Split) -> None:
