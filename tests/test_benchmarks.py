@@ -156,12 +156,11 @@ def test_ego_sign_counts_the_rotations_sign_alone_on_the_moving_frames():
     assert np.isnan(rotation_sign(pred, y, np.zeros(3, bool)))
 
 
-def test_decoder_benchmark_trains_the_studys_network_with_the_unet_and_scores_validation(tmp_path, capsys):
-    from benchmarks.decoder import main as decoder_main
-
+def _tiny_exp10(tmp_path, name: str):
+    """A tiny exp10 study config (its hand-held set only) for the ego benchmarks."""
     cfg = tmp_path / "tiny.toml"
     cfg.write_text(f"""[study]
-name = "dec_tiny"
+name = "{name}"
 experiments = ["exp10"]
 skip_domains = ["mf_handheld_rs", "mf_car_turning", "mf_drone_agile", "mf_handheld_still"]
 width = 32
@@ -180,6 +179,13 @@ batch_size = 4
 threads = 1
 precision = "fp32"
 """)
+    return cfg
+
+
+def test_decoder_benchmark_trains_the_studys_network_with_the_unet_and_scores_validation(tmp_path, capsys):
+    from benchmarks.decoder import main as decoder_main
+
+    cfg = _tiny_exp10(tmp_path, "dec_tiny")
     assert decoder_main([str(cfg), "--decoder", "unet"]) == 0
     out = capsys.readouterr().out
     assert "decoder unet" in out and "dense stride 2" in out
@@ -196,3 +202,30 @@ precision = "fp32"
     axes = [line for line in out.splitlines() if "unet/pyramid MSE" in line]
     assert len(axes) == 6 and all("pyramid " in a and "unet " in a for a in axes)
     assert "pyramid: six-vector sign" in out and "unet: six-vector sign" in out
+
+
+def test_end_to_end_benchmark_fine_tunes_the_first_stage_and_pairs_each_weight_with_the_control(tmp_path, capsys):
+    import json
+
+    import pandas as pd
+
+    from benchmarks.end_to_end import main as e2e_main
+
+    cfg = _tiny_exp10(tmp_path, "e2e_tiny")
+    for w in ("2", "0"):
+        assert e2e_main([str(cfg), "--velocity-weight", w, "--epochs", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "second stage, velocity weight 0" in out and out.count("aligned") == 4  # each run's first and second stage
+    models = tmp_path / "runs" / "e2e_tiny" / "models"
+    first = list(models.glob("mfnet_handheld_pyramid_s0-*/best.pt"))
+    stages = {w: list(models.glob(f"mfnet_handheld_e2e_w{w}_s0-*")) for w in ("2", "0")}
+    assert len(first) == 1 and all(len(v) == 1 for v in stages.values())  # the first stage trained once
+    assert "val_solve_loss" in pd.read_csv(stages["2"][0] / "metrics.csv")  # the weighted run chose by it
+    assert "val_solve_loss" not in pd.read_csv(stages["0"][0] / "metrics.csv")
+    assert json.loads((stages["2"][0] / "config.json").read_text())["train"]["init_from"] == str(first[0])
+    assert e2e_main([str(cfg), "--compare", "--weights", "0,2", "--epochs", "1"]) == 0
+    out = capsys.readouterr().out
+    axes = [line for line in out.splitlines() if "w2/w0 MSE" in line]
+    assert len(axes) == 6 and all("stage1/w0 MSE" in a for a in axes)
+    with pytest.raises(SystemExit, match="needs 0"):
+        e2e_main([str(cfg), "--compare", "--weights", "2", "--epochs", "1"])
