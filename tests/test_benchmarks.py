@@ -214,8 +214,9 @@ def test_end_to_end_benchmark_fine_tunes_the_first_stage_and_pairs_each_weight_w
     cfg = _tiny_exp10(tmp_path, "e2e_tiny")
     for w in ("2", "0"):
         assert e2e_main([str(cfg), "--velocity-weight", w, "--epochs", "1"]) == 0
+    assert e2e_main([str(cfg), "--velocity-weight", "2", "--through", "posterior", "--epochs", "1"]) == 0
     out = capsys.readouterr().out
-    assert "second stage, velocity weight 0" in out and out.count("aligned") == 4  # each run's first and second stage
+    assert "second stage, velocity weight 0 on the frame's" in out and out.count("aligned") == 6  # both stages' rows
     models = tmp_path / "runs" / "e2e_tiny" / "models"
     first = list(models.glob("mfnet_handheld_pyramid_s0-*/best.pt"))
     stages = {w: list(models.glob(f"mfnet_handheld_e2e_w{w}_s0-*")) for w in ("2", "0")}
@@ -223,9 +224,11 @@ def test_end_to_end_benchmark_fine_tunes_the_first_stage_and_pairs_each_weight_w
     assert "val_solve_loss" in pd.read_csv(stages["2"][0] / "metrics.csv")  # the weighted run chose by it
     assert "val_solve_loss" not in pd.read_csv(stages["0"][0] / "metrics.csv")
     assert json.loads((stages["2"][0] / "config.json").read_text())["train"]["init_from"] == str(first[0])
-    assert e2e_main([str(cfg), "--compare", "--weights", "0,2", "--epochs", "1"]) == 0
+    assert json.loads(next(models.glob("mfnet_handheld_e2e_w2_posterior_s0-*/config.json")).read_text())[
+        "train"]["velocity_solve"] == "posterior"
+    assert e2e_main([str(cfg), "--compare", "--weights", "0,2,2/posterior", "--epochs", "1"]) == 0
     out = capsys.readouterr().out
     axes = [line for line in out.splitlines() if "w2/w0 MSE" in line]
-    assert len(axes) == 6 and all("stage1/w0 MSE" in a for a in axes)
+    assert len(axes) == 6 and all("stage1/w0 MSE" in a and "w2_posterior/w0 MSE" in a for a in axes)
     with pytest.raises(SystemExit, match="needs 0"):
         e2e_main([str(cfg), "--compare", "--weights", "2", "--epochs", "1"])

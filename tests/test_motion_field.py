@@ -264,6 +264,16 @@ def test_the_solve_loss_trains_the_field_and_depth_but_not_the_variance_head():
     assert variance and all(grads[n] is None or not grads[n].any() for n in variance)
     moved = [n for n, g in grads.items() if n not in variance and g is not None and g.abs().sum() > 0]
     assert any(n.startswith("vgg.features.") for n in moved)  # through the solve to the VGG blocks
+    # Through the posterior, an axis whose frame estimate is scaled to no weight answers the prior's mean: the loss
+    # is the prior's (0 in normalised units, target_mean being the prior's mean; 0 here, so both signs agree),
+    # whatever the field.
+    net.zero_grad()
+    net.axis_var_scale.fill_(1e12)
+    y = torch.randn(3, 6)
+    loss = solve_loss(net, net.trunk(torch.rand(3, 3, 64, 64)), y, torch.full((3,), 0.02), False, "posterior")
+    torch.testing.assert_close(loss, 0.5 * y.pow(2).sum(1).mean(), rtol=1e-4, atol=1e-6)
+    with pytest.raises(Exception, match="train.velocity_solve"):
+        load_config(None, ['model.head="motion_field"', 'train.velocity_solve="oracle"'])
 
 
 def test_a_second_stage_starts_from_a_checkpoint_and_trains_through_the_solve(tmp_path):

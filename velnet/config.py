@@ -14,6 +14,7 @@ OPTIMIZERS = ("sgd", "adamw")
 ADAMW_IMPLS = ("fused", "foreach", "for-loop")
 SCHEDULES = ("cosine", "step", "constant")
 PRECISIONS = ("auto", "fp32", "bf16")
+VELOCITY_SOLVES = ("frame", "posterior")
 
 
 # A label column's unit is its name's last part (speed_mps, wy_dps, median_depth_m): one rule for every output.
@@ -201,6 +202,10 @@ class TrainConfig:
     # 1 and 0.1, 0.82 without, the depth as poor as a constant's; a 64 px hand-held render's validation split, width
     # 0.25, 20 epochs). A second stage (init_from a model whose field has formed) trains end to end with it.
     velocity_weight: float = 0.0
+    # What the velocity loss reads: "frame", the frame's own estimate; "posterior", the answer `velnet predict` gives
+    # (that estimate shrunk axis by axis towards the training prior at the model's calibrated variance scales), so
+    # an axis the frame hardly constrains passes little of its error back.
+    velocity_solve: str = "frame"
 
     def validate(self) -> None:
         """Check choices and ranges, naming the key."""
@@ -221,6 +226,8 @@ class TrainConfig:
         check_range("train.warmup_epochs", self.warmup_epochs, 0, self.epochs)
         check_range("train.max_steps_per_epoch", self.max_steps_per_epoch, 0, 10 ** 9)
         check_range("train.velocity_weight", self.velocity_weight, 0.0, 1e6)
+        if self.velocity_solve not in VELOCITY_SOLVES:
+            raise ConfigError(f"train.velocity_solve: one of {', '.join(VELOCITY_SOLVES)}, got '{self.velocity_solve}'")
         check_name("train.name", self.name)
 
 
@@ -266,7 +273,8 @@ MODEL_KEYS_OMITTED_AT_DEFAULT = {"head": "regression", "sign_invariant": False, 
 
 
 # The behaviour of runs made before the key.
-TRAIN_KEYS_OMITTED_AT = {"adamw_impl": "for-loop", "init_from": "", "velocity_weight": 0.0}
+TRAIN_KEYS_OMITTED_AT = {"adamw_impl": "for-loop", "init_from": "", "velocity_weight": 0.0,
+                         "velocity_solve": "frame"}
 
 
 def _omitting(cfg, omitted: dict) -> dict:

@@ -323,8 +323,9 @@ def mirror_dense(dense: torch.Tensor, flip: torch.Tensor) -> torch.Tensor:
 
 
 def motion_field_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y_norm: torch.Tensor, dense: torch.Tensor,
-                      exposure_s: torch.Tensor, signed: bool, velocity_weight: float = 0.0) -> torch.Tensor:
-    """Velocity (solve_loss, at velocity_weight), field (px^2, squared error) and log-depth (L1) losses.
+                      exposure_s: torch.Tensor, signed: bool, velocity_weight: float = 0.0,
+                      velocity_solve: str = "frame") -> torch.Tensor:
+    """Velocity (solve_loss through velocity_solve, at velocity_weight), field (px^2, squared error) and log-depth (L1) losses.
 
     The field's loss is a squared error: under L1 a pixel whose blur is faint predicts the median of its
     possibilities, 0, and the field never forms (measured: a correlation of 0.07 with the true field after 30
@@ -334,18 +335,22 @@ def motion_field_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y_norm: t
     loss_f, loss_z, loss_v = dense_losses(model, dense_pred, dense, signed)
     loss = FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z + VARIANCE_WEIGHT * loss_v
     if velocity_weight:
-        loss = loss + velocity_weight * solve_loss(model, dense_pred, y_norm, exposure_s, signed)
+        loss = loss + velocity_weight * solve_loss(model, dense_pred, y_norm, exposure_s, signed, velocity_solve)
     return loss
 
 
 def solve_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y_norm: torch.Tensor, exposure_s: torch.Tensor,
-               signed: bool) -> torch.Tensor:
-    """The velocity loss through the solve: the frame's estimate (frame_estimate at sign temperature 0, the prior
-    and the axes' calibration left out: they are fitted after training) of a dense prediction (N, 4, h, w) and
-    exposures (N,) s against normalised targets y_norm (N, 6), velocity_loss's Euclidean. The variance head's
-    output is detached: it weighs the field's equations, and only its own likelihood trains it."""
+               signed: bool, through: str = "frame") -> torch.Tensor:
+    """The velocity loss through the solve (velocity_loss's Euclidean) of a dense prediction (N, 4, h, w) and
+    exposures (N,) s against normalised targets y_norm (N, 6): on the frame's estimate (frame_estimate at sign
+    temperature 0) or, through "posterior", on that estimate shrunk towards the prior at the model's variance scales
+    (posterior's answer). The variance head's output is detached: it weighs the field's equations, and only its own
+    likelihood trains it."""
     dense_pred = torch.cat([dense_pred[:, :3], dense_pred[:, 3:].detach()], dim=1).float()
-    est, _ = model.frame_estimate(dense_pred, exposure_s, sign_temperature=0.0)
+    est, sd = model.frame_estimate(dense_pred, exposure_s, sign_temperature=0.0)
+    if through == "posterior":
+        est = shrink_axes(est, sd, model.target_mean.float(), model.prior_cov.diagonal().float().sqrt(),
+                          model.axis_var_scale.to(est))[0]
     vhat = (est - model.target_mean) / model.target_std
     return velocity_loss(vhat, y_norm, model.target_mean, model.target_std, signed)
 
@@ -374,7 +379,7 @@ def dense_validation_loss(model: MotionFieldNet, dense_pred: torch.Tensor, dense
 
 
 def solve_validation_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y: torch.Tensor, exposure_s: torch.Tensor,
-                          signed: bool, batch: int = 256) -> float:
+                          signed: bool, through: str = "frame", batch: int = 256) -> float:
     """solve_loss over the validation frames (dense predictions (N, 4, h, w), targets y (N, 6) in target units,
     exposures (N,) s), the mean of its batches weighted by their frames."""
     total = 0.0
@@ -382,7 +387,7 @@ def solve_validation_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y: to
         for i in range(0, len(y), batch):
             d = dense_pred[i:i + batch]
             yn = (y[i:i + batch].to(d.device).float() - model.target_mean) / model.target_std
-            total += float(solve_loss(model, d, yn, exposure_s[i:i + batch].to(d.device), signed)) * len(d)
+            total += float(solve_loss(model, d, yn, exposure_s[i:i + batch].to(d.device), signed, through)) * len(d)
     return total / max(1, len(y))
 
 

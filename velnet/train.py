@@ -216,7 +216,8 @@ def _train_locked(cfg: Config, out: Path, train_split: Split, val_split: Split, 
                 metrics["dense_loss"] = dense["val_dense_loss"]
                 if tcfg.velocity_weight:  # a second stage trains the solve's velocity: its best epoch weighs it too
                     dense["val_solve_loss"] = solve_validation_loss(
-                        raw, pred, val_split.targets, exposure_side(raw, val_split.exposure_s), signed)
+                        raw, pred, val_split.targets, exposure_side(raw, val_split.exposure_s), signed,
+                        tcfg.velocity_solve)
                     metrics["dense_loss"] += tcfg.velocity_weight * dense["val_solve_loss"]
             row = {"epoch": epoch + 1, "train_loss": loss, **history_row(metrics, cfg.data.targets), **dense,
                    "lr": state.opt.param_groups[0]["lr"], "epoch_time_s": time.time() - t0,
