@@ -71,6 +71,8 @@ def test_adamw_impl_is_checked_and_left_out_of_old_runs_keys():
     with pytest.raises(ConfigError, match="train.adamw_impl"):
         TrainConfig(adamw_impl="fast").validate()
     old = to_dict(TrainConfig(adamw_impl="for-loop"))
-    old.pop("adamw_impl")
+    for later in ("adamw_impl", "init_from", "velocity_weight", "velocity_solve"):  # keys added after runs were made
+        old.pop(later)
     assert train_dict(TrainConfig(adamw_impl="for-loop")) == old  # a run made before the key keeps its folder
     assert train_dict(TrainConfig())["adamw_impl"] == "fused"
+    assert train_dict(TrainConfig(velocity_weight=1.0, velocity_solve="posterior"))["velocity_solve"] == "posterior"
