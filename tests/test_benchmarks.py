@@ -197,6 +197,19 @@ def test_decoder_benchmark_trains_the_studys_network_with_the_unet_and_scores_va
     assert len(runs) == 1  # keyed apart from the study's own network
     assert decoder_main([str(cfg), "--decoder", "pyramid"]) == 0
     assert "dense stride 4" in capsys.readouterr().out
+    # The same network with its field and depth swapped for the truth: through its own solve the true pair reads
+    # the rotation near the oracle, whatever the network has learnt in one epoch.
+    from benchmarks.field_swap import main as swap_main
+
+    ck = next((tmp_path / "runs" / "dec_tiny" / "models").glob("mfnet_handheld_pyramid_s0-*/best.pt"))
+    data = next((tmp_path / "data").glob("handheld-*"))
+    assert swap_main([str(ck), "--data", str(data)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    rotation = {}
+    for v in ("network", "true depth", "true field", "both"):
+        (line,) = [x for x in out if x.startswith(f"mean of 1  {v} ")]
+        rotation[v] = [float(r) for r in line[len(f"mean of 1  {v} "):].split()[3:6]]  # wx, wy, wz
+    assert max(rotation["both"]) < 0.3 and max(rotation["both"]) < min(rotation["network"])
     assert decoder_main([str(cfg), "--compare", "--seeds", "1"]) == 0
     out = capsys.readouterr().out
     axes = [line for line in out.splitlines() if "unet/pyramid MSE" in line]
