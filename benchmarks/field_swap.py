@@ -1,7 +1,7 @@
 """What limits a motion-field network's reading: its field or its depth. Each part of its dense prediction swapped
 for the truth, one at a time, on a labelled split, and the frame's estimate scored.
 
-    python -m benchmarks.field_swap CKPT [CKPT ...] --data DIR [--split val] [--min-blur-px 3]
+    python -m benchmarks.field_swap CKPT [CKPT ...] --data DIR [--split val] [--min-blur-px 3] [--noise-px 1,2,4]
 
 Rows per checkpoint (the frame's estimate, MotionFieldNet.frame_estimate at sign temperature 0, before the prior's
 shrinkage, whose scales were fitted to the network's own output): `network` (its field and depth), `true depth`
@@ -9,8 +9,12 @@ shrinkage, whose scales were fitted to the network's own output): `network` (its
 shutter; its depth), `both` (the true field and depth through the model's own solve). Each gives per axis RMSE /
 zero-velocity RMSE (aligned as exp10 scores a global shutter: the six-vector or its negative, the nearer) and the
 share of frames blurred by --min-blur-px or more whose rotation, and whose forward travel vz, have the true one's
-sign with the estimate's own sign. The network's variance head weighs every row's equations. The validation split,
-never the test split, chooses what to build next.
+sign with the estimate's own sign. The network's variance head weighs every row's equations. With --noise-px, rows
+`true field + N px`: the true field's form with white Gaussian noise of N px a component and cell added (seeded),
+the network's depth: how much field error the reading stands. Each checkpoint's line `field` gives the network's
+field error (RMS over cells and components, px, in the model's form) beside the true field's RMS, and the slope and
+correlation of the network's field on the truth (a field shrunk towards 0 reads a slower rotation). The validation
+split, never the test split, chooses what to build next.
 """
 
 from __future__ import annotations
@@ -23,15 +27,25 @@ import torch
 VARIANTS = ("network", "true depth", "true field", "both")
 
 
-def swapped(model, pred: torch.Tensor, truth: torch.Tensor, variant: str) -> torch.Tensor:
-    """The dense prediction pred (N, 4, h, w) with the field (channels 0-1) and/or log depth (2) of truth (N, 3, h, w:
-    the signed field in px, the log depth) put in its place; the field in the model's form (doubled-angle where the
-    model predicts the lines)."""
+def model_field(model, truth: torch.Tensor) -> torch.Tensor:
+    """The true field of dense targets truth (N, 3, h, w) in the model's form (N, 2, h, w) px: its doubled-angle form
+    where the model predicts the lines, else signed."""
     from velnet.ego_solve import doubled
 
+    return doubled(truth[:, :2]) if bool(model.doubled_angle) else truth[:, :2]
+
+
+def swapped(model, pred: torch.Tensor, truth: torch.Tensor, variant: str, noise_px: float = 0.0,
+            seed: int = 0) -> torch.Tensor:
+    """The dense prediction pred (N, 4, h, w) with the field (channels 0-1, in the model's form, plus white noise of
+    noise_px a component where given) and/or log depth (2) of truth (N, 3, h, w: the signed field in px, the log
+    depth) put in its place."""
     out = pred.clone()
     if variant in ("true field", "both"):
-        out[:, :2] = doubled(truth[:, :2]) if bool(model.doubled_angle) else truth[:, :2]
+        out[:, :2] = model_field(model, truth)
+        if noise_px:
+            gen = torch.Generator().manual_seed(seed)
+            out[:, :2] += noise_px * torch.randn(out[:, :2].shape, generator=gen).to(out)
     if variant in ("true depth", "both"):
         out[:, 2:3] = truth[:, 2:3]
     return out
@@ -51,7 +65,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", required=True)
     ap.add_argument("--split", default="val", choices=("train", "val", "test"))
     ap.add_argument("--min-blur-px", type=float, default=3.0)
+    ap.add_argument("--noise-px", default="", help="comma-separated noise levels (px) added to the true field")
     args = ap.parse_args(argv)
+    try:
+        noises = [float(v) for v in args.noise_px.split(",") if v.strip()]
+    except ValueError:
+        raise SystemExit(f"--noise-px: comma-separated numbers, got '{args.noise_px}'") from None
+    variants = [(v, 0.0) for v in VARIANTS] + [("true field", n) for n in noises]
     rows: dict[str, list] = {}
     for ck in args.checkpoints:
         model, cfg = model_from_checkpoint(ck)
@@ -64,15 +84,24 @@ def main(argv: list[str] | None = None) -> int:
         with torch.no_grad():
             pred = batched_forward(model.trunk, s.images, 128)
         side = exposure_side(model, s.exposure_s)
-        for variant in VARIANTS:
+        field = model_field(model, truth)
+        p, t = pred[:, :2].double(), field.double()
+        slope, corr = float((p * t).sum() / (t * t).sum()), float(torch.corrcoef(torch.stack([p.flatten(),
+                                                                                             t.flatten()]))[0, 1])
+        print(f"{ck}  field error {float((p - t).pow(2).mean().sqrt()):.3f} px RMS, the true field "
+              f"{float(t.pow(2).mean().sqrt()):.3f} px RMS ({'doubled-angle' if model.doubled_angle else 'signed'}"
+              f" form, {field.shape[-2]}x{field.shape[-1]} cells); the network's on the truth: slope {slope:.3f}, "
+              f"correlation {corr:.3f}")
+        for variant, noise in variants:
+            name = f"{variant} + {noise:g} px" if noise else variant
             with torch.no_grad():
-                est = model.frame_estimate(swapped(model, pred, truth, variant), side, 0.0)[0].double().numpy()
+                est = model.frame_estimate(swapped(model, pred, truth, variant, noise), side, 0.0)[0].double().numpy()
             aligned = scored_prediction(model, est, y)
             ratio = np.sqrt(((aligned - y) ** 2).mean(axis=0)) / np.sqrt((y ** 2).mean(axis=0))
             rot = sign_shares(est, y, moving)[1]
             vz = float((np.sign(est[:, 2]) == np.sign(y[:, 2]))[moving].mean())
-            rows.setdefault(variant, []).append(np.append(ratio, [rot, vz]))
-            print(f"{ck}  {variant:10s} " + "  ".join(f"{t} {r:.3f}" for t, r in zip(cfg.data.target, ratio))
+            rows.setdefault(name, []).append(np.append(ratio, [rot, vz]))
+            print(f"{ck}  {name:10s} " + "  ".join(f"{t} {r:.3f}" for t, r in zip(cfg.data.target, ratio))
                   + f"  rotation sign {rot:.3f}  vz sign {vz:.3f} ({int(moving.sum())} frames)", flush=True)
     for variant, r in rows.items():
         m = np.mean(r, axis=0)

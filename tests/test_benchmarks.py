@@ -203,8 +203,10 @@ def test_decoder_benchmark_trains_the_studys_network_with_the_unet_and_scores_va
 
     ck = next((tmp_path / "runs" / "dec_tiny" / "models").glob("mfnet_handheld_pyramid_s0-*/best.pt"))
     data = next((tmp_path / "data").glob("handheld-*"))
-    assert swap_main([str(ck), "--data", str(data)]) == 0
+    assert swap_main([str(ck), "--data", str(data), "--noise-px", "1"]) == 0
     out = capsys.readouterr().out.splitlines()
+    assert any(x.startswith("mean of 1  true field + 1 px ") for x in out)
+    assert any("field error" in x and "slope" in x for x in out)
     rotation = {}
     for v in ("network", "true depth", "true field", "both"):
         (line,) = [x for x in out if x.startswith(f"mean of 1  {v} ")]
