@@ -209,8 +209,9 @@ def test_decoder_benchmark_trains_the_studys_network_with_the_unet_and_scores_va
     assert any("field error" in x and "slope" in x for x in out)
     rotation = {}
     for v in ("network", "true depth", "true field", "both"):
-        (line,) = [x for x in out if x.startswith(f"mean of 1  {v} ")]
-        rotation[v] = [float(r) for r in line[len(f"mean of 1  {v} "):].split()[3:6]]  # wx, wy, wz
+        head = f"mean of 1  {v} "
+        (line,) = [x for x in out if x.startswith(head) and x[len(head):].lstrip()[:1].isdigit()]
+        rotation[v] = [float(r) for r in line[len(head):].split()[3:6]]  # wx, wy, wz
     assert max(rotation["both"]) < 0.3 and max(rotation["both"]) < min(rotation["network"])
     assert decoder_main([str(cfg), "--compare", "--seeds", "1"]) == 0
     out = capsys.readouterr().out
