@@ -248,3 +248,13 @@ def test_end_to_end_benchmark_fine_tunes_the_first_stage_and_pairs_each_weight_w
     assert len(axes) == 6 and all("stage1/w0 MSE" in a and "w2_posterior/w0 MSE" in a for a in axes)
     with pytest.raises(SystemExit, match="needs 0"):
         e2e_main([str(cfg), "--compare", "--weights", "2", "--epochs", "1"])
+
+
+def test_motion_blur_signal_pairs_each_frame_with_its_still_twin():
+    from benchmarks.motion_blur import signal
+
+    hand, drone = (signal(p, 3, 64, 3.0) for p in ("handheld", "drone_agile"))
+    for r in (hand, drone):
+        assert r["diff"] > 0.5 and 0.05 < r["removed"] < 1  # the blur is in the pixels, and it removes gradient
+        assert r["field90"] >= r["field"] > 0 and r["depth"] > 0 and 0 <= r["sky"] <= 1
+    assert drone["sky"] == 0 and hand["sky"] > 0  # the drone looks down on its ground; the walker sees sky
