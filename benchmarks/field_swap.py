@@ -6,14 +6,18 @@ for the truth, one at a time, on a labelled split, and the frame's estimate scor
 Rows per checkpoint (the frame's estimate, MotionFieldNet.frame_estimate at sign temperature 0, before the prior's
 shrinkage, whose scales were fitted to the network's own output): `network` (its field and depth), `true depth`
 (its field, the true depth), `true field` (the true field, in the model's form: its lines through a global
-shutter; its depth), `both` (the true field and depth through the model's own solve). Each gives per axis RMSE /
+shutter; its depth), `both` (the true field and depth through the model's own solve), `travel flipped` (a negative
+control: the true field less twice its translation's part, from the labels' v and the true depth, so its lines are
+those of the wrong relative sign of v and w; its depth: the rotation's sign must come out wrong). Each gives per axis RMSE /
 zero-velocity RMSE (aligned as exp10 scores a global shutter: the six-vector or its negative, the nearer) and the
 share of frames blurred by --min-blur-px or more whose rotation, and whose forward travel vz, have the true one's
 sign with the estimate's own sign. The network's variance head weighs every row's equations. With --noise-px, rows
 `true field + N px`: the true field's form with white Gaussian noise of N px a component and cell added (seeded),
 the network's depth: how much field error the reading stands. Each checkpoint's line `field` gives the network's
 field error (RMS over cells and components, px, in the model's form) beside the true field's RMS, and the slope and
-correlation of the network's field on the truth (a field shrunk towards 0 reads a slower rotation). The validation
+correlation of the network's field on the truth (a field shrunk towards 0 reads a slower rotation), and the share of
+frames whose predicted field is nearer the true field than the travel-flipped one (in the model's form: the
+information the rotation's sign rests on). The validation
 split, never the test split, chooses what to build next.
 """
 
@@ -24,7 +28,7 @@ import argparse
 import numpy as np
 import torch
 
-VARIANTS = ("network", "true depth", "true field", "both")
+VARIANTS = ("network", "true depth", "true field", "both", "travel flipped")
 
 
 def model_field(model, truth: torch.Tensor) -> torch.Tensor:
@@ -41,7 +45,7 @@ def swapped(model, pred: torch.Tensor, truth: torch.Tensor, variant: str, noise_
     noise_px a component where given) and/or log depth (2) of truth (N, 3, h, w: the signed field in px, the log
     depth) put in its place."""
     out = pred.clone()
-    if variant in ("true field", "both"):
+    if variant in ("true field", "both", "travel flipped"):
         out[:, :2] = model_field(model, truth)
         if noise_px:
             gen = torch.Generator().manual_seed(seed)
@@ -57,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     from velnet.checkpoint import model_from_checkpoint
     from velnet.data import load_split
     from velnet.inference import batched_forward, exposure_side, prepare
+    from velnet.motion_field import travel_flipped
     from velnet.posterior import has_posterior, scored_prediction
     from velnet.train import with_dense
 
@@ -79,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"{ck}: not a motion-field model with a posterior solve")
         s = load_split(args.data, args.split, (cfg.data.image_height, cfg.data.image_width), cfg.data.target)
         truth = with_dense(s, cfg).dense
+        flipped = travel_flipped(model, truth, s.targets[:, :3], exposure_side(model, s.exposure_s))
         y, moving = s.targets.double().numpy(), s.labels.blur_px_max.to_numpy(float) >= args.min_blur_px
         prepare(model)
         with torch.no_grad():
@@ -86,16 +92,20 @@ def main(argv: list[str] | None = None) -> int:
         side = exposure_side(model, s.exposure_s)
         field = model_field(model, truth)
         p, t = pred[:, :2].double(), field.double()
+        nearer = ((p - t).pow(2).mean(dim=(1, 2, 3)) < (p - model_field(model, flipped).double()).pow(2).mean(
+            dim=(1, 2, 3))).numpy()
         slope, corr = float((p * t).sum() / (t * t).sum()), float(torch.corrcoef(torch.stack([p.flatten(),
                                                                                              t.flatten()]))[0, 1])
         print(f"{ck}  field error {float((p - t).pow(2).mean().sqrt()):.3f} px RMS, the true field "
               f"{float(t.pow(2).mean().sqrt()):.3f} px RMS ({'doubled-angle' if model.doubled_angle else 'signed'}"
               f" form, {field.shape[-2]}x{field.shape[-1]} cells); the network's on the truth: slope {slope:.3f}, "
-              f"correlation {corr:.3f}")
+              f"correlation {corr:.3f}; nearer the true field than the travel-flipped on {nearer[moving].mean():.3f} "
+              f"of frames")
         for variant, noise in variants:
             name = f"{variant} + {noise:g} px" if noise else variant
             with torch.no_grad():
-                est = model.frame_estimate(swapped(model, pred, truth, variant, noise), side, 0.0)[0].double().numpy()
+                src = flipped if variant == "travel flipped" else truth
+                est = model.frame_estimate(swapped(model, pred, src, variant, noise), side, 0.0)[0].double().numpy()
             aligned = scored_prediction(model, est, y)
             ratio = np.sqrt(((aligned - y) ** 2).mean(axis=0)) / np.sqrt((y ** 2).mean(axis=0))
             rot = sign_shares(est, y, moving)[1]

@@ -292,7 +292,7 @@ def test_a_second_stage_starts_from_a_checkpoint_and_trains_through_the_solve(tm
     train(load_config(None, base + ['train.name="one"']), progress=False)
     first = torch.load(tmp_path / "one" / "best.pt", weights_only=True)["model"]
     stage = base + ['train.name="two"', f'train.init_from="{tmp_path / "one" / "best.pt"}"', "train.velocity_weight=2",
-                    "train.lr=1e-9"]
+                    "train.sign_contrast_weight=1", "train.lr=1e-9"]
     train(load_config(None, stage), progress=False)
     second = torch.load(tmp_path / "two" / "best.pt", weights_only=True)["model"]
     # At a vanishing learning rate the second stage's weights are the first's: it started from them.
@@ -301,6 +301,7 @@ def test_a_second_stage_starts_from_a_checkpoint_and_trains_through_the_solve(tm
     torch.testing.assert_close(second["target_mean"], first["target_mean"])
     rows = pd.read_csv(tmp_path / "two" / "metrics.csv")
     assert np.isfinite(rows.val_solve_loss).all() and (rows.val_solve_loss > 0).all()
+    assert np.isfinite(rows.val_contrast_loss).all() and (rows.val_contrast_loss > 0).all()
     keys = config_to_dict(load_config(None, base))["train"]
     assert "velocity_weight" not in keys and "init_from" not in keys  # left out of cache keys at their defaults
     assert config_to_dict(load_config(None, stage))["train"]["velocity_weight"] == 2.0
@@ -312,3 +313,30 @@ def test_a_second_stage_starts_from_a_checkpoint_and_trains_through_the_solve(tm
                                         f'train.init_from="{tmp_path / "one" / "best.pt"}"']), progress=False)
     with pytest.raises(Exception, match="train.velocity_weight"):
         load_config(None, ["train.velocity_weight=1"])  # a regression head has no solve
+
+
+def test_the_sign_contrast_loss_prefers_the_true_lines_to_the_travel_flipped_ones():
+    from velnet.ego_solve import doubled
+    from velnet.motion_field import sign_contrast_loss, travel_flipped
+
+    net = MotionFieldNet(ModelConfig(width=0.125, head="motion_field", sign_invariant=True))
+    net.focal_px.fill_(40.0)
+    net.input_wh.copy_(torch.tensor([64.0, 64.0]))
+    torch.manual_seed(1)
+    field = torch.randn(2, 2, 16, 16) * 3
+    dense = torch.cat([field, torch.full((2, 1, 16, 16), 1.0)], dim=1)  # 2.7 m away
+    v, e = torch.tensor([[0.3, -0.2, 1.2], [0.0, 0.0, 1.0]]), torch.tensor([0.05, 0.08])
+    flipped = travel_flipped(net, dense, v, e)
+    # Flipping the travel of a flipped field gives the field back.
+    torch.testing.assert_close(travel_flipped(net, flipped, -v, e), dense)
+    pred_true = torch.cat([doubled(field), torch.zeros(2, 2, 16, 16)], dim=1).requires_grad_()
+    pred_flip = torch.cat([doubled(flipped[:, :2]), torch.zeros(2, 2, 16, 16)], dim=1)
+    at_true, at_flip = sign_contrast_loss(net, pred_true, dense, v, e), sign_contrast_loss(net, pred_flip, dense, v, e)
+    assert float(at_true) == pytest.approx(float(torch.nn.functional.softplus(torch.tensor(-4.0))), rel=1e-3)
+    assert float(at_flip) == pytest.approx(float(torch.nn.functional.softplus(torch.tensor(4.0))), rel=1e-3)
+    at_true.backward()
+    assert pred_true.grad[:, :2].abs().sum() > 0 and not pred_true.grad[:, 2:].any()  # the lines only
+    still = torch.zeros(2, 3)  # no travel: nothing to contrast
+    assert float(sign_contrast_loss(net, pred_true, dense, still, e)) == 0.0
+    with pytest.raises(Exception, match="train.sign_contrast_weight"):
+        load_config(None, ['model.head="motion_field"', "train.sign_contrast_weight=1"])  # a signed model

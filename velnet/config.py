@@ -206,6 +206,11 @@ class TrainConfig:
     # (that estimate shrunk axis by axis towards the training prior at the model's calibrated variance scales), so
     # an axis the frame hardly constrains passes little of its error back.
     velocity_solve: str = "frame"
+    # A global-shutter motion_field model's sign-contrast loss (motion_field.sign_contrast_loss): its predicted lines
+    # nearer the true field's than those of the field with its travel flipped (the wrong relative sign of v and w,
+    # which sets the rotation's sign). The field loss weighs that difference little: the travel's part of a hand-held
+    # field is about 1.4 px at a 128 px frame's edge, the rotation's about 8.
+    sign_contrast_weight: float = 0.0
 
     def validate(self) -> None:
         """Check choices and ranges, naming the key."""
@@ -226,6 +231,7 @@ class TrainConfig:
         check_range("train.warmup_epochs", self.warmup_epochs, 0, self.epochs)
         check_range("train.max_steps_per_epoch", self.max_steps_per_epoch, 0, 10 ** 9)
         check_range("train.velocity_weight", self.velocity_weight, 0.0, 1e6)
+        check_range("train.sign_contrast_weight", self.sign_contrast_weight, 0.0, 1e6)
         if self.velocity_solve not in VELOCITY_SOLVES:
             raise ConfigError(f"train.velocity_solve: one of {', '.join(VELOCITY_SOLVES)}, got '{self.velocity_solve}'")
         check_name("train.name", self.name)
@@ -244,6 +250,8 @@ class Config:
         if self.model.head == "motion_field" and self.data.targets != EGO_TARGETS:
             raise ConfigError(f"data.target: a motion_field model predicts {list(EGO_TARGETS)}, got "
                               f"{list(self.data.targets)}")
+        if self.train.sign_contrast_weight and not (self.model.head == "motion_field" and self.model.sign_invariant):
+            raise ConfigError("train.sign_contrast_weight: a global-shutter (sign_invariant) motion_field model's loss")
         if self.train.velocity_weight and self.model.head != "motion_field":
             raise ConfigError(f"train.velocity_weight: the velocity loss through a motion_field model's solve; head is "
                               f"'{self.model.head}'")
@@ -274,7 +282,7 @@ MODEL_KEYS_OMITTED_AT_DEFAULT = {"head": "regression", "sign_invariant": False, 
 
 # The behaviour of runs made before the key.
 TRAIN_KEYS_OMITTED_AT = {"adamw_impl": "for-loop", "init_from": "", "velocity_weight": 0.0,
-                         "velocity_solve": "frame"}
+                         "velocity_solve": "frame", "sign_contrast_weight": 0.0}
 
 
 def _omitting(cfg, omitted: dict) -> dict:

@@ -214,13 +214,13 @@ def _fit_cost(field_px: torch.Tensor, vw: torch.Tensor, depth_m: torch.Tensor, f
               height_px: int, exposure_s: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
     """(N,) the weighted squared misfit (normalised units) of a field (N, 2, h, w) px and (v, w) (N, 6, rad/s)."""
     n = field_px.shape[0]
-    model = _motion_of(vw, depth_m, focal_px, width_px, height_px)
+    model = motion_of(vw, depth_m, focal_px, width_px, height_px)
     b = field_px / (focal_px * exposure_s.reshape(n, 1, 1, 1))
     wts = torch.ones_like(b[:, :1]) if weight is None else weight
     return ((b - model) ** 2 * wts).sum(dim=(1, 2, 3)).detach()
 
 
-def _motion_of(vw: torch.Tensor, depth_m: torch.Tensor, focal_px: float, width_px: int,
+def motion_of(vw: torch.Tensor, depth_m: torch.Tensor, focal_px: float, width_px: int,
                height_px: int) -> torch.Tensor:
     """(N, 2, h, w) the image motion (normalised units, 1/s) that (v, w) (N, 6, rad/s) gives a depth map (N, 1, h, w) m."""
     n, _, h, w = depth_m.shape
@@ -235,7 +235,7 @@ def signed_by(g_px: torch.Tensor, vw: torch.Tensor, depth_m: torch.Tensor, focal
     (N, 6, rad/s): the lifted solve sets the frame's one sign, the linear solve then reads the signed field (the
     lifted fit of f f^T weighs the faint translation part far below the rotation's; measured on true fields
     and predicted depths, translation 1.4-2.1x zero velocity lifted, 0.35-0.53x so)."""
-    guide = _motion_of(vw, depth_m, focal_px, width_px, height_px)
+    guide = motion_of(vw, depth_m, focal_px, width_px, height_px)
     f = undouble(g_px)
     flip = (f * guide).sum(dim=1, keepdim=True) < 0
     return torch.where(flip, -f, f)

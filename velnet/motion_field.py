@@ -23,6 +23,7 @@ from .ego_solve import (
     LOG_DEPTH_MIN,
     doubled,
     ego_from_dense,
+    motion_of,
     shrink_axes,
     signed_by,
     solve_map_temperatures,
@@ -323,9 +324,10 @@ def mirror_dense(dense: torch.Tensor, flip: torch.Tensor) -> torch.Tensor:
 
 
 def motion_field_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y_norm: torch.Tensor, dense: torch.Tensor,
-                      exposure_s: torch.Tensor, signed: bool, velocity_weight: float = 0.0,
-                      velocity_solve: str = "frame") -> torch.Tensor:
-    """Velocity (solve_loss through velocity_solve, at velocity_weight), field (px^2, squared error) and log-depth (L1) losses.
+                      exposure_s: torch.Tensor, signed: bool, tcfg=None) -> torch.Tensor:
+    """Field (px^2, squared error), log-depth (L1) and variance-head losses, and with a TrainConfig tcfg its second
+    stage's: the velocity through the solve (solve_loss on tcfg.velocity_solve, at tcfg.velocity_weight) and the sign
+    contrast (sign_contrast_loss, at tcfg.sign_contrast_weight).
 
     The field's loss is a squared error: under L1 a pixel whose blur is faint predicts the median of its
     possibilities, 0, and the field never forms (measured: a correlation of 0.07 with the true field after 30
@@ -334,9 +336,43 @@ def motion_field_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y_norm: t
     """
     loss_f, loss_z, loss_v = dense_losses(model, dense_pred, dense, signed)
     loss = FIELD_WEIGHT * loss_f + DEPTH_WEIGHT * loss_z + VARIANCE_WEIGHT * loss_v
-    if velocity_weight:
-        loss = loss + velocity_weight * solve_loss(model, dense_pred, y_norm, exposure_s, signed, velocity_solve)
+    if tcfg is not None and tcfg.velocity_weight:
+        loss = loss + tcfg.velocity_weight * solve_loss(model, dense_pred, y_norm, exposure_s, signed,
+                                                        tcfg.velocity_solve)
+    if tcfg is not None and tcfg.sign_contrast_weight:
+        v_mps = y_norm[:, :3] * model.target_std[:3] + model.target_mean[:3]
+        loss = loss + tcfg.sign_contrast_weight * sign_contrast_loss(model, dense_pred, dense, v_mps, exposure_s)
     return loss
+
+
+def travel_flipped(model: MotionFieldNet, dense: torch.Tensor, v_mps: torch.Tensor, exposure_s: torch.Tensor
+                   ) -> torch.Tensor:
+    """Dense targets (N, 3, h, w) with their field less twice its travel's part (v_mps (N, 3) through the targets'
+    depth over each exposure (N,) s): the field of (-v, w), whose lines are those of the wrong relative sign of v and
+    w (up to the motion's change over the exposure)."""
+    w, h = (int(v) for v in model.input_wh.tolist())
+    vw = torch.cat([v_mps.float(), torch.zeros_like(v_mps.float())], dim=1)
+    trans = motion_of(vw, dense[:, 2:3].float().exp(), float(model.focal_px), w, h)
+    trans = trans * float(model.focal_px) * exposure_s.float().reshape(-1, 1, 1, 1)
+    return torch.cat([dense[:, :2] - 2 * trans, dense[:, 2:3]], dim=1)
+
+
+SIGN_CONTRAST_SHARPNESS = 4.0  # the logistic's slope on the normalised difference (-1 at the true lines, +1 at the flipped)
+
+
+def sign_contrast_loss(model: MotionFieldNet, dense_pred: torch.Tensor, dense: torch.Tensor, v_mps: torch.Tensor,
+                       exposure_s: torch.Tensor) -> torch.Tensor:
+    """A doubled-angle model's lines (dense_pred (N, 4, h, w)) nearer the true field's (dense (N, 3, h, w)) than
+    the travel-flipped field's (travel_flipped, from v_mps (N, 3) and exposures (N,) s): per frame the logistic loss
+    of (d_true - d_flipped) / d_gap, the squared distances (cell means) of the prediction to each and of the two
+    apart; frames whose travel moves no pixel leave it out."""
+    g = dense_pred[:, :2].float()
+    t, a = doubled(dense[:, :2].float()), doubled(travel_flipped(model, dense, v_mps, exposure_s)[:, :2])
+    d_t, d_a, gap = ((x - y).pow(2).mean(dim=(1, 2, 3)) for x, y in ((g, t), (g, a), (t, a)))
+    keep = gap > 1e-6
+    if not keep.any():
+        return g.sum() * 0.0
+    return F.softplus(SIGN_CONTRAST_SHARPNESS * (d_t - d_a)[keep] / gap[keep]).mean()
 
 
 def solve_loss(model: MotionFieldNet, dense_pred: torch.Tensor, y_norm: torch.Tensor, exposure_s: torch.Tensor,

@@ -135,8 +135,7 @@ def motion_field_step(model, opt, x: torch.Tensor, y: torch.Tensor, dense: torch
     raw = model.module if hasattr(model, "module") else model
     with autocast(tcfg.precision, device):
         pred = model(x)  # the dense prediction (through DDP where it wraps the model)
-    loss = motion_field_loss(raw, pred.float(), y, dense, exposure_s, signed, tcfg.velocity_weight,
-                             tcfg.velocity_solve)
+    loss = motion_field_loss(raw, pred.float(), y, dense, exposure_s, signed, tcfg)
     opt.zero_grad(set_to_none=True)
     loss.backward()
     opt.step()

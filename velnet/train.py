@@ -34,7 +34,13 @@ from .data import Split, check_targets, load_split, read_labels
 from .ego_solve import align_sign
 from .errors import VelnetError
 from .inference import batched_forward, exposure_side, predict_batches, prepare
-from .motion_field import dense_targets, dense_validation_loss, mirror_dense, solve_validation_loss
+from .motion_field import (
+    dense_targets,
+    dense_validation_loss,
+    mirror_dense,
+    sign_contrast_loss,
+    solve_validation_loss,
+)
 from .posterior import fit_posterior, has_posterior
 from .scoring import mean_baseline, regression_metrics, target_metrics
 from .steps import augment, mirror_targets, motion_field_step, setup_distributed, shard_indices, train_step
@@ -102,8 +108,8 @@ def evaluate(model, split: Split, cfg: Config, device: torch.device) -> tuple[di
 
 def selection_score(metrics: dict) -> float:
     """What the best epoch is chosen by: validation MAE (one target), the mean normalised MAE (several); a
-    motion_field model's validation field and depth loss (with train.velocity_weight, plus the solve's velocity
-    loss at that weight), what it trains (its velocities go through a solve calibrated after training, and a
+    motion_field model's validation field and depth loss (plus a second stage's velocity and sign-contrast losses
+    at their weights), what it trains (its velocities go through a solve calibrated after training, and a
     velocity score mixes axes that improve as the field forms with ones that worsen: a hand-held run's best
     normalised MAE was at epoch 4 of 20, before its field had formed)."""
     if "dense_loss" in metrics:
@@ -219,6 +225,12 @@ def _train_locked(cfg: Config, out: Path, train_split: Split, val_split: Split, 
                         raw, pred, val_split.targets, exposure_side(raw, val_split.exposure_s), signed,
                         tcfg.velocity_solve)
                     metrics["dense_loss"] += tcfg.velocity_weight * dense["val_solve_loss"]
+                if tcfg.sign_contrast_weight:  # and the sign contrast where it trains it
+                    with torch.no_grad():
+                        dense["val_contrast_loss"] = float(sign_contrast_loss(
+                            raw, pred, val_split.dense.to(pred.device), val_split.targets[:, :3].to(pred.device),
+                            exposure_side(raw, val_split.exposure_s).to(pred.device)))
+                    metrics["dense_loss"] += tcfg.sign_contrast_weight * dense["val_contrast_loss"]
             row = {"epoch": epoch + 1, "train_loss": loss, **history_row(metrics, cfg.data.targets), **dense,
                    "lr": state.opt.param_groups[0]["lr"], "epoch_time_s": time.time() - t0,
                    # this process's CPU-seconds (user + sys, every thread) of the epoch and its validation
