@@ -39,7 +39,7 @@ def measure(config: str, domain: str, sets: list[str], progress: bool) -> dict:
     """Train (or reuse) the domain's velocity model under `sets`; validation ratio and median blur."""
     import pandas as pd
 
-    from velnet.config import load_experiment
+    from velnet.experiment_config import load_experiment
     from velnet.study.context import Context
 
     cfg = load_experiment(config, ["study.name=blur_needed"] + sets)

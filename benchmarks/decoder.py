@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     """Train (or find) one decoder's network of a study's set and print its validation scores, or compare both."""
     import pandas as pd
 
-    from velnet.config import load_experiment
+    from velnet.experiment_config import load_experiment
     from velnet.study.context import Context
     from velnet.train import train
 

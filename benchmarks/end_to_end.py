@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     """Train (or find) one weight's second stage of a study's set and print its validation scores, or compare."""
     import pandas as pd
 
-    from velnet.config import load_experiment
+    from velnet.experiment_config import load_experiment
     from velnet.study.context import Context
     from velnet.train import train
 

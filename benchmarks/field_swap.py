@@ -60,8 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     from benchmarks.decoder import sign_shares
     from velnet.checkpoint import model_from_checkpoint
     from velnet.data import load_split
+    from velnet.field_losses import travel_flipped
     from velnet.inference import batched_forward, exposure_side, prepare
-    from velnet.motion_field import travel_flipped
     from velnet.posterior import has_posterior, scored_prediction
     from velnet.train import with_dense
 

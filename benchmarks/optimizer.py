@@ -17,7 +17,7 @@ from dataclasses import replace
 
 import torch
 
-from velnet.config import load_experiment
+from velnet.experiment_config import load_experiment
 from velnet.inference import CPU
 from velnet.model import build_model
 from velnet.steps import make_optimizer, train_step

@@ -26,7 +26,7 @@ import numpy as np
 
 from data_tools.presets import preset_config
 from data_tools.render import render_dataset
-from velnet.config import load_experiment
+from velnet.experiment_config import load_experiment
 from velnet.study import plan, registry
 from velnet.study.plan import BASELINE_DOMAINS, split_counts
 from velnet.study.timing import cpu_seconds, matmul_peak_gflops

@@ -44,7 +44,7 @@ def test_study_cost_counts_frames_and_sums_stages(tmp_path):
     import json
 
     from benchmarks.study_cost import measured_stages, split_counts
-    from velnet.config import load_experiment
+    from velnet.experiment_config import load_experiment
     from velnet.study import registry
 
     s = load_experiment("experiments/study.toml", []).study

@@ -55,7 +55,7 @@ def test_data_target_is_a_name_or_a_list_of_distinct_names():
     ("study.split_fractions=[0.5, 0.5, 0.5]", "split_fractions"),
 ])
 def test_study_power_keys_are_checked(override, key):
-    from velnet.config import load_experiment
+    from velnet.experiment_config import load_experiment
     from velnet.study import registry
 
     with pytest.raises(ConfigError, match=key):
@@ -71,7 +71,7 @@ def test_adamw_impl_is_checked_and_left_out_of_old_runs_keys():
     with pytest.raises(ConfigError, match="train.adamw_impl"):
         TrainConfig(adamw_impl="fast").validate()
     old = to_dict(TrainConfig(adamw_impl="for-loop"))
-    for later in ("adamw_impl", "init_from", "velocity_weight", "velocity_solve"):  # keys added after runs were made
+    for later in ("adamw_impl", "init_from", "velocity_weight", "velocity_solve", "sign_contrast_weight"):  # added later
         old.pop(later)
     assert train_dict(TrainConfig(adamw_impl="for-loop")) == old  # a run made before the key keeps its folder
     assert train_dict(TrainConfig())["adamw_impl"] == "fused"

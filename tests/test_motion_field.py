@@ -12,7 +12,8 @@ from velnet.config import EGO_TARGETS, ModelConfig, config_to_dict, load_config
 from velnet.ego_solve import align_sign, doubled, undouble
 from velnet.ego_track import EGO_TRACK_COLUMNS
 from velnet.errors import VelnetError
-from velnet.motion_field import MotionFieldNet, dense_targets, mirror_dense, sign_invariant_field_loss
+from velnet.field_losses import sign_invariant_field_loss
+from velnet.motion_field import MotionFieldNet, dense_targets, mirror_dense
 
 
 @pytest.mark.parametrize("width,sign_invariant,decoder", [(0.125, False, "pyramid"), (0.25, False, "pyramid"),
@@ -80,7 +81,7 @@ def test_a_still_frame_gets_the_models_prior_and_the_variance_head_moves_nothing
     torch.testing.assert_close(value, net.target_mean.expand(2, 6))
     torch.testing.assert_close(sd, net.prior_cov.diagonal().sqrt().expand(2, 6))
     # The variance head's likelihood trains the variance head alone: the features it reads are detached.
-    from velnet.motion_field import field_variance_loss
+    from velnet.field_losses import field_variance_loss
 
     net.train()
     dense = net.trunk(x)
@@ -90,7 +91,7 @@ def test_a_still_frame_gets_the_models_prior_and_the_variance_head_moves_nothing
 
 
 def test_the_field_variance_loss_is_least_at_the_expected_squared_error():
-    from velnet.motion_field import field_variance_loss
+    from velnet.field_losses import field_variance_loss
 
     sq = torch.rand(3, 2, 8, 8) * 4
     best = sq.mean(dim=1, keepdim=True).log()  # each pixel's mean over the two components
@@ -236,7 +237,7 @@ def test_a_unet_model_trains_at_its_stride_and_its_checkpoint_rebuilds_it(tmp_pa
 
 
 def test_a_sign_invariant_loss_is_the_lesser_of_both_signs():
-    from velnet.motion_field import velocity_loss
+    from velnet.field_losses import velocity_loss
 
     mean, std = torch.tensor([1.0, -2.0]), torch.tensor([2.0, 0.5])
     y_units = torch.tensor([[3.0, -1.0]])
@@ -247,7 +248,7 @@ def test_a_sign_invariant_loss_is_the_lesser_of_both_signs():
 
 
 def test_the_solve_loss_trains_the_field_and_depth_but_not_the_variance_head():
-    from velnet.motion_field import solve_loss
+    from velnet.field_losses import solve_loss
 
     torch.manual_seed(0)
     net = MotionFieldNet(ModelConfig(width=0.125, head="motion_field", sign_invariant=True))
@@ -317,7 +318,7 @@ def test_a_second_stage_starts_from_a_checkpoint_and_trains_through_the_solve(tm
 
 def test_the_sign_contrast_loss_prefers_the_true_lines_to_the_travel_flipped_ones():
     from velnet.ego_solve import doubled
-    from velnet.motion_field import sign_contrast_loss, travel_flipped
+    from velnet.field_losses import sign_contrast_loss, travel_flipped
 
     net = MotionFieldNet(ModelConfig(width=0.125, head="motion_field", sign_invariant=True))
     net.focal_px.fill_(40.0)

@@ -5,7 +5,8 @@ from pathlib import Path
 import pytest
 
 from data_tools.config import ConfigError
-from velnet.config import ModelConfig, load_experiment
+from velnet.config import ModelConfig
+from velnet.experiment_config import load_experiment
 from velnet.study import plan
 
 ROOT = Path(__file__).resolve().parents[1]

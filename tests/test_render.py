@@ -584,7 +584,7 @@ def test_reverse_fraction_travels_the_same_path_backwards():
 
 
 def test_the_study_scales_the_readout_with_the_exposure():
-    from velnet.config import load_experiment
+    from velnet.experiment_config import load_experiment
     from velnet.study import registry
 
     s = load_experiment("experiments/exp8_ego_motion.toml").study

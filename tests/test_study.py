@@ -223,7 +223,7 @@ def test_models_trained_side_by_side_first(study):
 
 
 def test_an_experiment_must_list_the_models_it_reads(study, tmp_path):
-    from velnet.config import load_experiment
+    from velnet.experiment_config import load_experiment
     from velnet.study.context import Context
 
     argv = _argv(study)
@@ -291,7 +291,7 @@ def test_stage_cpu_seconds_are_exclusive_and_count_children():
 
 
 def test_study_test_seed_reaches_every_domain_render():
-    from velnet.config import load_experiment
+    from velnet.experiment_config import load_experiment
     from velnet.experiments.exp7_blur_swap import SWAP_SEED
     from velnet.study import registry
 
@@ -309,7 +309,7 @@ def test_study_test_seed_reaches_every_domain_render():
 
 
 def test_seeds_reach_controls_and_ladder():
-    from velnet.config import load_experiment
+    from velnet.experiment_config import load_experiment
     from velnet.study import registry
 
     s = load_experiment("experiments/study.toml", []).study
@@ -547,7 +547,7 @@ def test_exp10_names_the_answers_worse_than_no_answer_and_scores_the_prior_and_t
 def test_a_models_train_overrides_scale_the_studys_epochs():
     from pathlib import Path
 
-    from velnet.config import load_experiment
+    from velnet.experiment_config import load_experiment
     from velnet.study.registry import train_config
 
     cfg = load_experiment(str(Path(__file__).resolve().parents[1] / "experiments" / "exp12_scaling.toml"))

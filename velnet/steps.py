@@ -9,9 +9,9 @@ import os
 import torch
 import torch.distributed as dist
 
+from .field_losses import motion_field_loss, velocity_loss
 from .inference import autocast, to_unit
 from .model import euclidean_loss
-from .motion_field import motion_field_loss, velocity_loss
 
 
 def dist_info() -> tuple[int, int]:

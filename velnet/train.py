@@ -33,14 +33,9 @@ from .config import Config, config_to_dict, unit_of, unit_tail
 from .data import Split, check_targets, load_split, read_labels
 from .ego_solve import align_sign
 from .errors import VelnetError
+from .field_losses import dense_validation_loss, sign_contrast_loss, solve_validation_loss
 from .inference import batched_forward, exposure_side, predict_batches, prepare
-from .motion_field import (
-    dense_targets,
-    dense_validation_loss,
-    mirror_dense,
-    sign_contrast_loss,
-    solve_validation_loss,
-)
+from .motion_field import dense_targets, mirror_dense
 from .posterior import fit_posterior, has_posterior
 from .scoring import mean_baseline, regression_metrics, target_metrics
 from .steps import augment, mirror_targets, motion_field_step, setup_distributed, shard_indices, train_step

@@ -16,9 +16,10 @@ from data_tools.files import read_json
 from data_tools.render import render_dataset
 
 from ..checkpoint import load_checkpoint, model_from_checkpoint
-from ..config import Config, ExperimentConfig
+from ..config import Config
 from ..data import Split, load_split
 from ..errors import VelnetError
+from ..experiment_config import ExperimentConfig
 from ..experiments import experiment, uses_models
 from ..features import cached_fc7
 from ..inference import predict_batches

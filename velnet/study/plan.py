@@ -12,7 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..config import ExperimentConfig, ModelConfig
+from ..config import ModelConfig
+from ..experiment_config import ExperimentConfig
 
 BASELINE_DOMAINS = ("blurred", "sharp", "dusk", "blurred_c0")  # the test splits exp4 runs the baselines on
 # Domains an experiment reads beyond its models' training domains and its own DOMAINS (velnet/experiments/).

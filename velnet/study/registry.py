@@ -10,7 +10,8 @@ from dataclasses import replace
 from data_tools.config import ConfigError
 from data_tools.presets import RenderConfig, preset_config
 
-from ..config import Config, ExperimentConfig, StudyConfig, given_keys, load_experiment, validated
+from ..config import Config, validated
+from ..experiment_config import ExperimentConfig, StudyConfig, given_keys, load_experiment
 from ..experiments import EXPERIMENT_NAMES, experiment
 
 # Shared by several experiments; an experiment module adds its own in its DOMAINS / MODELS.
@@ -146,7 +147,7 @@ def split_overrides(overrides: dict | None, epochs: int) -> tuple[dict, dict]:
 
 
 def load_study(path: str | None, overrides: list[str] | tuple[str, ...] = ()) -> ExperimentConfig:
-    """A study's ExperimentConfig (velnet.config.load_experiment), refused by name where a key the user set is one
+    """A study's ExperimentConfig (velnet.experiment_config.load_experiment), refused by name where a key the user set is one
     that one of its experiments' models sets otherwise (exp10's model.head, exp9_exposure's model.exposure_input):
     the model would be trained with the experiment's value, not the user's."""
     cfg = load_experiment(path, overrides)

@@ -14,7 +14,7 @@ import torch
 from data_tools.config import to_dict
 from data_tools.files import output_lock
 
-from ..config import ExperimentConfig
+from ..experiment_config import ExperimentConfig
 from ..experiments import experiment, uses_models
 from . import plan
 from .context import Context

@@ -20,7 +20,8 @@ from data_tools.files import atomic_write_json, read_json
 from data_tools.presets import RenderConfig, render_config_dict
 from data_tools.render import RENDERER_VERSION
 
-from ..config import Config, ExperimentConfig, model_dict, train_dict
+from ..config import Config, model_dict, train_dict
+from ..experiment_config import ExperimentConfig
 from ..train import run_dir
 
 
