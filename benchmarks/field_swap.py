@@ -55,6 +55,11 @@ def swapped(model, pred: torch.Tensor, truth: torch.Tensor, variant: str, noise_
     return out
 
 
+def share(hit: np.ndarray, moving: np.ndarray) -> float:
+    """The share of frames `moving` (N,) bool where hit (N,) bool holds; NaN where none moves."""
+    return float(hit[moving].mean()) if moving.any() else float("nan")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Swap each part for the truth, print a row per variant and checkpoint, then the means over checkpoints."""
     from benchmarks.decoder import sign_shares
@@ -99,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{ck}  field error {float((p - t).pow(2).mean().sqrt()):.3f} px RMS, the true field "
               f"{float(t.pow(2).mean().sqrt()):.3f} px RMS ({'doubled-angle' if model.doubled_angle else 'signed'}"
               f" form, {field.shape[-2]}x{field.shape[-1]} cells); the network's on the truth: slope {slope:.3f}, "
-              f"correlation {corr:.3f}; nearer the true field than the travel-flipped on {nearer[moving].mean():.3f} "
+              f"correlation {corr:.3f}; nearer the true field than the travel-flipped on {share(nearer, moving):.3f} "
               f"of frames")
         for variant, noise in variants:
             name = f"{variant} + {noise:g} px" if noise else variant
@@ -109,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
             aligned = scored_prediction(model, est, y)
             ratio = np.sqrt(((aligned - y) ** 2).mean(axis=0)) / np.sqrt((y ** 2).mean(axis=0))
             rot = sign_shares(est, y, moving)[1]
-            vz = float((np.sign(est[:, 2]) == np.sign(y[:, 2]))[moving].mean())
+            vz = share(np.sign(est[:, 2]) == np.sign(y[:, 2]), moving)
             rows.setdefault(name, []).append(np.append(ratio, [rot, vz]))
             print(f"{ck}  {name:10s} " + "  ".join(f"{t} {r:.3f}" for t, r in zip(cfg.data.target, ratio))
                   + f"  rotation sign {rot:.3f}  vz sign {vz:.3f} ({int(moving.sum())} frames)", flush=True)

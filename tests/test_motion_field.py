@@ -333,11 +333,11 @@ def test_the_sign_contrast_loss_prefers_the_true_lines_to_the_travel_flipped_one
     pred_true = torch.cat([doubled(field), torch.zeros(2, 2, 16, 16)], dim=1).requires_grad_()
     pred_flip = torch.cat([doubled(flipped[:, :2]), torch.zeros(2, 2, 16, 16)], dim=1)
     at_true, at_flip = sign_contrast_loss(net, pred_true, dense, v, e), sign_contrast_loss(net, pred_flip, dense, v, e)
-    assert float(at_true) == pytest.approx(float(torch.nn.functional.softplus(torch.tensor(-4.0))), rel=1e-3)
+    assert at_true.item() == pytest.approx(float(torch.nn.functional.softplus(torch.tensor(-4.0))), rel=1e-3)
     assert float(at_flip) == pytest.approx(float(torch.nn.functional.softplus(torch.tensor(4.0))), rel=1e-3)
     at_true.backward()
     assert pred_true.grad[:, :2].abs().sum() > 0 and not pred_true.grad[:, 2:].any()  # the lines only
     still = torch.zeros(2, 3)  # no travel: nothing to contrast
-    assert float(sign_contrast_loss(net, pred_true, dense, still, e)) == 0.0
+    assert sign_contrast_loss(net, pred_true, dense, still, e).item() == 0.0
     with pytest.raises(Exception, match="train.sign_contrast_weight"):
         load_config(None, ['model.head="motion_field"', "train.sign_contrast_weight=1"])  # a signed model
