@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="what the velocity loss reads (train.velocity_solve)")
     ap.add_argument("--sign-contrast", type=float, default=0.0, help="the sign-contrast loss's weight")
     ap.add_argument("--compare", action="store_true", help="compare the trained seeds of --weights")
-    ap.add_argument("--weights", default="0,10", help="with --compare: the variants (W or W/posterior), 0 among them")
+    ap.add_argument("--weights", default="0,10", help="with --compare: the variants (W[/posterior][/contrast=X]), 0 among them")
     ap.add_argument("--seeds", type=int, default=1, help="with --compare: seeds 0..N-1")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     args = ap.parse_args(argv)

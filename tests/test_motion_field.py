@@ -214,18 +214,22 @@ def test_a_motion_field_model_trains_checkpoints_and_predicts(tmp_path, capsys):
         load_config(None, ['model.head="motion_field"', 'data.target="speed_mps"'])
 
 
+def _tiny_handheld(tmp_path, seed: int) -> list[str]:
+    """Overrides training a tiny global-shutter motion-field model on a 32 px hand-held render made in tmp_path/hh."""
+    data = tmp_path / "hh"
+    render_dataset(preset_config("handheld", {"width": 32, "height": 32, "n_sequences": 6, "frames_per_sequence": 2,
+                                              "motion_labels": True, "seed": seed}), data, progress=False)
+    targets = "[" + ", ".join(f'"{t}"' for t in EGO_TARGETS) + "]"
+    return ["train.epochs=1", "train.batch_size=4", "model.width=0.125", "data.image_width=32",
+            "data.image_height=32", "train.precision=fp32", "train.channels_last=false", "train.threads=1",
+            'model.head="motion_field"', "model.sign_invariant=true", f"data.target={targets}", f'data.path="{data}"',
+            f'train.out_dir="{tmp_path}"']
+
+
 def test_a_unet_model_trains_at_its_stride_and_its_checkpoint_rebuilds_it(tmp_path):
     from velnet.train import train
 
-    data = tmp_path / "hh"
-    render_dataset(preset_config("handheld", {"width": 32, "height": 32, "n_sequences": 6, "frames_per_sequence": 2,
-                                              "motion_labels": True, "seed": 3}), data, progress=False)
-    targets = "[" + ", ".join(f'"{t}"' for t in EGO_TARGETS) + "]"
-    cfg = load_config(None, ["train.epochs=1", "train.batch_size=4", "model.width=0.125", "data.image_width=32",
-                             "data.image_height=32", "train.precision=fp32", "train.channels_last=false",
-                             "train.threads=1", 'model.head="motion_field"', "model.sign_invariant=true",
-                             'model.decoder="unet"', f"data.target={targets}", f'data.path="{data}"',
-                             f'train.out_dir="{tmp_path}"', 'train.name="unet"'])
+    cfg = load_config(None, _tiny_handheld(tmp_path, 3) + ['model.decoder="unet"', 'train.name="unet"'])
     summary = train(cfg, progress=False)
     assert set(summary["targets"]) == set(EGO_TARGETS)
     model, mcfg = model_from_checkpoint(tmp_path / "unet" / "best.pt")
@@ -282,14 +286,7 @@ def test_a_second_stage_starts_from_a_checkpoint_and_trains_through_the_solve(tm
 
     from velnet.train import train
 
-    data = tmp_path / "hh"
-    render_dataset(preset_config("handheld", {"width": 32, "height": 32, "n_sequences": 6, "frames_per_sequence": 2,
-                                              "motion_labels": True, "seed": 4}), data, progress=False)
-    targets = "[" + ", ".join(f'"{t}"' for t in EGO_TARGETS) + "]"
-    base = ["train.epochs=1", "train.batch_size=4", "model.width=0.125", "data.image_width=32",
-            "data.image_height=32", "train.precision=fp32", "train.channels_last=false", "train.threads=1",
-            'model.head="motion_field"', "model.sign_invariant=true", f"data.target={targets}", f'data.path="{data}"',
-            f'train.out_dir="{tmp_path}"']
+    base = _tiny_handheld(tmp_path, 4)
     train(load_config(None, base + ['train.name="one"']), progress=False)
     first = torch.load(tmp_path / "one" / "best.pt", weights_only=True)["model"]
     stage = base + ['train.name="two"', f'train.init_from="{tmp_path / "one" / "best.pt"}"', "train.velocity_weight=2",
