@@ -4,6 +4,8 @@
     python -m benchmarks.decoder experiments/exp10_motion_field_128.toml --decoder unet [--seed-index 0]
         [--domain mf_handheld] [--set study.workers=1 ...]
     python -m benchmarks.decoder experiments/exp10_motion_field_128.toml --compare --seeds 2
+    python -m benchmarks.decoder experiments/exp10_motion_field_128.toml --compare --seeds 2 \
+        --with train.sign_contrast_weight=10
 
 Renders the study's set through its own cache (the same frames its run reads), trains the study's network for that
 set and seed with model.decoder set (into the study's models folder, keyed apart; resumed where it stopped), and
@@ -13,7 +15,9 @@ estimate before the prior; then the six-vector's and the rotation's sign on fram
 training CPU-seconds. Run one process a decoder, side by side on one thread each (--set train.threads=1).
 --compare reads the trained seeds of both decoders and prints, per axis, each decoder's aligned ratio and the U-Net's
 mean squared error over the pyramid's, paired on the same seeds and frames, with a 95 % interval over seeds and
-validation sequences (velnet.stats.hierarchical_bootstrap). The validation split, never the test split, chooses.
+validation sequences (velnet.stats.hierarchical_bootstrap). With --with KEY=VALUE (repeatable) it compares one
+decoder's networks (--decoder) trained with those settings too (`with`, keyed apart: train it with --set KEY=VALUE)
+against the same decoder's without them. The validation split, never the test split, chooses.
 """
 
 from __future__ import annotations
@@ -60,19 +64,20 @@ def sign_shares(pred: np.ndarray, y: np.ndarray, moving: np.ndarray) -> tuple[fl
             float(((pred[:, 3:] * y[:, 3:]).sum(axis=1) > 0)[moving].mean()))
 
 
-def compare(ctx, domain: str, seeds: int) -> None:
-    """Print each decoder's aligned per-axis ratio over its seeds and the U-Net's MSE over the pyramid's, paired."""
-    answers = {d: [] for d in DECODERS}
-    for d in DECODERS:
+def compare(variants: dict[str, tuple], domain: str, seeds: int, base: str) -> None:
+    """Print each variant's (name: (study Context, decoder)) aligned per-axis ratio over its seeds and each other's
+    MSE over base's, paired on seeds and frames."""
+    answers: dict[str, list] = {name: [] for name in variants}
+    for name, (ctx, d) in variants.items():
         for k in range(seeds):
             _, run = run_of(ctx, domain, d, k)
             if not (run / "best.pt").is_file():
-                raise SystemExit(f"benchmarks.decoder: no trained {d} network of seed {k} at {run} (train it first, "
-                                 "with the same --set overrides)")
+                raise SystemExit(f"benchmarks.decoder: no trained {name} network of seed {k} at {run} (train it "
+                                 "first, with the same --set overrides)")
             a, s, cfg = validation_answers(run)
-            answers[d].append(a["aligned"])
-    print(f"{domain}: seeds a decoder: {seeds}")
-    paired_table(answers, "pyramid", s, cfg.data.target)
+            answers[name].append(a["aligned"])
+    print(f"{domain}: seeds a variant: {seeds}")
+    paired_table(answers, base, s, cfg.data.target)
 
 
 def paired_table(answers: dict[str, list[np.ndarray]], base: str, s, targets: tuple[str, ...]) -> None:
@@ -119,11 +124,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed-index", type=int, default=0)
     ap.add_argument("--compare", action="store_true", help="compare both decoders' trained seeds")
     ap.add_argument("--seeds", type=int, default=1, help="with --compare: seeds 0..N-1 of each decoder")
+    ap.add_argument("--with", dest="extra", action="append", default=[], metavar="KEY=VALUE",
+                    help="with --compare: the --decoder networks trained with these settings against those without")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     args = ap.parse_args(argv)
     ctx = Context(load_experiment(args.config, args.overrides), progress=False)
     if args.compare:
-        compare(ctx, args.domain, args.seeds)
+        if args.extra:
+            print(f"with: {' '.join(args.extra)}")
+            other = Context(load_experiment(args.config, args.overrides + args.extra), progress=False)
+            compare({args.decoder: (ctx, args.decoder), "with": (other, args.decoder)}, args.domain, args.seeds,
+                    args.decoder)
+        else:
+            compare({d: (ctx, d) for d in DECODERS}, args.domain, args.seeds, "pyramid")
         return 0
     cfg, run = run_of(ctx, args.domain, args.decoder, args.seed_index)
     if not (run / "summary.json").is_file():

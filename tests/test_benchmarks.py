@@ -218,6 +218,13 @@ def test_decoder_benchmark_trains_the_studys_network_with_the_unet_and_scores_va
     axes = [line for line in out.splitlines() if "unet/pyramid MSE" in line]
     assert len(axes) == 6 and all("pyramid " in a and "unet " in a for a in axes)
     assert "pyramid: six-vector sign" in out and "unet: six-vector sign" in out
+    # A setting's networks against the same decoder's without it.
+    assert decoder_main([str(cfg), "--decoder", "pyramid", "--set", "train.sign_contrast_weight=1"]) == 0
+    capsys.readouterr()
+    assert decoder_main([str(cfg), "--compare", "--seeds", "1", "--with", "train.sign_contrast_weight=1"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("with: train.sign_contrast_weight=1")
+    assert len([line for line in out.splitlines() if "with/pyramid MSE" in line]) == 6
 
 
 def test_end_to_end_benchmark_fine_tunes_the_first_stage_and_pairs_each_weight_with_the_control(tmp_path, capsys):
