@@ -14,12 +14,11 @@ a fresh optimiser and a cosine schedule from --lr over --epochs, the field and d
 (train.velocity_weight; through a global shutter the velocity loss is the lesser of v's and -v's) on the frame's
 estimate or, with --through posterior, on the answer shrunk towards the prior (train.velocity_solve), with
 --sign-contrast X the sign-contrast loss at weight X (train.sign_contrast_weight: the lines nearer the true field's
-than the travel-flipped field's), and its best
-epoch is chosen by its validation field, depth and velocity losses at that weight. Each run prints its validation
-rows as benchmarks.decoder prints them. --compare pairs the trained seeds of each variant (W, W/posterior,
-W/contrast=X or W/posterior/contrast=X), and the first stage's,
-against weight 0 (MSE over weight 0's, with a 95 % interval over seeds and validation sequences). The validation
-split, never the test split, chooses. Run one process a weight, side by side on one thread each.
+than the travel-flipped field's), and its best epoch is chosen by the validation losses it trains, each at its
+weight. Each run prints its validation rows as benchmarks.decoder prints them. --compare pairs the trained seeds of
+each variant (W, W/posterior, W/contrast=X or W/posterior/contrast=X), and the first stage's, with weight 0 (MSE over
+weight 0's, with a 95 % interval over seeds and validation sequences). The validation split, never the test split,
+chooses. Run one process a variant, side by side on one thread each.
 """
 
 from __future__ import annotations
@@ -120,9 +119,8 @@ def main(argv: list[str] | None = None) -> int:
         train(cfg, resume=(run / "last.pt").is_file(), progress=True)
     epochs = pd.read_csv(run / "metrics.csv")
     print(f"second stage, velocity weight {args.velocity_weight:g} on the {args.through}'s answer, sign contrast "
-          f"{args.sign_contrast:g}, seed "
-          f"{args.seed_index}, {args.domain}: "
-          f"{args.epochs} epochs from lr {args.lr:g}, training {epochs.epoch_cpu_s.sum():.0f} CPU-s; first stage:")
+          f"{args.sign_contrast:g}, seed {args.seed_index}, {args.domain}: {args.epochs} epochs from lr {args.lr:g}, "
+          f"training {epochs.epoch_cpu_s.sum():.0f} CPU-s; first stage:")
     print_scores(first)
     print("second stage:")
     print_scores(run)

@@ -8,8 +8,8 @@ shrinkage, whose scales were fitted to the network's own output): `network` (its
 (its field, the true depth), `true field` (the true field, in the model's form: its lines through a global
 shutter; its depth), `both` (the true field and depth through the model's own solve), `travel flipped` (a negative
 control: the true field less twice its translation's part, from the labels' v and the true depth, so its lines are
-those of the wrong relative sign of v and w; its depth: the rotation's sign must come out wrong). Each gives per axis RMSE /
-zero-velocity RMSE (aligned as exp10 scores a global shutter: the six-vector or its negative, the nearer) and the
+those of the wrong relative sign of v and w; its depth: the rotation's sign must come out wrong). Each gives per
+axis RMSE / zero-velocity RMSE (aligned as exp10 scores a global shutter: the six-vector or its negative, the nearer) and the
 share of frames blurred by --min-blur-px or more whose rotation, and whose forward travel vz, have the true one's
 sign with the estimate's own sign. The network's variance head weighs every row's equations. With --noise-px, rows
 `true field + N px`: the true field's form with white Gaussian noise of N px a component and cell added (seeded),
@@ -17,8 +17,7 @@ the network's depth: how much field error the reading stands. Each checkpoint's 
 field error (RMS over cells and components, px, in the model's form) beside the true field's RMS, and the slope and
 correlation of the network's field on the truth (a field shrunk towards 0 reads a slower rotation), and the share of
 frames whose predicted field is nearer the true field than the travel-flipped one (in the model's form: the
-information the rotation's sign rests on). The validation
-split, never the test split, chooses what to build next.
+information the rotation's sign rests on). The validation split, never the test split, chooses what to build next.
 """
 
 from __future__ import annotations
@@ -63,6 +62,7 @@ def share(hit: np.ndarray, moving: np.ndarray) -> float:
 def main(argv: list[str] | None = None) -> int:
     """Swap each part for the truth, print a row per variant and checkpoint, then the means over checkpoints."""
     from benchmarks.decoder import sign_shares
+    from benchmarks.ego_val import scores
     from velnet.checkpoint import model_from_checkpoint
     from velnet.data import load_split
     from velnet.field_losses import travel_flipped
@@ -88,13 +88,12 @@ def main(argv: list[str] | None = None) -> int:
         if not has_posterior(model):
             raise SystemExit(f"{ck}: not a motion-field model with a posterior solve")
         s = load_split(args.data, args.split, (cfg.data.image_height, cfg.data.image_width), cfg.data.target)
-        truth = with_dense(s, cfg).dense
-        flipped = travel_flipped(model, truth, s.targets[:, :3], exposure_side(model, s.exposure_s))
+        truth, side = with_dense(s, cfg).dense, exposure_side(model, s.exposure_s)
+        flipped = travel_flipped(model, truth, s.targets[:, :3], side)
         y, moving = s.targets.double().numpy(), s.labels.blur_px_max.to_numpy(float) >= args.min_blur_px
         prepare(model)
         with torch.no_grad():
             pred = batched_forward(model.trunk, s.images, 128)
-        side = exposure_side(model, s.exposure_s)
         field = model_field(model, truth)
         p, t = pred[:, :2].double(), field.double()
         nearer = ((p - t).pow(2).mean(dim=(1, 2, 3)) < (p - model_field(model, flipped).double()).pow(2).mean(
@@ -111,8 +110,7 @@ def main(argv: list[str] | None = None) -> int:
             with torch.no_grad():
                 src = flipped if variant == "travel flipped" else truth
                 est = model.frame_estimate(swapped(model, pred, src, variant, noise), side, 0.0)[0].double().numpy()
-            aligned = scored_prediction(model, est, y)
-            ratio = np.sqrt(((aligned - y) ** 2).mean(axis=0)) / np.sqrt((y ** 2).mean(axis=0))
+            ratio, _ = scores(scored_prediction(model, est, y), y, moving)
             rot = sign_shares(est, y, moving)[1]
             vz = share(np.sign(est[:, 2]) == np.sign(y[:, 2]), moving)
             rows.setdefault(name, []).append(np.append(ratio, [rot, vz]))

@@ -209,23 +209,8 @@ def _train_locked(cfg: Config, out: Path, train_split: Split, val_split: Split, 
             metrics, _ = evaluate(state.model, val_split, cfg, device)
             dense = {}
             if val_split.dense is not None:
-                raw = state.model.module if hasattr(state.model, "module") else state.model
-                with torch.no_grad():
-                    pred = batched_forward(prepare(raw).trunk, val_split.images, 64, device=device)
-                signed = not cfg.model.sign_invariant
-                dense = {"val_dense_loss": dense_validation_loss(raw, pred, val_split.dense, signed)}
-                metrics["dense_loss"] = dense["val_dense_loss"]
-                if tcfg.velocity_weight:  # a second stage trains the solve's velocity: its best epoch weighs it too
-                    dense["val_solve_loss"] = solve_validation_loss(
-                        raw, pred, val_split.targets, exposure_side(raw, val_split.exposure_s), signed,
-                        tcfg.velocity_solve)
-                    metrics["dense_loss"] += tcfg.velocity_weight * dense["val_solve_loss"]
-                if tcfg.sign_contrast_weight:  # and the sign contrast where it trains it
-                    with torch.no_grad():
-                        dense["val_contrast_loss"] = float(sign_contrast_loss(
-                            raw, pred, val_split.dense.to(pred.device), val_split.targets[:, :3].to(pred.device),
-                            exposure_side(raw, val_split.exposure_s).to(pred.device)))
-                    metrics["dense_loss"] += tcfg.sign_contrast_weight * dense["val_contrast_loss"]
+                dense = dense_validation_row(state.model, val_split, cfg, device)
+                metrics["dense_loss"] = dense.pop("selection_loss")
             row = {"epoch": epoch + 1, "train_loss": loss, **history_row(metrics, cfg.data.targets), **dense,
                    "lr": state.opt.param_groups[0]["lr"], "epoch_time_s": time.time() - t0,
                    # this process's CPU-seconds (user + sys, every thread) of the epoch and its validation
@@ -249,6 +234,28 @@ def _train_locked(cfg: Config, out: Path, train_split: Split, val_split: Split, 
         dist.barrier()
         dist.destroy_process_group()
     return summary
+
+
+def dense_validation_row(model, val_split: Split, cfg: Config, device: torch.device) -> dict:
+    """A motion_field model's validation losses for metrics.csv (val_dense_loss; a second stage's val_solve_loss and
+    val_contrast_loss) and `selection_loss`, what its best epoch is chosen by: each at the weight it trains with."""
+    tcfg = cfg.train
+    raw = model.module if hasattr(model, "module") else model
+    with torch.no_grad():
+        pred = batched_forward(prepare(raw).trunk, val_split.images, 64, device=device)
+    signed = not cfg.model.sign_invariant
+    row = {"val_dense_loss": dense_validation_loss(raw, pred, val_split.dense, signed)}
+    total = row["val_dense_loss"]
+    side = exposure_side(raw, val_split.exposure_s).to(pred.device)
+    if tcfg.velocity_weight:  # a second stage trains the solve's velocity: its best epoch weighs it too
+        row["val_solve_loss"] = solve_validation_loss(raw, pred, val_split.targets, side, signed, tcfg.velocity_solve)
+        total += tcfg.velocity_weight * row["val_solve_loss"]
+    if tcfg.sign_contrast_weight:  # and the sign contrast where it trains it
+        with torch.no_grad():
+            row["val_contrast_loss"] = float(sign_contrast_loss(raw, pred, val_split.dense.to(pred.device),
+                                                                val_split.targets[:, :3].to(pred.device), side))
+        total += tcfg.sign_contrast_weight * row["val_contrast_loss"]
+    return {**row, "selection_loss": total}
 
 
 def _write_shard_record(out: Path, model, rank: int, world: int, n: int, seed: int) -> None:
