@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from velnet.baselines.ground_grid_blur import frame_profile, grid_spacing_m, linear_grey
+from data_tools.ground_grid import frame_profile, grid_spacing_m, linear_grey
 
 
 def _summary(name: str, pairs: list[tuple[float, float | None]]) -> str:

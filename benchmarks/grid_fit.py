@@ -70,9 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     from PIL import Image
 
     from data_tools.camera import Camera
+    from data_tools.ground_grid import frame_profile, grid_spacing_m, linear_grey
     from data_tools.presets import preset_config
     from data_tools.render import render_dataset
-    from velnet.baselines.ground_grid_blur import frame_profile, grid_spacing_m, linear_grey
     from velnet.data import dataset_render_config, read_labels
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -22,6 +22,12 @@ PITCH_DEG = 2.0
 FRAME_INTERVAL_S = 0.1
 
 
+def ground_normal(pitch_deg: float) -> np.ndarray:
+    """Downward unit normal (3,) of the ground in the camera frame of a camera pitched down by pitch_deg."""
+    p = math.radians(pitch_deg)
+    return np.array([0.0, math.cos(p), math.sin(p)])
+
+
 @dataclass(frozen=True)
 class Camera:
     """Image size (px), focal length (px), mount height (m) and downward pitch (deg), exposure and frame interval (s)."""

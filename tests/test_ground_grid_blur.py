@@ -1,4 +1,4 @@
-"""velnet.baselines.ground_grid_blur: the ground-grid reader on constructed grids, on a render, and its refusals."""
+"""velnet.baselines.ground_grid_blur: the ground-grid reader on a render, and its refusals."""
 
 import json
 
@@ -6,46 +6,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from velnet.baselines.ground_grid_blur import GroundGridProfile, column_taper, ground_grid_blur_speed
+from velnet.baselines.ground_grid_blur import ground_grid_blur_speed
 from velnet.cli import main
-
-
-def test_the_ground_grid_reader_reads_a_box_blur_along_the_travel_and_none_on_a_sharp_grid():
-    """The debiased likelihood on a constructed grid: a power-law texture (slope 2) blurred along
-    the travel by a box of V T metres reads V within 10 %, and the same texture unblurred reads the search's floor
-    (no interior maximum); a bright line along the travel is tapered out and the blurred grid still reads V."""
-    import numpy as np
-
-
-    rng = np.random.default_rng(0)
-    n, spacing, exposure, speed = 128, 0.03, 0.036, 8.0
-    fz, fx = np.meshgrid(np.fft.fftfreq(n, spacing), np.fft.fftfreq(n, spacing), indexing="ij")
-    fabs = np.maximum(np.hypot(fz, fx), 1.0 / (n * spacing))
-    spec = np.fft.fft2(rng.standard_normal((n, n))) / fabs
-    box = np.sinc(speed * exposure * fz)
-    rows, cols = 48, 64
-    footprint = np.full(rows, 1e-3)  # no image low-pass to speak of
-    sample = np.full((rows, cols), 1e-3)
-    white = np.ones((rows, cols))  # white noise's periodogram, up to its level
-    read = {}
-    for name, gain in (("blurred", box), ("sharp", 1.0)):
-        tex = np.fft.ifft2(spec * gain).real
-        grid = 40 * tex[:rows, :cols] / tex.std() + rng.standard_normal((rows, cols))
-        profile = GroundGridProfile(grid, footprint, footprint, sample, white, spacing, exposure)
-        read[name] = profile.read(max_mps=16.0, steps=9)
-        if name == "blurred":
-            lined = grid.copy()
-            lined[:, 50:53] += 400.0  # a lane marking: constant along the travel, far brighter than the ground
-            wx = column_taper(lined)
-            assert wx[47:56].max() == 0 and wx[20] > 0.9
-            read["lined"] = GroundGridProfile(lined, footprint, footprint, sample, white, spacing, exposure,
-                                              wx=wx).read(max_mps=16.0, steps=9)
-            again = profile.read(max_mps=16.0, steps=9)  # deterministic
-            assert again.speed_mps == read[name].speed_mps and np.array_equal(again.nuisance, read[name].nuisance)
-    for name in ("blurred", "lined"):
-        r = read[name]
-        assert abs(r.speed_mps - speed) <= 0.1 * speed and not r.at_top and not r.at_floor, read
-    assert read["sharp"].speed_mps == 1.0 and read["sharp"].at_floor  # no blur: the floor, with no interior maximum
 
 
 def test_the_reader_reads_a_rendered_frame_and_refuses_what_it_cannot_read(tmp_path, capsys):

@@ -48,7 +48,8 @@ COLUMNS = {
     "exp7/blur_swap.csv": ["model", "context_coupling", "blur_slope", "blur_lo", "blur_hi", "scene_slope", "scene_lo",
                            "scene_hi", "n_test_sequences", "n_seeds"],
     "exp11/per_domain.csv": ["domain", "n_frames", "n_sequences", "median_blur_px_max", "rms_crb_rel",
-                             "rms_crb_blind_rel", "blind_over_known_bound", "cnn_over_crb", "cnn_lo", "cnn_hi", "cnn_n",
+                             "rms_crb_blind_rel", "rms_crb_grid_rel", "blind_over_known_bound", "cnn_over_crb",
+                             "cnn_lo", "cnn_hi", "cnn_n",
                              "single_image_ground_blur_over_crb", "single_image_ground_blur_lo",
                              "single_image_ground_blur_hi", "single_image_ground_blur_n",
                              "single_image_blind_ml_over_crb", "single_image_blind_ml_lo", "single_image_blind_ml_hi",
@@ -57,7 +58,8 @@ COLUMNS = {
                              "single_image_ground_blur_over_blind", "single_image_ground_blur_blind_lo",
                              "single_image_ground_blur_blind_hi", "single_image_blind_ml_over_blind",
                              "single_image_blind_ml_blind_lo", "single_image_blind_ml_blind_hi",
-                             "crb_share_of_cnn_mse", "texture_share_of_cnn_gap"],
+                             "single_image_blind_ml_over_grid", "single_image_blind_ml_grid_lo",
+                             "single_image_blind_ml_grid_hi", "crb_share_of_cnn_mse", "texture_share_of_cnn_gap"],
     "exp11/blind_reader.csv": ["domain", "n_sequences", "n_min_blur", "n_read", "measured", "measured_lo",
                                "measured_hi", "rel_rms", "rel_rms_lo", "rel_rms_hi", "median_abs_rel",
                                "rms_over_own_crb", "mae_mps", "mean_mae_mps", "mae_over_mean", "mae_over_mean_lo",
@@ -107,7 +109,8 @@ def test_every_csv_has_columns_and_finite_values(study):
         # its blind bound needs a ground patch of 16 px below the horizon, which 32 px frames may not have.
         # exp10: over_prior is a learned method's; the oracle, VO and bound rows have none; a rolling shutter's
         # model has no sign to temper.
-        # exp11's blind reader reads frames of 128 px or more: at 32 px its counts alone are numbers.
+        # exp11's blind reader reads frames of 128 px or more, and the ground-grid bound is taken on them: at 32 px
+        # the reader's counts alone are numbers.
         cols = [c for c in cols if rel != "exp11/blind_reader.csv" or c.startswith("n_")]
         num = df[[c for c in cols if c not in ("study_mae_mps", "ratio_seed_sd", "r2_seed_sd", "lo", "hi",
                                                 "over_zero_velocity", "sign_accuracy", "met",
@@ -115,6 +118,7 @@ def test_every_csv_has_columns_and_finite_values(study):
                                                 "crb_share_of_cnn_mse", "single_image_blind_ml_over_crb",
                                                 "single_image_ground_blur_over_blind", "single_image_blind_ml_over_blind",
                                                 "rms_crb_blind_rel", "blind_over_known_bound", "cnn_over_blind",
+                                                "rms_crb_grid_rel", "single_image_blind_ml_over_grid",
                                                 "texture_share_of_cnn_gap", "over_prior", "sign_temperature")
                   and not c.endswith(("_lo", "_hi"))]].select_dtypes("number")
         assert np.isfinite(num.to_numpy(dtype=float)).all(), rel
@@ -447,6 +451,12 @@ def test_exp11s_two_yardsticks_on_constructed_frames():
     old = [{k: v for k, v in f.items() if k not in ("crb_blind_mps", "blind_ml_mps")} for f in frames]
     row = _tables({"frames": old})[0].iloc[0]
     assert row.cnn_over_crb == pytest.approx(3.0) and np.isnan(row.cnn_over_blind)
+    assert np.isnan(row.rms_crb_grid_rel) and np.isnan(row.single_image_blind_ml_over_grid)  # no grid bound then
+    # The ground-grid reader 6x the known bound, its own model's bound 4x it: 1.5x its model's bound.
+    for f, v, c, s in zip(frames, speeds, crb, sign):
+        f.update(blind_ml_mps=float(v + s * 6 * c), crb_grid_mps=float(4 * c))
+    row = _tables({"frames": frames})[0].iloc[0]
+    assert row.single_image_blind_ml_over_grid == pytest.approx(1.5) and row.rms_crb_grid_rel == pytest.approx(0.08)
 
 
 def test_exp11s_blind_reader_is_judged_as_a_study_baseline_on_every_sequence():

@@ -101,3 +101,4 @@ def test_the_blind_bound_is_at_least_the_known_scene_bound_on_every_frame(blind_
     assert {"crb_blind_mps", "crb_blind_rel"} <= set(t) and len(t) == 3
     assert t.crb_blind_mps.notna().all() and (t.crb_blind_mps >= t.crb_mps).all()
     assert np.allclose(t.crb_blind_rel, t.crb_blind_mps / t.blur_speed_mps)
+    assert t.crb_grid_mps.isna().all()  # 48 px: under the ground-grid model's design height, an empty cell

@@ -16,7 +16,7 @@ from .errors import VelnetError
 COLUMNS = ("image", "speed_mps", "blur_speed_mps", "blur_px_max", "exposure_s", "fisher", "crb_mps", "crb_rel",
            "n_samples", "noise_model", "reason")
 ML_COLUMNS = ("ml_rmse_mps", "ml_bias_mps", "efficiency")
-BLIND_COLUMNS = ("crb_blind_mps", "crb_blind_rel")
+BLIND_COLUMNS = ("crb_blind_mps", "crb_blind_rel", "crb_grid_mps", "crb_grid_rel")
 EGO_COLUMNS = ("crb_vx_mps", "crb_vy_mps", "crb_vz_mps", "crb_wx_dps", "crb_wy_dps", "crb_wz_dps")
 MAX_DRAWS = 10_000  # noise draws a frame for the oracle (the study's study.bound_draws cap)
 ORACLE_MIN_DRAWS = 2  # an RMSE needs two draws
@@ -71,7 +71,10 @@ def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: i
     these (None: every frame, where draws > 0). ego: also the per-axis bounds of the six ego-velocities from the
     6x6 Fisher matrix (EGO_COLUMNS; data_tools.bound.ego_fisher). workers: processes sharing the frames out by
     sequence (the table is the same whatever their number: each frame depends only on itself). blind: also the
-    bound with the texture unknown (BLIND_COLUMNS; data_tools.whittle.blind_information).
+    bounds with the texture unknown (BLIND_COLUMNS): the patch model's over the whole ground, from the noise-free
+    frame (crb_blind_*; data_tools.whittle.blind_information), and the ground-grid model's, the likelihood the
+    ground-grid reader maximises, at the true blur speed with its nuisance fitted on the dataset's own image
+    (crb_grid_*; data_tools.ground_grid.grid_bound_mps; empty under 128 px high, its design height).
     """
     import pandas as pd
     from tqdm import tqdm
@@ -93,7 +96,7 @@ def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: i
     df = pick_frames(labels, split, n_frames)
     if images is not None:
         df = df.set_index("image").loc[list(images)].reset_index()
-    tasks = [(cfg, lab.image, int(lab.sequence), int(lab.frame), float(lab.speed_mps), float(lab.blur_px_max), draws,
+    tasks = [(cfg, str(root), lab.image, int(lab.sequence), int(lab.frame), float(lab.speed_mps), float(lab.blur_px_max), draws,
               draws > 0 and (oracle_images is None or lab.image in oracle_images), ego, blind)
              for lab in df.itertuples()]
     rows = []
@@ -122,7 +125,7 @@ def _frame_row(task: tuple) -> dict:
     from data_tools.bound import FrameModel, ego_fisher, frame_bound, oracle_ml
     from data_tools.render import sequence_context
 
-    cfg, image, seq, frame, speed_mps, blur_px_max, draws, oracle, ego, blind = task
+    cfg, root, image, seq, frame, speed_mps, blur_px_max, draws, oracle, ego, blind = task
     if _CONTEXT.get("key") != (cfg, seq):
         _CONTEXT.update(key=(cfg, seq), ctx=sequence_context(cfg, seq))
     model = FrameModel(cfg, _CONTEXT["ctx"], frame)
@@ -141,6 +144,7 @@ def _frame_row(task: tuple) -> dict:
         row.update(dict(zip(EGO_COLUMNS, map(float, crb6))))
     if blind:
         row.update(_blind_row(model, b))
+        row.update(_grid_row(model, b, os.path.join(root, image), cfg.tone))
     return row
 
 
@@ -156,12 +160,30 @@ def _blind_row(model, b) -> dict:
     return {"crb_blind_mps": crb, "crb_blind_rel": crb / v if v > 0 else math.inf}
 
 
+def _grid_row(model, b, path: str, tone: str) -> dict:
+    """The crb_grid_* columns of one frame: the ground-grid model's bound at the frame's true blur speed, read from
+    its image file at path (NaN under the model's design height; inf where the frame holds no blur)."""
+    from PIL import Image
+
+    from data_tools.ground_grid import DESIGN_HEIGHT_PX, grid_bound_mps
+
+    rgb = np.asarray(Image.open(path).convert("RGB"))
+    v = b.blur_speed_mps
+    if rgb.shape[0] < DESIGN_HEIGHT_PX:
+        return {"crb_grid_mps": math.nan, "crb_grid_rel": math.nan}
+    crb = grid_bound_mps(rgb, model.cam.with_exposure(model.exposure_s), tone, v) if v > 0 else math.inf
+    return {"crb_grid_mps": crb, "crb_grid_rel": crb / v if v > 0 else math.inf}
+
+
 def summary(table) -> str:
     """Two lines: frames, median relative bound (where finite), and the oracle's efficiency where it ran."""
     finite = table.crb_rel.notna()
     text = (f"{len(table)} frames, {int(finite.sum())} with a finite bound; median CRB "
             f"{100 * table.crb_rel[finite].median():.2f} % of the blur speed" if finite.any()
             else f"{len(table)} frames, none with a finite bound ({table.reason.iloc[0]})")
+    for col, name in (("crb_blind_rel", "blind (patch model)"), ("crb_grid_rel", "blind (ground-grid model)")):
+        if col in table and table[col].notna().any():
+            text += f"\nmedian {name} bound {100 * table[col].median():.2f} % over {int(table[col].notna().sum())} frames"
     if "efficiency" in table and table.efficiency.notna().any():
         blurred = table[table.efficiency.notna() & (table.blur_px_max >= 2)]
         if len(blurred):

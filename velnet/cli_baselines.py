@@ -219,7 +219,8 @@ def add_bound_parser(sub) -> None:
     p.add_argument("--ego", action="store_true",
                    help="also the bound on each of the six ego-velocities (the 6x6 Fisher matrix; crb_vx_mps ...)")
     p.add_argument("--blind", action="store_true",
-                   help="also the Whittle-model bound with the texture unknown (crb_blind_mps; docs/baselines.md)")
+                   help="also the bounds with the texture unknown: the patch model's (crb_blind_mps) and the "
+                        "ground-grid reader's model's at the true speed (crb_grid_mps; docs/baselines.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_bound)
 

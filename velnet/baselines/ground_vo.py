@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from data_tools.camera import Camera
+from data_tools.camera import Camera, ground_normal
 from data_tools.metrics import to_gray_255
 
 MAX_SPEED_MPS = 40.0
@@ -59,12 +59,6 @@ class GroundMotion:
     candidates_m: tuple[float, ...] = ()
     curve: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
     range_m: tuple[float, float] = (-math.inf, math.inf)  # the forward travel (m) the search covered
-
-
-def ground_normal(pitch_deg: float) -> np.ndarray:
-    """Downward unit normal of the ground in the camera frame of a camera pitched down by pitch_deg."""
-    p = math.radians(pitch_deg)
-    return np.array([0.0, math.cos(p), math.sin(p)])
 
 
 def ground_homography(K: np.ndarray, normal: np.ndarray, height_m: float, forward_m: float, lateral_m: float,

@@ -11,11 +11,12 @@ import math
 import numpy as np
 
 from data_tools.camera import Camera
+from data_tools.ground_grid import DESIGN_HEIGHT_PX
 from data_tools.limits import spawn_pool, worker_count
 from data_tools.render import one_thread_worker
 
 from .ground_blur import ground_blur_speed
-from .ground_grid_blur import DESIGN_HEIGHT_PX, ground_grid_blur_speed
+from .ground_grid_blur import ground_grid_blur_speed
 from .ground_vo import ground_plane_motion
 
 

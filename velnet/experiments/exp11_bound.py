@@ -94,6 +94,7 @@ def run(study: StudyContext) -> dict:
                            "sequence": int(sub.labels.sequence[k]), "image": images[k],
                            "speed_mps": float(sub.targets[k]), "blur_px_max": float(b.blur_px_max[k]),
                            "crb_mps": float(b.crb_mps[k]), "crb_blind_mps": float(b.crb_blind_mps[k]),
+                           "crb_grid_mps": float(b.crb_grid_mps[k]),
                            "cnn_mps": [float(p) for p in preds[:, r]], "physics_mps": float(phys[k]),
                            "blind_ml_mps": float(blind[k, 0]), "ml_rmse_mps": float(b.ml_rmse_mps[k]),
                            "efficiency": float(b.efficiency[k])})
@@ -118,6 +119,7 @@ def _table(f: pd.DataFrame, by: str, groups, seed: int) -> pd.DataFrame:
                "median_blur_px_max": float(g.blur_px_max.median()),
                "rms_crb_rel": _rms_finite((g.crb_mps / g.speed_mps).to_numpy(float)),
                "rms_crb_blind_rel": _rms_finite((g.crb_blind_mps / g.speed_mps).to_numpy(float)),
+               "rms_crb_grid_rel": _rms_finite((g.crb_grid_mps / g.speed_mps).to_numpy(float)),
                "blind_over_known_bound": (_rms_finite(both.crb_blind_mps.to_numpy(float))
                                           / _rms_finite(both.crb_mps.to_numpy(float))) if len(both) else math.nan}
         for name, col in ESTIMATORS:
@@ -126,6 +128,10 @@ def _table(f: pd.DataFrame, by: str, groups, seed: int) -> pd.DataFrame:
         for name, col in BLIND_ESTIMATORS:
             est, lo, hi, _ = rmse_over_crb(g, col, seed, bound="crb_blind_mps")
             row.update({f"{name}_over_blind": est, f"{name}_blind_lo": lo, f"{name}_blind_hi": hi})
+        # The ground-grid reader over its own model's bound at the true speed (1: as good as its model allows).
+        est, lo, hi, _ = rmse_over_crb(g, "blind_ml_mps", seed, bound="crb_grid_mps")
+        row.update(single_image_blind_ml_over_grid=est, single_image_blind_ml_grid_lo=lo,
+                   single_image_blind_ml_grid_hi=hi)
         row["crb_share_of_cnn_mse"] = row["cnn_over_crb"] ** -2 if row["cnn_over_crb"] > 0 else math.nan
         row["texture_share_of_cnn_gap"] = texture_share(rmse_over_crb(both, "cnn_mps", seed)[0],
                                                         row["blind_over_known_bound"])
@@ -151,7 +157,7 @@ def _rms_finite(v: np.ndarray) -> float:
 def _frames(res: dict) -> pd.DataFrame:
     """The per-frame rows (JSON nulls back to NaN)."""
     f = pd.DataFrame(res["frames"])
-    for c in ("crb_mps", "crb_blind_mps", "physics_mps", "blind_ml_mps", "ml_rmse_mps", "efficiency"):
+    for c in ("crb_mps", "crb_blind_mps", "crb_grid_mps", "physics_mps", "blind_ml_mps", "ml_rmse_mps", "efficiency"):
         # A run from before the blind bound and reader has no such column: NaN, so its tables leave them empty.
         f[c] = pd.to_numeric(f[c], errors="coerce") if c in f else math.nan
     return f
@@ -282,7 +288,10 @@ def report(res: dict, out: Path) -> list[str]:
              "`blind / known` is the ratio of the two bounds on the frames where both are finite; `texture's share of "
              "the CNN's gap` is (B_blind^2 - B^2) / (MSE - B^2), the part of the CNN's excess mean squared error over "
              "the known-scene bound that not knowing the texture accounts for (above 1: the CNN is under the blind "
-             "bound, which holds for unbiased readers of that model only).", "",
+             "bound, which holds for unbiased readers of that model only). `rms_crb_grid_rel` is the bound of the "
+             "ground-grid reader's own model (data_tools.ground_grid: the near ground alone, at the true speed, its "
+             "nuisance fitted on the frame; frames of 128 px or more), and `single_image_blind_ml / grid` that "
+             "reader's RMSE over it (1: as good as its model allows).", "",
              md_table(_blind_readable(per_domain, "domain")), "", md_table(_blind_readable(per_bin, "blur_bin"))]
     lines += _blind_reader_lines(res, out)
     lines += _worse_than_the_mean(f)
@@ -362,6 +371,9 @@ def _blind_readable(t: pd.DataFrame, key: str) -> pd.DataFrame:
         out[f"{name} / blind"] = list(map(interval_cell, t[f"{name}_over_blind"], t[f"{name}_blind_lo"],
                                           t[f"{name}_blind_hi"]))
     out["texture's share of the CNN's gap"] = t.texture_share_of_cnn_gap
+    out["rms_crb_grid_rel"] = t.rms_crb_grid_rel
+    out["single_image_blind_ml / grid"] = list(map(interval_cell, t.single_image_blind_ml_over_grid,
+                                                   t.single_image_blind_ml_grid_lo, t.single_image_blind_ml_grid_hi))
     return out
 
 

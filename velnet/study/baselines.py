@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 from data_tools.camera import Camera
+from data_tools.ground_grid import DESIGN_HEIGHT_PX
 
 from ..baselines.apply import (
     blind_ml_predictions,
@@ -17,7 +18,6 @@ from ..baselines.apply import (
     ground_blur_motion_predictions,
     ground_blur_predictions,
 )
-from ..baselines.ground_grid_blur import DESIGN_HEIGHT_PX
 from ..data import Split
 from ..scoring import score
 
