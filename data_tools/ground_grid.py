@@ -17,8 +17,9 @@ them). The model:
   resampling and taper by simulation, its level unknown.
 Each column's (tapered) mean along the travel is removed (lane lines are constant along it and carry no blur), and
 columns of a line marking (a mean far above the others) are tapered out. The model was designed at 128 px (ROWS,
-COLS, the search), so a frame is resized to DESIGN_HEIGHT_PX high first (design_frame; the focal length scales with
-it). Measured in docs/baselines.md, "The blind bound".
+COLS, the search), so a taller frame is resized to DESIGN_HEIGHT_PX high first (design_frame; the focal length scales
+with it); a frame of MIN_HEIGHT_PX-128 px keeps its pixels, and its grid the same ground (grid_size: fewer, coarser
+samples). Measured in docs/baselines.md, "The blind bound".
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ import numpy as np
 from .camera import ground_normal
 
 DESIGN_HEIGHT_PX = 128  # the image height the grid and the search were designed at
-ROWS, COLS = 96, 96
+MIN_HEIGHT_PX = 64  # the least height read: the grid's 48 samples there hold a 20-25 % bound (docs/baselines.md)
+ROWS, COLS = 96, 96  # at DESIGN_HEIGHT_PX; scaled with a smaller frame's height (grid_size)
 
 SUB_ROWS = 8  # the image's low-pass is averaged over this many groups of grid rows (it changes with distance)
 LOG2_TPM = (5.25, 5.75, 6.25)  # texel densities tried (40-76 texels a metre: the renderer's ground materials)
@@ -332,9 +334,18 @@ def grid_spacing_m(camera) -> float:
     return depth ** 2 / (camera.focal_px * camera.height_m)
 
 
-def frame_profile(gray: np.ndarray, camera, spacing_m: float, rows: int = ROWS, cols: int = COLS,
+def grid_size(camera) -> tuple[int, int]:
+    """(rows, cols) of the grid for a camera's frame: ROWS x COLS at DESIGN_HEIGHT_PX, scaled with a smaller height
+    (the grid's sample is the bottom row's footprint, so the same ground)."""
+    scale = min(camera.height_px, DESIGN_HEIGHT_PX) / DESIGN_HEIGHT_PX
+    return max(8, round(ROWS * scale)), max(8, round(COLS * scale))
+
+
+def frame_profile(gray: np.ndarray, camera, spacing_m: float, rows: int | None = None, cols: int | None = None,
                   samples_per_px: int = 4, lod_bias: float = 0.0) -> GroundGridProfile:
-    """One frame's ground-grid likelihood from its linear grey image (H, W) and its camera."""
+    """One frame's ground-grid likelihood from its linear grey image (H, W) and its camera (rows, cols: grid_size's
+    unless given)."""
+    rows, cols = (rows or grid_size(camera)[0]), (cols or grid_size(camera)[1])
     grid, along, across, sample_m, coords = ground_grid(gray, camera, spacing_m, rows, cols, samples_per_px)
     wz, wx = np.hanning(rows + 2)[1:-1], column_taper(grid)
     noise = noise_periodogram(gray, coords, wz, wx)
@@ -343,15 +354,16 @@ def frame_profile(gray: np.ndarray, camera, spacing_m: float, rows: int = ROWS, 
 
 
 def design_frame(image: np.ndarray, camera, tone: str):
-    """(linear grey image (DESIGN_HEIGHT_PX, W'), its camera) of a display image (H, W, 3) in grey levels 0-255 at
-    the model's design height (resized with Lanczos, the focal length scaled); ValueError under that height."""
+    """(linear grey image (H', W'), its camera) of a display image (H, W, 3) in grey levels 0-255: over
+    DESIGN_HEIGHT_PX high resized to it (Lanczos, the focal length scaled), else as it is; ValueError under
+    MIN_HEIGHT_PX."""
     from PIL import Image
 
     h, w = image.shape[:2]
-    if h < DESIGN_HEIGHT_PX:
-        raise ValueError(f"image {w}x{h} is too small for the ground-grid model (at least {DESIGN_HEIGHT_PX} px high)")
+    if h < MIN_HEIGHT_PX:
+        raise ValueError(f"image {w}x{h} is too small for the ground-grid model (at least {MIN_HEIGHT_PX} px high)")
     rgb = np.clip(np.rint(np.asarray(image, np.float64)), 0, 255).astype(np.uint8)  # the file's own levels
-    if h != DESIGN_HEIGHT_PX:
+    if h > DESIGN_HEIGHT_PX:
         size = (max(1, round(w * DESIGN_HEIGHT_PX / h)), DESIGN_HEIGHT_PX)
         rgb = np.asarray(Image.fromarray(rgb).resize(size, Image.Resampling.LANCZOS))
         camera = camera.at_size(*size)
@@ -362,7 +374,7 @@ def grid_bound_mps(image: np.ndarray, camera, tone: str, speed_mps: float, sampl
                    lod_bias: float = 0.0) -> float:
     """The ground-grid model's Cramér–Rao bound (m/s) on the blur speed of a display image (H, W, 3) at speed_mps,
     its nuisance parameters (texel density, slope, levels) fitted there on the image itself; inf where the camera
-    has no exposure or no ground at the bottom row; ValueError under DESIGN_HEIGHT_PX high."""
+    has no exposure or no ground at the bottom row; ValueError under MIN_HEIGHT_PX high."""
     gray, camera = design_frame(image, camera, tone)
     spacing = grid_spacing_m(camera)
     if not (camera.exposure_s > 0 and math.isfinite(spacing) and speed_mps > 0):

@@ -413,9 +413,9 @@ def test_resolve_aliases_needs_a_clear_neighbour():
     assert [v for v, _ in resolve_aliases(chain, [0.1] * 3)] == pytest.approx([25.8, 27.5, 29.3])
 
 
-def test_the_blind_reader_joins_the_study_baselines_on_frames_of_128_px(tiny_dataset):
-    """exp1/exp4's baselines carry single_image_blind_ml where the frames are 128 px high or more (the ground-grid
-    reader's design size), not below."""
+def test_the_blind_reader_joins_the_study_baselines_on_frames_of_64_px(tiny_dataset):
+    """exp1/exp4's baselines carry single_image_blind_ml where the frames are 64 px high or more (the least the
+    ground-grid reader reads), not below."""
     from velnet.data import load_split
     from velnet.experiments.common import subset
     from velnet.study.baselines import baseline_scores
@@ -423,6 +423,6 @@ def test_the_blind_reader_joins_the_study_baselines_on_frames_of_128_px(tiny_dat
     cam = Camera.from_fov(48, 48, frame_interval_s=0.1).with_exposure(0.01)
     train, test = (load_split(tiny_dataset, part, (48, 48)) for part in ("train", "test"))
     assert "single_image_blind_ml" not in dict(baseline_scores(train, test, cam))
-    large = subset(load_split(tiny_dataset, "test", (128, 128)), np.arange(2))
+    large = subset(load_split(tiny_dataset, "test", (64, 64)), np.arange(2))
     rows = dict(baseline_scores(train, large, cam))
     assert "single_image_ground_blur" in rows and 0.0 <= rows["single_image_blind_ml"]["unmeasured_frac"] <= 1.0

@@ -53,7 +53,7 @@ def test_velnet_bound_blind_gives_the_ground_grid_models_bound_at_the_true_speed
     """`velnet bound --blind` on a 128 px blur-alone render (design seed, 36 ms): crb_grid_mps is the ground-grid
     model's bound at the frame's true blur speed (grid_bound_mps on its image file), a few per cent of the speed, at
     least the known-scene bound, and within a factor 1.5 of the reader's own bound at its read; a frame with no
-    exposure has none, and an image under 128 px high is refused."""
+    exposure has none, and an image under 64 px high is refused."""
     from data_tools.camera import Camera
     from data_tools.presets import preset_config
     from data_tools.render import render_dataset
@@ -74,5 +74,5 @@ def test_velnet_bound_blind_gives_the_ground_grid_models_bound_at_the_true_speed
     read = ground_grid_blur_speed(rgb, cam)
     assert 1 / 1.5 < read.crb_mps / row.crb_grid_mps < 1.5, (read, row.crb_grid_mps)
     assert math.isinf(grid_bound_mps(rgb, cam.with_exposure(0.0), "gamma", row.blur_speed_mps))
-    with pytest.raises(ValueError, match="128 px high"):
-        grid_bound_mps(rgb[:100], cam, "gamma", row.blur_speed_mps)
+    with pytest.raises(ValueError, match="64 px high"):
+        grid_bound_mps(rgb[:60], cam, "gamma", row.blur_speed_mps)

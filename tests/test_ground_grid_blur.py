@@ -12,7 +12,8 @@ from velnet.cli import main
 
 def test_the_reader_reads_a_rendered_frame_and_refuses_what_it_cannot_read(tmp_path, capsys):
     """A blur-alone render of the design seed (128 px, 36 ms) reads within 15 % through the CLI, with its bound;
-    an image under 128 px high and --turn are refused in one line; its sharp twin is unmeasured (no blur seen)."""
+    an image under 64 px high and --turn are refused in one line; its sharp twin is unmeasured (no blur seen); the same
+    frame rendered at 64 px reads within 15 % too, on a grid of half the samples over the same ground."""
     from data_tools.camera import Camera
     from data_tools.presets import preset_config
     from data_tools.render import render_dataset
@@ -27,8 +28,8 @@ def test_the_reader_reads_a_rendered_frame_and_refuses_what_it_cannot_read(tmp_p
     out = json.loads(capsys.readouterr().out)
     assert out["speed_mps"] == pytest.approx(row["blur_speed_mps"], rel=0.15) and 0 < out["crb_mps"] < 2.0
     small = tmp_path / "small.png"
-    Image.fromarray(np.full((100, 100, 3), 90, np.uint8)).save(small)
-    for argv, words in (([str(small)], "128 px high"), ([image, "--turn"], "straight travel only")):
+    Image.fromarray(np.full((60, 60, 3), 90, np.uint8)).save(small)
+    for argv, words in (([str(small)], "64 px high"), ([image, "--turn"], "straight travel only")):
         assert main(["blur-speed", *argv, "--exposure-s", "0.036", "--method", "whittle"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and words in err[0] and "Traceback" not in err[0], err
@@ -43,7 +44,7 @@ def test_the_reader_reads_a_rendered_frame_and_refuses_what_it_cannot_read(tmp_p
     rgb = np.asarray(Image.open(image).convert("RGB"))
     speed, crb = blind_ml_read(rgb, cam)
     assert speed == pytest.approx(row["blur_speed_mps"], rel=0.15) and 0 < crb < 2.0
-    assert np.isnan(blind_ml_read(rgb[:100], cam)).all() and np.isnan(blind_ml_read(rgb, cam.with_exposure(0.0))).all()
+    assert np.isnan(blind_ml_read(rgb[:60], cam)).all() and np.isnan(blind_ml_read(rgb, cam.with_exposure(0.0))).all()
     # The sharp twin (the same scene, no blur) has no interior maximum: unmeasured, "no blur seen", not 1 m/s.
     render_dataset(preset_config("sharp", {k: v for k, v in over.items() if k != "exposure_s"}), tmp_path / "s",
                    progress=False)
@@ -51,3 +52,12 @@ def test_the_reader_reads_a_rendered_frame_and_refuses_what_it_cannot_read(tmp_p
     r = ground_grid_blur_speed(sharp, cam)
     assert r.speed_mps is None and r.crb_mps is None and r.reason.startswith("no blur seen"), r
     assert np.isnan(blind_ml_read(sharp, cam)).all()
+    # At 64 px the grid covers the same ground with half the samples (data_tools.ground_grid.grid_size).
+    from data_tools.ground_grid import grid_size
+
+    render_dataset(preset_config("blurred", {**over, "width": 64, "height": 64}), tmp_path / "r64", progress=False)
+    small_cam = Camera.from_render_config(dataset_render_config(tmp_path / "r64")).with_exposure(0.036)
+    assert grid_size(small_cam) == (48, 48) and grid_size(cam) == (96, 96)
+    rgb64 = np.asarray(Image.open(tmp_path / "r64" / row["image"]).convert("RGB"))
+    speed64, crb64 = blind_ml_read(rgb64, small_cam)
+    assert speed64 == pytest.approx(row["blur_speed_mps"], rel=0.15) and crb64 > crb

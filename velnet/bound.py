@@ -74,7 +74,7 @@ def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: i
     bounds with the texture unknown (BLIND_COLUMNS): the patch model's over the whole ground, from the noise-free
     frame (crb_blind_*; data_tools.whittle.blind_information), and the ground-grid model's, the likelihood the
     ground-grid reader maximises, at the true blur speed with its nuisance fitted on the dataset's own image
-    (crb_grid_*; data_tools.ground_grid.grid_bound_mps; empty under 128 px high, its design height).
+    (crb_grid_*; data_tools.ground_grid.grid_bound_mps; empty under 64 px high, the least it reads).
     """
     import pandas as pd
     from tqdm import tqdm
@@ -162,14 +162,14 @@ def _blind_row(model, b) -> dict:
 
 def _grid_row(model, b, path: str, tone: str) -> dict:
     """The crb_grid_* columns of one frame: the ground-grid model's bound at the frame's true blur speed, read from
-    its image file at path (NaN under the model's design height; inf where the frame holds no blur)."""
+    its image file at path (NaN under MIN_HEIGHT_PX high; inf where the frame holds no blur)."""
     from PIL import Image
 
-    from data_tools.ground_grid import DESIGN_HEIGHT_PX, grid_bound_mps
+    from data_tools.ground_grid import MIN_HEIGHT_PX, grid_bound_mps
 
     rgb = np.asarray(Image.open(path).convert("RGB"))
     v = b.blur_speed_mps
-    if rgb.shape[0] < DESIGN_HEIGHT_PX:
+    if rgb.shape[0] < MIN_HEIGHT_PX:
         return {"crb_grid_mps": math.nan, "crb_grid_rel": math.nan}
     crb = grid_bound_mps(rgb, model.cam.with_exposure(model.exposure_s), tone, v) if v > 0 else math.inf
     return {"crb_grid_mps": crb, "crb_grid_rel": crb / v if v > 0 else math.inf}

@@ -111,7 +111,7 @@ def add_blur_speed_parser(sub) -> None:
     p.add_argument("--method", choices=("ground_blur", "whittle"), default="ground_blur",
                    help="ground_blur: the box signature of the ground's streaks; whittle: the ground-grid reader "
                         "(the texture unknown, its Whittle likelihood on a bird's-eye grid; velnet's renders, "
-                        "at least 128 px high, 1-2 CPU-s)")
+                        "at least 64 px high, 1-2 CPU-s)")
     p.add_argument("--tone", choices=("gamma", "srgb"), default="gamma",
                    help="the image's tone curve, undone before the whittle reader (velnet's renders: gamma)")
     p.add_argument("--json", action="store_true")

@@ -114,7 +114,7 @@ def ground_blur_predictions(test: Split, camera: Camera, workers: int = 1) -> np
 
 def blind_ml_predictions(test: Split, camera: Camera, tone: str = "gamma", workers: int = 1) -> np.ndarray:
     """(N, 2) single-image blind ML speed (m/s) of every frame from its ground grid's Whittle likelihood, and that
-    likelihood's Cramer-Rao bound (m/s); NaN where unmeasurable or under the reader's 128 px (per_frame.blind_ml_read).
+    likelihood's Cramer-Rao bound (m/s); NaN where unmeasurable or under the reader's 64 px (per_frame.blind_ml_read).
     tone: the images' tone curve (their render config's)."""
     return _per_image(blind_ml_read, test, camera, workers, (tone,)).reshape(len(test), 2)
 

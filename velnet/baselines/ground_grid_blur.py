@@ -2,8 +2,9 @@
 
 It maximises the ground-grid model's likelihood (data_tools.ground_grid, whose doc says what it models) over the
 blur speed and the nuisance parameters, searching MIN_SPEED_MPS-MAX_SPEED_MPS; a maximum at either end is no
-reading. An image is resized to the model's design height (128 px) first, and one under it is refused. Measured
-by `python -m benchmarks.blind_bev` (docs/baselines.md, "The blind bound").
+reading. An image over the model's design height (128 px) is resized to it first; one of 64-128 px is read as
+it is (its grid the same ground, coarser); one under 64 px is refused. Measured by `python -m benchmarks.blind_bev`
+(docs/baselines.md, "The blind bound").
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ class GridBlur:
 def ground_grid_blur_speed(image: np.ndarray, camera, tone: str = "gamma", samples_per_px: int = 4,
                            lod_bias: float = 0.0) -> GridBlur:
     """The blur speed (m/s) of one display image (H, W, 3) in grey levels 0-255 with its camera (its exposure_s the
-    image's); ValueError for an image under DESIGN_HEIGHT_PX high or a camera without an exposure."""
+    image's); ValueError for an image under MIN_HEIGHT_PX high or a camera without an exposure."""
     if not camera.exposure_s > 0:
         raise ValueError("the ground-grid reader needs the image's exposure time (> 0 s)")
     gray, camera = design_frame(image, camera, tone)

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from data_tools.camera import Camera
-from data_tools.ground_grid import DESIGN_HEIGHT_PX
+from data_tools.ground_grid import MIN_HEIGHT_PX
 from data_tools.limits import spawn_pool, worker_count
 from data_tools.render import one_thread_worker
 
@@ -41,8 +41,8 @@ def blur_speed_mps(img: np.ndarray, camera: Camera) -> float:
 def blind_ml_read(img: np.ndarray, camera: Camera, tone: str = "gamma") -> tuple[float, float]:
     """(speed m/s, its likelihood's Cramer-Rao bound m/s) of a frame (H, W, 3) uint8 from the ground-grid reader,
     the texture unknown (velnet.baselines.ground_grid_blur; tone: the image's tone curve); NaNs where it is
-    unmeasurable, and where the reader does not read it: under DESIGN_HEIGHT_PX high, or no exposure."""
-    if img.shape[0] < DESIGN_HEIGHT_PX or not camera.exposure_s > 0:
+    unmeasurable, and where the reader does not read it: under MIN_HEIGHT_PX high, or no exposure."""
+    if img.shape[0] < MIN_HEIGHT_PX or not camera.exposure_s > 0:
         return np.nan, np.nan
     r = ground_grid_blur_speed(img, camera, tone=tone)
     return (np.nan, np.nan) if r.speed_mps is None else (r.speed_mps, r.crb_mps)

@@ -4,7 +4,7 @@ For the blur-alone models of exp6 (coupling 0, exposures 9, 18 and 36 ms at expo
 model (kitti_camera, coupling 0), the middle frame of each test sequence gets its Cramér–Rao bound on speed from
 blur (data_tools.bound: the scene known, the frame's own noise, re-rendered without noise at neighbouring speeds).
 Every estimator is scored as RMSE / RMS(CRB) on the same frames: the CNN (seed-pooled), the single-image
-ground-blur physics baseline, the blind ML reader (velnet.baselines.ground_grid_blur, frames of 128 px or more), and
+ground-blur physics baseline, the blind ML reader (velnet.baselines.ground_grid_blur, frames of 64 px or more), and
 the oracle ML that knows the scene (which should sit at 1: the positive control that the bound is computed right and
 can be reached). The blind reader also reads the middle frame of every test sequence, where it is judged as a study
 baseline (READ_TARGETS: its measured share, relative error and MAE over the mean baseline's).
@@ -290,7 +290,7 @@ def report(res: dict, out: Path) -> list[str]:
              "the known-scene bound that not knowing the texture accounts for (above 1: the CNN is under the blind "
              "bound, which holds for unbiased readers of that model only). `rms_crb_grid_rel` is the bound of the "
              "ground-grid reader's own model (data_tools.ground_grid: the near ground alone, at the true speed, its "
-             "nuisance fitted on the frame; frames of 128 px or more), and `single_image_blind_ml / grid` that "
+             "nuisance fitted on the frame; frames of 64 px or more), and `single_image_blind_ml / grid` that "
              "reader's RMSE over it (1: as good as its model allows).", "",
              md_table(_blind_readable(per_domain, "domain")), "", md_table(_blind_readable(per_bin, "blur_bin"))]
     lines += _blind_reader_lines(res, out)
@@ -312,8 +312,9 @@ def _blind_reader_lines(res: dict, out: Path) -> list[str]:
              "`single_image_blind_ml` is the ground-grid reader (`velnet blur-speed --method whittle`; "
              "velnet.baselines.ground_grid_blur): the near ground resampled on a grid in metres, one Whittle "
              "likelihood of its periodogram maximised over the speed, the texture's power law and the noise. It reads "
-             "frames of 128 px high or more (its design size). Here it reads the middle frame of every test "
-             "sequence (one frame a sequence; the tables above, its first sequences). `measured`: its share of the "
+             "frames of 64 px high or more (designed at 128 px; a smaller frame's grid covers the same ground, "
+             "coarser). Here it reads the middle frame of every test sequence (one frame a sequence; the tables "
+             "above, its first sequences). `measured`: its share of the "
              f"frames of >= {READ_MIN_BLUR_PX:g} px blur it read (the rest: the likelihood's maximum at the search's "
              "top, too much blur to read, or at its floor, no blur seen); `rel_rms`, `median_abs_rel`: its "
              "relative error on those frames; `rms_over_own_crb`: its RMS error over the RMS of its likelihood's "
@@ -324,7 +325,7 @@ def _blind_reader_lines(res: dict, out: Path) -> list[str]:
              "(reports/controls.csv).", ""]
     if t.empty or not t.n_read.sum():
         size = "no frames" if t.empty else f"{int(t.n_sequences.sum())} frames"
-        return lines + [f"- The blind ML reader read none of {size}: it reads frames of 128 px high or more "
+        return lines + [f"- The blind ML reader read none of {size}: it reads frames of 64 px high or more "
                         "(these are smaller), and none whose likelihood peaks at the search's top or floor."]
     view = t[["domain", "n_sequences", "n_min_blur"]].copy()
     view["measured"] = list(map(interval_cell, t.measured, t.measured_lo, t.measured_hi))

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from data_tools.camera import Camera
-from data_tools.ground_grid import DESIGN_HEIGHT_PX
+from data_tools.ground_grid import MIN_HEIGHT_PX
 
 from ..baselines.apply import (
     blind_ml_predictions,
@@ -31,7 +31,7 @@ def _scored(y: np.ndarray, pred: np.ndarray, train_mean: float, n_possible: int)
 def baseline_scores(train: Split, test: Split, camera: Camera, workers: int = 1, tone: str = "gamma"
                     ) -> list[tuple[str, dict]]:
     """(name, scores) of two-frame ground-plane VO and, with an exposure, blur physics, ground blur and, on frames
-    of DESIGN_HEIGHT_PX or more (the blind reader's), the ground-grid blind ML reader (tone: the images' curve)."""
+    of MIN_HEIGHT_PX or more (the blind reader's), the ground-grid blind ML reader (tone: the images' curve)."""
     y = test.targets.numpy()
     train_mean = float(train.targets.mean())
     pairs = set(zip(test.labels.sequence, test.labels.frame))
@@ -43,7 +43,7 @@ def baseline_scores(train: Split, test: Split, camera: Camera, workers: int = 1,
         rows.append((f"classical_blur_physics(depth {depth:.1f} m)", _scored(y, blur, train_mean, len(y))))
         gb = ground_blur_predictions(test, camera, workers=workers)
         rows.append(("single_image_ground_blur", _scored(y, gb, train_mean, len(y))))
-        if test.images.shape[-2] >= DESIGN_HEIGHT_PX:
+        if test.images.shape[-2] >= MIN_HEIGHT_PX:
             blind = blind_ml_predictions(test, camera, tone, workers)[:, 0]
             rows.append(("single_image_blind_ml", _scored(y, blind, train_mean, len(y))))
     return rows
