@@ -345,7 +345,8 @@ def frame_profile(gray: np.ndarray, camera, spacing_m: float, rows: int | None =
                   samples_per_px: int = 4, lod_bias: float = 0.0) -> GroundGridProfile:
     """One frame's ground-grid likelihood from its linear grey image (H, W) and its camera (rows, cols: grid_size's
     unless given)."""
-    rows, cols = (rows or grid_size(camera)[0]), (cols or grid_size(camera)[1])
+    size = grid_size(camera)
+    rows, cols = rows or size[0], cols or size[1]
     grid, along, across, sample_m, coords = ground_grid(gray, camera, spacing_m, rows, cols, samples_per_px)
     wz, wx = np.hanning(rows + 2)[1:-1], column_taper(grid)
     noise = noise_periodogram(gray, coords, wz, wx)

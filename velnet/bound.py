@@ -171,7 +171,7 @@ def _grid_row(model, b, path: str, tone: str) -> dict:
     v = b.blur_speed_mps
     if rgb.shape[0] < MIN_HEIGHT_PX:
         return {"crb_grid_mps": math.nan, "crb_grid_rel": math.nan}
-    crb = grid_bound_mps(rgb, model.cam.with_exposure(model.exposure_s), tone, v) if v > 0 else math.inf
+    crb = grid_bound_mps(rgb, model.cam.with_exposure(model.exposure_s), tone, v)  # inf where v is not > 0
     return {"crb_grid_mps": crb, "crb_grid_rel": crb / v if v > 0 else math.inf}
 
 
