@@ -8,6 +8,7 @@ study's shared ones, and SEEDED_MODELS (tags trained with study.seeds seeds, or 
 named by SEEDS_KEY; `run` reads them with study.predict_seeds). SKIPPABLE names the domains a study may
 leave out of it (study.skip_domains), with the models trained on them; `run` reads `kept(...)`. RENDERED_DOMAINS
 names the domains whose frames it re-renders from their scene (a bound): a study refuses real data there.
+`planned_work(s, test_sequences)` counts the bound work `run` will do, in velnet.study.plan's units.
 A new experiment is a new module
 and one line here.
 """

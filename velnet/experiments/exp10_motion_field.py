@@ -142,6 +142,13 @@ def _vs_direct(domain: str, y: np.ndarray, mf: np.ndarray, direct: np.ndarray, s
     return rows
 
 
+def planned_work(s, test_sequences) -> dict[str, int]:
+    """The bound work `run` does at StudyConfig s, in velnet.study.plan's units: frames given the six-axis bound (the
+    middle frames of study.ego_bound_sequences test sequences a moving set); test_sequences(domain) -> sequences."""
+    return {"ego_bound_frames": sum(min(s.ego_bound_sequences, test_sequences(d))
+                                    for d in kept(SKIPPABLE, s.skip_domains, NAME) if SETS[d][1] != "still")}
+
+
 def run(study: StudyContext) -> dict:
     """Every method on every set's test split: per-axis rows, the sign, the motion-field net against the direct one."""
     axes, signs, vs, scatter, field_frames, covered, fits = [], [], [], {}, {}, [], []

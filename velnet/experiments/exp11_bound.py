@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from data_tools.ground_grid import MIN_HEIGHT_PX
+
 from ..baselines.apply import blind_ml_predictions, ground_blur_predictions
 from ..bound import bound_table
 from ..controls import control_row
@@ -64,13 +66,31 @@ READ_MIN_BLUR_PX = 5.0
 READ_TARGETS = {"measured": 0.9, "rel_rms": 0.05, "mae_over_mean": 0.5}
 
 
+def _sets(skip: tuple[str, ...]) -> list[tuple[str, str]]:
+    """The (domain, model tag) pairs of SETS a study's skip_domains leaves in."""
+    keep = kept(SKIPPABLE, skip, NAME)
+    return [(d, t) for d, t in SETS if d in keep or d not in SKIPPABLE]
+
+
+def planned_work(s, test_sequences) -> dict[str, int]:
+    """The bound work `run` does at StudyConfig s, in velnet.study.plan's units: frames bounded (scene known and
+    blind), the oracle's noise draws, the blind reader's reads; test_sequences(domain) -> sequences in its test split."""
+    work = dict.fromkeys(("bound_frames", "oracle_draws", "blind_reads"), 0)
+    for domain, _ in _sets(s.skip_domains):
+        n = test_sequences(domain)
+        bounded = min(s.bound_sequences, n)
+        work["bound_frames"] += bounded
+        work["oracle_draws"] += min(s.bound_oracle_frames, bounded) * s.bound_draws
+        work["blind_reads"] += n if s.height >= MIN_HEIGHT_PX else 0  # under it the reader refuses at once
+    return work
+
+
 def run(study: StudyContext) -> dict:
     """Per test frame: the bound, the CNN's seed predictions, the physics baseline, the blind reader and the oracle
     (JSON rows); and the blind reader on the middle frame of every test sequence, with the domain's training mean."""
     n_seq, n_oracle, draws = study.bound_scale
     frames, reads, train_mean = [], [], {}
-    keep = kept(SKIPPABLE, study.skip_domains, NAME)
-    for domain, tag in ((d, t) for d, t in SETS if d in keep or d not in SKIPPABLE):
+    for domain, tag in _sets(study.skip_domains):
         s, preds = study.predict_seeds(tag, domain)
         every = middle_frames(s, len(s))
         # The blind reader reads every sequence (a study baseline's scale); the bound its first n_seq.

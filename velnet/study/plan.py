@@ -1,7 +1,7 @@
 """What a study will do, counted from its config before it does it, and a CPU-seconds projection of it.
 
 Counts (frames to render per domain, training and inference images per model run, test frames the
-experiments read) are pure functions of the config: nothing here renders, trains or touches the disk.
+experiments read, and the frames an experiment bounds: its planned_work) are pure functions of the config: nothing here renders, trains or touches the disk.
 CPU-seconds per unit are the reference costs below, measured on one host and scaled by the sitting's
 fp32 matmul figure and by the network's arithmetic: a projection that sets expectations and paces the
 run's progress bar, not a measurement (`python -m benchmarks.study_cost` measures the unit costs in
@@ -10,7 +10,7 @@ the sitting; `velnet run` reports what each stage took).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from ..config import ModelConfig
 from ..experiment_config import ExperimentConfig
@@ -19,6 +19,9 @@ BASELINE_DOMAINS = ("blurred", "sharp", "dusk", "blurred_c0")  # the test splits
 # Domains an experiment reads beyond its models' training domains and its own DOMAINS (velnet/experiments/).
 READS = {"exp1": ("blurred",), "exp2": ("blur_probe", "blurred_c0"), "exp3": ("places",),
          "exp4": (*BASELINE_DOMAINS, "frame_avg", "drone")}
+# An experiment's planned_work unit -> its UnitCosts field.
+UNIT_COSTS = {"bound_frames": "bound_frame_cpu_s", "oracle_draws": "oracle_draw_cpu_s",
+              "blind_reads": "blind_read_cpu_s", "ego_bound_frames": "ego_bound_frame_cpu_s"}
 EVAL_PASSES_AFTER_TRAINING = 3.5  # best.pt on test, OOD features of train and val, MC dropout on val and test
 
 
@@ -32,6 +35,11 @@ class UnitCosts:
     eval_gflop_cpu_s: float  # one GFLOP of inference
     experiment_frame_cpu_s: float  # probes, baselines, features and reports per test frame a domain holds
     worker_start_cpu_s: float = 5.0  # a domain's render workers or a model's process: imports, the texture bank
+    # The bounds' units (an experiment's planned_work counts them), a 64x64 frame each (scaled by pixels):
+    bound_frame_cpu_s: float = 1.55  # the known-scene bound and both blind ones (`velnet bound --blind`)
+    oracle_draw_cpu_s: float = 0.038  # one noise draw of the ML oracle (`--oracle-ml`)
+    blind_read_cpu_s: float = 0.166  # one ground-grid read (`velnet blur-speed --method whittle`)
+    ego_bound_frame_cpu_s: float = 3.0  # the six-axis bound (`--ego`, the scalar one with it)
 
 
 # Fitted to whole `velnet run experiments/quickstart.toml` runs from empty folders, nothing beside them, on an AMD
@@ -39,6 +47,11 @@ class UnitCosts:
 # (study.workers = 1) render 446, train 821, the rest 386 CPU-s; with 2 render workers a domain's render cost
 # 5 CPU-s more (docs/benchmarks.md#study-runs). Per-preset render costs differ (a rolling shutter's frame costs
 # ~5x a global one's), so a config of other presets projects less well.
+# The bounds' units are per-frame measurements scaled to 183 GFLOP/s (docs/benchmarks.md): `velnet bound --blind`
+# took 15.8 CPU-s a 128 px frame at 69 GFLOP/s (AVX2) and the known-scene bound ~1.3 a 64 px frame at ~127 (with
+# the patch model's ~1 s at 111); exp11's 64 px oracle (360 frames x 50 draws) about 2,018 - 800 x 1.3 CPU-s at ~127;
+# the ground-grid reader 1.2 CPU-s a 128 px read at 101 (2 threads); --ego 13.5 CPU-s a 64 px hand-held frame at 41
+# (2026-12-25, AVX2: one frame and two, the difference). Numpy's bounds follow the matmul figure only roughly.
 REFERENCE = UnitCosts(matmul_gflops=183.0, render_frame_cpu_s=0.0202, train_gflop_cpu_s=0.0257,
                       eval_gflop_cpu_s=0.0167, experiment_frame_cpu_s=0.357, worker_start_cpu_s=5.0)
 
@@ -83,6 +96,7 @@ class Work:
     forward_gflop: float
     frame_pixels: int
     render_workers: int = 1
+    bound_work: dict[str, dict[str, int]] = field(default_factory=dict)  # experiment -> planned_work's units
 
 
 def count(cfg: ExperimentConfig, experiments: tuple[str, ...] | None = None) -> Work:
@@ -110,8 +124,15 @@ def count(cfg: ExperimentConfig, experiments: tuple[str, ...] | None = None) -> 
             evals = epochs * n["val"] + n["train"] + EVAL_PASSES_AFTER_TRAINING * (n["val"] + n["test"])
             train[run_key(t, k)] = (steps, int(evals))
     test = split_counts(registry.render_config(domains["blurred"], s))["test"]
+
+    def test_sequences(domain: str) -> int:
+        rc = registry.render_config(domains[domain], s)
+        return split_counts(rc)["test"] // rc.frames_per_sequence
+
+    bounds = {e: experiment(e).planned_work(s, test_sequences) for e in exps
+              if hasattr(experiment(e), "planned_work")}
     return Work(render, train, {e: test for e in exps}, forward_gflop(cfg.model, s.height, s.width),
-                s.height * s.width, s.workers)
+                s.height * s.width, s.workers, bounds)
 
 
 def project(work: Work, gflops: float, costs: UnitCosts = REFERENCE) -> dict[str, float]:
@@ -126,4 +147,7 @@ def project(work: Work, gflops: float, costs: UnitCosts = REFERENCE) -> dict[str
                                                            + evals * costs.eval_gflop_cpu_s) + costs.worker_start_cpu_s)
     for e, n in work.experiment_frames.items():
         out[e] = speed * n * costs.experiment_frame_cpu_s
+    for e, units in work.bound_work.items():  # per 64x64 frame: scaled by the frame's pixels
+        per_frame = sum(n * getattr(costs, UNIT_COSTS[u]) for u, n in units.items())
+        out[e] = out.get(e, 0.0) + speed * per_frame * work.frame_pixels / 4096
     return out
