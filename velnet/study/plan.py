@@ -1,7 +1,8 @@
 """What a study will do, counted from its config before it does it, and a CPU-seconds projection of it.
 
 Counts (frames to render per domain, training and inference images per model run, test frames the
-experiments read, and the frames an experiment bounds: its planned_work) are pure functions of the config: nothing here renders, trains or touches the disk.
+experiments read, and the frames an experiment bounds: its planned_work) are pure functions of the config:
+nothing here renders, trains or touches the disk.
 CPU-seconds per unit are the reference costs below, measured on one host and scaled by the sitting's
 fp32 matmul figure and by the network's arithmetic: a projection that sets expectations and paces the
 run's progress bar, not a measurement (`python -m benchmarks.study_cost` measures the unit costs in
