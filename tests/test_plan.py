@@ -127,15 +127,19 @@ def test_bound_work_is_counted_where_an_experiment_bounds():
     work = plan.count(cfg)
     n = work.bound_work["exp11"]
     # three rungs (the camera skipped): 100 frames bounded and 12 oracle frames of 50 draws each, every test sequence read
-    assert n["bound_frames"] == 3 * 100 and n["oracle_draws"] == 3 * 12 * 50
+    assert n["bound_frames"] == n["blind_bound_frames"] == 3 * 100 and n["oracle_draws"] == 3 * 12 * 50
     assert n["blind_reads"] == 3 * work.experiment_frames["exp11"] // cfg.study.frames_per_sequence
     small = plan.count(load_experiment(ROOT / "experiments" / "exp11_bound_128.toml",
                                        ["study.width=48", "study.height=48"]))
     assert small.bound_work["exp11"]["blind_reads"] == 0  # the ground-grid reader refuses under 64 px
     p = plan.project(work, plan.REFERENCE.matmul_gflops)
     c = plan.REFERENCE
-    bounds = 4 * (300 * c.bound_frame_cpu_s + 1800 * c.oracle_draw_cpu_s + n["blind_reads"] * c.blind_read_cpu_s)
+    bounds = 4 * (300 * (c.bound_frame_cpu_s + c.blind_bound_frame_cpu_s) + 1800 * c.oracle_draw_cpu_s
+                  + n["blind_reads"] * c.blind_read_cpu_s)
     assert p["exp11"] == pytest.approx(bounds + work.experiment_frames["exp11"] * c.experiment_frame_cpu_s)
     ego = plan.count(load_experiment(ROOT / "experiments" / "exp10_motion_field.toml", ["study.ego_bound_sequences=5"]))
-    assert ego.bound_work["exp10"] == {"ego_bound_frames": 4 * 5}  # four moving sets; the still twin holds no bound
+    # four moving sets; the still twin holds no bound
+    assert ego.bound_work["exp10"] == {"bound_frames": 4 * 5, "ego_bound_frames": 4 * 5}
+    scaling = plan.count(load_experiment(ROOT / "experiments" / "exp12_scaling.toml", []))
+    assert scaling.bound_work["exp12"] == {"bound_frames": 200, "oracle_draws": 12 * 50}  # the scene known alone
     assert "exp1" not in plan.count(load_experiment(ROOT / "experiments" / "quickstart.toml", [])).bound_work

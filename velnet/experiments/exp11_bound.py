@@ -75,11 +75,12 @@ def _sets(skip: tuple[str, ...]) -> list[tuple[str, str]]:
 def planned_work(s, test_sequences) -> dict[str, int]:
     """The bound work `run` does at StudyConfig s, in velnet.study.plan's units: frames bounded (scene known and
     blind), the oracle's noise draws, the blind reader's reads; test_sequences(domain) -> sequences in its test split."""
-    work = dict.fromkeys(("bound_frames", "oracle_draws", "blind_reads"), 0)
+    work = dict.fromkeys(("bound_frames", "blind_bound_frames", "oracle_draws", "blind_reads"), 0)
     for domain, _ in _sets(s.skip_domains):
         n = test_sequences(domain)
         bounded = min(s.bound_sequences, n)
         work["bound_frames"] += bounded
+        work["blind_bound_frames"] += bounded
         work["oracle_draws"] += min(s.bound_oracle_frames, bounded) * s.bound_draws
         work["blind_reads"] += n if s.height >= MIN_HEIGHT_PX else 0  # under it the reader refuses at once
     return work

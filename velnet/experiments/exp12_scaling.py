@@ -94,6 +94,13 @@ N_BOOT_FIT = 200
 RENDERED_DOMAINS = (RUNG,)  # the bound re-renders its test frames: never an imported dataset
 
 
+def planned_work(s, test_sequences) -> dict[str, int]:
+    """The bound work `run` does at StudyConfig s, in velnet.study.plan's units: the rung's bounded frames and the
+    oracle's noise draws; test_sequences(domain) -> sequences in its test split."""
+    bounded = min(s.bound_sequences, test_sequences(RUNG))
+    return {"bound_frames": bounded, "oracle_draws": min(s.bound_oracle_frames, bounded) * s.bound_draws}
+
+
 def run(study: StudyContext) -> dict:
     """Per bounded test frame of the rung: its bound and the oracle; per point: every seed's predictions, its cost."""
     n_seq, n_oracle, draws = study.bound_scale

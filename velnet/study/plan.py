@@ -21,8 +21,9 @@ BASELINE_DOMAINS = ("blurred", "sharp", "dusk", "blurred_c0")  # the test splits
 READS = {"exp1": ("blurred",), "exp2": ("blur_probe", "blurred_c0"), "exp3": ("places",),
          "exp4": (*BASELINE_DOMAINS, "frame_avg", "drone")}
 # An experiment's planned_work unit -> its UnitCosts field.
-UNIT_COSTS = {"bound_frames": "bound_frame_cpu_s", "oracle_draws": "oracle_draw_cpu_s",
-              "blind_reads": "blind_read_cpu_s", "ego_bound_frames": "ego_bound_frame_cpu_s"}
+UNIT_COSTS = {"bound_frames": "bound_frame_cpu_s", "blind_bound_frames": "blind_bound_frame_cpu_s",
+              "oracle_draws": "oracle_draw_cpu_s", "blind_reads": "blind_read_cpu_s",
+              "ego_bound_frames": "ego_bound_frame_cpu_s"}
 EVAL_PASSES_AFTER_TRAINING = 3.5  # best.pt on test, OOD features of train and val, MC dropout on val and test
 
 
@@ -37,10 +38,11 @@ class UnitCosts:
     experiment_frame_cpu_s: float  # probes, baselines, features and reports per test frame a domain holds
     worker_start_cpu_s: float = 5.0  # a domain's render workers or a model's process: imports, the texture bank
     # The bounds' units (an experiment's planned_work counts them), a 64x64 frame each (scaled by pixels):
-    bound_frame_cpu_s: float = 1.55  # the known-scene bound and both blind ones (`velnet bound --blind`)
+    bound_frame_cpu_s: float = 0.90  # the known-scene bound (`velnet bound`)
+    blind_bound_frame_cpu_s: float = 0.65  # the two blind bounds beside it (`--blind`: the patch model's, the grid's)
     oracle_draw_cpu_s: float = 0.038  # one noise draw of the ML oracle (`--oracle-ml`)
     blind_read_cpu_s: float = 0.166  # one ground-grid read (`velnet blur-speed --method whittle`)
-    ego_bound_frame_cpu_s: float = 3.0  # the six-axis bound (`--ego`, the scalar one with it)
+    ego_bound_frame_cpu_s: float = 1.9  # the six-axis bound beside the known-scene one (`--ego`)
 
 
 # Fitted to whole `velnet run experiments/quickstart.toml` runs from empty folders, nothing beside them, on an AMD
@@ -48,11 +50,12 @@ class UnitCosts:
 # (study.workers = 1) render 446, train 821, the rest 386 CPU-s; with 2 render workers a domain's render cost
 # 5 CPU-s more (docs/benchmarks.md#study-runs). Per-preset render costs differ (a rolling shutter's frame costs
 # ~5x a global one's), so a config of other presets projects less well.
-# The bounds' units are per-frame measurements scaled to 183 GFLOP/s (docs/benchmarks.md): `velnet bound --blind`
-# took 15.8 CPU-s a 128 px frame at 69 GFLOP/s (AVX2) and the known-scene bound ~1.3 a 64 px frame at ~127 (with
-# the patch model's ~1 s at 111); exp11's 64 px oracle (360 frames x 50 draws) about 2,018 - 800 x 1.3 CPU-s at ~127;
-# the ground-grid reader 1.2 CPU-s a 128 px read at 101 (2 threads); --ego 13.5 CPU-s a 64 px hand-held frame at 41
-# (2026-12-25, AVX2: one frame and two, the difference). Numpy's bounds follow the matmul figure only roughly.
+# The bounds' units are per-frame measurements scaled to 183 GFLOP/s (docs/benchmarks.md): the known-scene bound
+# ~1.3 CPU-s a 64 px frame at ~127 GFLOP/s, the patch model's blind bound ~1 at 111 and the grid's 0.43 a 128 px
+# frame at 69 (AVX2); exp11's 64 px oracle (360 frames x 50 draws) about 2,018 - 800 x 1.3 CPU-s at ~127; the
+# ground-grid reader 1.2 CPU-s a 128 px read at 101 (2 threads); --ego 8.6 CPU-s a 64 px hand-held frame more than
+# the known-scene bound's 4.9 at 41 (2026-12-25: one frame and two). Numpy's bounds follow the matmul figure only
+# roughly, and a longer blur in pixels takes more exposure samples: docs/benchmarks.md compares these with runs.
 REFERENCE = UnitCosts(matmul_gflops=183.0, render_frame_cpu_s=0.0202, train_gflop_cpu_s=0.0257,
                       eval_gflop_cpu_s=0.0167, experiment_frame_cpu_s=0.357, worker_start_cpu_s=5.0)
 
