@@ -143,3 +143,16 @@ def test_bound_work_is_counted_where_an_experiment_bounds():
     scaling = plan.count(load_experiment(ROOT / "experiments" / "exp12_scaling.toml", []))
     assert scaling.bound_work["exp12"] == {"bound_frames": 200, "oracle_draws": 12 * 50}  # the scene known alone
     assert "exp1" not in plan.count(load_experiment(ROOT / "experiments" / "quickstart.toml", [])).bound_work
+
+
+def test_an_experiments_step_shows_beside_its_name_on_the_run_bar(tmp_path, monkeypatch, capsys):
+    from velnet.study.context import Context
+    from velnet.study.progress import RunBar
+
+    monkeypatch.chdir(tmp_path)
+    ctx = Context(load_experiment(ROOT / "experiments" / "quickstart.toml", []), progress=False)
+    ctx.step("nothing running")  # no experiment, no bar: shows nowhere, fails nothing
+    ctx.bar, ctx.running = RunBar({"exp11": 10.0}, enabled=True), "exp11"
+    ctx.step("blurred_c0: the bounds of 3 frames")
+    ctx.bar.close()
+    assert "exp11: blurred_c0: the bounds of 3 frames" in capsys.readouterr().err

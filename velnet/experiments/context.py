@@ -22,6 +22,9 @@ class StudyContext(Protocol):
     ego_bound_sequences: int  # exp10: test sequences a set whose middle frame gets the six-axis bound (0: none)
     skip_domains: tuple[str, ...]  # domains an experiment leaves out where it can (study.skip_domains)
 
+    def step(self, what: str) -> None:
+        """Say what the experiment does now, in a few words (the run bar shows them beside its name)."""
+
     def split(self, domain: str, part: str | None, target: str | tuple[str, ...] = "speed_mps") -> Split:
         """One split ('train', 'val', 'test', None for all) of a domain's dataset, in memory (targets (N,) or (N, D))."""
 

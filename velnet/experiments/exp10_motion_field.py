@@ -189,6 +189,7 @@ def run(study: StudyContext) -> dict:
                 signs.append(_sign_row(method, domain, y, raw[method], blur, seqs, study.seed))
         if study.ego_bound_sequences and shutter != "still":  # the still twin holds no blur: its bound is infinite
             rows = middle_frames(s, study.ego_bound_sequences)
+            study.step(f"{domain}: the six-axis bound of {len(rows)} frames")
             b = bound_table(study.dataset(domain), "test", progress=False, images=list(s.labels.image.iloc[rows]),
                             ego=True, workers=study.workers)
             axes += [{**r, "size_px": size} for r in bound_rows(kind, shutter, domain, y[rows],

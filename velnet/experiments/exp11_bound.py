@@ -96,6 +96,7 @@ def run(study: StudyContext) -> dict:
         every = middle_frames(s, len(s))
         # The blind reader reads every sequence (a study baseline's scale); the bound its first n_seq.
         middle = subset(s, every)
+        study.step(f"{domain}: the ground-grid reader on {len(every)} frames")
         blind = blind_ml_predictions(middle, study.camera(domain), study.render_config(domain).tone, study.workers)
         train_mean[domain] = study.train_mean(domain)
         reads += [{"domain": domain, "sequence": int(middle.labels.sequence[k]), "speed_mps": float(middle.targets[k]),
@@ -107,6 +108,7 @@ def run(study: StudyContext) -> dict:
         # n_oracle frames spread evenly over the sequences (a stride would round 90 of 200 down to 67).
         picks = np.linspace(0, len(images) - 1, min(n_oracle, len(images))).round().astype(int) if n_oracle else []
         oracle = {images[i] for i in picks}
+        study.step(f"{domain}: the bounds of {len(images)} frames, the oracle on {len(oracle)}")
         b = bound_table(study.dataset(domain), "test", draws=draws, progress=False, images=images,
                         oracle_images=oracle, workers=study.workers, blind=True)
         phys = ground_blur_predictions(sub, study.camera(domain))

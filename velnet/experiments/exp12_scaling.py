@@ -109,6 +109,7 @@ def run(study: StudyContext) -> dict:
     sub = subset(s, rows)
     images = list(sub.labels.image)
     picks = np.linspace(0, len(images) - 1, min(n_oracle, len(images))).round().astype(int) if n_oracle else []
+    study.step(f"{RUNG}: the bound of {len(images)} frames, the oracle on {len(picks)}")
     b = bound_table(study.dataset(RUNG), "test", draws=draws, progress=False, images=images,
                     oracle_images={images[i] for i in picks}, workers=study.workers)
     frames = [{"image": images[k], "sequence": int(sub.labels.sequence[k]), "speed_mps": float(sub.targets[k]),

@@ -147,6 +147,10 @@ class Context:
         self.model(tag, seed_index)
         return pd.read_csv(self.summary_path(tag, seed_index).parent / "metrics.csv")
 
+    def step(self, what: str) -> None:
+        """Show what the running experiment does now beside its name on the run bar."""
+        self.bar.stage(f"{self.running}: {what}" if self.running else what)
+
     @property
     def inner_progress(self) -> bool:
         """Whether a render or a training shows a bar of its own (only where no run bar is shown)."""
