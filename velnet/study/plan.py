@@ -130,6 +130,7 @@ def count(cfg: ExperimentConfig, experiments: tuple[str, ...] | None = None) -> 
     test = split_counts(registry.render_config(domains["blurred"], s))["test"]
 
     def test_sequences(domain: str) -> int:
+        """Sequences in a domain's test split at this study's scale."""
         rc = registry.render_config(domains[domain], s)
         return split_counts(rc)["test"] // rc.frames_per_sequence
 
