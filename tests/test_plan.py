@@ -156,3 +156,11 @@ def test_an_experiments_step_shows_beside_its_name_on_the_run_bar(tmp_path, monk
     ctx.step("blurred_c0: the bounds of 3 frames")
     ctx.bar.close()
     assert "exp11: blurred_c0: the bounds of 3 frames" in capsys.readouterr().err
+
+
+def test_the_oracle_reads_distinct_frames_spread_over_the_bounded_ones():
+    from velnet.experiments.common import oracle_picks
+
+    picks = oracle_picks(200, 90)
+    assert len(set(picks)) == 90 and picks[0] == 0 and picks[-1] == 199  # not a stride's 67
+    assert list(oracle_picks(5, 12)) == [0, 1, 2, 3, 4] and len(oracle_picks(7, 0)) == len(oracle_picks(0, 3)) == 0

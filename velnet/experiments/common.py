@@ -20,6 +20,14 @@ def blur_bin_label(lo: float, hi: float) -> str:
     return f"{lo:g}-{hi:g} px" if hi < 1e8 else f">= {lo:g} px"
 
 
+def oracle_picks(n_frames: int, n_oracle: int) -> np.ndarray:
+    """Indices of the n_oracle of n_frames bounded frames the ML oracle reads, spread evenly over them (a stride
+    would round 90 of 200 down to 67); distinct, min(n_oracle, n_frames) of them."""
+    if not (n_oracle and n_frames):
+        return np.zeros(0, int)
+    return np.linspace(0, n_frames - 1, min(n_oracle, n_frames)).round().astype(int)
+
+
 def middle_frames(s: Split, n_sequences: int) -> np.ndarray:
     """Row indices of the middle frame of each of the first n_sequences test sequences (sorted by sequence)."""
     lab = s.labels

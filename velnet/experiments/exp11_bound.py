@@ -31,7 +31,7 @@ from ..controls import control_row
 from ..stats import mae_ratio_ci, sequence_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
 from . import kept
-from .common import BLUR_BINS_PX, blur_bin_label, middle_frames, rmse_over_crb, subset
+from .common import BLUR_BINS_PX, blur_bin_label, middle_frames, oracle_picks, rmse_over_crb, subset
 from .context import StudyContext
 from .exp6_blur_strength import DOMAINS as LADDER_DOMAINS
 from .exp6_blur_strength import MODELS as LADDER_MODELS
@@ -81,7 +81,7 @@ def planned_work(s, test_sequences) -> dict[str, int]:
         bounded = min(s.bound_sequences, n)
         work["bound_frames"] += bounded
         work["blind_bound_frames"] += bounded
-        work["oracle_draws"] += min(s.bound_oracle_frames, bounded) * s.bound_draws
+        work["oracle_draws"] += len(oracle_picks(bounded, s.bound_oracle_frames)) * s.bound_draws
         work["blind_reads"] += n if s.height >= MIN_HEIGHT_PX else 0  # under it the reader refuses at once
     return work
 
@@ -105,9 +105,7 @@ def run(study: StudyContext) -> dict:
         rows = every[:n_seq]
         sub = subset(middle, np.arange(len(rows)))
         images = list(sub.labels.image)
-        # n_oracle frames spread evenly over the sequences (a stride would round 90 of 200 down to 67).
-        picks = np.linspace(0, len(images) - 1, min(n_oracle, len(images))).round().astype(int) if n_oracle else []
-        oracle = {images[i] for i in picks}
+        oracle = {images[i] for i in oracle_picks(len(images), n_oracle)}
         study.step(f"{domain}: the bounds of {len(images)} frames, the oracle on {len(oracle)}")
         b = bound_table(study.dataset(domain), "test", draws=draws, progress=False, images=images,
                         oracle_images=oracle, workers=study.workers, blind=True)

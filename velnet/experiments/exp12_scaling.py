@@ -29,7 +29,7 @@ from ..errors import VelnetError
 from ..scoring import score
 from ..stats import hierarchical_bootstrap
 from ..tables import interval_cell, md_table, pyplot, savefig, write_csv
-from .common import BLUR_BINS_PX, blur_bin_label, middle_frames, rmse_over_crb, subset
+from .common import BLUR_BINS_PX, blur_bin_label, middle_frames, oracle_picks, rmse_over_crb, subset
 from .context import StudyContext
 from .exp6_blur_strength import DOMAINS as LADDER_DOMAINS
 from .exp6_blur_strength import rung_domain
@@ -98,7 +98,7 @@ def planned_work(s, test_sequences) -> dict[str, int]:
     """The bound work `run` does at StudyConfig s, in velnet.study.plan's units: the rung's bounded frames and the
     oracle's noise draws; test_sequences(domain) -> sequences in its test split."""
     bounded = min(s.bound_sequences, test_sequences(RUNG))
-    return {"bound_frames": bounded, "oracle_draws": min(s.bound_oracle_frames, bounded) * s.bound_draws}
+    return {"bound_frames": bounded, "oracle_draws": len(oracle_picks(bounded, s.bound_oracle_frames)) * s.bound_draws}
 
 
 def run(study: StudyContext) -> dict:
@@ -108,7 +108,7 @@ def run(study: StudyContext) -> dict:
     rows = middle_frames(s, n_seq)
     sub = subset(s, rows)
     images = list(sub.labels.image)
-    picks = np.linspace(0, len(images) - 1, min(n_oracle, len(images))).round().astype(int) if n_oracle else []
+    picks = oracle_picks(len(images), n_oracle)
     study.step(f"{RUNG}: the bound of {len(images)} frames, the oracle on {len(picks)}")
     b = bound_table(study.dataset(RUNG), "test", draws=draws, progress=False, images=images,
                     oracle_images={images[i] for i in picks}, workers=study.workers)
