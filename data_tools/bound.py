@@ -150,13 +150,16 @@ class FrameModel:
         aa = self.cfg.aa_samples
         return int(min(aa * math.ceil(max(n, 1.0) / aa), aa * (MAX_BOUND_SAMPLES // aa)))
 
-    def measure(self, blur_speed_mps: float, ctx: SequenceContext | None = None) -> Measurement:
+    def measure(self, blur_speed_mps: float, ctx: SequenceContext | None = None,
+                antithetic: bool = False) -> Measurement:
         """The frame's noise-free measurement with the camera moving at blur_speed_mps during the exposure (along
-        ctx's trajectory where given: ego_fisher's local motions), the sampling fixed."""
+        ctx's trajectory where given: ego_fisher's local motions), the sampling fixed. antithetic: the radiance
+        the mean of the render and its reverse (render_linear's `reverse`), twice the cost."""
         ctx = ctx or self.ctx
         factor = blur_speed_mps / self.speed_mps if self.speed_mps > 0 else 1.0
-        rad, _ = render_linear(ctx, self.cfg, self.cam, self.dirs, self.t_s, self.exposure_s * factor,
-                                self.centre, self.cfg.readout_s * factor, n_samples=self.n_samples)
+        rad = sum(render_linear(ctx, self.cfg, self.cam, self.dirs, self.t_s, self.exposure_s * factor, self.centre,
+                                self.cfg.readout_s * factor, n_samples=self.n_samples, reverse=rev)[0]
+                  for rev in ((False, True) if antithetic else (False,))) / (2 if antithetic else 1)
         light = sensor_light(rad, self.cfg, ctx.light_per_s)
         return measurement(self.cfg, light, self.exposure_s, self.gain)
 
@@ -288,75 +291,3 @@ def _colour_planes(cfg: RenderConfig, shape: tuple[int, ...]) -> list[np.ndarray
         return [np.ones((H, W), bool)] * 3
     r, c = np.mgrid[0:H, 0:W]
     return [(r % 2 == 0) & (c % 2 == 0), (r + c) % 2 == 1, (r % 2 == 1) & (c % 2 == 1)]
-
-
-class LocalMotion:
-    """Constant camera-frame velocity v (m/s) and angular velocity w (rad/s) about a pose: R(t) = R0 exp([w] (t - t0)),
-    p(t) = p0 + R0 v (t - t0). The motion the 6x6 Fisher matrix differentiates (a trajectory's pose interface)."""
-
-    def __init__(self, R0: np.ndarray, p0: np.ndarray, t0: float, v_cam: np.ndarray, w_cam: np.ndarray):
-        """The motion through pose (R0, p0) at t0 with camera-frame velocities v_cam, w_cam."""
-        self.R0, self.p0, self.t0 = np.asarray(R0, float), np.asarray(p0, float), float(t0)
-        self.v, self.w = np.asarray(v_cam, float), np.asarray(w_cam, float)
-
-    def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(camera-to-world rotation, centre) at time t (Rodrigues' formula for the rotation)."""
-        dt = t - self.t0
-        theta = self.w * dt
-        a = float(np.linalg.norm(theta))
-        K = np.array([[0, -theta[2], theta[1]], [theta[2], 0, -theta[0]], [-theta[1], theta[0], 0]])
-        if a < 1e-12:
-            E = np.eye(3) + K
-        else:
-            E = np.eye(3) + np.sin(a) / a * K + (1 - np.cos(a)) / a ** 2 * (K @ K)
-        return self.R0 @ E, self.p0 + self.R0 @ (self.v * dt)
-
-
-EGO_AXES = ("vx_mps", "vy_mps", "vz_mps", "wx_dps", "wy_dps", "wz_dps")
-
-
-def ego_fisher(model: FrameModel, rel_step: float = EPS) -> tuple[np.ndarray, np.ndarray]:
-    """(Fisher matrix (6, 6) of (v m/s, w rad/s), CRB per axis (6,) in m/s and deg/s) of a frame's ego-motion from blur.
-
-    The frame's motion over its exposure is taken as constant at its labelled camera-frame velocities (LocalMotion);
-    each axis is perturbed by rel_step of its magnitude (at least 0.05 m/s or 0.01 rad/s) both ways, the sampling
-    fixed, and F = J^T diag(1 / sigma^2) J over the usable values. The per-axis bound is sqrt(diag(F^-1)): what the
-    frame holds about that axis with the other five unknown.
-    """
-    from dataclasses import replace
-
-    from .poses import extrinsic_from_pose
-
-    tr, t0 = model.ctx.trajectory, model.t_s
-    R0, p0 = tr.pose(t0)
-    v_cam = extrinsic_from_pose(R0, p0)[:3, :3] @ tr.velocity(t0) * model.scale
-    w_cam = tr.angular_velocity_cam(t0) * model.scale
-    theta = np.concatenate([v_cam, w_cam])
-    steps = np.maximum(rel_step * np.abs(theta), [0.05] * 3 + [0.01] * 3)
-
-    def mean_at(th: np.ndarray) -> Measurement:
-        """The frame rendered along constant (v, w) = th over its own exposure (factor 1: the frame's speed)."""
-        return model.measure(model.speed_mps, replace(model.ctx, trajectory=LocalMotion(R0, p0, t0, th[:3], th[3:])))
-
-    moving = np.abs(theta) > 3 * steps
-    for _ in range(3):  # as frame_bound: refine the sampling until it resolves a bound's change of blur
-        base = mean_at(theta)
-        J = []
-        for k in range(6):
-            d = np.zeros(6)
-            d[k] = steps[k]
-            J.append(((mean_at(theta + d).mean_dn - mean_at(theta - d).mean_dn) / (2 * steps[k]))[base.usable])
-        J = np.stack(J, axis=1)  # (values, 6)
-        info = J.T @ (J / base.var_dn2[base.usable][:, None])
-        try:
-            crb = np.sqrt(np.clip(np.diag(np.linalg.inv(info)), 0, None))
-        except np.linalg.LinAlgError:
-            crb = np.full(6, np.inf)
-        if not moving.any() or not np.isfinite(crb).all():
-            break
-        need = model.samples(SAMPLES_PER_CRB / float(np.min(crb[moving] / np.abs(theta[moving]))))
-        if need <= model.n_samples:
-            break
-        model.n_samples = need
-    crb[3:] = np.degrees(crb[3:])
-    return info, crb

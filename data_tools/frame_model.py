@@ -101,7 +101,7 @@ def centre_cast(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np.n
 
 def render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np.ndarray, t_s: float,
                    exposure_s: float, centre: Hit | None = None, readout_s: float = 0.0,
-                   n_samples: int | None = None) -> tuple[np.ndarray, dict]:
+                   n_samples: int | None = None, reverse: bool = False) -> tuple[np.ndarray, dict]:
     """Render linear radiance at time t_s integrated over the exposure and the pixel area; blur/depth statistics.
 
     Distribution ray tracing: sample k of n is cast at the centre of the k-th of n equal slices of
@@ -118,6 +118,9 @@ def render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np
     by the physics alone (data_tools.bound's derivatives), not by a jump in the sampling.
     With `readout_s` > 0 (a rolling shutter) row r's samples are cast from the poses of its own window,
     offset by its row time; the statistics stay those of the frame time's exposure window.
+    `reverse` pairs pattern position k mod aa with the slices taken in reverse (slice n - 1 - k): the same
+    exposure integral sampled the other way round, whose mean with the forward render cancels the part of the
+    sampling error that is odd in time (data_tools.ego_bound's sign, where the two ways of a path must render alike).
     """
     illum = cfg.illumination
     if centre is None:
@@ -140,7 +143,7 @@ def render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np
     if n_samples is not None:
         n, spread = n_samples, exposure_s > 0 and not cfg.freeze_exposure
     if readout_s > 0:
-        return render_rolling(ctx, cfg, cam, t_s, exposure_s if spread else 0.0, readout_s, n), stats
+        return render_rolling(ctx, cfg, cam, t_s, exposure_s if spread else 0.0, readout_s, n, reverse), stats
     if n == 1:
         return shade(ctx.scene, centre, cam, illum, 1, cfg.texture_lod_bias), stats
     acc = np.zeros((cam.height_px, cam.width_px, 3), dtype=np.float64)
@@ -148,7 +151,8 @@ def render_linear(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, dirs: np
     # Samples go through the ray caster in batches: one Python pass over the boxes per batch.
     for k0 in range(0, n, SAMPLE_BATCH):
         ks = range(k0, min(n, k0 + SAMPLE_BATCH))
-        poses = [ctx.trajectory.pose(sample_time_s(t_s, exposure_s, k, n) if spread else t_s) for k in ks]
+        poses = [ctx.trajectory.pose(sample_time_s(t_s, exposure_s, n - 1 - k if reverse else k, n) if spread
+                                     else t_s) for k in ks]
         dirs_k = np.stack([ray_dirs(cam, offsets[k % aa]) for k in ks])
         hit = cast_stack(ctx.scene, cam, dirs_k, np.stack([R for R, _ in poses]), np.stack([p for _, p in poses]),
                          cfg.far_m)
@@ -169,12 +173,13 @@ def row_times_s(height_px: int, readout_s: float) -> np.ndarray:
 
 
 def render_rolling(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, t_s: float, exposure_s: float,
-                    readout_s: float, n: int) -> np.ndarray:
+                    readout_s: float, n: int, reverse: bool = False) -> np.ndarray:
     """Linear radiance (H, W, 3) through a rolling shutter: sample k of row r cast from the pose at row r's time.
 
     The samples are those of render_linear (slice k of the exposure, pattern position k mod aa_samples),
     every row its own one-row band of the ray caster, so the arithmetic of a ray is a global shutter's
     at that ray's time (at zero speed the frame is the global shutter's, pixel for pixel).
+    reverse: the slices in reverse order against the pattern (render_linear's).
     """
     H, W, aa = cam.height_px, cam.width_px, cfg.aa_samples
     rows = row_times_s(H, readout_s)
@@ -186,7 +191,8 @@ def render_rolling(ctx: SequenceContext, cfg: RenderConfig, cam: Camera, t_s: fl
     # band's misses outside its own rectangle are misses either way, so the hits are those of one call per row.
     for r0 in range(0, H, ROLLING_ROWS):
         rs = range(r0, min(H, r0 + ROLLING_ROWS))
-        poses = [ctx.trajectory.pose(sample_time_s(t_s + rows[r], exposure_s, k, n)) for r in rs for k in range(n)]
+        poses = [ctx.trajectory.pose(sample_time_s(t_s + rows[r], exposure_s, n - 1 - k if reverse else k, n))
+                 for r in rs for k in range(n)]
         dirs_k = np.stack([dirs[k % aa, r:r + 1] for r in rs for k in range(n)])
         hit = cast_stack(ctx.scene, cam, dirs_k, np.stack([R for R, _ in poses]), np.stack([p for _, p in poses]),
                          cfg.far_m, row0=np.repeat(np.asarray(rs), n))

@@ -115,7 +115,7 @@ def test_bound_refuses_what_it_cannot_bound(blurred_set, tmp_path, capsys):
 def test_the_six_axis_bound_of_a_hand_held_frame():
     """The 6x6 Fisher matrix is symmetric positive definite, and an axis bounded with the other five unknown is no
     tighter than with them known (1 / sqrt(F_kk))."""
-    from data_tools.bound import ego_fisher
+    from data_tools.ego_bound import ego_fisher
 
     cfg = preset_config("handheld", {"width": 32, "height": 32, "n_sequences": 3, "frames_per_sequence": 2})
     info, crb = ego_fisher(FrameModel(cfg, sequence_context(cfg, 0), 1))
@@ -124,3 +124,48 @@ def test_the_six_axis_bound_of_a_hand_held_frame():
     known = 1 / np.sqrt(np.diag(info))
     known[3:] = np.degrees(known[3:])
     assert np.all(crb >= known * (1 - 1e-9)) and np.all(np.isfinite(crb))
+
+
+def _handheld_frame(**over):
+    """Frame 1 of sequence 0 of a 32 px hand-held render (its config overridden by over)."""
+    cfg = preset_config("handheld", {"width": 32, "height": 32, "n_sequences": 3, "frames_per_sequence": 2, **over})
+    return FrameModel(cfg, sequence_context(cfg, 0), 1)
+
+
+def test_a_global_shutter_frame_without_translation_has_no_rotation_sign():
+    """(0, w) and (0, -w) render alike through a global shutter (the exposure path's two ways are one blur), so the
+    mirror's distance is nil, the ideal test at chance; the same rotation with the forward walk shows its sign."""
+    from data_tools.ego_bound import EgoModel, ideal_sign_accuracy, sign_separation
+
+    model = _handheld_frame()
+    theta = EgoModel(model).theta
+    assert np.abs(theta[3:]).max() > 0.05  # the frame turns (rad/s)
+    d0, mirror = sign_separation(model, theta=np.concatenate([[0.0, 0.0, 0.0], theta[3:]]))
+    d, alt = sign_separation(model)
+    assert d0 < 1e-3 * d and abs(ideal_sign_accuracy(d0) - 0.5) < 1e-3
+    assert d > 1.0 and ideal_sign_accuracy(d) > ideal_sign_accuracy(d0)
+    assert float(alt[3:] @ theta[3:]) <= 1e-12 and alt[2] == theta[2]  # reversed, the forward speed held
+
+
+def test_a_rolling_shutter_shows_the_rotation_sign_without_translation():
+    """Through a rolling shutter each row sees the turn at its own time, so (0, w) and (0, -w) differ: the positive
+    control of the sign's distance where the global shutter's is nil."""
+    from data_tools.ego_bound import EgoModel, sign_separation
+
+    model = _handheld_frame(readout_s=0.03)
+    theta = np.concatenate([[0.0, 0.0, 0.0], EgoModel(model).theta[3:]])
+    assert sign_separation(model, theta=theta)[0] > 1.0
+
+
+def test_the_bound_command_gives_the_sign_columns(blurred_set, tmp_path, capsys):
+    """--ego --sign adds sign_sep and sign_ideal (a share in [0.5, 1]); --sign alone is refused in one line."""
+    out = tmp_path / "s.csv"
+    assert main(["bound", str(blurred_set / "d"), "--out", str(out), "--frames", "1", "--ego", "--sign",
+                 "--quiet"]) == 0
+    t = pd.read_csv(out)
+    assert {"sign_sep", "sign_ideal"} <= set(t.columns)
+    assert ((t.sign_ideal >= 0.5) & (t.sign_ideal <= 1.0)).all() and (t.sign_sep >= 0).all()
+    capsys.readouterr()
+    assert main(["bound", str(blurred_set / "d"), "--out", str(tmp_path / "t.csv"), "--sign"]) == 2
+    err = capsys.readouterr().err
+    assert "--sign needs --ego" in err and len(err.strip().splitlines()) == 1

@@ -18,6 +18,7 @@ COLUMNS = ("image", "speed_mps", "blur_speed_mps", "blur_px_max", "exposure_s", 
 ML_COLUMNS = ("ml_rmse_mps", "ml_bias_mps", "efficiency")
 BLIND_COLUMNS = ("crb_blind_mps", "crb_blind_rel", "crb_grid_mps", "crb_grid_rel")
 EGO_COLUMNS = ("crb_vx_mps", "crb_vy_mps", "crb_vz_mps", "crb_wx_dps", "crb_wy_dps", "crb_wz_dps")
+SIGN_COLUMNS = ("sign_sep", "sign_ideal")  # the rotation's sign: its mirror's distance (noise sd), Phi(d / 2)
 MAX_DRAWS = 10_000  # noise draws a frame for the oracle (the study's study.bound_draws cap)
 ORACLE_MIN_DRAWS = 2  # an RMSE needs two draws
 
@@ -64,12 +65,15 @@ def pick_frames(labels, split: str | None, n: int | None):
 
 def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: int | None = None,
                 draws: int = 0, progress: bool = True, images: list[str] | None = None,
-                oracle_images: set[str] | None = None, ego: bool = False, workers: int = 1, blind: bool = False):
+                oracle_images: set[str] | None = None, ego: bool = False, workers: int = 1, blind: bool = False,
+                sign: bool = False):
     """One row a frame (COLUMNS, and ML_COLUMNS with draws > 0); deterministic: draws from (seed, sequence, frame).
 
     images: bound only these frames (by their `image` path), in that order; oracle_images: the oracle reads only
     these (None: every frame, where draws > 0). ego: also the per-axis bounds of the six ego-velocities from the
-    6x6 Fisher matrix (EGO_COLUMNS; data_tools.bound.ego_fisher). workers: processes sharing the frames out by
+    6x6 Fisher matrix (EGO_COLUMNS; data_tools.ego_bound.ego_fisher). sign (with ego): also the rotation's sign, the
+    distance of the nearest render with it reversed and the ideal test's accuracy (SIGN_COLUMNS; data_tools.ego_bound.
+    sign_separation: an upper bound on a reader's sign accuracy). workers: processes sharing the frames out by
     sequence (the table is the same whatever their number: each frame depends only on itself). blind: also the
     bounds with the texture unknown (BLIND_COLUMNS): the patch model's over the whole ground, from the noise-free
     frame (crb_blind_*; data_tools.whittle.blind_information), and the ground-grid model's, the likelihood the
@@ -91,13 +95,15 @@ def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: i
         raise VelnetError(f"--draws must be in {ORACLE_MIN_DRAWS}-{MAX_DRAWS} for the oracle (0: none), got {draws}")
     if workers < 1:
         raise VelnetError(f"--workers must be at least 1, got {workers}")
+    if sign and not ego:
+        raise VelnetError("--sign needs --ego (the sign's fit runs on the six-axis model's sampling)")
     labels = read_labels(root)
     checked_rows(labels, cfg, root)
     df = pick_frames(labels, split, n_frames)
     if images is not None:
         df = df.set_index("image").loc[list(images)].reset_index()
     tasks = [(cfg, str(root), lab.image, int(lab.sequence), int(lab.frame), float(lab.speed_mps), float(lab.blur_px_max), draws,
-              draws > 0 and (oracle_images is None or lab.image in oracle_images), ego, blind)
+              draws > 0 and (oracle_images is None or lab.image in oracle_images), ego, blind, sign)
              for lab in df.itertuples()]
     rows = []
     # Closed on any exit (an interrupt too), so no bar is redrawn after velnet's own last line.
@@ -112,7 +118,8 @@ def bound_table(root: str | os.PathLike, split: str | None = "test", n_frames: i
                     rows.append(row)
                     bar.update()
     out = pd.DataFrame(rows, columns=list(COLUMNS) + (list(ML_COLUMNS) if draws else [])
-                       + (list(EGO_COLUMNS) if ego else []) + (list(BLIND_COLUMNS) if blind else []))
+                       + (list(EGO_COLUMNS) if ego else []) + (list(SIGN_COLUMNS) if sign else [])
+                       + (list(BLIND_COLUMNS) if blind else []))
     # An infinite bound is an empty cell with its reason, never a bare inf.
     return out.replace([np.inf, -np.inf], np.nan)
 
@@ -122,10 +129,11 @@ _CONTEXT: dict = {}  # a worker's sequence context: frames arrive grouped by seq
 
 def _frame_row(task: tuple) -> dict:
     """One frame's row of the bound table (a task of bound_table, in this process or a worker)."""
-    from data_tools.bound import FrameModel, ego_fisher, frame_bound, oracle_ml
+    from data_tools.bound import FrameModel, frame_bound, oracle_ml
+    from data_tools.ego_bound import ego_fisher, ideal_sign_accuracy, sign_separation
     from data_tools.render import sequence_context
 
-    cfg, root, image, seq, frame, speed_mps, blur_px_max, draws, oracle, ego, blind = task
+    cfg, root, image, seq, frame, speed_mps, blur_px_max, draws, oracle, ego, blind, sign = task
     if _CONTEXT.get("key") != (cfg, seq):
         _CONTEXT.update(key=(cfg, seq), ctx=sequence_context(cfg, seq))
     model = FrameModel(cfg, _CONTEXT["ctx"], frame)
@@ -142,6 +150,9 @@ def _frame_row(task: tuple) -> dict:
     if ego:
         crb6 = ego_fisher(model)[1] if model.exposure_s > 0 else np.full(6, np.inf)
         row.update(dict(zip(EGO_COLUMNS, map(float, crb6))))
+    if sign:
+        d = sign_separation(model)[0] if model.exposure_s > 0 else 0.0  # after ego_fisher: its sampling
+        row.update(sign_sep=d, sign_ideal=ideal_sign_accuracy(d))
     if blind:
         row.update(_blind_row(model, b))
         row.update(_grid_row(model, b, os.path.join(root, image), cfg.tone))

@@ -218,6 +218,9 @@ def add_bound_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=1, help="processes sharing the frames (the table is the same)")
     p.add_argument("--ego", action="store_true",
                    help="also the bound on each of the six ego-velocities (the 6x6 Fisher matrix; crb_vx_mps ...)")
+    p.add_argument("--sign", action="store_true",
+                   help="with --ego: also the rotation's sign, the distance (noise sd) of the nearest render with it "
+                        "reversed and the forward speed held (sign_sep) and the ideal test's accuracy (sign_ideal)")
     p.add_argument("--blind", action="store_true",
                    help="also the bounds with the texture unknown: the patch model's (crb_blind_mps) and the "
                         "ground-grid reader's model's at the true speed (crb_grid_mps; docs/baselines.md)")
@@ -226,7 +229,7 @@ def add_bound_parser(sub) -> None:
 
 
 def _cmd_bound(args) -> int:
-    """velnet bound DATASET --out CSV [--frames N] [--split S] [--oracle-ml --draws K] [--ego] [--blind]"""
+    """velnet bound DATASET --out CSV [--frames N] [--split S] [--oracle-ml --draws K] [--ego [--sign]] [--blind]"""
     from data_tools.config import ConfigError
     from data_tools.files import check_outputs
 
@@ -241,7 +244,7 @@ def _cmd_bound(args) -> int:
         raise VelnetError(f"--draws must be at least 2 with --oracle-ml (its RMSE needs two draws), got {args.draws}")
     table = bound_table(args.dataset, None if args.split == "all" else args.split, args.frames,
                         args.draws if args.oracle_ml else 0, progress=not args.quiet, ego=args.ego,
-                        workers=args.workers, blind=args.blind)
+                        workers=args.workers, blind=args.blind, sign=args.sign)
     write_csv(args.out, table)
     print(summary(table))
     print(f"wrote {args.out}")

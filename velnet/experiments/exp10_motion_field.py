@@ -11,8 +11,10 @@ two-frame ground-plane VO; and the `bound` row, what the frame itself holds: the
 bounds (velnet bound --ego: the scene known, the frame's own noise) on the middle frames of
 study.ego_bound_sequences test sequences a set, over the zero-velocity RMSE of the same frames. Through a global
 shutter every method is scored up to one global sign of the six-vector; a rolling shutter is trained and scored
-signed. The still twin (the camera not moving during the exposure) is the negative control, the oracle the
-positive one.
+signed. The rotation's sign, which no local bound sees, has its own rows: each model's own, the oracle's (through a
+global shutter, the true line field and depth with the forward travel the prior's way: what the field holds), and
+the bound's, the ideal two-point test against the nearest render with the rotation reversed (velnet bound --sign).
+The still twin (the camera not moving during the exposure) is the negative control, the oracle the positive one.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from ..bound import EGO_COLUMNS, bound_table
+from ..bound import EGO_COLUMNS, SIGN_COLUMNS, bound_table
 from ..config import EGO_TARGETS
 from ..controls import NO_SKILL_RATIO, control_row
 from ..data import dataset_render_config, load_motion_labels
@@ -112,6 +114,23 @@ def _sign_row(method: str, domain: str, y: np.ndarray, preds: np.ndarray, blur: 
             "n_test_sequences": int(len(np.unique(seqs[keep]))), "n_seeds": int(len(right)), "test_set": domain}
 
 
+def _forward(pred: np.ndarray) -> np.ndarray:
+    """pred (N, 6) with each frame's six-vector turned to travel forwards (vz >= 0): the prior's sign of a global
+    shutter's twin pair, so the rotation keeps the sign the frame gives it relative to the forward travel."""
+    return np.where(pred[:, 2:3] < 0, -pred, pred)
+
+
+def bound_sign_row(domain: str, ideal: np.ndarray, blur: np.ndarray, seqs: np.ndarray, seed: int) -> dict:
+    """The sign table's `bound` row: the mean ideal two-point accuracy ideal (N,) (velnet bound's sign_ideal) of the
+    frames blurred by >= SIGN_BLUR_PX, interval over their test sequences: no one-frame reader's sign is surer."""
+    keep = (blur >= SIGN_BLUR_PX) & np.isfinite(ideal)
+    est, lo, hi = (sequence_bootstrap(lambda i: float(ideal[keep][i].mean()), seqs[keep], seed=seed) if keep.any()
+                   else (float("nan"),) * 3)
+    return {"method": "bound", "domain": SETS[domain][0], "shutter": SETS[domain][1], "sign_accuracy": est, "lo": lo,
+            "hi": hi, "n": int(keep.sum()), "min_blur_px": SIGN_BLUR_PX,
+            "n_test_sequences": int(len(np.unique(seqs[keep]))), "n_seeds": 0, "test_set": domain}
+
+
 def _over_prior(y: np.ndarray, preds: np.ndarray, mean: np.ndarray, seqs: np.ndarray, seed: int) -> list[dict]:
     """Per axis of y (N, D), the RMSE of preds (n_seeds, N, D) over that of answering the training labels' mean
     (D,) (the prior's answer: what a frame that holds nothing should say), with its interval over test sequences
@@ -147,7 +166,7 @@ def planned_work(s, test_sequences) -> dict[str, int]:
     middle frames of study.ego_bound_sequences test sequences a moving set); test_sequences(domain) -> sequences."""
     n = sum(min(s.ego_bound_sequences, test_sequences(d)) for d in kept(SKIPPABLE, s.skip_domains, NAME)
             if SETS[d][1] != "still")
-    return {"bound_frames": n, "ego_bound_frames": n}
+    return {"bound_frames": n, "ego_bound_frames": n, "sign_bound_frames": n}
 
 
 def run(study: StudyContext) -> dict:
@@ -167,7 +186,8 @@ def run(study: StudyContext) -> dict:
         raw = {"motion_field": mf}
         if domain in DIRECT_SETS:
             raw["direct"] = study.predict_seeds(f"mfdirect_{domain[3:]}", domain)[1]
-        methods = {"oracle": _aligned(_oracle(study, domain, s)[None], y, signed, spread),
+        oracle = _oracle(study, domain, s)
+        methods = {"oracle": _aligned(oracle[None], y, signed, spread),
                    **{m: _aligned(p, y, signed, spread) for m, p in raw.items()}}
         mf = methods["motion_field"]
         if "direct" in methods:
@@ -187,14 +207,18 @@ def run(study: StudyContext) -> dict:
                                      _over_prior(y, pred, mean, seqs, study.seed))]
             if method in raw:
                 signs.append(_sign_row(method, domain, y, raw[method], blur, seqs, study.seed))
+        if not signed:  # through a rolling shutter the oracle's signed field is the truth's sign itself
+            signs.append(_sign_row("oracle", domain, y, _forward(oracle)[None], blur, seqs, study.seed))
         if study.ego_bound_sequences and shutter != "still":  # the still twin holds no blur: its bound is infinite
             rows = middle_frames(s, study.ego_bound_sequences)
-            study.step(f"{domain}: the six-axis bound of {len(rows)} frames")
+            study.step(f"{domain}: the six-axis bound and the sign of {len(rows)} frames")
             b = bound_table(study.dataset(domain), "test", progress=False, images=list(s.labels.image.iloc[rows]),
-                            ego=True, workers=study.workers)
+                            ego=True, workers=study.workers, sign=True)
             axes += [{**r, "size_px": size} for r in bound_rows(kind, shutter, domain, y[rows],
                                                                   b[list(EGO_COLUMNS)].to_numpy(float), mean,
                                                                   seqs[rows], study.seed)]
+            signs.append(bound_sign_row(domain, b[SIGN_COLUMNS[1]].to_numpy(float), blur[rows], seqs[rows],
+                                        study.seed))
         covered += coverage_rows(study, domain, kind, shutter, s, y, seqs)
         fits += posterior_fit_rows(study, domain)
         scatter[domain] = {"true": y.tolist(), "pred": mf.mean(axis=0).tolist()}
@@ -214,7 +238,12 @@ def run(study: StudyContext) -> dict:
                       f"The bound row: the RMS of the per-axis Cramér–Rao bounds of the middle frames of at most "
                       f"{study.ego_bound_sequences} test sequences a moving set (the scene known, the frame's own "
                       "noise; velnet bound --ego) over the zero-velocity RMSE of those frames: what no unbiased "
-                      "reader of one frame can beat (its mae: a Gaussian reader's at the bound)."]}
+                      "reader of one frame can beat (its mae: a Gaussian reader's at the bound).",
+                      "The sign's bound row: on the same frames, the mean over frames of Phi(d / 2), d the distance in "
+                      "the frame's noise from its render to the nearest render with the rotation reversed and the "
+                      "forward speed held (velnet bound --ego --sign; the scene known): the ideal two-point test's "
+                      "accuracy, above which no one-frame reader's sign can be. The oracle's sign row (global shutter) "
+                      "turns its solve's six-vector to travel forwards, as the prior does."]}
 
 
 def bound_rows(kind: str, shutter: str, domain: str, y: np.ndarray, crb: np.ndarray, mean: np.ndarray,

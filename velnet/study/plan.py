@@ -23,7 +23,7 @@ READS = {"exp1": ("blurred",), "exp2": ("blur_probe", "blurred_c0"), "exp3": ("p
 # An experiment's planned_work unit -> its UnitCosts field.
 UNIT_COSTS = {"bound_frames": "bound_frame_cpu_s", "blind_bound_frames": "blind_bound_frame_cpu_s",
               "oracle_draws": "oracle_draw_cpu_s", "blind_reads": "blind_read_cpu_s",
-              "ego_bound_frames": "ego_bound_frame_cpu_s"}
+              "ego_bound_frames": "ego_bound_frame_cpu_s", "sign_bound_frames": "sign_bound_frame_cpu_s"}
 EVAL_PASSES_AFTER_TRAINING = 3.5  # best.pt on test, OOD features of train and val, MC dropout on val and test
 
 
@@ -43,6 +43,7 @@ class UnitCosts:
     oracle_draw_cpu_s: float = 0.038  # one noise draw of the ML oracle (`--oracle-ml`)
     blind_read_cpu_s: float = 0.166  # one ground-grid read (`velnet blur-speed --method whittle`)
     ego_bound_frame_cpu_s: float = 1.9  # the six-axis bound beside the known-scene one (`--ego`)
+    sign_bound_frame_cpu_s: float = 22.0  # the rotation's sign beside the six-axis bound (`--ego --sign`)
 
 
 # Fitted to whole `velnet run experiments/quickstart.toml` runs from empty folders, nothing beside them, on an AMD
@@ -54,8 +55,9 @@ class UnitCosts:
 # ~1.3 CPU-s a 64 px frame at ~127 GFLOP/s, the patch model's blind bound ~1 at 111 and the grid's 0.43 a 128 px
 # frame at 69 (AVX2); exp11's 64 px oracle (360 frames x 50 draws) about 2,018 - 800 x 1.3 CPU-s at ~127; the
 # ground-grid reader 1.2 CPU-s a 128 px read at 101 (2 threads); --ego 8.6 CPU-s a 64 px hand-held frame more than
-# the known-scene bound's 4.9 at 41 (2026-12-25: one frame and two). Numpy's bounds follow the matmul figure only
-# roughly, and a longer blur in pixels takes more exposure samples: docs/benchmarks.md compares these with runs.
+# the known-scene bound's 4.9 at 41 (2026-12-25: one frame and two); --sign about 80 more at about 50 (12 frames).
+# Numpy's bounds follow the matmul figure only roughly, and a longer blur in pixels takes more exposure samples:
+# docs/benchmarks.md compares these with runs.
 REFERENCE = UnitCosts(matmul_gflops=183.0, render_frame_cpu_s=0.0202, train_gflop_cpu_s=0.0257,
                       eval_gflop_cpu_s=0.0167, experiment_frame_cpu_s=0.357, worker_start_cpu_s=5.0)
 
