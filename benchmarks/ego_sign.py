@@ -1,6 +1,6 @@
 """A global shutter's sign: the sure sign against the two signs' mixture, on the same motion-field checkpoints.
 
-    python -m benchmarks.ego_sign CKPT [CKPT ...] --data DIR [--split test] [--min-blur-px 3]
+    python -m benchmarks.ego_sign [CKPT ...] --data DIR [--split test] [--min-blur-px 3]
 
 Each checkpoint's posterior is fitted on the validation split twice (velnet.posterior.fit_posterior): with the
 sure sign alone (sign_temperature 0, as checkpoints before the mixture) and over every candidate temperature
@@ -8,7 +8,9 @@ sure sign alone (sign_temperature 0, as checkpoints before the mixture) and over
 (up to the six-vector's sign in the labels' units, velnet.posterior.scored_prediction), and the share of frames
 blurred by at least --min-blur-px whose rotation points the true one's way (the model's own sign). A third row is
 the ceiling of knowing the sign: the sure sign's frame estimate with each frame's sign set by its true rotation,
-its axis scales fitted on the validation split the same way.
+its axis scales fitted on the validation split the same way. First, with no checkpoint needed, the line `oracle`:
+exp10's oracle (the true field's lines and the true depth through the lifted solve), its six-vector turned to
+travel forwards as the prior turns a network's: the share whose rotation sign the lines and depth hold.
 """
 
 from __future__ import annotations
@@ -34,11 +36,21 @@ def main(argv: list[str] | None = None) -> int:
     from velnet.inference import batched_forward, exposure_side, prepare
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("checkpoints", nargs="+")
+    ap.add_argument("checkpoints", nargs="*")
     ap.add_argument("--data", required=True)
     ap.add_argument("--split", default="test", choices=("val", "test"))
     ap.add_argument("--min-blur-px", type=float, default=3.0)
     args = ap.parse_args(argv)
+    from velnet.data import dataset_render_config, read_labels
+    from velnet.experiments.exp10_motion_field import EGO, _forward, oracle_ego
+
+    labels = read_labels(args.data)
+    labels = labels[labels.split == args.split].reset_index(drop=True)
+    y, moving = labels[list(EGO)].to_numpy(float), labels.blur_px_max.to_numpy(float) >= args.min_blur_px
+    if dataset_render_config(args.data).readout_s == 0:  # a rolling shutter's oracle reads the signed field
+        sign = rotation_sign(_forward(oracle_ego(args.data, labels, lifted=True)), y, moving)
+        print(f"oracle  rotation sign {sign:.3f} ({int(moving.sum())} frames, "
+              f"{labels.sequence[moving].nunique()} sequences)", flush=True)
     rows: dict[str, list] = {}
     for ck in args.checkpoints:
         model, cfg = model_from_checkpoint(ck)

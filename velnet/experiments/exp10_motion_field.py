@@ -86,16 +86,23 @@ def _aligned(preds: np.ndarray, y: np.ndarray, signed: bool, scale: np.ndarray) 
 
 
 def _oracle(study: StudyContext, domain: str, s) -> np.ndarray:
-    """(N, 6) the true field and depth of a test split through the network's solve (m/s, deg/s): through a global
-    shutter the field's doubled-angle form through the lifted solve, through a rolling one the signed field."""
-    cam = study.camera(domain)
-    dense = dense_targets(load_motion_labels(study.dataset(domain), s.labels), (cam.height_px, cam.width_px))
-    e = torch.tensor(s.labels.exposure_s.to_numpy(np.float32))
-    readout_s = dataset_render_config(study.dataset(domain)).readout_s
-    lifted = not _signed(domain)
+    """(N, 6) exp10's oracle on a set's test split s (oracle_ego)."""
+    return oracle_ego(study.dataset(domain), s.labels, lifted=not _signed(domain))
+
+
+def oracle_ego(root, labels: pd.DataFrame, lifted: bool) -> np.ndarray:
+    """(N, 6) the true field and depth of a rendered dataset's frames `labels` through the network's solve (m/s,
+    deg/s): with `lifted` (a global shutter) the field's doubled-angle form, its lines, through the lifted solve,
+    else the signed field."""
+    from data_tools.camera import Camera
+
+    rc = dataset_render_config(root)
+    cam = Camera.from_render_config(rc)
+    dense = dense_targets(load_motion_labels(root, labels), (cam.height_px, cam.width_px))
+    e = torch.tensor(labels.exposure_s.to_numpy(np.float32))
     field = doubled(dense[:, :2]) if lifted else dense[:, :2]
     with torch.no_grad():
-        return ego_from_dense(field, dense[:, 2:3], e, cam.focal_px, cam.width_px, cam.height_px, None, readout_s,
+        return ego_from_dense(field, dense[:, 2:3], e, cam.focal_px, cam.width_px, cam.height_px, None, rc.readout_s,
                               lifted).double().numpy()
 
 
