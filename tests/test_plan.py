@@ -138,8 +138,8 @@ def test_bound_work_is_counted_where_an_experiment_bounds():
                   + n["blind_reads"] * c.blind_read_cpu_s)
     assert p["exp11"] == pytest.approx(bounds + work.experiment_frames["exp11"] * c.experiment_frame_cpu_s)
     ego = plan.count(load_experiment(ROOT / "experiments" / "exp10_motion_field.toml", ["study.ego_bound_sequences=5"]))
-    # four moving sets; the still twin holds no bound
-    assert ego.bound_work["exp10"] == {"bound_frames": 4 * 5, "ego_bound_frames": 4 * 5, "sign_bound_frames": 4 * 5}
+    # four moving sets; the still twin holds no bound, the rolling shutter's no sign
+    assert ego.bound_work["exp10"] == {"bound_frames": 4 * 5, "ego_bound_frames": 4 * 5, "sign_bound_frames": 3 * 5}
     scaling = plan.count(load_experiment(ROOT / "experiments" / "exp12_scaling.toml", []))
     assert scaling.bound_work["exp12"] == {"bound_frames": 200, "oracle_draws": 12 * 50}  # the scene known alone
     assert "exp1" not in plan.count(load_experiment(ROOT / "experiments" / "quickstart.toml", [])).bound_work

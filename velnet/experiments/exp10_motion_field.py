@@ -173,7 +173,9 @@ def planned_work(s, test_sequences) -> dict[str, int]:
     middle frames of study.ego_bound_sequences test sequences a moving set); test_sequences(domain) -> sequences."""
     n = sum(min(s.ego_bound_sequences, test_sequences(d)) for d in kept(SKIPPABLE, s.skip_domains, NAME)
             if SETS[d][1] != "still")
-    return {"bound_frames": n, "ego_bound_frames": n, "sign_bound_frames": n}
+    sign = sum(min(s.ego_bound_sequences, test_sequences(d)) for d in kept(SKIPPABLE, s.skip_domains, NAME)
+               if SETS[d][1] == "global")
+    return {"bound_frames": n, "ego_bound_frames": n, "sign_bound_frames": sign}
 
 
 def run(study: StudyContext) -> dict:
@@ -220,12 +222,13 @@ def run(study: StudyContext) -> dict:
             rows = middle_frames(s, study.ego_bound_sequences)
             study.step(f"{domain}: the six-axis bound and the sign of {len(rows)} frames")
             b = bound_table(study.dataset(domain), "test", progress=False, images=list(s.labels.image.iloc[rows]),
-                            ego=True, workers=study.workers, sign=True)
+                            ego=True, workers=study.workers, sign=shutter == "global")
             axes += [{**r, "size_px": size} for r in bound_rows(kind, shutter, domain, y[rows],
                                                                   b[list(EGO_COLUMNS)].to_numpy(float), mean,
                                                                   seqs[rows], study.seed)]
-            signs.append(bound_sign_row(domain, b[SIGN_COLUMNS[1]].to_numpy(float), blur[rows], seqs[rows],
-                                        study.seed))
+            if shutter == "global":  # a rolling shutter's frame: over 30 CPU-min for its sign at 64 px
+                signs.append(bound_sign_row(domain, b[SIGN_COLUMNS[1]].to_numpy(float), blur[rows], seqs[rows],
+                                            study.seed))
         covered += coverage_rows(study, domain, kind, shutter, s, y, seqs)
         fits += posterior_fit_rows(study, domain)
         scatter[domain] = {"true": y.tolist(), "pred": mf.mean(axis=0).tolist()}
@@ -249,7 +252,8 @@ def run(study: StudyContext) -> dict:
                       "The sign's bound row: on the same frames, the mean over frames of Phi(d / 2), d the distance in "
                       "the frame's noise from its render to the nearest render with the rotation reversed and the "
                       "forward speed held (velnet bound --ego --sign; the scene known): the ideal two-point test's "
-                      "accuracy, above which no one-frame reader's sign can be. The oracle's sign row (global shutter) "
+                      "accuracy, above which no one-frame reader's sign can be; global shutters only (a rolling "
+                      "shutter's frame took over 30 CPU-min). The oracle's sign row (global shutter) "
                       "turns its solve's six-vector to travel forwards, as the prior does."]}
 
 
