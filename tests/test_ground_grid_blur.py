@@ -61,3 +61,31 @@ def test_the_reader_reads_a_rendered_frame_and_refuses_what_it_cannot_read(tmp_p
     rgb64 = np.asarray(Image.open(tmp_path / "r64" / row["image"]).convert("RGB"))
     speed64, crb64 = blind_ml_read(rgb64, small_cam)
     assert speed64 == pytest.approx(row["blur_speed_mps"], rel=0.15) and crb64 > crb
+
+
+def test_a_maximum_whose_own_bound_is_wider_than_its_speed_is_no_reading(monkeypatch):
+    """A likelihood maximum bounded to more than MAX_OWN_BOUND_REL of its speed says nothing of it (a frame of
+    under a pixel of blur read at 64 px): unmeasured, with the reason and the bound; a narrower one is read."""
+    import velnet.baselines.ground_grid_blur as g
+    from data_tools.camera import Camera
+
+    class Read:
+        speed_mps, at_top, at_floor, density, nuisance = 5.0, False, False, 1.0, None
+
+    class Profile:
+        crb = 6.0
+
+        def read(self, min_mps, max_mps):
+            return Read()
+
+        def crb_mps(self, v, density, nuisance):
+            return self.crb
+
+    profile = Profile()
+    monkeypatch.setattr(g, "frame_profile", lambda *a, **k: profile)
+    cam = Camera.from_fov(128, 128).with_exposure(0.036)
+    frame = np.full((128, 128, 3), 90.0)
+    wide = g.ground_grid_blur_speed(frame, cam)
+    assert wide.speed_mps is None and wide.crb_mps == 6.0 and wide.reason.startswith("no clear maximum"), wide
+    profile.crb = g.MAX_OWN_BOUND_REL * 5.0
+    assert g.ground_grid_blur_speed(frame, cam).speed_mps == 5.0

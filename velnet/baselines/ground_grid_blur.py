@@ -2,8 +2,9 @@
 
 It maximises the ground-grid model's likelihood (data_tools.ground_grid, whose doc says what it models) over the
 blur speed and the nuisance parameters, searching MIN_SPEED_MPS-MAX_SPEED_MPS; a maximum at either end is no
-reading. An image over the model's design height (128 px) is resized to it first; one of 64-128 px is read as
-it is (its grid the same ground, coarser); one under 64 px is refused. Measured by `python -m benchmarks.blind_bev`
+reading, and nor is one whose own bound exceeds MAX_OWN_BOUND_REL of the speed read (no clear maximum). An image
+over the model's design height (128 px) is resized to it first; one of 64-128 px is read as it is (its grid the
+same ground, coarser); one under 64 px is refused. Measured by `python -m benchmarks.blind_bev`
 (docs/baselines.md, "The blind bound").
 """
 
@@ -17,6 +18,11 @@ import numpy as np
 from data_tools.ground_grid import design_frame, frame_profile, grid_spacing_m
 
 MIN_SPEED_MPS, MAX_SPEED_MPS = 1.0, 40.0  # the search's floor and top
+# A maximum whose likelihood's bound is wider than the speed itself says nothing of it: at 64 px the 36 frames of
+# kitti_camera_c0 (0.37 px of blur, median) it read had bounds of 218x their reads (median) and an MAE of 14.3 m/s
+# against the mean speed's 5.3 (reports/exp11_bound at 6d54824), while on the blurred rungs this veto takes 1-9
+# reads of 24-158 and none of 128 px's 487.
+MAX_OWN_BOUND_REL = 1.0
 
 
 @dataclass
@@ -48,4 +54,8 @@ def ground_grid_blur_speed(image: np.ndarray, camera, tone: str = "gamma", sampl
         # low-pass (a box under about 6-8 px at 128 px, docs/baselines.md): no speed, not the floor's.
         return GridBlur(None, None, f"no blur seen: the likelihood's maximum is at the search's floor "
                                     f"({MIN_SPEED_MPS:g} m/s)")
-    return GridBlur(r.speed_mps, profile.crb_mps(r.speed_mps, r.density, r.nuisance))
+    crb = profile.crb_mps(r.speed_mps, r.density, r.nuisance)
+    if not crb <= MAX_OWN_BOUND_REL * r.speed_mps:
+        return GridBlur(None, crb, f"no clear maximum: the likelihood's bound there ({crb:.3g} m/s) is wider than "
+                                   f"the speed it reads ({r.speed_mps:.3g} m/s)")
+    return GridBlur(r.speed_mps, crb)
