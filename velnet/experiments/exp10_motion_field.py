@@ -112,13 +112,8 @@ def _sign_row(method: str, domain: str, y: np.ndarray, preds: np.ndarray, blur: 
     one unit on every axis): the translation's sign is the prior's (a walker, a car and a drone move forwards), so
     a six-vector's sign in the labels' units would read about right whatever the frame shows, and in raw units
     it mixed m/s with deg/s."""
-    right = (preds[..., 3:] * y[None, :, 3:]).sum(axis=2) > 0
-    keep = blur >= SIGN_BLUR_PX
-    est, lo, hi = (hierarchical_bootstrap(lambda si, i: float(right[:, keep][np.ix_(si, i)].mean()), len(right),
-                                          seqs[keep], seed=seed) if keep.any() else (float("nan"),) * 3)
-    return {"method": method, "domain": SETS[domain][0], "shutter": SETS[domain][1], "sign_accuracy": est, "lo": lo,
-            "hi": hi, "n": int(keep.sum()), "min_blur_px": SIGN_BLUR_PX,
-            "n_test_sequences": int(len(np.unique(seqs[keep]))), "n_seeds": int(len(right)), "test_set": domain}
+    right = ((preds[..., 3:] * y[None, :, 3:]).sum(axis=2) > 0).astype(float)
+    return sign_share(method, domain, right, blur, seqs, seed, len(right))
 
 
 def _forward(pred: np.ndarray) -> np.ndarray:
@@ -127,15 +122,17 @@ def _forward(pred: np.ndarray) -> np.ndarray:
     return np.where(pred[:, 2:3] < 0, -pred, pred)
 
 
-def bound_sign_row(domain: str, ideal: np.ndarray, blur: np.ndarray, seqs: np.ndarray, seed: int) -> dict:
-    """The sign table's `bound` row: the mean ideal two-point accuracy ideal (N,) (velnet bound's sign_ideal) of the
-    frames blurred by >= SIGN_BLUR_PX, interval over their test sequences: no one-frame reader's sign is surer."""
-    keep = (blur >= SIGN_BLUR_PX) & np.isfinite(ideal)
-    est, lo, hi = (sequence_bootstrap(lambda i: float(ideal[keep][i].mean()), seqs[keep], seed=seed) if keep.any()
-                   else (float("nan"),) * 3)
-    return {"method": "bound", "domain": SETS[domain][0], "shutter": SETS[domain][1], "sign_accuracy": est, "lo": lo,
+def sign_share(method: str, domain: str, right: np.ndarray, blur: np.ndarray, seqs: np.ndarray, seed: int,
+                n_seeds: int) -> dict:
+    """A sign table row: the mean of right (rows, N) (a seed's 0/1 a frame, or the bound's ideal accuracy: velnet
+    bound's sign_ideal, above which no one-frame reader's sign can be) over the frames blurred by >= SIGN_BLUR_PX
+    where it is finite, its interval over rows and test sequences."""
+    keep = (blur >= SIGN_BLUR_PX) & np.isfinite(right).all(axis=0)
+    est, lo, hi = (hierarchical_bootstrap(lambda si, i: float(right[:, keep][np.ix_(si, i)].mean()), len(right),
+                                          seqs[keep], seed=seed) if keep.any() else (float("nan"),) * 3)
+    return {"method": method, "domain": SETS[domain][0], "shutter": SETS[domain][1], "sign_accuracy": est, "lo": lo,
             "hi": hi, "n": int(keep.sum()), "min_blur_px": SIGN_BLUR_PX,
-            "n_test_sequences": int(len(np.unique(seqs[keep]))), "n_seeds": 0, "test_set": domain}
+            "n_test_sequences": int(len(np.unique(seqs[keep]))), "n_seeds": n_seeds, "test_set": domain}
 
 
 def _over_prior(y: np.ndarray, preds: np.ndarray, mean: np.ndarray, seqs: np.ndarray, seed: int) -> list[dict]:
@@ -227,8 +224,8 @@ def run(study: StudyContext) -> dict:
                                                                   b[list(EGO_COLUMNS)].to_numpy(float), mean,
                                                                   seqs[rows], study.seed)]
             if shutter == "global":  # a rolling shutter's frame: over 30 CPU-min for its sign at 64 px
-                signs.append(bound_sign_row(domain, b[SIGN_COLUMNS[1]].to_numpy(float), blur[rows], seqs[rows],
-                                            study.seed))
+                signs.append(sign_share("bound", domain, b[SIGN_COLUMNS[1]].to_numpy(float)[None], blur[rows],
+                                        seqs[rows], study.seed, 0))
         covered += coverage_rows(study, domain, kind, shutter, s, y, seqs)
         fits += posterior_fit_rows(study, domain)
         scatter[domain] = {"true": y.tolist(), "pred": mf.mean(axis=0).tolist()}
