@@ -42,13 +42,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--min-blur-px", type=float, default=3.0)
     args = ap.parse_args(argv)
     from velnet.data import dataset_render_config, read_labels
-    from velnet.experiments.exp10_motion_field import EGO, _forward, oracle_ego
+    from velnet.experiments.exp10_motion_field import EGO, forward_travel, oracle_ego
 
     labels = read_labels(args.data)
     labels = labels[labels.split == args.split].reset_index(drop=True)
     y, moving = labels[list(EGO)].to_numpy(float), labels.blur_px_max.to_numpy(float) >= args.min_blur_px
     if dataset_render_config(args.data).readout_s == 0:  # a rolling shutter's oracle reads the signed field
-        sign = rotation_sign(_forward(oracle_ego(args.data, labels, lifted=True)), y, moving)
+        sign = rotation_sign(forward_travel(oracle_ego(args.data, labels, lifted=True)), y, moving)
         print(f"oracle  rotation sign {sign:.3f} ({int(moving.sum())} frames, "
               f"{labels.sequence[moving].nunique()} sequences)", flush=True)
     rows: dict[str, list] = {}

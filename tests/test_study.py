@@ -506,7 +506,7 @@ def test_exp10s_bound_row_is_the_rms_bound_over_zero_velocity():
 def test_exp10s_sign_rows_of_the_bound_and_the_oracle():
     """The bound's sign row is the mean ideal accuracy of the frames of >= SIGN_BLUR_PX; the oracle's six-vector is
     turned to travel forwards, so its rotation keeps the sign the frame gives it relative to that travel."""
-    from velnet.experiments.exp10_motion_field import SIGN_BLUR_PX, _forward, sign_share
+    from velnet.experiments.exp10_motion_field import SIGN_BLUR_PX, forward_travel, sign_share
 
     ideal = np.r_[np.full(10, 1.0), np.full(10, 0.5), [0.9]]
     blur = np.r_[np.full(20, 5.0), [SIGN_BLUR_PX - 1]]  # the last frame too faint to count
@@ -514,7 +514,7 @@ def test_exp10s_sign_rows_of_the_bound_and_the_oracle():
     assert row["sign_accuracy"] == pytest.approx(0.75) and row["lo"] < 0.75 < row["hi"]
     assert (row["method"], row["n"], row["n_test_sequences"], row["n_seeds"]) == ("bound", 20, 10, 0)
     pred = np.array([[0.1, 0.0, -1.2, 0.3, -0.2, 0.1], [0.1, 0.0, 1.2, 0.3, -0.2, 0.1]])
-    np.testing.assert_array_equal(_forward(pred), [-pred[0], pred[1]])
+    np.testing.assert_array_equal(forward_travel(pred), [-pred[0], pred[1]])
 
 
 def test_exp10s_controls_judge_every_learned_axis_against_zero_velocity_and_every_interval_coverage():

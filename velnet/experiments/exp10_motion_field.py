@@ -116,7 +116,7 @@ def _sign_row(method: str, domain: str, y: np.ndarray, preds: np.ndarray, blur: 
     return sign_share(method, domain, right, blur, seqs, seed, len(right))
 
 
-def _forward(pred: np.ndarray) -> np.ndarray:
+def forward_travel(pred: np.ndarray) -> np.ndarray:
     """pred (N, 6) with each frame's six-vector turned to travel forwards (vz >= 0): the prior's sign of a global
     shutter's twin pair, so the rotation keeps the sign the frame gives it relative to the forward travel."""
     return np.where(pred[:, 2:3] < 0, -pred, pred)
@@ -214,7 +214,7 @@ def run(study: StudyContext) -> dict:
             if method in raw:
                 signs.append(_sign_row(method, domain, y, raw[method], blur, seqs, study.seed))
         if not signed:  # through a rolling shutter the oracle's signed field is the truth's sign itself
-            signs.append(_sign_row("oracle", domain, y, _forward(oracle)[None], blur, seqs, study.seed))
+            signs.append(_sign_row("oracle", domain, y, forward_travel(oracle)[None], blur, seqs, study.seed))
         if study.ego_bound_sequences and shutter != "still":  # the still twin holds no blur: its bound is infinite
             rows = middle_frames(s, study.ego_bound_sequences)
             study.step(f"{domain}: the six-axis bound and the sign of {len(rows)} frames")
