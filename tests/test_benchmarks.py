@@ -265,3 +265,18 @@ def test_motion_blur_signal_pairs_each_frame_with_its_still_twin():
         assert r["diff"] > 0.5 and 0.05 < r["removed"] < 1  # the blur is in the pixels, and it removes gradient
         assert r["field90"] >= r["field"] > 0 and r["depth"] > 0 and 0 <= r["sky"] <= 1
     assert drone["sky"] == 0 and hand["sky"] > 0  # the drone looks down on its ground; the walker sees sky
+
+
+def test_ego_sign_prints_the_oracles_sign_without_a_checkpoint(tmp_path, capsys):
+    """With no checkpoint the benchmark gives exp10's oracle line alone: the true lines' sign, a share in [0, 1]."""
+    from benchmarks.ego_sign import main as ego_sign_main
+    from data_tools.presets import preset_config
+    from data_tools.render import render_dataset
+
+    render_dataset(preset_config("handheld", {"width": 32, "height": 32, "n_sequences": 4, "frames_per_sequence": 2,
+                                              "motion_labels": True, "split_fractions": (0.0, 0.0, 1.0)}),
+                   tmp_path / "h", progress=False)
+    assert ego_sign_main(["--data", str(tmp_path / "h"), "--min-blur-px", "0"]) == 0
+    line = capsys.readouterr().out.strip()
+    assert line.startswith("oracle  rotation sign") and "(8 frames, 4 sequences)" in line
+    assert 0.0 <= float(line.split()[3]) <= 1.0
