@@ -43,7 +43,7 @@ class UnitCosts:
     oracle_draw_cpu_s: float = 0.038  # one noise draw of the ML oracle (`--oracle-ml`)
     blind_read_cpu_s: float = 0.166  # one ground-grid read (`velnet blur-speed --method whittle`)
     ego_bound_frame_cpu_s: float = 1.9  # the six-axis bound beside the known-scene one (`--ego`)
-    sign_bound_frame_cpu_s: float = 22.0  # the rotation's sign beside the six-axis bound (`--ego --sign`)
+    sign_bound_frame_cpu_s: float = 18.0  # the rotation's sign beside the six-axis bound (`--ego --sign`)
 
 
 # Fitted to whole `velnet run experiments/quickstart.toml` runs from empty folders, nothing beside them, on an AMD
@@ -55,7 +55,7 @@ class UnitCosts:
 # ~1.3 CPU-s a 64 px frame at ~127 GFLOP/s, the patch model's blind bound ~1 at 111 and the grid's 0.43 a 128 px
 # frame at 69 (AVX2); exp11's 64 px oracle (360 frames x 50 draws) about 2,018 - 800 x 1.3 CPU-s at ~127; the
 # ground-grid reader 1.2 CPU-s a 128 px read at 101 (2 threads); --ego 8.6 CPU-s a 64 px hand-held frame more than
-# the known-scene bound's 4.9 at 41 (2026-12-25: one frame and two); --sign about 80 more at about 50 (12 frames).
+# the known-scene bound's 4.9 at 41 (2026-12-25: one frame and two); --sign 48 more at 68 (2 frames, nothing beside).
 # Numpy's bounds follow the matmul figure only roughly, and a longer blur in pixels takes more exposure samples:
 # docs/benchmarks.md compares these with runs.
 REFERENCE = UnitCosts(matmul_gflops=183.0, render_frame_cpu_s=0.0202, train_gflop_cpu_s=0.0257,
