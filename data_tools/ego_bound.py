@@ -23,6 +23,7 @@ from .poses import extrinsic_from_pose
 
 EGO_AXES = ("vx_mps", "vy_mps", "vz_mps", "wx_dps", "wy_dps", "wz_dps")
 FORWARD = 2  # the camera frame's forward axis (vz): the prior holds its sign
+FREE = [k for k in range(6) if k != FORWARD]  # the axes the sign's mirror fit moves
 MIN_STEPS = (0.05,) * 3 + (0.01,) * 3  # the smallest difference step of each axis (m/s, rad/s)
 SIGN_ITERS = 4  # Gauss–Newton steps of the mirror fit (it settles in 2-3 on hand-held frames)
 SIGN_SAMPLING_TOL = 0.005  # the sign's fit is redone at twice the samples until its ideal accuracy moves by less
@@ -53,12 +54,14 @@ class LocalMotion:
 class EgoModel:
     """A frame as a function of a constant (v m/s, w rad/s) over its own exposure, about its pose at the frame time."""
 
-    def __init__(self, model: FrameModel, rel_step: float = EPS):
-        """The frame's labelled motion theta (6,) and each axis's difference step (rel_step of it, MIN_STEPS at least)."""
+    def __init__(self, model: FrameModel, rel_step: float = EPS, theta: np.ndarray | None = None):
+        """The frame's labelled motion theta (6,) (or the given one, about the same pose) and each axis's difference
+        step (rel_step of it, MIN_STEPS at least)."""
         tr, self.model = model.ctx.trajectory, model
         self.R0, self.p0 = tr.pose(model.t_s)
         v_cam = extrinsic_from_pose(self.R0, self.p0)[:3, :3] @ tr.velocity(model.t_s) * model.scale
-        self.theta = np.concatenate([v_cam, tr.angular_velocity_cam(model.t_s) * model.scale])
+        self.theta = (np.concatenate([v_cam, tr.angular_velocity_cam(model.t_s) * model.scale]) if theta is None
+                      else np.asarray(theta, float))
         self.steps = np.maximum(rel_step * np.abs(self.theta), MIN_STEPS)
 
     def at(self, th: np.ndarray, antithetic: bool = False) -> Measurement:
@@ -119,26 +122,24 @@ def _mirror_fit(ego: EgoModel, start: np.ndarray, iters: int) -> tuple[float, np
     truth = ego.at(theta, True)
     use = truth.usable
     target, inv_var = truth.mean_dn[use].astype(np.float64), 1.0 / truth.var_dn2[use]
-    free = [k for k in range(6) if k != FORWARD]
 
     def residual(th: np.ndarray) -> np.ndarray:
         """The render at th less the truth's, over the truth's usable values (DN)."""
         return ego.at(th, True).mean_dn[use] - target
 
-    th, best_d2, best, damping = start.copy(), math.inf, start.copy(), 1e-3
+    th, best_d2, best, best_r, damping = start.copy(), math.inf, start.copy(), None, 1e-3
     for _ in range(iters):
         r = residual(th)
         d2 = float(np.sum(r * r * inv_var))
         if d2 < best_d2 * (1 - 1e-3):
-            best_d2, best = d2, th
+            best_d2, best, best_r = d2, th, r
         else:  # no progress: step from the best point again, more cautiously
-            th, damping = best, damping * 10
-            r = residual(th)
-        J = np.stack([(residual(th + np.eye(6)[k] * steps[k]) - r) / steps[k] for k in free], axis=1)
+            th, r, damping = best, best_r, damping * 10
+        J = np.stack([(residual(th + np.eye(6)[k] * steps[k]) - r) / steps[k] for k in FREE], axis=1)
         A = J.T @ (J * inv_var[:, None])
-        A += damping * np.diag(np.diag(A)) + 1e-12 * np.eye(len(free))
+        A += damping * np.diag(np.diag(A)) + 1e-12 * np.eye(len(FREE))
         step = np.zeros(6)
-        step[free] = np.linalg.solve(A, -(J.T @ (r * inv_var)))
+        step[FREE] = np.linalg.solve(A, -(J.T @ (r * inv_var)))
         th = _reversed(th + step, w)
     r = residual(th)
     d2 = float(np.sum(r * r * inv_var))
@@ -160,14 +161,11 @@ def sign_separation(model: FrameModel, rel_step: float = EPS, iters: int = SIGN_
     by under SIGN_SAMPLING_TOL (the model's n_samples, at most MAX_BOUND_SAMPLES, kept): once, where d is large.
     d is 0 for a frame without rotation or exposure.
     """
-    ego = EgoModel(model, rel_step)
-    if theta is not None:
-        ego.theta = np.asarray(theta, float)
-        ego.steps = np.maximum(rel_step * np.abs(ego.theta), MIN_STEPS)
+    ego = EgoModel(model, rel_step, theta)
     if model.exposure_s <= 0 or float(ego.theta[3:] @ ego.theta[3:]) == 0.0:
         return 0.0, ego.theta.copy()
     start = ego.theta.copy()
-    start[[k for k in range(6) if k != FORWARD]] *= -1
+    start[FREE] *= -1
     d2, th = _mirror_fit(ego, start, iters)
     while model.n_samples < MAX_BOUND_SAMPLES:
         model.n_samples = model.samples(2 * model.n_samples)

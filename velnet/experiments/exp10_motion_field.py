@@ -168,10 +168,9 @@ def _vs_direct(domain: str, y: np.ndarray, mf: np.ndarray, direct: np.ndarray, s
 def planned_work(s, test_sequences) -> dict[str, int]:
     """The bound work `run` does at StudyConfig s, in velnet.study.plan's units: frames given the six-axis bound (the
     middle frames of study.ego_bound_sequences test sequences a moving set); test_sequences(domain) -> sequences."""
-    n = sum(min(s.ego_bound_sequences, test_sequences(d)) for d in kept(SKIPPABLE, s.skip_domains, NAME)
-            if SETS[d][1] != "still")
-    sign = sum(min(s.ego_bound_sequences, test_sequences(d)) for d in kept(SKIPPABLE, s.skip_domains, NAME)
-               if SETS[d][1] == "global")
+    per_set = {d: min(s.ego_bound_sequences, test_sequences(d)) for d in kept(SKIPPABLE, s.skip_domains, NAME)}
+    n = sum(k for d, k in per_set.items() if SETS[d][1] != "still")
+    sign = sum(k for d, k in per_set.items() if SETS[d][1] == "global")
     return {"bound_frames": n, "ego_bound_frames": n, "sign_bound_frames": sign}
 
 
